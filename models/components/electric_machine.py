@@ -1,0 +1,195 @@
+"""Electric machines (motor / generator, four quadrants) with their inverter.
+
+Sign convention: machine torque ``T`` > 0 drives its shaft (motoring), ``T`` < 0 brakes it
+(generating); electrical power ``P_el`` > 0 is drawn from the DC bus, < 0 is fed into it.
+
+Every machine gives ``P_el(w, T) = T w + P_loss(w, T)`` with ``P_loss >= 0``:
+
+* :class:`MapMachine` (ADVISOR maps): the measured efficiency ``eta(w, T)`` (inverter
+  included) is turned into a loss map, ``P_loss = |T w| (1/eta - 1)`` when motoring and
+  ``P_loss = |T w| (1 - eta)`` when generating, evaluated at the breakpoints and then
+  interpolated bilinearly. As ADVISOR does, the losses at 0 rad/s are taken equal to those
+  at the nearest non-zero speed row (the efficiency there is a placeholder), and the
+  no-load losses (T = 0) are zero. Torque limits ``T_gen(w) <= T <= T_mot(w)`` over speed.
+  Scaling by ``s`` multiplies torques and losses by ``s`` (a longer machine, same speeds).
+* :class:`DCMachine`: the thesis's permanent-magnet DC machine, ``T = k i``,
+  ``U = R i + k w`` (+ ``L di/dt`` in the forward model), so ``P_el = U i = T w + R T^2/k^2``.
+  Limits: ``|i| <= i_max`` and the supply voltage ``U <= U_max``.
+
+Data: ADVISOR ``MC_PRIUS_JPN`` (30 kW MG2) and ``GC_PRIUS_JPN`` (15 kW MG1); thesis
+section 4.2.5 for the DC machine (k = 0.85 V s/rad, R = 0.5 ohm, L = 0.05 H).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..errors import VehicleDataError
+from ..maps import Map2D
+
+
+class ElectricMachine:
+    """Interface shared by all machine models (see the module docstring)."""
+
+    name: str
+    inertia_kgm2: float
+    max_speed_rad_s: float
+    min_speed_rad_s: float
+
+    def loss(self, speed_rad_s, torque_Nm) -> np.ndarray:  # pragma: no cover - interface
+        """Power lost in machine and inverter [W] (>= 0)."""
+        raise NotImplementedError
+
+    def electric_power(self, speed_rad_s, torque_Nm) -> np.ndarray:
+        """DC-bus power [W]: > 0 drawn (motoring), < 0 delivered (generating)."""
+        return np.asarray(torque_Nm) * np.asarray(speed_rad_s) + self.loss(speed_rad_s, torque_Nm)
+
+    def max_torque(self, speed_rad_s) -> np.ndarray:  # pragma: no cover - interface
+        """Largest motoring torque [N m] (>= 0) at speed [rad/s]."""
+        raise NotImplementedError
+
+    def min_torque(self, speed_rad_s) -> np.ndarray:  # pragma: no cover - interface
+        """Largest generating torque as a negative number [N m] at speed [rad/s]."""
+        raise NotImplementedError
+
+    def limit_violations(self, speed_rad_s, torque_Nm) -> tuple[np.ndarray, np.ndarray]:
+        """Boolean masks (speed outside range, torque outside the limit curves)."""
+        w = np.asarray(speed_rad_s)
+        t = np.asarray(torque_Nm)
+        bad_speed = (w > self.max_speed_rad_s * (1 + 1e-9)) | (w < self.min_speed_rad_s * (1 + 1e-9) - 1e-9)
+        bad_torque = (t > self.max_torque(w) + 1e-6) | (t < self.min_torque(w) - 1e-6)
+        return bad_speed, bad_torque
+
+
+@dataclass(frozen=True)
+class MapMachine(ElectricMachine):
+    """A machine described by an efficiency map and torque-limit curves.
+
+    Parameters
+    ----------
+    name : str
+        Data-set identifier.
+    efficiency_map : Map2D
+        Efficiency [-] over speed [rad/s] (rows) and torque [N m] (columns, > 0 motoring).
+    curve_speed_rad_s, max_motor_torque_Nm, max_generator_torque_Nm : numpy.ndarray
+        Limit curves over speed; the generator curve holds negative torques.
+    inertia_kgm2 : float
+        Rotor inertia [kg m^2].
+    min_speed_rad_s : float, optional
+        Lowest speed [rad/s]; 0 for a traction motor that does not run backwards, negative
+        for a machine that turns both ways (the Prius MG1). Defaults to the map's lowest speed.
+    """
+
+    name: str
+    efficiency_map: Map2D
+    curve_speed_rad_s: np.ndarray
+    max_motor_torque_Nm: np.ndarray
+    max_generator_torque_Nm: np.ndarray
+    inertia_kgm2: float = 0.0
+    min_speed_rad_s: float | None = None
+    max_speed_rad_s: float | None = None
+    source: str = ""
+    loss_map: Map2D = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        m = self.efficiency_map
+        if np.any((m.z <= 0) | (m.z > 1)):
+            raise VehicleDataError(f"machine {self.name}: efficiencies must lie in (0, 1]")
+        if np.any(self.max_motor_torque_Nm < 0) or np.any(self.max_generator_torque_Nm > 0):
+            raise VehicleDataError(f"machine {self.name}: motor torque limits must be >= 0 and generator limits <= 0")
+        if self.min_speed_rad_s is None:
+            object.__setattr__(self, "min_speed_rad_s", float(m.x[0]))
+        if self.max_speed_rad_s is None:
+            object.__setattr__(self, "max_speed_rad_s", float(m.x[-1]))
+        p = m.x[:, None] * m.y[None, :]
+        loss = np.where(p >= 0, p * (1.0 / m.z - 1.0), -p * (1.0 - m.z))
+        for i in np.flatnonzero(m.x == 0.0):
+            nb = [j for j in (i - 1, i + 1) if 0 <= j < m.x.size]
+            loss[i] = np.mean([loss[j] for j in nb], axis=0)
+        object.__setattr__(self, "loss_map", Map2D(m.x, m.y, loss))
+
+    def loss(self, speed_rad_s, torque_Nm) -> np.ndarray:
+        return self.loss_map(speed_rad_s, torque_Nm)
+
+    def max_torque(self, speed_rad_s) -> np.ndarray:
+        return np.interp(np.abs(speed_rad_s) if self.curve_speed_rad_s[0] >= 0 else speed_rad_s,
+                         self.curve_speed_rad_s, self.max_motor_torque_Nm)
+
+    def min_torque(self, speed_rad_s) -> np.ndarray:
+        return np.interp(np.abs(speed_rad_s) if self.curve_speed_rad_s[0] >= 0 else speed_rad_s,
+                         self.curve_speed_rad_s, self.max_generator_torque_Nm)
+
+    @property
+    def max_power_W(self) -> float:
+        """Largest motoring shaft power over the speed range [W]."""
+        w = np.linspace(max(self.min_speed_rad_s, 0.0), self.max_speed_rad_s, 400)
+        return float(np.max(w * self.max_torque(w)))
+
+    def scaled(self, factor: float) -> "MapMachine":
+        """The same machine with torques and losses multiplied by ``factor``."""
+        if not np.isfinite(factor) or factor <= 0:
+            raise VehicleDataError(f"machine {self.name}: torque_scale = {factor} must be > 0")
+        m = self.efficiency_map
+        return replace(self, name=f"{self.name} x{factor:.3f}", efficiency_map=Map2D(m.x, m.y * factor, m.z),
+                       max_motor_torque_Nm=self.max_motor_torque_Nm * factor,
+                       max_generator_torque_Nm=self.max_generator_torque_Nm * factor,
+                       inertia_kgm2=self.inertia_kgm2 * factor)
+
+
+@dataclass(frozen=True)
+class DCMachine(ElectricMachine):
+    """Permanent-magnet DC machine of the thesis (section 4.2.5).
+
+    Parameters
+    ----------
+    k_Vs_per_rad : float
+        Torque / back-EMF constant ``k`` [V s/rad = N m/A] (thesis: 0.85).
+    resistance_ohm : float
+        Armature resistance ``R`` [ohm] (thesis: 0.5).
+    inductance_H : float
+        Armature inductance ``L`` [H] (thesis: 0.05; used by the forward model only).
+    max_current_A : float
+        Current limit [A] (thesis: 80 A, the battery limit).
+    max_voltage_V : float
+        Supply voltage limit [V] (the battery's nominal voltage).
+    max_speed_rad_s : float
+        Highest speed [rad/s].
+    """
+
+    name: str = "DC_PM_thesis"
+    k_Vs_per_rad: float = 0.85
+    resistance_ohm: float = 0.5
+    inductance_H: float = 0.05
+    max_current_A: float = 80.0
+    max_voltage_V: float = 273.6
+    max_speed_rad_s: float = 600.0
+    min_speed_rad_s: float = 0.0
+    inertia_kgm2: float = 0.01
+    source: str = "thesis section 4.2.5"
+
+    def __post_init__(self):
+        for f in ("k_Vs_per_rad", "resistance_ohm", "max_current_A", "max_voltage_V", "max_speed_rad_s"):
+            v = getattr(self, f)
+            if not np.isfinite(v) or v <= 0:
+                raise VehicleDataError(f"DC machine {self.name}: {f} = {v} must be > 0")
+
+    def current(self, torque_Nm) -> np.ndarray:
+        """Armature current ``i = T / k`` [A]."""
+        return np.asarray(torque_Nm) / self.k_Vs_per_rad
+
+    def voltage(self, speed_rad_s, torque_Nm) -> np.ndarray:
+        """Terminal voltage ``U = R i + k w`` [V] (steady state)."""
+        return self.resistance_ohm * self.current(torque_Nm) + self.k_Vs_per_rad * np.asarray(speed_rad_s)
+
+    def loss(self, speed_rad_s, torque_Nm) -> np.ndarray:
+        i = self.current(torque_Nm)
+        return self.resistance_ohm * i * i + 0.0 * np.asarray(speed_rad_s)
+
+    def max_torque(self, speed_rad_s) -> np.ndarray:
+        w = np.abs(np.asarray(speed_rad_s, dtype=float))
+        i_volt = (self.max_voltage_V - self.k_Vs_per_rad * w) / self.resistance_ohm
+        return self.k_Vs_per_rad * np.clip(np.minimum(self.max_current_A, i_volt), 0.0, None)
+
+    def min_torque(self, speed_rad_s) -> np.ndarray:
+        return -self.k_Vs_per_rad * self.max_current_A + 0.0 * np.asarray(speed_rad_s, dtype=float)

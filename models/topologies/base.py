@@ -1,0 +1,320 @@
+"""What every topology shares: the per-step demand, the operating point, feasibility flags,
+the battery step, the energy balance and the check that a cycle can be followed.
+
+A topology is a :class:`Powertrain`. Its :meth:`Powertrain.evaluate` takes one interval of
+the cycle (a :class:`StepDemand`, also a whole cycle at once since all fields broadcast)
+and a mapping of control arrays, and returns an :class:`Operation`: the operating points of
+every component, the fuel rate, the DC-bus (battery terminal) power and a bit mask of what
+is infeasible. With ``soc`` given, the battery is stepped as well (``soc_next``, current,
+losses, window and current limits). All arrays broadcast, so one call evaluates a whole
+grid of controls and SOC values, which is what dynamic programming and ECMS need.
+
+Energy balance of one interval (every term in W; checked by :func:`balance_residual`):
+
+    fuel power + battery chemical power (V_oc I)
+        = wheel power (F v, < 0 when braking) + friction-brake power + aux power
+          + losses of engine, machines, transmission, clutch and battery (R I^2)
+"""
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from ..errors import CycleInfeasibleError
+
+
+class Infeasible(enum.IntFlag):
+    """Reasons why a control is infeasible (bits of :attr:`Operation.infeasible`)."""
+
+    ENGINE_TORQUE = 1
+    ENGINE_SPEED = 2
+    MOTOR_TORQUE = 4
+    MOTOR_SPEED = 8
+    GENERATOR_TORQUE = 16
+    GENERATOR_SPEED = 32
+    BATTERY_POWER = 64
+    BATTERY_CURRENT = 128
+    SOC_WINDOW = 256
+    CONTROL_RANGE = 512
+    DRIVELINE_OPEN = 1024
+
+
+def reasons(mask) -> list[str]:
+    """Names of the reasons set in an infeasibility bit mask (scalar)."""
+    m = int(mask)
+    return [f.name.lower() for f in Infeasible if m & f.value]
+
+
+@dataclass(frozen=True)
+class StepDemand:
+    """What the cycle asks of the powertrain in one interval (or in many, as arrays).
+
+    Attributes
+    ----------
+    time_s, dt_s : start and length of the interval [s].
+    speed_mps, acceleration_mps2 : mean speed and forward-difference acceleration.
+    wheel_speed_rad_s, wheel_torque_Nm : at the driven wheels (torque > 0 propelling).
+    gear : prescribed gear (0 = neutral / clutch open, -1 = none prescribed).
+    """
+
+    time_s: np.ndarray
+    dt_s: np.ndarray
+    speed_mps: np.ndarray
+    acceleration_mps2: np.ndarray
+    wheel_speed_rad_s: np.ndarray
+    wheel_torque_Nm: np.ndarray
+    gear: np.ndarray
+
+    @property
+    def wheel_power_W(self) -> np.ndarray:
+        return self.wheel_torque_Nm * self.wheel_speed_rad_s
+
+    def scaled(self, factor) -> "StepDemand":
+        """The same interval with the wheel torque multiplied by ``factor``."""
+        return replace(self, wheel_torque_Nm=self.wheel_torque_Nm * factor)
+
+
+@dataclass(frozen=True)
+class Demand:
+    """The whole cycle's demand on one vehicle (arrays of length ``n_steps``)."""
+
+    cycle_name: str
+    steps: StepDemand
+    road_load: object
+
+    @property
+    def n_steps(self) -> int:
+        return int(np.size(self.steps.time_s))
+
+    def __len__(self) -> int:
+        return self.n_steps
+
+    def __getitem__(self, k) -> StepDemand:
+        """Interval ``k`` (an int or an index array) as a :class:`StepDemand`."""
+        return StepDemand(**{f.name: np.asarray(getattr(self.steps, f.name))[k] for f in fields(StepDemand)})
+
+
+@dataclass(frozen=True)
+class Operation:
+    """Operating point of every component for each evaluated control (broadcast arrays).
+
+    Speeds [rad/s], torques [N m] (> 0 driving the shaft), powers [W]. ``bus_power_W`` is
+    the battery terminal power (> 0 discharging). Losses are >= 0. Battery fields are NaN
+    until the battery is stepped (``soc`` given to :meth:`Powertrain.evaluate`).
+    """
+
+    fuel_rate_g_s: np.ndarray
+    engine_on: np.ndarray
+    engine_speed_rad_s: np.ndarray
+    engine_torque_Nm: np.ndarray
+    motor_speed_rad_s: np.ndarray
+    motor_torque_Nm: np.ndarray
+    motor_electric_power_W: np.ndarray
+    generator_speed_rad_s: np.ndarray
+    generator_torque_Nm: np.ndarray
+    generator_electric_power_W: np.ndarray
+    bus_power_W: np.ndarray
+    gear: np.ndarray
+    ratio: np.ndarray
+    wheel_power_W: np.ndarray
+    friction_brake_power_W: np.ndarray
+    engine_loss_W: np.ndarray
+    motor_loss_W: np.ndarray
+    generator_loss_W: np.ndarray
+    transmission_loss_W: np.ndarray
+    clutch_loss_W: np.ndarray
+    aux_power_W: np.ndarray
+    fuel_power_W: np.ndarray
+    infeasible: np.ndarray
+    soc: np.ndarray | None = None
+    soc_next: np.ndarray | None = None
+    battery_current_A: np.ndarray | None = None
+    battery_voltage_V: np.ndarray | None = None
+    battery_loss_W: np.ndarray | None = None
+    battery_chemical_power_W: np.ndarray | None = None
+
+    @property
+    def feasible(self) -> np.ndarray:
+        return self.infeasible == 0
+
+    def fuel_g(self, dt_s) -> np.ndarray:
+        """Fuel mass over the interval [g]."""
+        return self.fuel_rate_g_s * dt_s
+
+
+def make_operation(shape, **values) -> Operation:
+    """Build an :class:`Operation`, broadcasting every given field to ``shape`` and
+    filling the ones not given with zeros (``gear``, ``ratio``: -1 / NaN)."""
+    out = {}
+    for f in fields(Operation):
+        if f.name in values and values[f.name] is not None:
+            out[f.name] = np.broadcast_to(np.asarray(values[f.name]), shape)
+        elif f.default is None and f.name not in values:
+            out[f.name] = None
+        elif f.name == "gear":
+            out[f.name] = np.full(shape, -1)
+        elif f.name == "ratio":
+            out[f.name] = np.full(shape, np.nan)
+        elif f.name == "engine_on":
+            out[f.name] = np.zeros(shape, dtype=bool)
+        elif f.name == "infeasible":
+            out[f.name] = np.zeros(shape, dtype=np.int64)
+        else:
+            out[f.name] = np.zeros(shape)
+    return Operation(**out)
+
+
+def balance_residual(op: Operation) -> np.ndarray:
+    """Energy-balance residual of an operation [W] (0 when the books close).
+
+    ``fuel + battery chemical - wheel - brakes - aux - all losses``; the battery terms are
+    taken as zero when the battery has not been stepped.
+    """
+    chem = 0.0 if op.battery_chemical_power_W is None else op.battery_chemical_power_W
+    bloss = 0.0 if op.battery_loss_W is None else op.battery_loss_W
+    elec_in = chem if op.battery_chemical_power_W is not None else op.bus_power_W
+    return (op.fuel_power_W + elec_in - op.wheel_power_W - op.friction_brake_power_W - op.aux_power_W
+            - op.engine_loss_W - op.motor_loss_W - op.generator_loss_W - op.transmission_loss_W
+            - op.clutch_loss_W - bloss)
+
+
+def regen_clamp(torque_Nm, limit_Nm):
+    """Split a braking torque ask into what a machine takes and what the friction brakes take.
+
+    Returns ``(machine_torque, brake_torque)``: for asks below ``limit_Nm`` (< 0) the machine
+    takes ``limit_Nm`` and the brakes the rest (``brake_torque`` <= 0); otherwise the machine
+    takes the whole ask.
+    """
+    t = np.asarray(torque_Nm, dtype=float)
+    machine = np.where(t < limit_Nm, limit_Nm, t)
+    return machine, t - machine
+
+
+class Powertrain:
+    """Base class of the topologies (see the module docstring).
+
+    Subclasses set ``kind`` and ``control_names``, implement :meth:`_evaluate` and
+    :meth:`control_grid`, and may override :meth:`_gears` (the gear prescribed per step).
+    """
+
+    kind: str = ""
+    control_names: tuple = ()
+
+    def __init__(self, vehicle):
+        self.vehicle = vehicle
+        self.chassis = vehicle.chassis
+        self.battery = vehicle.battery
+        self.engine = vehicle.engine
+
+    # -- demand ------------------------------------------------------------------------
+    def demand(self, cycle) -> Demand:
+        """Precompute the per-interval demand of ``cycle`` on this vehicle."""
+        from ..components.chassis import road_load
+
+        rl = road_load(self.chassis, cycle)
+        steps = StepDemand(time_s=rl.time_s, dt_s=rl.dt_s, speed_mps=rl.speed_mps,
+                           acceleration_mps2=rl.acceleration_mps2, wheel_speed_rad_s=rl.wheel_speed_rad_s,
+                           wheel_torque_Nm=rl.wheel_torque_Nm, gear=np.full(rl.time_s.size, -1))
+        steps = replace(steps, gear=self._gears(cycle, steps))
+        return Demand(cycle_name=cycle.name, steps=steps, road_load=rl)
+
+    def _gears(self, cycle, steps) -> np.ndarray:
+        return np.full(np.size(steps.time_s), -1)
+
+    # -- evaluation --------------------------------------------------------------------
+    def evaluate(self, step: StepDemand, controls=None, soc=None) -> Operation:
+        """Evaluate controls (and optionally SOC values) in one interval.
+
+        Parameters
+        ----------
+        step : StepDemand
+            ``demand[k]`` (or several intervals as arrays that broadcast with the controls).
+        controls : mapping of str to array_like
+            Values of the topology's controls (see ``control_names``); missing optional
+            controls take their defaults. Unknown names raise ``KeyError``.
+        soc : array_like, optional
+            State of charge at the start of the interval; when given the battery is stepped.
+
+        Returns
+        -------
+        Operation
+        """
+        controls = dict(controls or {})
+        unknown = set(controls) - set(self.control_names)
+        if unknown:
+            raise KeyError(f"{self.kind} powertrain has no control(s) {sorted(unknown)}; its controls are {list(self.control_names)}")
+        op = self._evaluate(step, controls)
+        if soc is None:
+            return op
+        return self.step_battery(op, soc, step.dt_s)
+
+    def _evaluate(self, step, controls) -> Operation:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def step_battery(self, op: Operation, soc, dt_s) -> Operation:
+        """Add the battery step to an operation (terminal power ``op.bus_power_W``)."""
+        if self.battery is None:
+            shape = np.broadcast_shapes(np.shape(op.bus_power_W), np.shape(soc))
+            soc_b = np.broadcast_to(np.asarray(soc, dtype=float), shape)
+            z = np.zeros(shape)
+            return replace(op, soc=soc_b, soc_next=soc_b, battery_current_A=z, battery_voltage_V=z,
+                           battery_loss_W=z, battery_chemical_power_W=np.broadcast_to(op.bus_power_W, shape))
+        b = self.battery.step(soc, op.bus_power_W, dt_s)
+        shape = b.current_A.shape
+        flags = (np.broadcast_to(op.infeasible, shape)
+                 | np.where(b.power_infeasible, Infeasible.BATTERY_POWER.value, 0)
+                 | np.where(b.current_infeasible, Infeasible.BATTERY_CURRENT.value, 0)
+                 | np.where(b.soc_infeasible, Infeasible.SOC_WINDOW.value, 0))
+        bc = {f.name: np.broadcast_to(getattr(op, f.name), shape) for f in fields(Operation) if getattr(op, f.name) is not None}
+        bc.update(soc=np.broadcast_to(np.asarray(soc, dtype=float), shape), soc_next=b.soc_next,
+                  battery_current_A=b.current_A, battery_voltage_V=b.voltage_V, battery_loss_W=b.loss_W,
+                  battery_chemical_power_W=b.chemical_power_W, infeasible=flags.astype(np.int64))
+        return Operation(**bc)
+
+    def control_grid(self, n: int = 21) -> dict:  # pragma: no cover - interface
+        """A default grid of ``n`` values per control (dict of broadcastable arrays)."""
+        raise NotImplementedError
+
+    # -- can the vehicle follow the cycle? ---------------------------------------------
+    def _feasible_any(self, step: StepDemand, n: int) -> np.ndarray:
+        """Per interval (first axis): is some control on the default grid feasible with the
+        battery at its most powerful SOC (window and charge limits ignored)?"""
+        grid = self.control_grid(n)
+        grid = {k: np.asarray(v)[None, ...] for k, v in grid.items()}
+        step_b = StepDemand(**{f.name: np.asarray(getattr(step, f.name))[:, None] for f in fields(StepDemand)})
+        op = self._evaluate(step_b, grid)
+        ok = op.infeasible == 0
+        if self.battery is not None:
+            socs = np.linspace(self.battery.soc_min, self.battery.soc_max, 11)
+            pmax = float(np.max(self.battery.max_discharge_power(socs)))
+            ok &= op.bus_power_W <= pmax
+        return np.any(ok.reshape(ok.shape[0], -1), axis=1)
+
+    def check_cycle(self, demand: Demand, n: int = 41) -> None:
+        """Raise :class:`~models.errors.CycleInfeasibleError` if some interval of the cycle
+        asks for more than the powertrain can give, naming the time, the power asked and
+        the power available."""
+        steps = demand.steps
+        ok = self._feasible_any(steps, n)
+        if np.all(ok):
+            return
+        bad = np.flatnonzero(~ok)
+        sub = demand[bad]
+        lo, hi = np.zeros(bad.size), np.ones(bad.size)
+        for _ in range(25):
+            mid = 0.5 * (lo + hi)
+            good = self._feasible_any(sub.scaled(mid), n)
+            lo = np.where(good, mid, lo)
+            hi = np.where(good, hi, mid)
+        k = int(bad[0])
+        asked = float(steps.wheel_power_W[k])
+        avail = float(lo[0] * asked)
+        v_kmh = float(steps.speed_mps[k]) * 3.6
+        raise CycleInfeasibleError(
+            f"vehicle '{self.vehicle.name}' cannot follow cycle '{demand.cycle_name}' at t = {float(steps.time_s[k]):g} s: "
+            f"the cycle asks {asked / 1e3:.1f} kW at the wheels ({v_kmh:.1f} km/h, "
+            f"{float(steps.acceleration_mps2[k]):.2f} m/s^2), the powertrain delivers at most {avail / 1e3:.1f} kW there"
+            + (f"; {bad.size - 1} more interval(s) fail" if bad.size > 1 else ""),
+            time_s=float(steps.time_s[k]), power_asked_W=asked, power_available_W=avail)
