@@ -67,10 +67,10 @@ class Map2D:
         return (1 - tx) * ((1 - ty) * z00 + ty * z01) + tx * ((1 - ty) * z10 + ty * z11)
 
 
-def _unit_of(header_cell: str) -> tuple[str, str]:
+def _unit_of(header_cell: str, where: str = "") -> tuple[str, str]:
     cell = header_cell.strip()
     if "[" not in cell or not cell.endswith("]"):
-        raise VehicleDataError(f"header cell {cell!r} has no unit in brackets")
+        raise VehicleDataError(f"{where}header cell {cell!r} has no unit in brackets")
     name, unit = cell[:-1].split("[", 1)
     return name.strip(), unit.strip()
 
@@ -89,7 +89,8 @@ def read_wide_csv(path: Path, row_unit: str, col_unit: str) -> Map2D:
     head = rows[0][0].split("\\")
     if len(head) != 2:
         raise VehicleDataError(f"map file '{path}', line 1: first cell {rows[0][0]!r} must read 'row [unit] \\ column [unit]'")
-    units = (_unit_of(head[0])[1], _unit_of(head[1])[1])
+    where = f"map file '{path}', line 1: "
+    units = (_unit_of(head[0], where)[1], _unit_of(head[1], where)[1])
     if units != (row_unit, col_unit):
         raise VehicleDataError(f"map file '{path}', line 1: axis units {units}, expected {(row_unit, col_unit)}")
     try:
@@ -106,7 +107,7 @@ def read_table_csv(path: Path) -> dict[str, np.ndarray]:
     rows = list(csv.reader(Path(path).read_text().splitlines()))
     header = [h.strip() for h in rows[0]]
     for h in header:
-        _unit_of(h)
+        _unit_of(h, f"table file '{path}', line 1: ")
     try:
         data = np.array([[float(v) for v in r] for r in rows[1:] if r])
     except ValueError as e:

@@ -126,15 +126,25 @@ class MapMachine(ElectricMachine):
         w = np.linspace(max(self.min_speed_rad_s, 0.0), self.max_speed_rad_s, 400)
         return float(np.max(w * self.max_torque(w)))
 
-    def scaled(self, factor: float) -> "MapMachine":
-        """The same machine with torques and losses multiplied by ``factor``."""
-        if not np.isfinite(factor) or factor <= 0:
-            raise VehicleDataError(f"machine {self.name}: torque_scale = {factor} must be > 0")
+    def scaled(self, factor: float, speed_factor: float = 1.0) -> "MapMachine":
+        """The same machine design scaled (ADVISOR ``mc_trq_scale`` and ``mc_spd_scale``).
+
+        Torques are multiplied by ``factor`` and speeds by ``speed_factor``; losses scale
+        with power (``factor * speed_factor``), so the efficiency map is kept at
+        corresponding points.
+        """
+        for f, v in (("torque_scale", factor), ("speed_scale", speed_factor)):
+            if not np.isfinite(v) or v <= 0:
+                raise VehicleDataError(f"machine {self.name}: {f} = {v} must be > 0")
         m = self.efficiency_map
-        return replace(self, name=f"{self.name} x{factor:.3f}", efficiency_map=Map2D(m.x, m.y * factor, m.z),
+        tag = f" x{factor:.3f}" + (f" speed x{speed_factor:.3f}" if speed_factor != 1.0 else "")
+        return replace(self, name=f"{self.name}{tag}", efficiency_map=Map2D(m.x * speed_factor, m.y * factor, m.z),
+                       curve_speed_rad_s=self.curve_speed_rad_s * speed_factor,
                        max_motor_torque_Nm=self.max_motor_torque_Nm * factor,
                        max_generator_torque_Nm=self.max_generator_torque_Nm * factor,
-                       inertia_kgm2=self.inertia_kgm2 * factor)
+                       min_speed_rad_s=self.min_speed_rad_s * speed_factor,
+                       max_speed_rad_s=self.max_speed_rad_s * speed_factor,
+                       inertia_kgm2=self.inertia_kgm2 * factor / speed_factor ** 2)
 
 
 @dataclass(frozen=True)

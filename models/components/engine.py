@@ -98,7 +98,9 @@ class Engine:
         if t_low < y[0]:
             slope = (z[:, 1] - z[:, 0]) / (y[1] - y[0])
             extra_t = np.array([t_low, 0.0]) if y[0] > 0 else np.array([t_low])
-            extra = np.maximum(z[:, [0]] + slope[:, None] * (extra_t[None, :] - y[0]), 0.0)
+            # unclipped here (so the line stays straight between the added columns); the
+            # clip at zero fuel is applied after interpolation in fuel_rate
+            extra = z[:, [0]] + slope[:, None] * (extra_t[None, :] - y[0])
             y = np.concatenate([extra_t, y])
             z = np.concatenate([extra, z], axis=1)
         object.__setattr__(self, "_ext_map", Map2D(m.x, y, z))
@@ -125,7 +127,7 @@ class Engine:
         Torques below the first map column follow the Willans line (clipped at 0 g/s).
         The caller checks the torque limits (see :meth:`limit_violations`).
         """
-        return self._ext_map(speed_rad_s, torque_Nm)
+        return np.maximum(self._ext_map(speed_rad_s, torque_Nm), 0.0)
 
     def idle_fuel_rate(self, torque_Nm=0.0) -> np.ndarray:
         """Fuel rate at idle speed [g/s] while giving ``torque_Nm`` to auxiliaries."""

@@ -101,8 +101,9 @@ class Gearbox:
     def ratio(self, gear) -> np.ndarray:
         """Ratio of ``gear`` (1..n); gear 0 (neutral) gives NaN."""
         g = np.asarray(gear, dtype=int)
-        if np.any((g < 0) | (g > self.n_gears)):
-            raise VehicleDataError(f"gearbox: gear {int(np.max(g))} does not exist (gears 1..{self.n_gears}, 0 = neutral)")
+        bad = (g < 0) | (g > self.n_gears)
+        if np.any(bad):
+            raise VehicleDataError(f"gearbox: gear {int(g[bad].flat[0])} does not exist (gears 1..{self.n_gears}, 0 = neutral)")
         table = np.concatenate([[np.nan], self.ratios])
         return table[g]
 

@@ -1,0 +1,128 @@
+"""Evaluate a whole control trajectory on the backward model: time series and energy books.
+
+The powertrain part is evaluated for all intervals at once (it does not depend on SOC);
+the battery is then stepped interval by interval from ``soc_init``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+import pandas as pd
+
+from .topologies.base import Operation, balance_residual, reasons
+
+COLUMNS = {
+    "time [s]": None, "speed [m/s]": None, "fuel_rate [g/s]": "fuel_rate_g_s", "engine_on [-]": "engine_on",
+    "engine_speed [rad/s]": "engine_speed_rad_s", "engine_torque [N m]": "engine_torque_Nm",
+    "motor_speed [rad/s]": "motor_speed_rad_s", "motor_torque [N m]": "motor_torque_Nm",
+    "generator_speed [rad/s]": "generator_speed_rad_s", "generator_torque [N m]": "generator_torque_Nm",
+    "battery_discharge_power [W]": "bus_power_W", "battery_current [A]": "battery_current_A",
+    "battery_voltage [V]": "battery_voltage_V", "soc [-]": "soc", "gear [-]": "gear", "ratio [-]": "ratio",
+    "wheel_power [W]": "wheel_power_W", "friction_brake_power [W]": "friction_brake_power_W",
+}
+
+ENERGY_TERMS = ("fuel_power_W", "battery_chemical_power_W", "wheel_power_W", "friction_brake_power_W", "aux_power_W",
+                "engine_loss_W", "motor_loss_W", "generator_loss_W", "transmission_loss_W", "clutch_loss_W",
+                "battery_loss_W")
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A control trajectory evaluated on the backward model.
+
+    Attributes
+    ----------
+    operation : Operation
+        Per-interval operating points (arrays of length ``n_steps``), battery included.
+    dt_s : numpy.ndarray
+        Interval lengths [s].
+    soc : numpy.ndarray
+        SOC at every sample (length ``n_steps + 1``).
+    """
+
+    operation: Operation
+    dt_s: np.ndarray
+    time_s: np.ndarray
+    speed_mps: np.ndarray
+    soc: np.ndarray
+
+    @property
+    def fuel_g(self) -> float:
+        return float(np.sum(self.operation.fuel_rate_g_s * self.dt_s))
+
+    @property
+    def feasible(self) -> bool:
+        return bool(np.all(self.operation.infeasible == 0))
+
+    def violations(self) -> list[str]:
+        """One line per infeasible interval: time and reasons."""
+        bad = np.flatnonzero(self.operation.infeasible)
+        return [f"t = {self.time_s[k]:g} s: {', '.join(reasons(self.operation.infeasible[k]))}" for k in bad]
+
+    def energy(self) -> dict:
+        """Energy of each term over the trajectory [J] and the relative balance error.
+
+        Keys are the :data:`ENERGY_TERMS` with ``_W`` replaced by ``_J``, plus
+        ``residual_J`` (fuel + battery chemical - wheel - brakes - aux - losses) and
+        ``relative_residual`` (residual over fuel + |battery| + positive wheel energy).
+        """
+        op = self.operation
+        out = {t.replace("_W", "_J"): float(np.sum(np.asarray(getattr(op, t)) * self.dt_s)) for t in ENERGY_TERMS}
+        res = float(np.sum(balance_residual(op) * self.dt_s))
+        scale = out["fuel_power_J"] + abs(out["battery_chemical_power_J"]) + float(
+            np.sum(np.maximum(op.wheel_power_W, 0) * self.dt_s))
+        out["residual_J"] = res
+        out["relative_residual"] = res / scale if scale > 0 else 0.0
+        return out
+
+    def to_frame(self) -> pd.DataFrame:
+        """Time series per interval, units in the column names."""
+        op = self.operation
+        data = {"time [s]": self.time_s, "speed [m/s]": self.speed_mps}
+        for col, f in COLUMNS.items():
+            if f is not None:
+                data[col] = np.asarray(getattr(op, f))
+        return pd.DataFrame(data)
+
+
+def evaluate_trajectory(vehicle, cycle_or_demand, controls: dict | None = None, soc_init: float = 0.6) -> Trajectory:
+    """Evaluate per-interval controls on the backward model.
+
+    Parameters
+    ----------
+    vehicle : models.Vehicle
+    cycle_or_demand : cycles.Cycle or models.topologies.Demand
+    controls : dict of str to array_like, optional
+        One value per interval for each control (scalars broadcast).
+    soc_init : float
+        SOC at the start [-].
+
+    Returns
+    -------
+    Trajectory
+    """
+    pt = vehicle.powertrain
+    demand = cycle_or_demand if hasattr(cycle_or_demand, "steps") else pt.demand(cycle_or_demand)
+    n = demand.n_steps
+    ctrl = {k: np.broadcast_to(np.asarray(v), (n,)) for k, v in (controls or {}).items()}
+    op = pt.evaluate(demand.steps, ctrl)
+    soc = np.empty(n + 1)
+    soc[0] = soc_init
+    dt = np.asarray(demand.steps.dt_s)
+    parts = {k: np.empty(n) for k in ("soc", "soc_next", "battery_current_A", "battery_voltage_V", "battery_loss_W",
+                                      "battery_chemical_power_W")}
+    flags = np.asarray(op.infeasible).copy()
+    for k in range(n):
+        ok = Operation(**{f.name: (None if getattr(op, f.name) is None else np.asarray(getattr(op, f.name))[k])
+                          for f in fields(Operation)})
+        s = pt.step_battery(ok, soc[k], dt[k])
+        for key in parts:
+            parts[key][k] = float(getattr(s, key))
+        flags[k] = int(s.infeasible)
+        soc[k + 1] = float(s.soc_next)
+    values = {f.name: getattr(op, f.name) for f in fields(Operation)}
+    values.update(parts)
+    values["infeasible"] = flags
+    return Trajectory(operation=Operation(**values), dt_s=dt, time_s=np.asarray(demand.steps.time_s),
+                      speed_mps=np.asarray(demand.steps.speed_mps), soc=soc)

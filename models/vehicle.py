@@ -1,0 +1,367 @@
+"""Vehicles: loading the data files, overrides by dotted path, and the Vehicle object.
+
+A vehicle is one TOML file in ``models/data/vehicles`` (its provenance in a
+``[provenance]`` table of the file, one line per value, with the confidence mark of
+``shared/data-raw/vehicles/PARAMETERS.md``: H, M or L). It names component data sets in
+``models/data/components`` (engine and machine maps, battery modules) and gives the
+chassis, drivetrain, battery pack and auxiliary load.
+
+Overrides change any field before the vehicle is built::
+
+    models.load_vehicle("prius", overrides={"chassis.mass_kg": 1700.0, "battery.n_series": 38})
+
+An unknown section or field raises :class:`~models.errors.VehicleDataError` naming the path
+and listing the allowed fields.
+"""
+from __future__ import annotations
+
+import copy
+import difflib
+import tomllib
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from .components.battery import BatteryModule, ModulePack, TableBattery
+from .components.chassis import Chassis
+from .components.electric_machine import DCMachine, MapMachine
+from .components.engine import RPM, Engine
+from .components.transmission import CVT, GearStage, Gearbox, PlanetaryGear
+from .errors import VehicleDataError
+from .maps import read_table_csv, read_wide_csv
+
+DATA = Path(__file__).parent / "data"
+VEHICLES = DATA / "vehicles"
+COMPONENTS = DATA / "components"
+MAPS = DATA / "maps"
+
+TOPOLOGIES = ("conventional", "series", "parallel", "power_split")
+
+SCHEMA = {
+    "": {"name", "description", "topology"},
+    "chassis": {f for f in Chassis.__dataclass_fields__},
+    "engine": {"component", "power_scale", "target_power_kW", "idle_speed_rpm", "min_speed_rpm", "max_speed_rpm",
+               "fuel_cutoff_speed_rpm", "start_fuel_g"},
+    "motor": {"component", "type", "torque_scale", "speed_scale", "max_speed_rpm", "k_Vs_per_rad", "resistance_ohm",
+              "inductance_H", "max_current_A", "max_voltage_V", "inertia_kgm2"},
+    "battery": {"type", "module", "n_series", "n_parallel", "voltage_scale", "resistance_scale", "capacity_Ah",
+                "coulombic_efficiency", "max_discharge_current_A", "max_charge_current_A", "soc_min", "soc_max"},
+    "drivetrain": {"gear_ratios", "gearbox_efficiency", "final_drive_ratio", "final_drive_efficiency", "shift_speed_rpm",
+                   "cvt_ratio_min", "cvt_ratio_max", "cvt_efficiency", "engine_clutch", "motor_ratio",
+                   "max_regen_power_W", "reduction_ratio", "reduction_efficiency", "sun_teeth", "ring_teeth"},
+    "auxiliary": {"mechanical_W", "electrical_W"},
+    "provenance": None,  # free text per field
+}
+SCHEMA["generator"] = SCHEMA["motor"]
+
+
+def vehicle_names() -> list[str]:
+    """Names of the shipped vehicles."""
+    order = ["reference_car", "series_hev", "parallel_hev", "prius", "insight"]
+    found = sorted(p.stem for p in VEHICLES.glob("*.toml"))
+    return [n for n in order if n in found] + [n for n in found if n not in order]
+
+
+def _read_toml(path: Path) -> dict:
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise VehicleDataError(f"vehicle file '{path}': {e}") from None
+
+
+def _apply_override(data: dict, path: str, value) -> None:
+    parts = path.split(".")
+    if len(parts) == 1:
+        section, key = "", parts[0]
+    elif len(parts) == 2:
+        section, key = parts
+    else:
+        raise VehicleDataError(f"override '{path}': use 'section.field', e.g. 'chassis.mass_kg'")
+    if section not in SCHEMA or section == "provenance":
+        allowed = sorted(s for s in SCHEMA if s and s != "provenance")
+        raise VehicleDataError(f"override '{path}': no section '{section}'; sections are {allowed}")
+    allowed = SCHEMA[section]
+    if key not in allowed:
+        near = difflib.get_close_matches(key, sorted(allowed), n=1)
+        hint = f" (did you mean '{section + '.' if section else ''}{near[0]}'?)" if near else ""
+        raise VehicleDataError(f"override '{path}': '{section}' has no field '{key}'{hint}; fields are {sorted(allowed)}")
+    target = data if not section else data.setdefault(section, {})
+    target[key] = value
+
+
+def _validate_schema(data: dict, source: str) -> None:
+    for k, v in data.items():
+        if isinstance(v, dict):
+            if k not in SCHEMA:
+                raise VehicleDataError(f"{source}: unknown section [{k}]; sections are {sorted(s for s in SCHEMA if s)}")
+            if SCHEMA[k] is None:
+                continue
+            bad = set(v) - SCHEMA[k]
+            if bad:
+                raise VehicleDataError(f"{source}: [{k}] has unknown field(s) {sorted(bad)}; allowed: {sorted(SCHEMA[k])}")
+        elif k not in SCHEMA[""]:
+            raise VehicleDataError(f"{source}: unknown top-level field '{k}'; allowed: {sorted(SCHEMA[''])}")
+
+
+def _require(section: dict, key: str, where: str):
+    if key not in section:
+        raise VehicleDataError(f"{where}: missing field '{key}'")
+    return section[key]
+
+
+def _number(section: dict, key: str, where: str, default=None, positive=False):
+    v = section.get(key, default)
+    if v is None:
+        raise VehicleDataError(f"{where}: missing field '{key}'")
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+        raise VehicleDataError(f"{where}.{key} = {v!r} must be a finite number")
+    if positive and v <= 0:
+        raise VehicleDataError(f"{where}.{key} = {v} must be > 0")
+    return float(v)
+
+
+def _component(name: str, kind: str, where: str) -> dict:
+    path = COMPONENTS / f"{name}.toml"
+    if not path.exists():
+        known = sorted(p.stem for p in COMPONENTS.glob("*.toml"))
+        raise VehicleDataError(f"{where}.component = '{name}': no such component; known: {known}")
+    d = _read_toml(path)
+    if d.get("kind") != kind:
+        raise VehicleDataError(f"{where}.component = '{name}' is a {d.get('kind')}, not a {kind}")
+    return d
+
+
+def build_engine(sec: dict) -> Engine:
+    """Build an :class:`Engine` from a vehicle's ``[engine]`` section."""
+    where = "engine"
+    name = _require(sec, "component", where)
+    c = _component(name, "engine", where)
+    fuel = read_wide_csv(MAPS / c["fuel_map"], "rad/s", "N m")
+    lim = read_table_csv(MAPS / c["limits"])
+    e = Engine(
+        name=name, fuel_map=fuel, curve_speed_rad_s=lim["speed [rad/s]"], max_torque_Nm=lim["max_torque [N m]"],
+        closed_throttle_torque_Nm=lim["closed_throttle_torque [N m]"],
+        idle_speed_rad_s=_number(sec, "idle_speed_rpm", where, positive=True) * RPM,
+        min_speed_rad_s=_number(sec, "min_speed_rpm", where, default=fuel.x[0] / RPM, positive=True) * RPM,
+        max_speed_rad_s=_number(sec, "max_speed_rpm", where, default=fuel.x[-1] / RPM, positive=True) * RPM,
+        fuel_cutoff_speed_rad_s=_number(sec, "fuel_cutoff_speed_rpm", where, default=0.0) * RPM,
+        start_fuel_g=_number(sec, "start_fuel_g", where, default=0.0),
+        displacement_L=float(c.get("displacement_L", 0.0)), inertia_kgm2=float(c.get("inertia_kgm2", 0.0)),
+        lhv_J_per_g=float(c["lhv_J_per_g"]), fuel_density_g_per_L=float(c["fuel_density_g_per_L"]), source=c["source"])
+    if "target_power_kW" in sec and "power_scale" in sec:
+        raise VehicleDataError("engine: give power_scale or target_power_kW, not both")
+    scale = _number(sec, "power_scale", where, default=1.0, positive=True)
+    if "target_power_kW" in sec:
+        scale = _number(sec, "target_power_kW", where, positive=True) * 1e3 / e.max_power_W
+    return e.scaled(scale) if scale != 1.0 else e
+
+
+def build_machine(sec: dict, where: str):
+    """Build a machine (map-based or the thesis's DC machine) from a vehicle section."""
+    if sec.get("type", "map") == "dc":
+        kw = {k: float(sec[k]) for k in ("k_Vs_per_rad", "resistance_ohm", "inductance_H", "max_current_A",
+                                          "max_voltage_V", "inertia_kgm2") if k in sec}
+        if "max_speed_rpm" in sec:
+            kw["max_speed_rad_s"] = _number(sec, "max_speed_rpm", where, positive=True) * RPM
+        return DCMachine(name=f"{where} DC machine", **kw)
+    if sec.get("type", "map") != "map":
+        raise VehicleDataError(f"{where}.type = {sec.get('type')!r}: use 'map' or 'dc'")
+    name = _require(sec, "component", where)
+    c = _component(name, "machine", where)
+    eff = read_wide_csv(MAPS / c["efficiency_map"], "rad/s", "N m")
+    lim = read_table_csv(MAPS / c["limits"])
+    m = MapMachine(name=name, efficiency_map=eff, curve_speed_rad_s=lim["speed [rad/s]"],
+                   max_motor_torque_Nm=lim["max_motor_torque [N m]"],
+                   max_generator_torque_Nm=lim["max_generator_torque [N m]"],
+                   inertia_kgm2=float(c.get("inertia_kgm2", 0.0)),
+                   min_speed_rad_s=float(c["min_speed_rpm"]) * RPM if "min_speed_rpm" in c else None,
+                   source=c["source"])
+    ts = _number(sec, "torque_scale", where, default=1.0, positive=True)
+    ss = _number(sec, "speed_scale", where, default=1.0, positive=True)
+    if ts != 1.0 or ss != 1.0:
+        m = m.scaled(ts, ss)
+    return m
+
+
+def build_battery(sec: dict):
+    """Build a battery (``type = "module_pack"`` or ``"table"``) from the ``[battery]`` section."""
+    where = "battery"
+    kind = sec.get("type", "module_pack")
+    c = _component(_require(sec, "module", where), "battery_module", where)
+    t = read_table_csv(MAPS / c["table"])
+    limits = dict(max_discharge_current_A=_number(sec, "max_discharge_current_A", where, positive=True),
+                  max_charge_current_A=_number(sec, "max_charge_current_A", where, positive=True),
+                  soc_min=_number(sec, "soc_min", where, default=0.0), soc_max=_number(sec, "soc_max", where, default=1.0))
+    eta = _number(sec, "coulombic_efficiency", where, default=c["coulombic_efficiency"])
+    if kind == "module_pack":
+        module = BatteryModule(name=sec["module"], soc=t["soc [-]"], ocv_V=t["ocv [V]"],
+                               r_discharge_ohm=t["r_discharge [ohm]"], r_charge_ohm=t["r_charge [ohm]"],
+                               capacity_Ah=_number(sec, "capacity_Ah", where, default=c["capacity_Ah"], positive=True),
+                               coulombic_efficiency=eta, mass_kg=float(c.get("mass_kg", 0.0)), source=c["source"])
+        ns, npar = sec.get("n_series"), sec.get("n_parallel", 1)
+        if not isinstance(ns, int) or isinstance(ns, bool) or not isinstance(npar, int):
+            raise VehicleDataError(f"battery.n_series = {ns!r} and battery.n_parallel = {npar!r} must be whole numbers")
+        return ModulePack(module=module, n_series=ns, n_parallel=npar, **limits)
+    if kind == "table":
+        vs = _number(sec, "voltage_scale", where, positive=True)
+        rs = _number(sec, "resistance_scale", where, default=vs, positive=True)
+        return TableBattery(name=f"table battery ({sec['module']} shape x{vs:g})", soc=t["soc [-]"],
+                            ocv_V=t["ocv [V]"] * vs, r_discharge_ohm=t["r_discharge [ohm]"] * rs,
+                            r_charge_ohm=t["r_charge [ohm]"] * rs,
+                            capacity_Ah=_number(sec, "capacity_Ah", where, positive=True), coulombic_efficiency=eta,
+                            source=c["source"], **limits)
+    raise VehicleDataError(f"battery.type = {kind!r}: use 'module_pack' or 'table'")
+
+
+def build_drivetrain(topology: str, sec: dict) -> dict:
+    """Drivetrain parts of a topology from the ``[drivetrain]`` section."""
+    w = "drivetrain"
+    d: dict = {}
+    if "final_drive_ratio" in sec:
+        d["final_drive"] = GearStage(_number(sec, "final_drive_ratio", w, positive=True),
+                                     _number(sec, "final_drive_efficiency", w, default=1.0))
+    if "gear_ratios" in sec:
+        ratios = sec["gear_ratios"]
+        if not isinstance(ratios, list) or not all(isinstance(r, (int, float)) for r in ratios):
+            raise VehicleDataError(f"drivetrain.gear_ratios = {ratios!r} must be a list of numbers")
+        d["gearbox"] = Gearbox(tuple(ratios), _number(sec, "gearbox_efficiency", w, default=1.0))
+    if "cvt_ratio_min" in sec or "cvt_ratio_max" in sec:
+        d["cvt"] = CVT(_number(sec, "cvt_ratio_min", w, positive=True), _number(sec, "cvt_ratio_max", w, positive=True),
+                       _number(sec, "cvt_efficiency", w, default=1.0))
+    if "reduction_ratio" in sec:
+        d["reduction"] = GearStage(_number(sec, "reduction_ratio", w, positive=True),
+                                   _number(sec, "reduction_efficiency", w, default=1.0))
+    if "sun_teeth" in sec:
+        d["planetary"] = PlanetaryGear(int(sec["sun_teeth"]), int(sec["ring_teeth"]))
+    d["shift_speed_rad_s"] = _number(sec, "shift_speed_rpm", w, default=2000.0, positive=True) * RPM
+    d["engine_clutch"] = bool(sec.get("engine_clutch", True))
+    d["motor_ratio"] = _number(sec, "motor_ratio", w, default=1.0, positive=True)
+    d["max_regen_power_W"] = _number(sec, "max_regen_power_W", w, default=float("inf"), positive=True) \
+        if "max_regen_power_W" in sec else float("inf")
+    needs = {"conventional": ("gearbox", "final_drive"), "series": ("reduction",),
+             "parallel": ("final_drive",), "power_split": ("planetary", "final_drive")}[topology]
+    for n in needs:
+        if n not in d:
+            raise VehicleDataError(f"drivetrain: a {topology} vehicle needs a {n.replace('_', ' ')} "
+                                   f"(fields {sorted(SCHEMA['drivetrain'])})")
+    if topology == "parallel" and ("gearbox" in d) == ("cvt" in d):
+        raise VehicleDataError("drivetrain: a parallel vehicle needs either gear_ratios or cvt_ratio_min/max")
+    return d
+
+
+@dataclass(frozen=True, eq=False)
+class Vehicle:
+    """A vehicle: chassis, components, drivetrain and its backward model.
+
+    Attributes
+    ----------
+    name, description, topology : str
+    chassis : Chassis
+    engine : Engine
+    motor, generator : ElectricMachine or None
+    battery : Battery or None
+    drivetrain : dict of transmission parts and settings
+    aux_mechanical_W, aux_electrical_W : float
+        Auxiliary loads on the crankshaft and on the DC bus [W].
+    data : dict
+        The vehicle data after overrides (what a report should print).
+    provenance : dict
+        Source and confidence of each value.
+    """
+
+    name: str
+    description: str
+    topology: str
+    chassis: Chassis
+    engine: Engine
+    motor: object = None
+    generator: object = None
+    battery: object = None
+    drivetrain: dict = field(default_factory=dict)
+    aux_mechanical_W: float = 0.0
+    aux_electrical_W: float = 0.0
+    data: dict = field(default_factory=dict, repr=False)
+    provenance: dict = field(default_factory=dict, repr=False)
+
+    @cached_property
+    def powertrain(self):
+        """The topology's backward model (a :class:`models.topologies.Powertrain`)."""
+        from .topologies import powertrain_class
+
+        return powertrain_class(self.topology)(self)
+
+    @property
+    def is_hybrid(self) -> bool:
+        return self.battery is not None
+
+    def __reduce__(self):
+        return (_rebuild, (self.data,))
+
+
+def _rebuild(data):
+    return from_dict(copy.deepcopy(data), source=f"vehicle '{data.get('name')}'")
+
+
+def from_dict(data: dict, source: str = "vehicle data") -> Vehicle:
+    """Build a :class:`Vehicle` from a (TOML-shaped) dict."""
+    _validate_schema(data, source)
+    topology = data.get("topology")
+    if topology not in TOPOLOGIES:
+        raise VehicleDataError(f"{source}: topology = {topology!r}; allowed: {list(TOPOLOGIES)}")
+    ch = dict(data.get("chassis", {}))
+    for k in ("mass_kg", "drag_coefficient", "frontal_area_m2", "rolling_coefficient", "wheel_radius_m"):
+        _require(ch, k, "chassis")
+    chassis = Chassis(**{k: (float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v) for k, v in ch.items()})
+    engine = build_engine(data.get("engine", {}))
+    hybrid = topology != "conventional"
+    motor = build_machine(data["motor"], "motor") if "motor" in data else None
+    generator = build_machine(data["generator"], "generator") if "generator" in data else None
+    battery = build_battery(data["battery"]) if "battery" in data else None
+    if hybrid and (motor is None or battery is None):
+        raise VehicleDataError(f"{source}: a {topology} vehicle needs [motor] and [battery] sections")
+    if topology in ("series", "power_split") and generator is None:
+        raise VehicleDataError(f"{source}: a {topology} vehicle needs a [generator] section")
+    aux = data.get("auxiliary", {})
+    return Vehicle(name=data.get("name", "unnamed"), description=data.get("description", ""), topology=topology,
+                   chassis=chassis, engine=engine, motor=motor, generator=generator, battery=battery,
+                   drivetrain=build_drivetrain(topology, data.get("drivetrain", {})),
+                   aux_mechanical_W=_number(aux, "mechanical_W", "auxiliary", default=0.0),
+                   aux_electrical_W=_number(aux, "electrical_W", "auxiliary", default=0.0),
+                   data=data, provenance=dict(data.get("provenance", {})))
+
+
+def load_vehicle(name_or_path, overrides: dict | None = None) -> Vehicle:
+    """Load a shipped vehicle by name (or a TOML file by path), with optional overrides.
+
+    Parameters
+    ----------
+    name_or_path : str or pathlib.Path
+        ``"reference_car"``, ``"series_hev"``, ``"parallel_hev"``, ``"prius"``, ``"insight"``
+        or the path of a vehicle TOML file.
+    overrides : dict, optional
+        ``{"section.field": value}`` applied before the vehicle is built.
+
+    Examples
+    --------
+    >>> import models
+    >>> veh = models.load_vehicle("prius", overrides={"chassis.mass_kg": 1700.0})
+    >>> veh.chassis.mass_kg
+    1700.0
+    """
+    p = Path(str(name_or_path))
+    if p.suffix == ".toml" and p.exists():
+        path = p
+    else:
+        path = VEHICLES / f"{name_or_path}.toml"
+        if not path.exists():
+            names = vehicle_names()
+            near = difflib.get_close_matches(str(name_or_path), names, n=1)
+            hint = f"; did you mean '{near[0]}'?" if near else ""
+            raise VehicleDataError(f"unknown vehicle '{name_or_path}'{hint} (shipped: {names}, or give a .toml path)")
+    data = _read_toml(path)
+    _validate_schema(data, f"vehicle file '{path.name}'")
+    for k, v in (overrides or {}).items():
+        _apply_override(data, k, v)
+    return from_dict(data, source=f"vehicle '{data.get('name', path.stem)}'")
