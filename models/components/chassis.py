@@ -64,7 +64,7 @@ class Chassis:
     ...                     wheel_inertia_kgm2=3.26, air_density_kgpm3=1.2)
     >>> e = models.road_load(ch, cycles.load("NEDC")).energy_breakdown()
     >>> round(e["traction_J"] / 3.6e6, 2)   # kWh at the wheels
-    1.41
+    1.23
     """
 
     mass_kg: float

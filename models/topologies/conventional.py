@@ -43,6 +43,30 @@ def schedule_gears(cycle_gear, wheel_torque_Nm, speed_mps) -> np.ndarray:
     return np.where(need, fill, g)
 
 
+def shift_gears(engine, gearbox, final_drive, shift_speed_rad_s, steps, aux_W=0.0, extra_torque=None) -> np.ndarray:
+    """Gear per interval for cycles without a schedule (an economy-minded driver).
+
+    The highest gear that keeps the engine between ``shift_speed_rad_s`` and its top speed
+    with the torque asked below 90 % of full load; where no gear does, the gear with the
+    largest torque reserve among those within the speed range (first gear if none).
+    ``extra_torque(w)`` adds a machine's torque on the same shaft (parallel hybrids).
+    Neutral (0) at standstill.
+    """
+    e, fd = engine, final_drive
+    ratios = np.asarray(gearbox.ratios)
+    w = np.asarray(steps.wheel_speed_rad_s)[:, None] * fd.ratio * ratios[None, :]
+    t_fd = stage_input_torque(steps.wheel_torque_Nm, fd.ratio, fd.efficiency)[:, None]
+    t = stage_input_torque(t_fd, ratios[None, :], gearbox.efficiency) + aux_W / np.maximum(w, 1.0)
+    t_avail = e.max_torque(w) + (0.0 if extra_torque is None else extra_torque(w))
+    in_range = w <= e.max_speed_rad_s
+    ok = (w >= shift_speed_rad_s) & in_range & (t <= 0.9 * t_avail)
+    highest = ratios.size - np.argmax(ok[:, ::-1], axis=1)
+    reserve = np.where(in_range, t_avail - t, -np.inf)
+    fallback = np.argmax(reserve, axis=1) + 1
+    gear = np.where(ok.any(axis=1), highest, fallback)
+    return np.where(np.asarray(steps.speed_mps) > 0, gear, 0)
+
+
 class Conventional(Powertrain):
     """Engine + manual gearbox (see the module docstring)."""
 
@@ -63,16 +87,8 @@ class Conventional(Powertrain):
         return self.shift_rule(steps)
 
     def shift_rule(self, steps) -> np.ndarray:
-        """Speed-based gear choice per interval (see the module docstring)."""
-        e, fd = self.engine, self.final_drive
-        ratios = np.asarray(self.gearbox.ratios)
-        w = np.asarray(steps.wheel_speed_rad_s)[:, None] * fd.ratio * ratios[None, :]
-        t_fd = stage_input_torque(steps.wheel_torque_Nm, fd.ratio, fd.efficiency)[:, None]
-        t = stage_input_torque(t_fd, ratios[None, :], self.gearbox.efficiency) + self.aux_mech_W / np.maximum(w, 1.0)
-        ok = (w >= self.shift_speed_rad_s) & (w <= e.max_speed_rad_s) & (t <= 0.9 * e.max_torque(w))
-        highest = np.where(ok.any(axis=1), ratios.size - np.argmax(ok[:, ::-1], axis=1), 1)
-        moving = np.asarray(steps.speed_mps) > 0
-        return np.where(moving, highest, 0)
+        """Speed-based gear choice per interval (see :func:`shift_gears`)."""
+        return shift_gears(self.engine, self.gearbox, self.final_drive, self.shift_speed_rad_s, steps, self.aux_mech_W)
 
     def control_grid(self, n: int = 21) -> dict:
         return {}

@@ -31,7 +31,7 @@ import numpy as np
 
 from ..components.transmission import CVT, stage_input_torque
 from .base import Infeasible, Powertrain, make_operation, regen_clamp
-from .conventional import schedule_gears
+from .conventional import schedule_gears, shift_gears
 
 
 class Parallel(Powertrain):
@@ -60,12 +60,8 @@ class Parallel(Powertrain):
             return np.full(np.size(steps.time_s), -1)
         if cycle.gear is not None:
             return schedule_gears(cycle.gear, steps.wheel_torque_Nm, steps.speed_mps)
-        gb, fd = self.transmission, self.final_drive
-        ratios = np.asarray(gb.ratios)
-        w = np.asarray(steps.wheel_speed_rad_s)[:, None] * fd.ratio * ratios[None, :]
-        ok = (w >= self.shift_speed_rad_s) & (w <= self.engine.max_speed_rad_s)
-        highest = np.where(ok.any(axis=1), ratios.size - np.argmax(ok[:, ::-1], axis=1), 1)
-        return np.where(np.asarray(steps.speed_mps) > 0, highest, 0)
+        return shift_gears(self.engine, self.transmission, self.final_drive, self.shift_speed_rad_s, steps,
+                           extra_torque=lambda w: self.motor.max_torque(w * self.motor_ratio) * self.motor_ratio)
 
     def control_grid(self, n: int = 21) -> dict:
         return {"engine_power_W": np.linspace(0.0, self.engine.max_power_W, n)}

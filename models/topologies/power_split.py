@@ -3,8 +3,10 @@ the sun, motor MG2 and the final drive on the ring of one planetary gear.
 
 Controls
 --------
-``engine_power_W`` : engine brake power [W], >= 0; 0 = engine off (carrier at rest, MG1
-    turning freely at ``w_s = -(Nr/Ns) w_r``).
+``engine_power_W`` : engine brake power [W], >= 0; 0 = engine unfuelled: the carrier at
+    rest and MG1 turning freely at ``w_s = -(Nr/Ns) w_r``, or, where that would overspeed
+    MG1, the engine spun by MG1 without fuel at the lowest speed that keeps MG1 in range
+    (dragging with its closed-throttle torque), as the Prius does at high speed.
 ``engine_speed_rad_s`` (optional) : engine speed. Without it the engine runs at the speed
     of least fuel for its power among ``n_speed`` candidates in its speed range that keep
     MG1 and the engine within their limits (the optimal operating line where the planetary
@@ -71,10 +73,15 @@ class PowerSplit(Powertrain):
             w_wheel = w_wheel[..., None]
             t_wheel = t_wheel[..., None]
         on = p_e > 0
-        w_e = np.where(on, w_e_on, 0.0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t_e = np.where(on, p_e / np.where(w_e > 0, w_e, np.nan), 0.0)
         w_r = w_wheel * fd.ratio
+        # unfuelled: carrier at rest, or spun by MG1 (fuel cut, closed-throttle drag) just
+        # fast enough to keep MG1 within its speed range at high vehicle speed
+        ns, nr = pg.sun_teeth, pg.ring_teeth
+        w_spin = np.maximum(0.0, (nr * w_r + ns * g.min_speed_rad_s) / (ns + nr))
+        spun = ~on & (w_spin > 0)
+        w_e = np.where(on, w_e_on, w_spin)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_e = np.where(on, p_e / np.where(w_e > 0, w_e, np.nan), np.where(spun, e.closed_throttle_torque(w_spin), 0.0))
         t_r_req = stage_input_torque(t_wheel, fd.ratio, fd.efficiency)
         t_sun, t_ring = pg.carrier_torque_split(t_e)
         t_g = -t_sun
@@ -102,7 +109,7 @@ class PowerSplit(Powertrain):
         bad_gs, bad_gt = g.limit_violations(w_g, t_g)
         bad_ms, bad_mt = m.limit_violations(w_r, t_m)
         flags = (np.where(p_e < 0, Infeasible.CONTROL_RANGE.value, 0)
-                 | np.where(on & bad_es, Infeasible.ENGINE_SPEED.value, 0) | np.where(on & bad_et, Infeasible.ENGINE_TORQUE.value, 0)
+                 | np.where((on & bad_es) | (spun & (w_e > e.max_speed_rad_s)), Infeasible.ENGINE_SPEED.value, 0) | np.where(on & bad_et, Infeasible.ENGINE_TORQUE.value, 0)
                  | np.where(bad_gs, Infeasible.GENERATOR_SPEED.value, 0) | np.where(bad_gt, Infeasible.GENERATOR_TORQUE.value, 0)
                  | np.where(bad_ms, Infeasible.MOTOR_SPEED.value, 0) | np.where(bad_mt, Infeasible.MOTOR_TORQUE.value, 0)
                  | np.where(p_brake < -1e-6 * (1.0 + np.abs(p_wheel)), Infeasible.MOTOR_TORQUE.value, 0))

@@ -1,0 +1,50 @@
+"""Helpers for the component tests: components built from the shipped CSV files in ``models/data/maps``.
+
+Scalars that are not in the CSV files come from the ADVISOR data (see
+``shared/data-raw/maps/PROVENANCE.md``): LHV 42.6 kJ/g, Prius engine run between 1200 and
+4000 rpm (PTC_PRIUS_JPN), NiMH module 6.0 Ah with coulombic efficiency 0.905.
+"""
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import models.maps
+from models.maps import read_table_csv, read_wide_csv
+from models.components.battery import BatteryModule, ModulePack
+from models.components.electric_machine import MapMachine
+from models.components.engine import RPM, Engine
+
+MAPS = Path(models.maps.__file__).resolve().parent / "data" / "maps"
+
+
+def raw_wide(name):
+    """The wide CSV read with the csv module only: (rows, cols, values) as numpy arrays."""
+    rows = list(csv.reader((MAPS / name).read_text().splitlines()))
+    cols = np.array([float(c) for c in rows[0][1:]])
+    x = np.array([float(r[0]) for r in rows[1:]])
+    z = np.array([[float(c) for c in r[1:]] for r in rows[1:]])
+    return x, cols, z
+
+
+def build_engine(name, idle_rpm, min_rpm, max_rpm, **kw):
+    fuel_map = read_wide_csv(MAPS / f"{name}_fuel.csv", "rad/s", "N m")
+    lim = read_table_csv(MAPS / f"{name}_limits.csv")
+    return Engine(name, fuel_map, lim["speed [rad/s]"], lim["max_torque [N m]"], lim["closed_throttle_torque [N m]"],
+                  idle_rpm * RPM, min_rpm * RPM, max_rpm * RPM, **kw)
+
+
+def build_machine(name, **kw):
+    eff = read_wide_csv(MAPS / f"{name}_efficiency.csv", "rad/s", "N m")
+    lim = read_table_csv(MAPS / f"{name}_limits.csv")
+    return MapMachine(name, eff, lim["speed [rad/s]"], lim["max_motor_torque [N m]"],
+                      lim["max_generator_torque [N m]"], **kw)
+
+
+def build_module(capacity_Ah=6.0, coulombic_efficiency=0.905):
+    t = read_table_csv(MAPS / "ESS_NIMH6_module.csv")
+    return BatteryModule("ESS_NIMH6", t["soc [-]"], t["ocv [V]"], t["r_discharge [ohm]"], t["r_charge [ohm]"],
+                         capacity_Ah=capacity_Ah, coulombic_efficiency=coulombic_efficiency, mass_kg=0.998)
+
+

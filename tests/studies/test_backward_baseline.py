@@ -1,0 +1,38 @@
+"""The README's main job runs end to end and its report holds its figures and tables."""
+import importlib.util
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _load():
+    spec = importlib.util.spec_from_file_location("backward_baseline", ROOT / "studies" / "backward_baseline.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_baseline_study_writes_report(tmp_path):
+    mod = _load()
+    assert mod.main(["--out", str(tmp_path), "--cycles", "ECE", "--vehicles", "reference_car", "prius"]) == 0
+    html = (tmp_path / "report.html").read_text()
+    assert html.count("data:image/png;base64,") == 3
+    assert "reference car fuel consumption" in html
+    res = pd.read_csv(tmp_path / "results.csv")
+    # energy books of the backward model close
+    assert abs(res["balance error [-]"].iloc[0]) < 1e-9
+    # ECE: the reference car is a thirsty city car (idle + low gears): well above its NEDC figure
+    assert 8.0 < res["fuel [L/100km]"].iloc[0] < 12.0
+    rl = pd.read_csv(tmp_path / "road_load.csv")
+    assert set(rl["vehicle"]) == {"reference_car", "prius"} and (rl["follows cycle"] == "yes").all()
+    for png in ("cycles", "road_load", "reference_bsfc"):
+        assert (tmp_path / f"{png}.png").stat().st_size > 1000
+
+
+def test_baseline_bad_cycle_name(tmp_path, capsys):
+    mod = _load()
+    assert mod.main(["--out", str(tmp_path), "--cycles", "NEDX"]) == 2
+    assert "NEDX" in capsys.readouterr().err
