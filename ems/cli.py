@@ -51,6 +51,9 @@ def main(argv=None) -> int:
     except ValueError as e:  # CycleError, VehicleDataError, ...: one line that says what to fix
         print(f"ems: error: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # output piped into head & co.
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

@@ -15,10 +15,9 @@ and listing the allowed fields.
 """
 from __future__ import annotations
 
-import copy
 import difflib
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import cached_property
 from pathlib import Path
 
@@ -140,12 +139,15 @@ def build_engine(sec: dict) -> Engine:
     c = _component(name, "engine", where)
     fuel = read_wide_csv(MAPS / c["fuel_map"], "rad/s", "N m")
     lim = read_table_csv(MAPS / c["limits"])
+    lo_rpm = _number(sec, "min_speed_rpm", where, default=fuel.x[0] / RPM, positive=True)
+    hi_rpm = _number(sec, "max_speed_rpm", where, default=fuel.x[-1] / RPM, positive=True)
+    if not lo_rpm < hi_rpm:
+        raise VehicleDataError(f"engine.min_speed_rpm = {lo_rpm:g} must be below engine.max_speed_rpm = {hi_rpm:g}")
     e = Engine(
         name=name, fuel_map=fuel, curve_speed_rad_s=lim["speed [rad/s]"], max_torque_Nm=lim["max_torque [N m]"],
         closed_throttle_torque_Nm=lim["closed_throttle_torque [N m]"],
         idle_speed_rad_s=_number(sec, "idle_speed_rpm", where, positive=True) * RPM,
-        min_speed_rad_s=_number(sec, "min_speed_rpm", where, default=fuel.x[0] / RPM, positive=True) * RPM,
-        max_speed_rad_s=_number(sec, "max_speed_rpm", where, default=fuel.x[-1] / RPM, positive=True) * RPM,
+        min_speed_rad_s=lo_rpm * RPM, max_speed_rad_s=hi_rpm * RPM,
         fuel_cutoff_speed_rad_s=_number(sec, "fuel_cutoff_speed_rpm", where, default=0.0) * RPM,
         start_fuel_g=_number(sec, "start_fuel_g", where, default=0.0),
         displacement_L=float(c.get("displacement_L", 0.0)), inertia_kgm2=float(c.get("inertia_kgm2", 0.0)),
@@ -297,11 +299,13 @@ class Vehicle:
         return self.battery is not None
 
     def __reduce__(self):
-        return (_rebuild, (self.data,))
+        # the fields themselves, not a rebuild from ``data``: a vehicle changed with
+        # dataclasses.replace (e.g. another battery) must come back as it was
+        return (_restore, ({f.name: getattr(self, f.name) for f in fields(self)},))
 
 
-def _rebuild(data):
-    return from_dict(copy.deepcopy(data), source=f"vehicle '{data.get('name')}'")
+def _restore(values):
+    return Vehicle(**values)
 
 
 def from_dict(data: dict, source: str = "vehicle data") -> Vehicle:

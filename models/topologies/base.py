@@ -209,8 +209,12 @@ class Powertrain:
         self.engine = vehicle.engine
 
     # -- demand ------------------------------------------------------------------------
-    def demand(self, cycle) -> Demand:
-        """Precompute the per-interval demand of ``cycle`` on this vehicle."""
+    def demand(self, cycle, check: bool = False) -> Demand:
+        """Precompute the per-interval demand of ``cycle`` on this vehicle.
+
+        With ``check=True``, raise :class:`~models.errors.CycleInfeasibleError` where the
+        vehicle cannot follow the cycle (see :meth:`check_cycle`).
+        """
         from ..components.chassis import road_load
 
         rl = road_load(self.chassis, cycle)
@@ -218,7 +222,10 @@ class Powertrain:
                            acceleration_mps2=rl.acceleration_mps2, wheel_speed_rad_s=rl.wheel_speed_rad_s,
                            wheel_torque_Nm=rl.wheel_torque_Nm, gear=np.full(rl.time_s.size, -1))
         steps = replace(steps, gear=self._gears(cycle, steps))
-        return Demand(cycle_name=cycle.name, steps=steps, road_load=rl)
+        demand = Demand(cycle_name=cycle.name, steps=steps, road_load=rl)
+        if check:
+            self.check_cycle(demand)
+        return demand
 
     def _gears(self, cycle, steps) -> np.ndarray:
         return np.full(np.size(steps.time_s), -1)
