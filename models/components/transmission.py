@@ -42,6 +42,13 @@ def stage_input_torque(torque_out_Nm, ratio, efficiency) -> np.ndarray:
         return np.where(t >= 0, t / (ratio * efficiency), t * efficiency / ratio)
 
 
+def stage_output_torque(torque_in_Nm, ratio, efficiency) -> np.ndarray:
+    """Output torque [N m] of a gear stage driven with ``torque_in_Nm`` (inverse of
+    :func:`stage_input_torque`): ``T_in r eta`` when driving, ``T_in r / eta`` when braking."""
+    t = np.asarray(torque_in_Nm, dtype=float)
+    return np.where(t >= 0, t * ratio * efficiency, t * ratio / efficiency)
+
+
 def _check_eff(owner, eff):
     if not 0 < eff <= 1:
         raise VehicleDataError(f"{owner}: efficiency = {eff} must lie in (0, 1]")
@@ -70,6 +77,10 @@ class GearStage:
     def input_torque(self, torque_out_Nm) -> np.ndarray:
         """Input torque [N m] for the output torque asked."""
         return stage_input_torque(torque_out_Nm, self.ratio, self.efficiency)
+
+    def output_torque(self, torque_in_Nm) -> np.ndarray:
+        """Output torque [N m] for the input torque given."""
+        return stage_output_torque(torque_in_Nm, self.ratio, self.efficiency)
 
 
 @dataclass(frozen=True)

@@ -180,6 +180,14 @@ def balance_residual(op: Operation) -> np.ndarray:
             - op.clutch_loss_W - bloss)
 
 
+def regen_limit(machine, speed_rad_s, max_regen_power_W) -> np.ndarray:
+    """Most negative torque [N m] a machine may brake with: its generating limit and, at
+    speed, the regenerative power limit ``-P_regen,max / w``."""
+    w = np.asarray(speed_rad_s, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.maximum(machine.min_torque(w), np.where(w > 0, -max_regen_power_W / w, 0.0))
+
+
 def regen_clamp(torque_Nm, limit_Nm):
     """Split a braking torque ask into what a machine takes and what the friction brakes take.
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..components.transmission import stage_input_torque
+from ..components.transmission import stage_input_torque, stage_output_torque
 from .base import Infeasible, Powertrain, make_operation
 
 
@@ -132,8 +132,8 @@ class Conventional(Powertrain):
 
         # torque actually delivered into the gearbox input, and back to the wheel
         t_gb_eff = t_e - t_aux
-        t_fd_eff = np.where(t_gb_eff >= 0, t_gb_eff * r * gb.efficiency, t_gb_eff * r / gb.efficiency)
-        t_wheel_eff = np.where(t_fd_eff >= 0, t_fd_eff * fd.ratio * fd.efficiency, t_fd_eff * fd.ratio / fd.efficiency)
+        t_fd_eff = stage_output_torque(t_gb_eff, r, gb.efficiency)
+        t_wheel_eff = fd.output_torque(t_fd_eff)
         t_wheel_eff = np.where(open_clutch, 0.0, t_wheel_eff)
         brake_torque = t_wheel - t_wheel_eff  # <= 0 when the brakes work
         p_wheel = t_wheel * w_wheel

@@ -29,8 +29,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..components.transmission import CVT, stage_input_torque
-from .base import Infeasible, Powertrain, make_operation, regen_clamp
+from ..components.transmission import CVT, stage_input_torque, stage_output_torque
+from .base import Infeasible, Powertrain, make_operation, regen_clamp, regen_limit
 from .conventional import schedule_gears, shift_gears
 
 
@@ -154,8 +154,7 @@ class Parallel(Powertrain):
 
         w_m = self.motor_ratio * w_s
         t_m_req = (t_s - t_e) / self.motor_ratio
-        with np.errstate(divide="ignore", invalid="ignore"):
-            regen_lim = np.maximum(m.min_torque(w_m), np.where(w_m > 0, -self.max_regen_power_W / w_m, 0.0))
+        regen_lim = regen_limit(m, w_m, self.max_regen_power_W)
         braking = ~fuelled & (t_m_req < 0)
         t_m_clamped, brake_m = regen_clamp(t_m_req, regen_lim)
         t_m = np.where(braking, t_m_clamped, t_m_req)
@@ -169,8 +168,8 @@ class Parallel(Powertrain):
         # torque delivered into the transmission and back to the wheel
         t_s_eff = np.where(engaged, t_e + self.motor_ratio * t_m, 0.0)
         w_tx = np.where(engaged, w_tx_in, 0.0)
-        t_out_eff = np.where(t_s_eff >= 0, t_s_eff * r_eff * eta, t_s_eff * r_eff / eta)
-        t_wh_eff = np.where(t_out_eff >= 0, t_out_eff * fd.ratio * fd.efficiency, t_out_eff * fd.ratio / fd.efficiency)
+        t_out_eff = stage_output_torque(t_s_eff, r_eff, eta)
+        t_wh_eff = fd.output_torque(t_out_eff)
         t_wh_eff = np.where(engaged, t_wh_eff, 0.0)
         p_wheel = t_wheel * w_wheel
         p_brake = (t_wh_eff - t_wheel) * w_wheel

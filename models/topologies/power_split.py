@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..components.transmission import stage_input_torque
-from .base import Infeasible, Operation, Powertrain, make_operation, regen_clamp
+from .base import Infeasible, Operation, Powertrain, make_operation, regen_clamp, regen_limit
 
 
 class PowerSplit(Powertrain):
@@ -87,8 +87,7 @@ class PowerSplit(Powertrain):
         t_g = -t_sun
         w_g = pg.sun_speed(w_e, w_r)
         t_m_req = t_r_req - t_ring
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lim = np.maximum(m.min_torque(w_r), np.where(w_r > 0, -self.max_regen_power_W / w_r, 0.0))
+        lim = regen_limit(m, w_r, self.max_regen_power_W)
         braking = ~on & (t_m_req < 0)
         t_m_cl, _ = regen_clamp(t_m_req, lim)
         t_m = np.where(braking, t_m_cl, t_m_req)
@@ -99,7 +98,7 @@ class PowerSplit(Powertrain):
         p_m = m.electric_power(w_r, t_m)
         p_bus = p_g + p_m + self.aux_elec_W
         t_r_eff = t_ring + t_m
-        t_wh_eff = np.where(t_r_eff >= 0, t_r_eff * fd.ratio * fd.efficiency, t_r_eff * fd.ratio / fd.efficiency)
+        t_wh_eff = fd.output_torque(t_r_eff)
         p_wheel = t_wheel * w_wheel
         p_brake = (t_wh_eff - t_wheel) * w_wheel
         p_fuel = fuel * e.lhv_J_per_g

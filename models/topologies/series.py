@@ -23,7 +23,7 @@ import numpy as np
 
 from ..components.engine import optimal_line
 from ..components.transmission import stage_input_torque
-from .base import Infeasible, Powertrain, make_operation, regen_clamp
+from .base import Infeasible, Powertrain, make_operation, regen_clamp, regen_limit
 
 
 class Series(Powertrain):
@@ -106,14 +106,13 @@ class Series(Powertrain):
 
         w_m = w_wheel * red.ratio
         t_m_req = stage_input_torque(t_wheel, red.ratio, red.efficiency)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lim = np.maximum(m.min_torque(w_m), np.where(w_m > 0, -self.max_regen_power_W / w_m, 0.0))
+        lim = regen_limit(m, w_m, self.max_regen_power_W)
         t_m, _ = regen_clamp(t_m_req, lim)
         t_m = np.where(w_m > 0, t_m, np.where(t_m_req > 0, t_m_req, 0.0))
         p_m = m.electric_power(w_m, t_m)
         p_bus = p_m - p_gen + self.aux_elec_W
 
-        t_wh_eff = np.where(t_m >= 0, t_m * red.ratio * red.efficiency, t_m * red.ratio / red.efficiency)
+        t_wh_eff = red.output_torque(t_m)
         p_wheel = t_wheel * w_wheel
         p_brake = (t_wh_eff - t_wheel) * w_wheel
         p_fuel = fuel * e.lhv_J_per_g

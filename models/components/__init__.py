@@ -1,0 +1,1 @@
+"""Component models: engine, electric machines, battery, transmission, chassis."""
