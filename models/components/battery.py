@@ -27,6 +27,8 @@ Data: ADVISOR ``ESS_NIMH6`` (Panasonic NiMH module, 6 cells, 7.2 V, 6.0 Ah, NREL
 """
 from __future__ import annotations
 
+import abc
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,7 +62,7 @@ class BatteryStep:
     soc_infeasible: np.ndarray
 
 
-class Battery:
+class Battery(abc.ABC):
     """Interface of every battery model (see the module docstring for the equations).
 
     Subclasses provide ``ocv(soc)``, ``resistance(soc, discharging)`` and the attributes
@@ -76,13 +78,14 @@ class Battery:
     soc_min: float
     soc_max: float
 
-    def ocv(self, soc) -> np.ndarray:  # pragma: no cover - interface
+    @abc.abstractmethod
+    def ocv(self, soc) -> np.ndarray:
         """Open-circuit voltage [V] at state of charge ``soc`` [-]."""
-        raise NotImplementedError
+        ...
 
-    def resistance(self, soc, discharging) -> np.ndarray:  # pragma: no cover - interface
+    @abc.abstractmethod
+    def resistance(self, soc, discharging) -> np.ndarray:
         """Internal resistance [ohm]; ``discharging`` selects the discharge or charge table."""
-        raise NotImplementedError
 
     def _check(self):
         for f in ("capacity_Ah", "max_discharge_current_A", "max_charge_current_A"):

@@ -21,6 +21,8 @@ section 4.2.5 for the DC machine (k = 0.85 V s/rad, R = 0.5 ohm, L = 0.05 H).
 """
 from __future__ import annotations
 
+import abc
+
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -29,7 +31,7 @@ from ..errors import VehicleDataError
 from ..maps import Map2D
 
 
-class ElectricMachine:
+class ElectricMachine(abc.ABC):
     """Interface shared by all machine models (see the module docstring)."""
 
     name: str
@@ -37,21 +39,22 @@ class ElectricMachine:
     max_speed_rad_s: float
     min_speed_rad_s: float
 
-    def loss(self, speed_rad_s, torque_Nm) -> np.ndarray:  # pragma: no cover - interface
+    @abc.abstractmethod
+    def loss(self, speed_rad_s, torque_Nm) -> np.ndarray:
         """Power lost in machine and inverter [W] (>= 0)."""
-        raise NotImplementedError
+        ...
 
     def electric_power(self, speed_rad_s, torque_Nm) -> np.ndarray:
         """DC-bus power [W]: > 0 drawn (motoring), < 0 delivered (generating)."""
         return np.asarray(torque_Nm) * np.asarray(speed_rad_s) + self.loss(speed_rad_s, torque_Nm)
 
-    def max_torque(self, speed_rad_s) -> np.ndarray:  # pragma: no cover - interface
+    @abc.abstractmethod
+    def max_torque(self, speed_rad_s) -> np.ndarray:
         """Largest motoring torque [N m] (>= 0) at speed [rad/s]."""
-        raise NotImplementedError
 
-    def min_torque(self, speed_rad_s) -> np.ndarray:  # pragma: no cover - interface
+    @abc.abstractmethod
+    def min_torque(self, speed_rad_s) -> np.ndarray:
         """Largest generating torque as a negative number [N m] at speed [rad/s]."""
-        raise NotImplementedError
 
     def limit_violations(self, speed_rad_s, torque_Nm) -> tuple[np.ndarray, np.ndarray]:
         """Boolean masks (speed outside range, torque outside the limit curves)."""

@@ -17,6 +17,8 @@ Energy balance of one interval (every term in W; checked by :func:`balance_resid
 """
 from __future__ import annotations
 
+import abc
+
 import enum
 from dataclasses import dataclass, fields, replace
 
@@ -200,7 +202,7 @@ def regen_clamp(torque_Nm, limit_Nm):
     return machine, t - machine
 
 
-class Powertrain:
+class Powertrain(abc.ABC):
     """Base class of the topologies (see the module docstring).
 
     Subclasses set ``kind`` and ``control_names``, implement :meth:`_evaluate` and
@@ -265,8 +267,9 @@ class Powertrain:
             return op
         return self.step_battery(op, soc, step.dt_s)
 
-    def _evaluate(self, step, controls) -> Operation:  # pragma: no cover - interface
-        raise NotImplementedError
+    @abc.abstractmethod
+    def _evaluate(self, step, controls) -> Operation:
+        ...
 
     def step_battery(self, op: Operation, soc, dt_s) -> Operation:
         """Add the battery step to an operation (terminal power ``op.bus_power_W``)."""
@@ -288,9 +291,9 @@ class Powertrain:
                   battery_chemical_power_W=b.chemical_power_W, infeasible=flags.astype(np.int64))
         return Operation(**bc)
 
-    def control_grid(self, n: int = 21) -> dict:  # pragma: no cover - interface
+    @abc.abstractmethod
+    def control_grid(self, n: int = 21) -> dict:
         """A default grid of ``n`` values per control (dict of broadcastable arrays)."""
-        raise NotImplementedError
 
     # -- can the vehicle follow the cycle? ---------------------------------------------
     def _feasible_any(self, step: StepDemand, n: int) -> np.ndarray:
