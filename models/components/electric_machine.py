@@ -8,10 +8,13 @@ Every machine gives ``P_el(w, T) = T w + P_loss(w, T)`` with ``P_loss >= 0``:
 * :class:`MapMachine` (ADVISOR maps): the measured efficiency ``eta(w, T)`` (inverter
   included) is turned into a loss map, ``P_loss = |T w| (1/eta - 1)`` when motoring and
   ``P_loss = |T w| (1 - eta)`` when generating, evaluated at the breakpoints and then
-  interpolated bilinearly. As ADVISOR does, the losses at 0 rad/s are taken equal to those
-  at the nearest non-zero speed row (the efficiency there is a placeholder), and the
-  no-load losses (T = 0) are zero. Torque limits ``T_gen(w) <= T <= T_mot(w)`` over speed.
-  Scaling by ``s`` multiplies torques and losses by ``s`` (a longer machine, same speeds).
+  interpolated bilinearly. At 0 rad/s the mechanical power is zero and the file's
+  efficiency is not measured (ADVISOR fills the row with 0.905), so, following ADVISOR, the
+  losses there are taken from the adjacent speed rows: the first non-zero row for a motor
+  map starting at 0 rad/s, the mean of the rows either side for a map that runs both ways
+  (MG1). The no-load losses (T = 0) are zero. Torque limits ``T_gen(w) <= T <= T_mot(w)``
+  over speed. Scaling by ``s`` multiplies torques and losses by ``s`` (a longer machine,
+  same speeds); speed scaling multiplies speeds, and losses with the power.
 * :class:`DCMachine`: the thesis's permanent-magnet DC machine, ``T = k i``,
   ``U = R i + k w`` (+ ``L di/dt`` in the forward model), so ``P_el = U i = T w + R T^2/k^2``.
   Limits: ``|i| <= i_max`` and the supply voltage ``U <= U_max``.
