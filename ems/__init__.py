@@ -1,6 +1,19 @@
 """Energy management strategies for hybrid electric vehicles, and the ``ems`` command line.
 
-This release carries the command line listings and the report helpers; the strategies
-(dynamic programming, ECMS, thermostat, rules) build on :mod:`models`' backward model.
+One interface for every strategy (see :mod:`ems.strategy`)::
+
+    import ems
+    problem = ems.Problem(vehicle="prius", cycle="NEDC", soc_init=0.6)   # charge-sustaining
+    res = ems.DynamicProgramming().solve(problem)       # or ems.strategy("dp" | "ecms" | ...)
+    res.fuel_l_per_100km, res.soc_final, res.timeseries, res.summary()
 """
-__version__ = "0.1.0"
+from .errors import ProblemError, SettingsError
+from .problem import Problem
+from .registry import strategy, strategy_class, strategy_names
+from .result import Result
+from .strategy import Plan, Strategy, run_policy
+
+__version__ = "0.2.0"
+
+__all__ = ["Problem", "Result", "Strategy", "Plan", "run_policy", "strategy", "strategy_class", "strategy_names",
+           "ProblemError", "SettingsError"]

@@ -1,0 +1,10 @@
+"""Errors of the strategies layer; all are ``ValueError`` so the command line reports them
+in one line with exit code 2."""
+
+
+class ProblemError(ValueError):
+    """An impossible problem definition (SOC outside the window, bad final window, ...)."""
+
+
+class SettingsError(ValueError):
+    """A strategy setting that does not exist or has an impossible value."""

@@ -1,0 +1,162 @@
+"""The energy-management problem: a vehicle, a drive cycle and the SOC conditions.
+
+A :class:`Problem` is what every strategy solves (``strategy.solve(problem) -> Result``):
+
+    minimise  fuel over the cycle
+    subject to  the backward model of ``vehicle`` following ``cycle`` exactly,
+                SOC(0) = soc_init,  SOC(t_end) in the final window,
+                every component limit and the battery's SOC window at every step.
+
+The final window is ``soc_window`` when given, else ``soc_final +- soc_tolerance`` with
+``soc_final`` defaulting to ``soc_init`` (charge-sustaining). A vehicle without a battery
+(the conventional reference car) has nothing to sustain; its SOC conditions are ignored.
+
+Examples
+--------
+>>> import ems
+>>> p = ems.Problem(vehicle="prius", cycle="NEDC", soc_init=0.6)
+>>> p.final_window
+(0.599, 0.601)
+>>> p.n_steps
+1180
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from .errors import ProblemError
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class Problem:
+    """One vehicle on one cycle with its SOC conditions (see the module docstring).
+
+    Parameters
+    ----------
+    vehicle : models.Vehicle or str
+        The vehicle (a shipped vehicle's name is loaded with ``models.load_vehicle``).
+    cycle : cycles.Cycle or str
+        The drive cycle (a shipped cycle's name or a CSV path goes through ``cycles.load``).
+    soc_init : float
+        State of charge at the start [-], inside the battery's SOC window.
+    soc_final : float, optional
+        Target final SOC [-]; defaults to ``soc_init``.
+    soc_window : (float, float), optional
+        Final-SOC window [-]; replaces ``soc_final +- soc_tolerance``.
+    soc_tolerance : float
+        Half width of the final window around ``soc_final`` [-] (default 0.001).
+    """
+
+    vehicle: object
+    cycle: object
+    soc_init: float = 0.6
+    soc_final: float | None = None
+    soc_window: tuple | None = None
+    soc_tolerance: float = 0.001
+    _tables: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        import cycles
+        import models
+
+        if isinstance(self.vehicle, str):
+            object.__setattr__(self, "vehicle", models.load_vehicle(self.vehicle))
+        if isinstance(self.cycle, str):
+            object.__setattr__(self, "cycle", cycles.load(self.cycle))
+        object.__setattr__(self, "soc_init", float(self.soc_init))
+        if self.soc_final is not None:
+            object.__setattr__(self, "soc_final", float(self.soc_final))
+        if self.soc_window is not None:
+            object.__setattr__(self, "soc_window", tuple(float(s) for s in self.soc_window))
+        self._check()
+
+    def _check(self):
+        b = self.vehicle.battery
+        if not np.isfinite(self.soc_tolerance) or self.soc_tolerance < 0:
+            raise ProblemError(f"soc_tolerance = {self.soc_tolerance} must be a number >= 0")
+        if self.soc_window is not None:
+            if len(self.soc_window) != 2 or not self.soc_window[0] <= self.soc_window[1]:
+                raise ProblemError(f"soc_window = {self.soc_window} must be (low, high) with low <= high")
+            if self.soc_final is not None and not self.soc_window[0] <= self.soc_final <= self.soc_window[1]:
+                raise ProblemError(f"soc_final = {self.soc_final} lies outside soc_window = {self.soc_window}")
+        if b is None:
+            return
+        lo, hi = b.soc_min, b.soc_max
+        if not lo <= self.soc_init <= hi:
+            raise ProblemError(f"soc_init = {self.soc_init} lies outside the SOC window [{lo}, {hi}] of "
+                               f"vehicle '{self.vehicle.name}' (battery {b.name})")
+        wlo, whi = self.final_window
+        if whi < lo or wlo > hi:
+            raise ProblemError(f"final SOC window [{wlo:.4g}, {whi:.4g}] lies outside the SOC window [{lo}, {hi}] "
+                               f"of vehicle '{self.vehicle.name}'")
+
+    # -- derived ---------------------------------------------------------------------
+    @property
+    def has_battery(self) -> bool:
+        return self.vehicle.battery is not None
+
+    @property
+    def target_soc(self) -> float:
+        """The final SOC aimed at: ``soc_final``, the window's middle, or ``soc_init``."""
+        if self.soc_final is not None:
+            return self.soc_final
+        if self.soc_window is not None:
+            return 0.5 * (self.soc_window[0] + self.soc_window[1])
+        return self.soc_init
+
+    @property
+    def final_window(self) -> tuple:
+        """Allowed final SOC ``(low, high)``, clipped to the battery's SOC window."""
+        if self.soc_window is not None:
+            lo, hi = self.soc_window
+        else:
+            lo, hi = self.target_soc - self.soc_tolerance, self.target_soc + self.soc_tolerance
+        b = self.vehicle.battery
+        if b is not None:
+            lo, hi = max(lo, b.soc_min), min(hi, b.soc_max)
+        return (round(lo, 12), round(hi, 12))
+
+    @cached_property
+    def demand(self):
+        """The cycle's per-interval demand on the vehicle (``models.topologies.Demand``)."""
+        return self.vehicle.powertrain.demand(self.cycle)
+
+    @property
+    def n_steps(self) -> int:
+        return self.demand.n_steps
+
+    def check(self) -> None:
+        """Raise :class:`models.CycleInfeasibleError` where the vehicle cannot follow the cycle."""
+        if "_checked" not in self._tables:
+            self.vehicle.powertrain.check_cycle(self.demand)
+            self._tables["_checked"] = True
+
+    def table(self, control_points: int):
+        """The SOC-independent powertrain part on the default control grid (cached), see
+        :class:`ems.table.ControlTable`."""
+        from .table import ControlTable
+
+        key = ("table", int(control_points))
+        if key not in self._tables:
+            self._tables[key] = ControlTable.build(self, int(control_points))
+        return self._tables[key]
+
+    def describe(self) -> str:
+        lo, hi = self.final_window
+        return (f"{self.vehicle.name} on {self.cycle.name}, SOC {self.soc_init:.3f} -> [{lo:.3f}, {hi:.3f}]"
+                if self.has_battery else f"{self.vehicle.name} on {self.cycle.name}")
+
+    def __repr__(self) -> str:
+        return f"Problem({self.describe()})"
+
+    def __getstate__(self):  # the caches are rebuilt on demand
+        state = dict(self.__dict__)
+        state["_tables"] = {}
+        state.pop("demand", None)
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
