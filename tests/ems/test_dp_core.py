@@ -1,4 +1,6 @@
 """The generic DP core against exhaustive search."""
+import itertools
+
 import numpy as np
 import pytest
 
@@ -79,3 +81,70 @@ def test_bad_grid_and_x0():
         solve(grid_model, np.linspace(0, 1, 11), {"u": [0.0]}, 2, 2.0)
     with pytest.raises(ValueError, match="increasing"):
         solve(grid_model, np.array([0.0, 0.0, 1.0]), {"u": [0.0]}, 2, 0.0)
+
+
+def drift_model(x, u, k):
+    """Off-grid transitions with a drift; the final window (0.6, 0.61) is narrower than a
+    grid cell at coarse grids, which is where the treatments of the constraint differ."""
+    uu = u["u"]
+    x_next = x + 0.1 * uu - 0.013 - 0.02 * x * x
+    cost = np.maximum(uu, 0) ** 1.5 + 0.1 * np.abs(uu)
+    return x_next, cost, np.zeros(np.broadcast(x, uu).shape, bool)
+
+
+DRIFT_U = {"u": np.linspace(-1, 2, 31)}
+
+
+def test_boundary_line_beats_inf_and_penalty_on_coarse_grids():
+    best, _, _ = brute_force(drift_model, DRIFT_U, 4, 0.5, x_final=(0.6, 0.61))
+    for n in (11, 21):
+        g = np.linspace(0, 1, n)
+        line = solve(drift_model, g, DRIFT_U, 4, 0.5, x_final=(0.6, 0.61), boundary="line")
+        none = solve(drift_model, g, DRIFT_U, 4, 0.5, x_final=(0.6, 0.61), boundary="none")
+        pen = solve(drift_model, g, DRIFT_U, 4, 0.5, x_final=(0.6, 0.61), boundary="penalty")
+        assert line.success and 0.6 - 1e-9 <= line.x[-1] <= 0.61 + 1e-9
+        assert best - 1e-12 <= line.cost <= 1.05 * best  # within 5 % on a 0.1 / 0.05 grid
+        assert not none.success  # one-cell conservatism: the window is lost entirely
+        assert pen.cost - best > 3 * (line.cost - best)  # the leaked penalty distorts the policy
+    g = np.linspace(0, 1, 51)
+    assert solve(drift_model, g, DRIFT_U, 4, 0.5, x_final=(0.6, 0.61)).cost == pytest.approx(best, abs=1e-12)
+    assert solve(drift_model, g, DRIFT_U, 4, 0.5, x_final=(0.6, 0.61), boundary="penalty").cost > best + 0.1
+
+
+def test_boundary_lines_are_exact():
+    """Following the extreme control from the boundary state lands exactly on the next one."""
+    sol = solve(drift_model, np.linspace(0, 1, 21), DRIFT_U, 4, 0.5, x_final=(0.6, 0.61))
+    b = sol.boundary
+    for k in range(4):
+        if np.isfinite(b.lo[k]):
+            xn, _, _ = drift_model(np.asarray(b.lo[k]), {"u": DRIFT_U["u"]}, k)
+            assert np.max(xn) == pytest.approx(b.lo[k + 1], abs=1e-12)
+        if np.isfinite(b.hi[k]):
+            xn, _, _ = drift_model(np.asarray(b.hi[k]), {"u": DRIFT_U["u"]}, k)
+            assert np.min(xn) == pytest.approx(b.hi[k + 1], abs=1e-12)
+
+
+def test_unreachable_window_is_named():
+    sol = solve(drift_model, np.linspace(0, 1, 21), DRIFT_U, 2, 0.1, x_final=(0.9, 1.0))
+    assert not sol.success
+    assert "cannot be reached from x0 = 0.1" in sol.message
+
+
+def test_two_states_equal_brute_force():
+    def cart(x, u, k):
+        p, v = x
+        return (p + 0.5 * v, v + 0.5 * u["F"]), u["F"] ** 2 + 0.1 * W[k] * p, np.zeros(np.broadcast(p, u["F"]).shape, bool)
+
+    F = np.array([-1.0, -0.5, 0.0, 0.5, 1.0])
+    sol = solve(cart, (np.linspace(-0.5, 1.5, 17), np.linspace(-1.5, 1.5, 13)), {"F": F}, 4, (0.0, 0.0),
+                x_final=((1.0, 1.0), (0.0, 0.0)))
+    best = np.inf
+    for seq in itertools.product(F, repeat=4):  # all 625 sequences
+        p = v = c = 0.0
+        for k, f in enumerate(seq):
+            c += f * f + 0.1 * W[k] * p
+            p, v = p + 0.5 * v, v + 0.5 * f
+        if abs(p - 1.0) < 1e-9 and abs(v) < 1e-9:
+            best = min(best, c)
+    assert sol.cost == pytest.approx(best, abs=1e-12)
+    assert sol.cells == 4 * 17 * 13 * 5
