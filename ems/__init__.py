@@ -12,8 +12,9 @@ from .problem import Problem
 from .registry import strategy, strategy_class, strategy_names
 from .result import Result
 from .strategy import Plan, Strategy, run_policy
+from .dp import DynamicProgramming
 
 __version__ = "0.2.0"
 
 __all__ = ["Problem", "Result", "Strategy", "Plan", "run_policy", "strategy", "strategy_class", "strategy_names",
-           "ProblemError", "SettingsError"]
+           "ProblemError", "SettingsError", "DynamicProgramming"]

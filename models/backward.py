@@ -10,7 +10,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import pandas as pd
 
-from .topologies.base import Operation, balance_residual, reasons
+from .topologies.base import Infeasible, Operation, balance_residual, reasons
 
 COLUMNS = {
     "time [s]": None, "speed [m/s]": None, "fuel_rate [g/s]": "fuel_rate_g_s", "engine_on [-]": "engine_on",
@@ -21,6 +21,9 @@ COLUMNS = {
     "battery_voltage [V]": "battery_voltage_V", "soc [-]": "soc", "gear [-]": "gear", "ratio [-]": "ratio",
     "wheel_power [W]": "wheel_power_W", "friction_brake_power [W]": "friction_brake_power_W",
 }
+
+_BATTERY_FIELDS = ("soc", "soc_next", "battery_current_A", "battery_voltage_V", "battery_loss_W",
+                   "battery_chemical_power_W")
 
 ENERGY_TERMS = ("fuel_power_W", "battery_chemical_power_W", "wheel_power_W", "friction_brake_power_W", "aux_power_W",
                 "engine_loss_W", "motor_loss_W", "generator_loss_W", "transmission_loss_W", "clutch_loss_W",
@@ -107,20 +110,31 @@ def evaluate_trajectory(vehicle, cycle_or_demand, controls: dict | None = None, 
     n = demand.n_steps
     ctrl = {k: np.broadcast_to(np.asarray(v), (n,)) for k, v in (controls or {}).items()}
     op = pt.evaluate(demand.steps, ctrl)
-    soc = np.empty(n + 1)
-    soc[0] = soc_init
-    dt = np.asarray(demand.steps.dt_s)
-    parts = {k: np.empty(n) for k in ("soc", "soc_next", "battery_current_A", "battery_voltage_V", "battery_loss_W",
-                                      "battery_chemical_power_W")}
-    flags = np.asarray(op.infeasible).copy()
-    for k in range(n):
-        ok = Operation(**{f.name: (None if getattr(op, f.name) is None else np.asarray(getattr(op, f.name))[k])
-                          for f in fields(Operation)})
-        s = pt.step_battery(ok, soc[k], dt[k])
-        for key in parts:
-            parts[key][k] = float(getattr(s, key))
-        flags[k] = int(s.infeasible)
-        soc[k + 1] = float(s.soc_next)
+    dt = np.asarray(demand.steps.dt_s, dtype=float)
+    if pt.battery is None:
+        s = pt.step_battery(op, soc_init, dt)
+        soc = np.full(n + 1, float(soc_init))
+        parts = {k: np.asarray(getattr(s, k)) for k in _BATTERY_FIELDS}
+        flags = np.asarray(s.infeasible)
+    else:
+        soc = np.empty(n + 1)
+        soc[0] = soc_init
+        parts = {k: np.empty(n) for k in _BATTERY_FIELDS}
+        flags = np.asarray(op.infeasible).astype(np.int64, copy=True)
+        bus = np.asarray(op.bus_power_W, dtype=float)
+        bits = {"power_infeasible": Infeasible.BATTERY_POWER.value, "current_infeasible": Infeasible.BATTERY_CURRENT.value,
+                "soc_infeasible": Infeasible.SOC_WINDOW.value}
+        for k in range(n):  # the battery carries the state: one step after the other
+            b = pt.battery.step(soc[k], bus[k], dt[k])
+            parts["soc"][k] = soc[k]
+            parts["soc_next"][k] = soc[k + 1] = float(b.soc_next)
+            parts["battery_current_A"][k] = float(b.current_A)
+            parts["battery_voltage_V"][k] = float(b.voltage_V)
+            parts["battery_loss_W"][k] = float(b.loss_W)
+            parts["battery_chemical_power_W"][k] = float(b.chemical_power_W)
+            for name, bit in bits.items():
+                if bool(getattr(b, name)):
+                    flags[k] |= bit
     values = {f.name: getattr(op, f.name) for f in fields(Operation)}
     values.update(parts)
     values["infeasible"] = flags

@@ -13,12 +13,50 @@ extrapolation); callers that need another extrapolation extend the grid first.
 from __future__ import annotations
 
 import csv
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .errors import VehicleDataError
+
+
+class _Axis:
+    """Fast cell lookup on one strictly increasing breakpoint axis ``a`` (n >= 2 points).
+
+    :meth:`locate` gives exactly the cell that ``searchsorted`` gives, without its binary
+    search. A table holds the cell of each point ``s_b = a_0 + b h`` of a uniform grid of
+    step ``h = min(diff(a)) / 4``. A query ``q`` looks up bucket
+    ``b = max(floor((q - a_0) / h - 1/2), 0)``, so that ``q - 3h/2 < s_b < q`` (the half
+    bucket absorbs rounding) and ``(s_b, q]`` holds at most one breakpoint: the table's
+    cell is the query's cell or the one below, and one comparison with the next
+    breakpoint settles it.
+    """
+
+    def __init__(self, a: np.ndarray):
+        self.a = a
+        self.lo, self.hi = float(a[0]), float(a[-1])
+        self.width = np.diff(a)  # a[i + 1] - a[i], exactly as the weights need it
+        h = float(np.min(self.width)) / 4.0
+        self.inv_h = 1.0 / h
+        self.shift = self.lo + 0.5 * h
+        starts = self.lo + h * np.arange(int(np.ceil((self.hi - self.lo) / h)) + 2)
+        self.cell_of_bucket = np.clip(np.searchsorted(a, starts, side="right") - 1, 0, a.size - 2)
+        # breakpoint above each cell; the last cell is closed above (clamped queries at a_n-1)
+        self.next_edge = np.concatenate([a[1:-1], [np.inf]])
+
+    def locate(self, q):
+        """Cell ``i`` and weight ``t`` of queries ``q`` (array or scalar).
+
+        ``qc = clip(q, a_0, a_n-1)``; ``i`` = the largest index <= n-2 with ``a_i <= qc``
+        (``searchsorted(a, qc, "right") - 1`` clipped to the cells); ``t = (qc - a_i) /
+        (a_i+1 - a_i)`` in [0, 1]. NaN queries give ``t = NaN`` (cell 0).
+        """
+        qc = np.clip(q, self.lo, self.hi)
+        b = np.fmax((qc - self.shift) * self.inv_h, 0.0).astype(np.intp)  # fmax also maps NaN to 0
+        i = self.cell_of_bucket.take(b)
+        i = i + (qc >= self.next_edge.take(i))
+        return i, (qc - self.a.take(i)) / self.width.take(i)
 
 
 @dataclass(frozen=True)
@@ -36,6 +74,9 @@ class Map2D:
     x: np.ndarray
     y: np.ndarray
     z: np.ndarray
+    _x_axis: _Axis = field(init=False, repr=False, compare=False)
+    _y_axis: _Axis = field(init=False, repr=False, compare=False)
+    _corners: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         x, y, z = (np.asarray(a, dtype=float) for a in (self.x, self.y, self.z))
@@ -49,21 +90,23 @@ class Map2D:
         object.__setattr__(self, "x", x)
         object.__setattr__(self, "y", y)
         object.__setattr__(self, "z", z)
+        object.__setattr__(self, "_x_axis", _Axis(x))
+        object.__setattr__(self, "_y_axis", _Axis(y))
+        # corner values of every cell (i, j), flat at i * (ny - 1) + j: z00, z01, z10, z11
+        corners = (z[:-1, :-1], z[:-1, 1:], z[1:, :-1], z[1:, 1:])
+        object.__setattr__(self, "_corners", tuple(np.ascontiguousarray(c).ravel() for c in corners))
 
     def __call__(self, xq, yq) -> np.ndarray:
-        """Interpolate at query points (broadcast together); clamps outside the grid."""
+        """Interpolate at query points (broadcast together); clamps outside the grid.
+
+        In cell ``(i, j)`` with weights ``tx, ty`` (see :meth:`_Axis.locate`):
+        ``z = (1 - tx) ((1 - ty) z_ij + ty z_i,j+1) + tx ((1 - ty) z_i+1,j + ty z_i+1,j+1)``.
+        """
         xq, yq = np.broadcast_arrays(np.asarray(xq, dtype=float), np.asarray(yq, dtype=float))
-        x, y, z = self.x, self.y, self.z
-        xc = np.clip(xq, x[0], x[-1])
-        yc = np.clip(yq, y[0], y[-1])
-        i = np.clip(np.searchsorted(x, xc, side="right") - 1, 0, x.size - 2)
-        j = np.clip(np.searchsorted(y, yc, side="right") - 1, 0, y.size - 2)
-        tx = (xc - x[i]) / (x[i + 1] - x[i])
-        ty = (yc - y[j]) / (y[j + 1] - y[j])
-        z00 = z[i, j]
-        z01 = z[i, j + 1]
-        z10 = z[i + 1, j]
-        z11 = z[i + 1, j + 1]
+        i, tx = self._x_axis.locate(xq)
+        j, ty = self._y_axis.locate(yq)
+        cell = i * (self.y.size - 1) + j
+        z00, z01, z10, z11 = (c.take(cell) for c in self._corners)
         return (1 - tx) * ((1 - ty) * z00 + ty * z01) + tx * ((1 - ty) * z10 + ty * z11)
 
 

@@ -196,42 +196,61 @@ def _extreme_move(model, x, U, k, sense):
 
 
 def _boundary_state(model, U, k, target, sense, grid, iters=30):
-    """State ``x`` at step ``k`` whose extreme move reaches ``target`` exactly (secant on
-    ``h(x) = f_extreme(x) - target``, kept within a bracket). Returns (x, stage cost) with
-    ``x = -inf*sense`` when even the grid's far edge reaches the target (line inactive)
-    and ``nan`` when no grid state does (the window is unreachable)."""
-    edge_far, edge_near = (grid[0], grid[-1]) if sense > 0 else (grid[-1], grid[0])
-    tol = 1e-13 * (1.0 + abs(target)) + 1e-12 * (grid[-1] - grid[0])
+    """State ``x`` at step ``k`` whose extreme move reaches ``target`` exactly.
 
-    def h(x):
+    Solves ``r(x) = f_extreme(x) - target = 0``: first by secant steps started with slope 1
+    from ``x = target`` (state equations of the form ``x + small change`` converge in two
+    or three model calls), else by a secant search bracketed by the grid's edges. Returns
+    ``(x, stage cost)``; ``x = -inf * sense`` when even the grid's far edge reaches the
+    target (the line is inactive) and ``nan`` when no grid state does (unreachable).
+    """
+    lo_g, hi_g = grid[0], grid[-1]
+    tol = 1e-13 * (1.0 + abs(target)) + 1e-13 * (hi_g - lo_g)
+
+    def r(x):
         xn, c, _ = _extreme_move(model, x, U, k, sense)
-        return (sense * (xn - target) if np.isfinite(xn) else -np.inf), c
+        return xn - target, c
 
+    # fast path: secant from x = target with slope 1
+    x0 = float(np.clip(target, lo_g, hi_g))
+    r0, c0 = r(x0)
+    if np.isfinite(r0):
+        if abs(r0) <= tol:
+            return x0, c0
+        x1 = x0 - r0
+        for _ in range(6):
+            if not lo_g <= x1 <= hi_g:
+                break
+            r1, c1 = r(x1)
+            if not np.isfinite(r1):
+                break
+            if abs(r1) <= tol:
+                return x1, c1
+            if r1 == r0:
+                break
+            x0, r0, x1 = x1, r1, x1 - r1 * (x1 - x0) / (r1 - r0)
+    # robust path: bracket with the grid's edges (sense * r increases towards edge_near)
+    edge_far, edge_near = (lo_g, hi_g) if sense > 0 else (hi_g, lo_g)
+    h = lambda x: (lambda rv: (sense * rv[0] if np.isfinite(rv[0]) else -np.inf, rv[1]))(r(x))
     h_far, _ = h(edge_far)
     if h_far >= 0:
         return -np.inf * sense, np.nan
-    h_near, _ = h(edge_near)
+    h_near, c_near = h(edge_near)
     if h_near < 0:
         return np.nan, np.nan
-    a, ha, b, hb = edge_far, h_far, edge_near, h_near  # h(a) < 0 <= h(b)
-    x = float(np.clip(target, min(a, b), max(a, b)))
+    a, ha, b, hb, cb = edge_far, h_far, edge_near, h_near, c_near  # h(a) < 0 <= h(b)
     for _ in range(iters):
+        x = b - hb * (b - a) / (hb - ha) if np.isfinite(ha) and hb != ha else 0.5 * (a + b)
+        if not (min(a, b) < x < max(a, b)):
+            x = 0.5 * (a + b)
         hx, c = h(x)
-        if abs(hx) <= tol and hx >= 0:
-            return x, c
         if hx >= 0:
-            b, hb = x, hx
+            b, hb, cb = x, hx, c
+            if hx <= tol:
+                break
         else:
             a, ha = x, hx
-        if np.isfinite(ha) and hb != ha:
-            x_new = b - hb * (b - a) / (hb - ha)  # secant within the bracket
-        else:
-            x_new = 0.5 * (a + b)
-        if not (min(a, b) < x_new < max(a, b)):
-            x_new = 0.5 * (a + b)
-        x = x_new
-    hb_val, c = h(b)
-    return b, c
+    return b, cb
 
 
 # -- the solver ------------------------------------------------------------------------

@@ -134,6 +134,12 @@ class Battery(abc.ABC):
                            chemical_power_W=v * i, power_infeasible=bad_p, current_infeasible=bad_i,
                            soc_infeasible=bad_soc | bad_p)
 
+    def soc_tables(self):
+        """Pack-level piecewise-linear tables ``(soc, ocv_V, r_discharge_ohm, r_charge_ohm)``
+        that reproduce :meth:`ocv` and :meth:`resistance` exactly with ``np.interp``, for
+        compiled kernels; None when the model is not such a table."""
+        return None
+
     def max_discharge_power(self, soc) -> np.ndarray:
         """Largest terminal power [W] within the current limit and ``V_oc^2 / 4R``."""
         v = self.ocv(soc)
@@ -195,6 +201,9 @@ class TableBattery(Battery):
 
     def ocv(self, soc) -> np.ndarray:
         return np.interp(soc, self.soc, self.ocv_V)
+
+    def soc_tables(self):
+        return self.soc, self.ocv_V, self.r_discharge_ohm, self.r_charge_ohm
 
     def resistance(self, soc, discharging) -> np.ndarray:
         return np.where(discharging, np.interp(soc, self.soc, self.r_discharge_ohm),
@@ -265,6 +274,10 @@ class ModulePack(Battery):
         m = self.module
         r = np.where(discharging, np.interp(soc, m.soc, m.r_discharge_ohm), np.interp(soc, m.soc, m.r_charge_ohm))
         return r * self.n_series / self.n_parallel
+
+    def soc_tables(self):
+        t = self.as_table()
+        return t.soc, t.ocv_V, t.r_discharge_ohm, t.r_charge_ohm
 
     def as_table(self) -> TableBattery:
         """The equivalent :class:`TableBattery` (pack-level tables)."""

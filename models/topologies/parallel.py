@@ -73,37 +73,56 @@ class Parallel(Powertrain):
         return np.interp(power_W, p[ok], w[ok])
 
     def _evaluate(self, step, controls):
-        if self.is_cvt and "cvt_ratio" not in controls:
-            p = np.asarray(controls.get("engine_power_W", 0.0), dtype=float)
-            off = p <= 0
-            tx = self.transmission
-            w_out = np.asarray(step.wheel_speed_rad_s) * self.final_drive.ratio
-            with np.errstate(divide="ignore", invalid="ignore"):
-                r_on = np.clip(self.ool_speed(p) / np.where(w_out > 0, w_out, np.nan), tx.ratio_min, tx.ratio_max)
-            r_on = np.where(np.isfinite(r_on), r_on, tx.ratio_max)
-            if not np.any(off):
-                return self._evaluate_at(step, p, r_on)
-            # engine off: the ratio (of nine) that draws the least electrical power
-            cands = np.linspace(tx.ratio_min, tx.ratio_max, 9)
-            best = None
-            for rc in cands:
-                op = self._evaluate_at(step, p, np.where(off, rc, r_on))
-                score = np.where(op.infeasible == 0, op.bus_power_W, np.inf)
-                if best is None:
-                    best, best_score = op, score
-                else:
-                    better = score < best_score
-                    best = _select(better, op, best)
-                    best_score = np.where(better, score, best_score)
-            return best
         p = np.asarray(controls.get("engine_power_W", 0.0), dtype=float)
-        return self._evaluate_at(step, p, controls.get("cvt_ratio", controls.get("gear", step.gear)))
+        w_wheel, t_wheel = step.wheel_speed_rad_s, step.wheel_torque_Nm
+        if self.is_cvt and "cvt_ratio" not in controls:
+            return self._evaluate_at(w_wheel, t_wheel, p, self._default_cvt_ratio(w_wheel, t_wheel, p))
+        return self._evaluate_at(w_wheel, t_wheel, p, controls.get("cvt_ratio", controls.get("gear", step.gear)))
 
-    def _evaluate_at(self, step, p_e, ratio_or_gear):
+    def _default_cvt_ratio(self, w_wheel, t_wheel, p):
+        """CVT ratio where none is given (see the module docstring): fuelled, the ratio
+        ``r = w_ool(P_e) / w_out`` that puts the engine on its optimal operating line,
+        clipped to the range (the largest ratio at standstill); unfuelled, the least-bus-
+        power ratio of :meth:`_least_bus_power_ratio`, found for those points only."""
+        tx = self.transmission
+        w_out = np.asarray(w_wheel) * self.final_drive.ratio
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r_on = np.clip(self.ool_speed(p) / np.where(w_out > 0, w_out, np.nan), tx.ratio_min, tx.ratio_max)
+        r_on = np.where(np.isfinite(r_on), r_on, tx.ratio_max)
+        off = p <= 0
+        if not np.any(off):
+            return r_on
+        shape = np.broadcast_shapes(np.shape(r_on), np.shape(w_wheel), np.shape(t_wheel))
+        flat = lambda a: np.broadcast_to(a, shape).reshape(-1)
+        pts = np.flatnonzero(flat(off))
+        ratio = np.array(np.broadcast_to(r_on, shape), dtype=float)
+        ratio.reshape(-1)[pts] = self._least_bus_power_ratio(*(flat(a)[pts] for a in (w_wheel, t_wheel, p)))
+        return ratio
+
+    def _least_bus_power_ratio(self, w_wheel, t_wheel, p):
+        """Of nine ratios spread over the CVT range, the one of least bus power among the
+        feasible ones (the first on ties, and where none is feasible), per point (1-D
+        arrays of wheel speed [rad/s], wheel torque [N m] and engine power [W])."""
+        tx = self.transmission
+        best, best_score = None, None
+        for rc in np.linspace(tx.ratio_min, tx.ratio_max, 9):
+            op = self._evaluate_at(w_wheel, t_wheel, p, rc)
+            score = np.where(op.infeasible == 0, op.bus_power_W, np.inf)
+            if best is None:
+                best, best_score = np.full(score.shape, rc), score
+                continue
+            better = score < best_score
+            best = np.where(better, rc, best)
+            best_score = np.where(better, score, best_score)
+        return best
+
+    def _evaluate_at(self, w_wheel, t_wheel, p_e, ratio_or_gear):
+        """Operation at wheel speed [rad/s] and torque [N m], engine power [W] and CVT ratio
+        or gear (all broadcast together, point by point)."""
         e, m, fd, tx = self.engine, self.motor, self.final_drive, self.transmission
         p_e = np.asarray(p_e, dtype=float)
-        w_wheel = np.asarray(step.wheel_speed_rad_s, dtype=float)
-        t_wheel = np.asarray(step.wheel_torque_Nm, dtype=float)
+        w_wheel = np.asarray(w_wheel, dtype=float)
+        t_wheel = np.asarray(t_wheel, dtype=float)
         x = np.asarray(ratio_or_gear)
         shape = np.broadcast_shapes(p_e.shape, w_wheel.shape, x.shape)
         p_e, w_wheel, t_wheel, x = (np.broadcast_to(a, shape) for a in (p_e, w_wheel, t_wheel, x))
@@ -196,12 +215,3 @@ class Parallel(Powertrain):
             motor_loss_W=p_el - t_m * w_m, transmission_loss_W=(p_tx_in - p_fd_in) + (p_fd_in - t_wh_eff * w_wheel),
             clutch_loss_W=p_clutch, aux_power_W=self.aux_elec_W + 0.0 * p_e, fuel_power_W=p_fuel, infeasible=flags)
 
-
-def _select(mask, a, b):
-    """Field-wise ``where(mask, a, b)`` of two operations."""
-    from dataclasses import fields
-
-    from .base import Operation
-
-    return Operation(**{f.name: (None if getattr(a, f.name) is None else np.where(mask, getattr(a, f.name), getattr(b, f.name)))
-                        for f in fields(Operation)})

@@ -10,7 +10,10 @@ Controls
 ``engine_speed_rad_s`` (optional) : engine speed. Without it the engine runs at the speed
     of least fuel for its power among ``n_speed`` candidates in its speed range that keep
     MG1 and the engine within their limits (the optimal operating line where the planetary
-    allows it); ties go to the least battery power.
+    allows it); ties go to the least battery power. Precisely: the candidate of least
+    ``fuel + 1e-12 g/(s W) * P_bus`` among the feasible ones (the first on equal cost), or
+    the first candidate where none is feasible (see :meth:`PowerSplit._least_fuel_operation`
+    for how this is found without evaluating every candidate).
 
 Equations (speeds [rad/s], torques [N m]; ``rho = Ns / Nr``)
 -------------------------------------------------------------
@@ -23,10 +26,14 @@ Bus: ``P_bus = P_el,g(w_g, T_g) + P_el,m(w_r, T_m) + P_aux``.
 """
 from __future__ import annotations
 
+from dataclasses import fields
+
 import numpy as np
 
 from ..components.transmission import stage_input_torque
 from .base import Infeasible, Operation, Powertrain, make_operation, regen_clamp, regen_limit
+
+BUS_TIE_WEIGHT = 1e-12  # [g/s per W]: candidate cost = fuel rate + BUS_TIE_WEIGHT * bus power
 
 
 class PowerSplit(Powertrain):
@@ -46,6 +53,8 @@ class PowerSplit(Powertrain):
         self.aux_elec_W = vehicle.aux_electrical_W
         e = self.engine
         self.speed_candidates = np.linspace(e.min_speed_rad_s, e.max_speed_rad_s, n_speed)
+        # no feasible operating point draws less than this from the bus [W]
+        self._bus_floor_W = self.aux_elec_W - _shaft_power_bound_W(self.generator) - _shaft_power_bound_W(self.motor)
 
     def control_grid(self, n: int = 21) -> dict:
         return {"engine_power_W": np.linspace(0.0, self.engine.max_power_W, n)}
@@ -53,25 +62,115 @@ class PowerSplit(Powertrain):
     def _evaluate(self, step, controls):
         p = np.asarray(controls.get("engine_power_W", 0.0), dtype=float)
         if "engine_speed_rad_s" in controls:
-            return self._evaluate_at(step, p, np.asarray(controls["engine_speed_rad_s"], dtype=float))
-        # least fuel over candidate speeds (last axis), ties to the least bus power
-        op = self._evaluate_at(step, p[..., None], self.speed_candidates)
-        cost = np.where(op.infeasible == 0, op.fuel_rate_g_s + 1e-12 * op.bus_power_W, np.inf)
-        best = np.argmin(cost, axis=-1)[..., None]
-        none_ok = ~np.isfinite(np.take_along_axis(cost, best, axis=-1))
-        # where no speed is feasible, report the candidate nearest to the OOL-free middle
-        pick = lambda a: np.take_along_axis(np.broadcast_to(a, cost.shape), best, axis=-1)[..., 0]
-        fields = {f: pick(getattr(op, f)) for f in op.__dataclass_fields__ if getattr(op, f) is not None}
-        fields["infeasible"] = np.where(none_ok[..., 0], fields["infeasible"], 0)
-        return Operation(**fields)
+            w_wheel, t_wheel = _wheel_arrays(step, np.ndim(p))
+            return self._evaluate_at(w_wheel, t_wheel, p, np.asarray(controls["engine_speed_rad_s"], dtype=float))
+        return self._least_fuel_operation(step, p)
 
-    def _evaluate_at(self, step, p_e, w_e_on):
+    # -- the engine speed of least fuel --------------------------------------------------
+    def _least_fuel_operation(self, step, p):
+        """Operation at the candidate engine speed of least cost (module docstring), with
+        the same result as evaluating every candidate (see :meth:`_evaluate_reference`).
+
+        The fuel of a fuelled candidate depends on the engine power and speed alone, so the
+        candidates are ranked by fuel on the small (power x candidate) table. Each point is
+        evaluated once, at its least-fuel candidate that passes a screen of necessary
+        feasibility conditions (engine torque and speed, MG1 and MG2 speed). The full rule
+        is applied, to the screened candidates only, where that candidate turns out
+        infeasible or another could still cost less: where the fuel gap to the next
+        candidate is within ``BUS_TIE_WEIGHT (P_bus - P_bus,floor)`` (``P_bus,floor`` bounds
+        the bus power of every feasible point from below). Unfuelled points (``P_e <= 0``)
+        do not depend on the candidate and take the first.
+        """
+        w_wheel, t_wheel, p = self._point_arrays(step, p)
+        shape = np.broadcast_shapes(np.shape(w_wheel), np.shape(t_wheel), np.shape(p))
+        n_k = self.speed_candidates.size
+        fuel_pk, engine_ok_pk = self._engine_table(p)
+        screen_pk = engine_ok_pk & (p > 0)[..., None]
+        screen_sk = self._kinematics_screen(w_wheel)
+        order_pk = np.argsort(fuel_pk, axis=-1, kind="stable")
+        rank_pk = np.argsort(order_pk, axis=-1).astype(np.int16)
+        # fuel rank of the least-fuel candidate that passes the screen (n_k where none does)
+        first = np.full(shape, n_k, dtype=np.int16)
+        for k in range(n_k):
+            np.minimum(first, np.where(screen_pk[..., k] & screen_sk[..., k], rank_pk[..., k], n_k), out=first)
+        none = first == n_k
+        k0 = np.where(none, 0, _take_last(np.broadcast_to(order_pk, shape + (n_k,)), np.where(none, 0, first)))
+        op = self._evaluate_at(w_wheel, t_wheel, p, self.speed_candidates[k0])
+
+        # settled: nothing to choose, or k0 feasible and no other candidate within the window
+        cost = _cost(op)
+        gap = np.min(np.diff(np.sort(fuel_pk, axis=-1), axis=-1), axis=-1, initial=np.inf)
+        window = BUS_TIE_WEIGHT * (op.bus_power_W - self._bus_floor_W + 1.0 + np.abs(cost))
+        redo = np.flatnonzero(~(none | (np.isfinite(cost) & (gap > window))))
+        if redo.size == 0:
+            return op
+        flat = lambda a: np.broadcast_to(a, shape).reshape(-1)
+        index = lambda a: flat(np.arange(np.size(a)).reshape(np.shape(a)))[redo]
+        screen = screen_pk.reshape(-1, n_k)[index(p)] & screen_sk.reshape(-1, n_k)[index(w_wheel)]
+        k_best = self._least_cost_candidate(*(flat(a)[redo] for a in (w_wheel, t_wheel, p)), screen)
+        moved = k_best != flat(k0)[redo]
+        if not np.any(moved):
+            return op
+        pts = redo[moved]
+        sub = self._evaluate_at(*(flat(a)[pts] for a in (w_wheel, t_wheel, p)), self.speed_candidates[k_best[moved]])
+        return _scatter(op, shape, pts, sub)
+
+    def _point_arrays(self, step, p):
+        """Wheel speed, wheel torque and engine power, broadcastable to the output shape.
+
+        The output shape is that of the reference (a candidate axis appended to the power
+        and, where the power has as many axes as the step, to the step; then removed).
+        """
+        w_wheel, t_wheel = _wheel_arrays(step, np.ndim(p) + 1)
+        shape = np.broadcast_shapes(np.shape(w_wheel), np.shape(p) + (1,))
+        if shape[-1] != 1:
+            raise ValueError(f"power split: step fields of shape {np.shape(w_wheel)} do not broadcast "
+                             f"with engine powers of shape {np.shape(p)} and the speed candidates")
+        drop = lambda a: a[..., 0] if np.ndim(a) == len(shape) else a
+        return drop(w_wheel), drop(t_wheel), p
+
+    def _engine_table(self, p):
+        """Fuel rate [g/s] and engine feasibility of every power (array ``p`` [W]) at every
+        candidate speed (last axis), fuelled: ``T_e = P_e / w_k``, ``mdot = F(w_k, T_e)``,
+        as :meth:`_evaluate_at` computes them."""
+        e, w = self.engine, self.speed_candidates
+        t_e = p[..., None] / w
+        bad_speed, bad_torque = e.limit_violations(w, t_e)
+        return e.fuel_rate(w, t_e), ~(bad_speed | bad_torque)
+
+    def _kinematics_screen(self, w_wheel):
+        """Per wheel speed [rad/s] and candidate (last axis): are MG1 (``w_g`` by Willis)
+        and MG2 (``w_r = r_fd w_wheel``) within their speed ranges?"""
+        w_r = np.asarray(w_wheel, dtype=float) * self.final_drive.ratio
+        w_g = self.planetary.sun_speed(self.speed_candidates, w_r[..., None])
+        bad_g, _ = self.generator.limit_violations(w_g, 0.0)
+        bad_m, _ = self.motor.limit_violations(w_r, 0.0)
+        return ~bad_g & ~bad_m[..., None]
+
+    def _least_cost_candidate(self, w_wheel, t_wheel, p, screen):
+        """Index of the candidate of least cost for points given as 1-D arrays, evaluating
+        only the candidates that pass ``screen`` (points x candidates; the others are
+        infeasible); ``np.argmin`` semantics, as in :meth:`_evaluate_reference`."""
+        rows, ks = np.nonzero(screen)
+        cost = np.full(screen.shape, np.inf)
+        cost[rows, ks] = _cost(self._evaluate_at(w_wheel[rows], t_wheel[rows], p[rows], self.speed_candidates[ks]))
+        return np.argmin(cost, axis=-1)
+
+    def _evaluate_reference(self, step, p):
+        """The least-cost candidate by evaluating all of them (slow; the specification of
+        :meth:`_least_fuel_operation`, kept for the tests)."""
+        w_wheel, t_wheel = _wheel_arrays(step, np.ndim(p) + 1)
+        op = self._evaluate_at(w_wheel, t_wheel, p[..., None], self.speed_candidates)
+        best = np.argmin(_cost(op), axis=-1)[..., None]
+        pick = lambda a: np.take_along_axis(np.broadcast_to(a, op.infeasible.shape), best, axis=-1)[..., 0]
+        return Operation(**{f.name: None if getattr(op, f.name) is None else pick(getattr(op, f.name)) for f in fields(Operation)})
+
+    def _evaluate_at(self, w_wheel, t_wheel, p_e, w_e_on):
+        """Operation at wheel speed [rad/s] and torque [N m], engine power [W] and engine
+        speed when fuelled [rad/s] (all broadcast together, point by point)."""
         e, g, m, pg, fd = self.engine, self.generator, self.motor, self.planetary, self.final_drive
-        w_wheel = np.asarray(step.wheel_speed_rad_s, dtype=float)
-        t_wheel = np.asarray(step.wheel_torque_Nm, dtype=float)
-        if w_wheel.ndim and np.ndim(p_e) > w_wheel.ndim:
-            w_wheel = w_wheel[..., None]
-            t_wheel = t_wheel[..., None]
+        w_wheel = np.asarray(w_wheel, dtype=float)
+        t_wheel = np.asarray(t_wheel, dtype=float)
         on = p_e > 0
         w_r = w_wheel * fd.ratio
         # unfuelled: carrier at rest, or spun by MG1 (fuel cut, closed-throttle drag) just
@@ -121,3 +220,47 @@ class PowerSplit(Powertrain):
             motor_loss_W=p_m - t_m * w_r, generator_loss_W=p_g - t_g * w_g,
             transmission_loss_W=t_r_eff * w_r - t_wh_eff * w_wheel, aux_power_W=self.aux_elec_W + 0.0 * p_e,
             fuel_power_W=p_fuel, infeasible=np.broadcast_to(flags, shape).astype(np.int64))
+
+
+def _wheel_arrays(step, control_ndim):
+    """Wheel speed and torque of ``step``, with a trailing axis added where the controls
+    have more axes (``control_ndim``) than the step fields (and these are not scalars)."""
+    w_wheel = np.asarray(step.wheel_speed_rad_s, dtype=float)
+    t_wheel = np.asarray(step.wheel_torque_Nm, dtype=float)
+    if w_wheel.ndim and control_ndim > w_wheel.ndim:
+        return w_wheel[..., None], t_wheel[..., None]
+    return w_wheel, t_wheel
+
+
+def _cost(op) -> np.ndarray:
+    """Candidate cost ``fuel + BUS_TIE_WEIGHT * P_bus`` [g/s], infinite where infeasible."""
+    return np.where(op.infeasible == 0, op.fuel_rate_g_s + BUS_TIE_WEIGHT * op.bus_power_W, np.inf)
+
+
+def _take_last(a, index):
+    """``a[..., index]`` point by point (``index`` has the shape of ``a`` less its last axis)."""
+    return np.take_along_axis(a, index[..., None].astype(np.intp), axis=-1)[..., 0]
+
+
+def _scatter(op, shape, flat_index, sub):
+    """``op`` (fields of ``shape``) with the points ``flat_index`` replaced by ``sub``."""
+    out = {}
+    for f in fields(Operation):
+        a = getattr(op, f.name)
+        if a is None:
+            out[f.name] = None
+            continue
+        a = np.array(np.broadcast_to(a, shape))
+        a.reshape(-1)[flat_index] = getattr(sub, f.name)
+        out[f.name] = a
+    return Operation(**out)
+
+
+def _shaft_power_bound_W(machine) -> float:
+    """Bound on ``|T w|`` [W] over a machine's speed range and torque limits (twice the
+    largest torque limit, sampled over the range, times the largest speed; the machine's
+    loss is >= 0, so ``P_el >= -bound`` wherever it is within its limits)."""
+    w_abs = max(abs(machine.min_speed_rad_s), abs(machine.max_speed_rad_s)) * (1 + 1e-9) + 1e-9
+    w = np.linspace(machine.min_speed_rad_s, machine.max_speed_rad_s, 2001)
+    t_abs = float(np.max(np.maximum(np.abs(machine.max_torque(w)), np.abs(machine.min_torque(w))))) + 1e-6
+    return 2.0 * t_abs * w_abs

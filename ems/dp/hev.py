@@ -1,0 +1,395 @@
+"""Dynamic programming for the HEV problem: ``ems.DynamicProgramming`` (registry ``"dp"``).
+
+State: the battery SOC on a uniform grid over the battery's SOC window (``soc_points``),
+plus, where engine starts cost fuel or a minimum on-time is set, the engine mode (off, or
+on for 1..n_on steps). Controls: the topology's control grid (``control_points`` values per
+control, :meth:`models.topologies.Powertrain.control_grid`). Stage cost: fuel [g] over the
+step, plus ``start_penalty_g`` per engine start. Final constraint: the problem's final SOC
+window, treated with boundary lines (:mod:`ems.dp.core`).
+
+Fast path (the HEV structure): fuel and battery terminal power depend on the (step,
+control) pair only, not on the SOC, so the powertrain is evaluated once per pair
+(:class:`ems.table.ControlTable`); the recursion then only steps the battery (the exact
+:meth:`models.Battery.step` equations) for every (SOC, control) pair, in a compiled kernel
+(:mod:`ems.dp.kernels`). ``backend="numpy"`` runs the same problem through the generic
+numpy core (:func:`ems.dp.solve`) instead: the reference the kernel is tested against and
+the baseline of ``benchmarks/dp_throughput.py``.
+
+The forward pass simulates the optimal policy on the exact SOC: at every step the exact
+battery step for all controls and a one-step look-ahead on the interpolated cost-to-go;
+:meth:`DynamicProgramming.controller` does the same on a measured state and demand.
+
+Grid cells (``Result.summary()["grid_cells"]``): steps x SOC points x engine modes x
+controls, every pair the backward pass considers (pairs the powertrain table already marks
+infeasible are rejected there at the cost of one test).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import SettingsError
+from ..registry import register
+from ..strategy import Plan, Strategy, check_setting
+from . import core
+
+
+@dataclass
+class DPTables:
+    """Everything a solved HEV DP carries: grids, cost-to-go, boundary lines."""
+
+    table: object
+    soc_grid: np.ndarray
+    cost_to_go: np.ndarray  # (n_steps + 1, n_modes, n_soc), +inf where infeasible
+    boundary: core.Boundary | None
+    n_on: int
+    start_penalty_g: float
+    cells: int
+    extended: np.ndarray | None = None  # compiled path: J_k extended by the boundary lines, BIG for inf
+
+    @property
+    def n_modes(self) -> int:
+        return self.cost_to_go.shape[1]
+
+    def next_mode(self, mode: int, on: np.ndarray):
+        """Next engine mode for each control (-1 where not allowed) and the start flags."""
+        on = np.asarray(on, bool)
+        if self.n_modes == 1:
+            return np.zeros(on.shape, int), np.zeros(on.shape, bool)
+        if mode == 0:
+            return np.where(on, 1, 0), on.copy()
+        nxt = np.where(on, min(mode + 1, self.n_on), 0 if mode == self.n_on else -1)
+        return nxt, np.zeros(on.shape, bool)
+
+    def lookahead(self, k: int, mode: int, soc_next, fuel_g, feasible, on) -> np.ndarray:
+        """Cost of each candidate control at step ``k``: its fuel (+ start penalty) plus the
+        interpolated cost-to-go at its exact next SOC (``+inf`` where infeasible)."""
+        nxt, started = self.next_mode(mode, on)
+        cost = np.full(np.shape(fuel_g), np.inf)
+        b = self.boundary
+        for m in np.unique(nxt[nxt >= 0]):
+            sel = (nxt == m) & feasible
+            if not np.any(sel):
+                continue
+            if b is not None:
+                jn = core.interp_boundary(soc_next[sel], self.soc_grid, self.cost_to_go[k + 1, m], b.lo[k + 1],
+                                          b.cost_lo[k + 1], b.hi[k + 1], b.cost_hi[k + 1])
+            else:
+                jn = core.interp_inf(soc_next[sel], self.soc_grid, self.cost_to_go[k + 1, m])
+            cost[sel] = fuel_g[sel] + np.where(started[sel], self.start_penalty_g, 0.0) + jn
+        return cost
+
+
+@register
+class DynamicProgramming(Strategy):
+    """Globally optimal energy management by dynamic programming (see the module docstring).
+
+    Settings
+    --------
+    soc_points : int
+        SOC grid points over the battery's SOC window (default 401).
+    control_points : int
+        Values per control dimension (default 101).
+    engine_state : {"auto", True, False}
+        Carry the engine on/off mode as a second state; "auto": when the start penalty or
+        the minimum on-time is non-zero.
+    start_penalty_g : float or None
+        Fuel per engine start [g]; None: the engine data's ``start_fuel_g``.
+    min_on_time_s : float
+        Minimum time the engine stays on once started [s] (default 0).
+    boundary : {"line", "none"}
+        Final-constraint treatment (:mod:`ems.dp.core`).
+    backend : {"numba", "numpy"}
+        Compiled kernel, or the generic numpy core (reference; slow).
+
+    Examples
+    --------
+    >>> import ems
+    >>> problem = ems.Problem(vehicle="prius", cycle="ECE", soc_init=0.6)
+    >>> res = ems.DynamicProgramming(soc_points=201, control_points=41).solve(problem)
+    >>> res.success, abs(res.soc_final - 0.6) <= 0.001
+    (True, True)
+    >>> res.summary()["grid_cells"] == 195 * 201 * 2 * 41
+    True
+    """
+
+    name = "dp"
+    defaults = {"soc_points": 401, "control_points": 101, "engine_state": "auto", "start_penalty_g": None,
+                "min_on_time_s": 0.0, "boundary": "line", "backend": "numba"}
+
+    def _check_settings(self, s):
+        check_setting(s, "soc_points", low=11, high=100_001, integer=True)
+        check_setting(s, "control_points", low=2, high=10_001, integer=True)
+        check_setting(s, "engine_state", choices=("auto", True, False))
+        check_setting(s, "start_penalty_g", low=0.0)
+        check_setting(s, "min_on_time_s", low=0.0, high=600.0)
+        check_setting(s, "boundary", choices=("line", "none"))
+        check_setting(s, "backend", choices=("numba", "numpy"))
+
+    # -- the algorithm -----------------------------------------------------------------
+    def _start_penalty(self, problem) -> float:
+        p = self._settings["start_penalty_g"]
+        return float(problem.vehicle.engine.start_fuel_g if p is None else p)
+
+    def _n_on(self, problem) -> int:
+        """Engine modes: 0 (no engine state) or the number of on-modes."""
+        es = self._settings["engine_state"]
+        pen, t_on = self._start_penalty(problem), self._settings["min_on_time_s"]
+        if es is False or (es == "auto" and pen == 0 and t_on == 0):
+            return 0
+        dt = float(np.min(problem.demand.steps.dt_s))
+        return max(1, math.ceil(t_on / dt - 1e-9))
+
+    def backward(self, problem) -> DPTables:
+        """Backward recursion: cost-to-go and boundary lines for ``problem``."""
+        s = self._settings
+        table = problem.table(s["control_points"])
+        b = problem.vehicle.battery
+        if b is None:
+            raise SettingsError(f"vehicle '{problem.vehicle.name}' has no battery: there is no SOC to optimise")
+        grid = np.linspace(b.soc_min, b.soc_max, s["soc_points"])
+        n_on = self._n_on(problem)
+        pen = self._start_penalty(problem) if n_on else 0.0
+        if s["backend"] == "numpy":
+            return _backward_numpy(problem, table, grid, n_on, pen, s["boundary"])
+        return _backward_numba(problem, table, grid, n_on, pen, s["boundary"])
+
+    def _solve(self, problem) -> Plan:
+        s = self._settings
+        if problem.vehicle.battery is None:  # nothing to split: the single control column
+            table = problem.table(s["control_points"])
+            return Plan(controls={k: v[np.zeros(problem.n_steps, int)] for k, v in table.controls.items()},
+                        info={"grid_cells": int(problem.n_steps * table.n_controls)})
+        tabs = self.backward(problem)
+        j, soc, cost, msg = _forward(problem, tabs)
+        info = {"grid_cells": int(tabs.cells), "soc_points": s["soc_points"], "control_points": s["control_points"],
+                "engine_modes": tabs.n_modes, "dp_cost [g]": cost}
+        if j is None:
+            return Plan(None, status="no_solution", message=msg, info=info)
+        controls = {k: np.asarray(v)[j] for k, v in tabs.table.controls.items()}
+        return Plan(controls=controls, message=msg, info=info)
+
+    def controller(self, problem):
+        """Policy from the cost-to-go: at the measured SOC and the actual demand, evaluate
+        every control on the exact model and take the best one-step look-ahead."""
+        if problem.vehicle.battery is None:
+            return lambda t, state, demand: {}
+        tabs = self.backward(problem)
+        return DPPolicy(problem, tabs)
+
+
+class DPPolicy:
+    """Causal DP feedback policy ``u = policy(t, state, demand)`` (see
+    :meth:`DynamicProgramming.controller`); tracks the engine mode for the minimum on-time."""
+
+    def __init__(self, problem, tabs: DPTables):
+        self.problem, self.tabs = problem, tabs
+        self.pt = problem.vehicle.powertrain
+        self.times = np.asarray(problem.demand.steps.time_s)
+        self.grid = {k: np.asarray(v) for k, v in tabs.table.controls.items()}
+        self.reset()
+
+    def reset(self):
+        self.mode = 0
+
+    def __call__(self, t, state, demand):
+        k = int(np.clip(np.searchsorted(self.times, t + 1e-9, side="right") - 1, 0, self.times.size - 1))
+        op = self.pt.evaluate(demand, self.grid, soc=state["soc"])
+        fuel = np.asarray(op.fuel_rate_g_s * demand.dt_s, float)
+        feasible = np.asarray(op.infeasible == 0)
+        cost = self.tabs.lookahead(k, self.mode, np.asarray(op.soc_next, float), fuel, feasible, op.engine_on)
+        if not np.any(np.isfinite(cost)):  # outside what the cost-to-go knows: least-infeasible fallback
+            cost = np.where(feasible, fuel, np.inf) if np.any(feasible) else np.asarray(op.bus_power_W, float) ** 2
+        j = int(np.argmin(cost))
+        nxt, _ = self.tabs.next_mode(self.mode, np.asarray(op.engine_on))
+        self.mode = max(0, int(nxt[j]))
+        return {n: float(v[j]) for n, v in self.grid.items()}
+
+
+# -- backward passes -------------------------------------------------------------------
+def _battery_args(b):
+    return dict(cap_factor=1.0 / (3600.0 * b.capacity_Ah), eta_c=float(b.coulombic_efficiency),
+                i_dis_max=b.max_discharge_current_A * (1 + 1e-9), i_chg_max=b.max_charge_current_A * (1 + 1e-9),
+                soc_min=float(b.soc_min), soc_max=float(b.soc_max))
+
+
+def _boundary_model_numba(problem, table, feasible):
+    """Model function over the table's controls at one scalar SOC, via the compiled
+    battery row (for the boundary-line root search)."""
+    from .kernels import battery_row
+
+    b = problem.vehicle.battery
+    tabs = tuple(np.ascontiguousarray(a, dtype=float) for a in b.soc_tables())
+    ba = _battery_args(b)
+    dt = table.dt_s
+
+    def model(x, U, k):
+        xn = battery_row(float(x), table.bus_power_W[k], feasible[k], *tabs, float(dt[k]), ba["cap_factor"],
+                         ba["eta_c"], ba["i_dis_max"], ba["i_chg_max"], ba["soc_min"], ba["soc_max"])
+        return xn, table.fuel_g[k], np.isnan(xn)
+
+    return model
+
+
+def _boundary_model_numpy(problem, table):
+    """The same model with :meth:`models.Battery.step` (reference)."""
+    b = problem.vehicle.battery
+
+    def model(x, U, k):
+        st = b.step(x, table.bus_power_W[k], table.dt_s[k])
+        bad = (table.infeasible[k] != 0) | st.power_infeasible | st.current_infeasible | st.soc_infeasible
+        return st.soc_next, np.broadcast_to(table.fuel_g[k], bad.shape), bad
+
+    return model
+
+
+def _final_boundary(grid, window):
+    """Boundary lines at the final sample: the window's ends, inactive where they are the grid's."""
+    lo, hi = window
+    return (lo if lo > grid[0] + 1e-15 else -np.inf), (hi if hi < grid[-1] - 1e-15 else np.inf)
+
+
+def _backward_numba(problem, table, grid, n_on, pen, boundary) -> DPTables:
+    from .kernels import BIG, BIG_LIMIT, stage
+
+    b = problem.vehicle.battery
+    n, n_x = problem.n_steps, grid.size
+    n_m = 1 + n_on if n_on else 1
+    ba = _battery_args(b)
+    feasible = np.ascontiguousarray(table.infeasible == 0)
+    power = np.ascontiguousarray(table.bus_power_W)
+    fuel = np.ascontiguousarray(table.fuel_g)
+    on = np.ascontiguousarray(table.engine_on)
+    ocv = np.asarray(b.ocv(grid), float)
+    rd = np.asarray(b.resistance(grid, True), float)
+    rc = np.asarray(b.resistance(grid, False), float)
+    lo, hi = problem.final_window
+    J = np.full((n + 1, n_m, n_x), np.inf)
+    tol = 1e-12 * (1 + np.abs(grid))
+    J[n, :, :] = np.where((grid >= lo - tol) & (grid <= hi + tol), 0.0, np.inf)
+    bnd = None
+    if boundary == "line":
+        bnd = core.Boundary(*(np.full(n + 1, v) for v in (-np.inf, np.inf, np.nan, np.nan)))
+        bnd.lo[n], bnd.hi[n] = _final_boundary(grid, (lo, hi))
+        bnd.cost_lo[n] = bnd.cost_hi[n] = 0.0
+        model = _boundary_model_numba(problem, table, feasible)
+    x0, inv_dx = float(grid[0]), float((n_x - 1) / (grid[-1] - grid[0]))
+    ext = np.empty((n + 1, n_m, n_x))
+    J_out = np.empty((n_m, n_x))
+    for k in range(n - 1, -1, -1):
+        J_next = ext[k + 1]
+        if bnd is not None:
+            l1, cl1, h1, ch1 = bnd.lo[k + 1], bnd.cost_lo[k + 1], bnd.hi[k + 1], bnd.cost_hi[k + 1]
+            for m in range(n_m):
+                J_next[m] = core.extend_with_boundary(grid, J[k + 1, m], l1, cl1, h1, ch1)
+        else:
+            l1, h1 = -np.inf, np.inf
+            J_next[:] = J[k + 1]
+        np.copyto(J_next, BIG, where=~np.isfinite(J_next))
+        stage(J_out, J_next, grid, ocv, rd, rc, power[k], fuel[k], feasible[k], on[k], float(table.dt_s[k]),
+              ba["cap_factor"], ba["eta_c"], ba["i_dis_max"], ba["i_chg_max"], ba["soc_min"], ba["soc_max"],
+              float(max(l1, -1e300)), float(min(h1, 1e300)), x0, inv_dx, max(n_on, 1), float(pen))
+        J[k] = np.where(J_out >= BIG_LIMIT, np.inf, J_out)
+        if bnd is not None:
+            core._boundary_step(model, None, k, grid, bnd)
+    return DPTables(table=table, soc_grid=grid, cost_to_go=J, boundary=bnd, n_on=n_on, start_penalty_g=pen,
+                    cells=n * n_x * n_m * table.n_controls, extended=ext)
+
+
+def _backward_numpy(problem, table, grid, n_on, pen, boundary) -> DPTables:
+    """The same recursion through the generic numpy core (:func:`ems.dp.solve`)."""
+    n, n_u = problem.n_steps, table.n_controls
+    step_model = _boundary_model_numpy(problem, table)
+    window = problem.final_window
+    if not n_on:
+        def model(x, u, k):
+            xn, cost, bad = step_model(x, None, k)
+            return xn, cost, bad
+
+        sol = core.solve(model, grid, {"j": np.arange(n_u)}, n, problem.soc_init, window, boundary=boundary)
+        return DPTables(table=table, soc_grid=grid, cost_to_go=sol.cost_to_go[:, None, :], boundary=sol.boundary,
+                        n_on=0, start_penalty_g=0.0, cells=sol.cells)
+    if boundary != "none":
+        raise SettingsError("backend='numpy' carries the engine state only with boundary='none' "
+                            "(the generic two-state core has no boundary lines)")
+    on = table.engine_on
+
+    def model2(x, u, k):
+        soc, mode = x
+        xn, cost, bad = step_model(soc, None, k)
+        on_k = np.broadcast_to(on[k], xn.shape)
+        m = np.rint(np.broadcast_to(mode, xn.shape)).astype(int)
+        nxt = np.where(on_k, np.where(m == 0, 1, np.minimum(m + 1, n_on)), np.where((m == 0) | (m == n_on), 0, -1))
+        cost = cost + np.where(on_k & (m == 0), pen, 0.0)
+        return (xn, np.maximum(nxt, 0).astype(float)), cost, bad | (nxt < 0)
+
+    modes = np.arange(n_on + 1, dtype=float)
+    sol = core.solve(model2, (grid, modes), {"j": np.arange(n_u)}, n, (problem.soc_init, 0.0),
+                     (window, (0.0, float(n_on))), boundary="none")
+    return DPTables(table=table, soc_grid=grid, cost_to_go=np.transpose(sol.cost_to_go, (0, 2, 1)), boundary=None,
+                    n_on=n_on, start_penalty_g=pen, cells=sol.cells)
+
+
+# -- forward pass ----------------------------------------------------------------------
+def _forward(problem, tabs: DPTables):
+    """Simulate the optimal policy on the exact SOC. Returns (control indices, SOC, DP cost,
+    message); indices None when no feasible trajectory exists."""
+    table, b = tabs.table, problem.vehicle.battery
+    n = problem.n_steps
+    soc = np.empty(n + 1)
+    soc[0] = problem.soc_init
+    j_traj = np.zeros(n, int)
+    mode, total = 0, 0.0
+    lo, hi = problem.final_window
+    step_costs = _compiled_lookahead(problem, tabs) if tabs.extended is not None else None
+    for k in range(n):
+        if step_costs is not None:
+            cost, soc_next = step_costs(k, mode, soc[k])
+        else:
+            st = b.step(soc[k], table.bus_power_W[k], table.dt_s[k])
+            feasible = (table.infeasible[k] == 0) & ~st.power_infeasible & ~st.current_infeasible & ~st.soc_infeasible
+            cost = tabs.lookahead(k, mode, st.soc_next, table.fuel_g[k], feasible, table.engine_on[k])
+            soc_next = st.soc_next
+        j = int(np.argmin(cost))
+        if not np.isfinite(cost[j]):
+            bl = tabs.boundary
+            reach = (f"; from SOC {problem.soc_init:.4f} the reachable final window needs an initial SOC in "
+                     f"[{bl.lo[0]:.4f}, {bl.hi[0]:.4f}]" if bl is not None and k == 0 and np.isfinite(bl.lo[0] + bl.hi[0])
+                     else "")
+            return None, soc, np.inf, (f"no feasible control at t = {float(problem.demand.steps.time_s[k]):g} s "
+                                       f"(SOC {soc[k]:.4f}) that reaches the final SOC window [{lo:.4f}, {hi:.4f}]"
+                                       f"{reach}")
+        nxt, started = tabs.next_mode(mode, table.engine_on[k])
+        total += float(table.fuel_g[k, j]) + (tabs.start_penalty_g if started[j] else 0.0)
+        mode = int(nxt[j])
+        j_traj[k] = j
+        soc[k + 1] = float(soc_next[j])
+    return j_traj, soc, total, ""
+
+
+def _compiled_lookahead(problem, tabs: DPTables):
+    """``(k, mode, soc) -> (cost per control, next SOC per control)`` with the compiled
+    :func:`ems.dp.kernels.point_costs` (the same look-ahead as :meth:`DPTables.lookahead`)."""
+    from .kernels import BIG_LIMIT, point_costs
+
+    b, table = problem.vehicle.battery, tabs.table
+    ba = _battery_args(b)
+    btab = tuple(np.ascontiguousarray(a, dtype=float) for a in b.soc_tables())
+    feasible = np.ascontiguousarray(table.infeasible == 0)
+    grid = tabs.soc_grid
+    x0, inv_dx = float(grid[0]), float((grid.size - 1) / (grid[-1] - grid[0]))
+    bnd = tabs.boundary
+    n_on = max(tabs.n_on, 1)
+
+    def costs(k, mode, soc):
+        lo = float(max(bnd.lo[k + 1], -1e300)) if bnd is not None else -1e300
+        hi = float(min(bnd.hi[k + 1], 1e300)) if bnd is not None else 1e300
+        c, xn = point_costs(float(soc), *btab, int(mode), table.bus_power_W[k], table.fuel_g[k], feasible[k],
+                            table.engine_on[k], tabs.extended[k + 1], float(table.dt_s[k]), ba["cap_factor"],
+                            ba["eta_c"], ba["i_dis_max"], ba["i_chg_max"], ba["soc_min"], ba["soc_max"], lo, hi, x0,
+                            inv_dx, n_on, float(tabs.start_penalty_g))
+        return np.where(c >= BIG_LIMIT, np.inf, c), xn
+
+    return costs
