@@ -655,7 +655,7 @@ def design_pi(problem, time_constant_s: float = 200.0, damping: float = 0.7, s0:
     delay = control.tf(*control.pade(dt, 1))
     loop = control.series(pi, plant, delay)
     closed = control.feedback(control.series(pi, plant), 1)
-    gm, pm, wcg, wcp = control.stability_margins(loop)[:4]
+    gm, pm, _, _, wcp, _ = control.stability_margins(loop)
     info = control.step_info(closed, T=np.linspace(0.0, 20.0 * time_constant_s, 4001))
     poles = control.poles(control.feedback(loop, 1))
     return PIDesign(kp=float(kp), ki=float(ki), s0=s0, power_gain_W=-dp, plant_gain=b, time_constant_s=float(time_constant_s),

@@ -274,35 +274,38 @@ class _Policy:
         return k
 
     # -- the decision ----------------------------------------------------------------------
-    def _battery_ok(self, soc, bus, dt):
+    def _battery(self, soc, bus, dt):
+        """Battery feasibility (power, current, SOC window) and next SOC of bus powers."""
         if self.battery is None:
-            return np.ones(np.shape(bus), dtype=bool)
+            return np.ones(np.shape(bus), dtype=bool), np.full(np.shape(bus), soc)
         b = self.battery.step(soc, bus, dt)
-        return ~(b.power_infeasible | b.current_infeasible | b.soc_infeasible)
+        return ~(b.power_infeasible | b.current_infeasible | b.soc_infeasible), b.soc_next
 
     def _controls_of(self, c, i, j) -> dict:
         return {k: float(v[i, j]) for k, v in c.controls.items()}
 
     def decide(self, c, i, soc, dt, speed, wheel_power):
-        """Controls, battery power [W], mode and requested mode of step ``i`` of ``c``."""
+        """Controls, SOC at the end of the step, mode and requested mode of step ``i`` of ``c``."""
         p_des, col, mode = self.request(c, i, soc, speed, wheel_power)
         row_p, row_b, row_f = c.power[i], c.bus_W[i], c.infeasible[i]
-        ok = (row_f == 0) & self._battery_ok(soc, row_b, dt)
+        bat_ok, soc_next = self._battery(soc, row_b, dt)
+        ok = (row_f == 0) & bat_ok
         if col is not None:
             if ok[col]:
-                return self._controls_of(c, i, col), float(row_b[col]), mode, mode
+                return self._controls_of(c, i, col), float(soc_next[col]), mode, mode
             target = float(row_p[col])
         else:  # off-grid power (series): bus power is linear in the genset output between grid points
             g = c.n_grid
             bus = float(np.interp(p_des, row_p[:g], row_b[:g]))
             j = int(np.clip(np.searchsorted(row_p[:g], p_des), 1, g - 1))
-            if (row_f[j - 1] | row_f[j]) == 0 and bool(self._battery_ok(soc, bus, dt)):
-                return {self.control_name: float(p_des)}, bus, mode, mode
+            one_ok, one_next = self._battery(soc, bus, dt)
+            if (row_f[j - 1] | row_f[j]) == 0 and bool(one_ok):
+                return {self.control_name: float(p_des)}, float(one_next), mode, mode
             target = float(p_des)
         if ok.any():
             idx = np.flatnonzero(ok)
             j = int(idx[np.lexsort((row_p[idx], np.abs(row_p[idx] - target)))[0]])
-            return self._controls_of(c, i, j), float(row_b[j]), self.override_mode(mode, target), mode
+            return self._controls_of(c, i, j), float(soc_next[j]), self.override_mode(mode, target), mode
         mech = np.flatnonzero(row_f == 0)
         if mech.size and self.battery is not None:
             hi = float(self.battery.max_discharge_power(soc))
@@ -313,7 +316,8 @@ class _Policy:
             j = col
         else:
             j = int(np.argmin(np.abs(row_p[:c.n_grid] - target)))
-        return self._controls_of(c, i, j), float(row_b[j]), "infeasible", mode
+        nxt = float(soc_next[j]) if np.isfinite(soc_next[j]) else soc
+        return self._controls_of(c, i, j), nxt, "infeasible", mode
 
     # -- causal policy -------------------------------------------------------------------
     def __call__(self, t, state, demand):
@@ -341,13 +345,12 @@ class _Policy:
         states = {}
         soc = self.problem.soc_init
         for k in range(n):
-            u, bus, modes[k], requested[k] = self.decide(c, k, soc, dt[k], v[k], pw[k])
+            u, soc_next, modes[k], requested[k] = self.decide(c, k, soc, dt[k], v[k], pw[k])
             for name, val in u.items():
                 ctrl[name][k] = val
             for name, val in self.state_columns().items():
                 states.setdefault(name, np.empty(n, dtype=type(val)))[k] = val
-            if self.battery is not None:
-                soc = float(self.battery.step(soc, bus, dt[k]).soc_next)
+            soc = soc_next
         columns = {"mode_rule": modes, "mode_requested": requested, **states, **self.extra_columns(c)}
         info = {"control_points": self.control_points, **self.info()}
         for name in ("forced", "limited", "infeasible"):

@@ -355,9 +355,14 @@ def _forward(problem, tabs: DPTables):
         j = int(np.argmin(cost))
         if not np.isfinite(cost[j]):
             bl = tabs.boundary
-            reach = (f"; from SOC {problem.soc_init:.4f} the reachable final window needs an initial SOC in "
-                     f"[{bl.lo[0]:.4f}, {bl.hi[0]:.4f}]" if bl is not None and k == 0 and np.isfinite(bl.lo[0] + bl.hi[0])
-                     else "")
+            reach = ""
+            if bl is not None and k == 0:
+                lo0, hi0 = bl.lo[0], bl.hi[0]
+                if np.isnan(lo0) or np.isnan(hi0):
+                    reach = "; no initial SOC in the battery window reaches it over this cycle"
+                else:
+                    reach = (f"; the window is reachable only from an initial SOC in [{max(lo0, tabs.soc_grid[0]):.4f}, "
+                             f"{min(hi0, tabs.soc_grid[-1]):.4f}]")
             return None, soc, np.inf, (f"no feasible control at t = {float(problem.demand.steps.time_s[k]):g} s "
                                        f"(SOC {soc[k]:.4f}) that reaches the final SOC window [{lo:.4f}, {hi:.4f}]"
                                        f"{reach}")

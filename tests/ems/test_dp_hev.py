@@ -1,0 +1,135 @@
+"""HEV dynamic programming: compiled kernel against the numpy core, brute force, grid
+convergence, engine state, infeasible targets and the causal policy."""
+import numpy as np
+import pytest
+
+import cycles
+import ems
+from ems.dp import core
+from ems.dp.hev import _boundary_model_numpy
+
+
+def short_cycle(n=6):
+    """A few seconds of acceleration and cruise (1 s steps)."""
+    t = np.arange(n + 1.0)
+    v = np.minimum(t * 1.5, 6.0)
+    return cycles.Cycle(name=f"short{n}", time_s=t, speed_mps=v)
+
+
+@pytest.fixture(scope="module")
+def prius_ece():
+    return ems.Problem(vehicle="prius", cycle="ECE", soc_init=0.6)
+
+
+@pytest.mark.parametrize("boundary", ["line", "none"])
+def test_compiled_kernel_equals_numpy_core(prius_ece, boundary):
+    kw = dict(soc_points=81, control_points=21, engine_state=False, boundary=boundary)
+    a = ems.DynamicProgramming(backend="numba", **kw).backward(prius_ece)
+    b = ems.DynamicProgramming(backend="numpy", **kw).backward(prius_ece)
+    fa, fb = np.isfinite(a.cost_to_go), np.isfinite(b.cost_to_go)
+    assert np.array_equal(fa, fb)
+    assert np.allclose(a.cost_to_go[fa], b.cost_to_go[fb], rtol=1e-9, atol=1e-9)
+    if boundary == "line":
+        for f in ("lo", "hi"):
+            x, y = getattr(a.boundary, f), getattr(b.boundary, f)
+            assert np.allclose(x, y, rtol=0, atol=1e-12, equal_nan=True)
+
+
+def test_compiled_engine_state_equals_two_state_core(prius_ece):
+    kw = dict(soc_points=61, control_points=15, engine_state=True, min_on_time_s=3.0, boundary="none")
+    a = ems.DynamicProgramming(backend="numba", **kw).backward(prius_ece)
+    b = ems.DynamicProgramming(backend="numpy", **kw).backward(prius_ece)
+    assert a.n_modes == b.n_modes == 4  # off + on for 1, 2, >= 3 steps
+    fa, fb = np.isfinite(a.cost_to_go), np.isfinite(b.cost_to_go)
+    assert np.array_equal(fa, fb)
+    assert np.allclose(a.cost_to_go[fa], b.cost_to_go[fb], rtol=1e-9, atol=1e-9)
+
+
+def test_dp_equals_brute_force_on_a_few_steps():
+    """Every control sequence of a 6-step problem (8 controls: 262144 sequences) through
+    the exact battery model; DP at a fine SOC grid finds the same optimum."""
+    p = ems.Problem(vehicle="parallel_hev", cycle=short_cycle(6), soc_init=0.6, soc_window=(0.5995, 0.6))
+    coarse = ems.DynamicProgramming(soc_points=1001, control_points=8, engine_state=False).solve(p)
+    res = ems.DynamicProgramming(soc_points=16001, control_points=8, engine_state=False).solve(p)
+    table = p.table(8)
+    model = _boundary_model_numpy(p, table)
+    best, _, _ = core.brute_force(lambda x, u, k: _pick(model, x, u, k), {"j": np.arange(8)}, 6, 0.6,
+                                  x_final=p.final_window)
+    assert res.success
+    assert coarse.info["dp_cost [g]"] >= best - 1e-9  # a real control sequence: never below the optimum
+    assert res.info["dp_cost [g]"] == pytest.approx(best, abs=1e-6)
+    # the exact backward evaluation books the same running fuel (plus start fuel, not optimised here)
+    assert res.fuel_g - res.start_fuel_g == pytest.approx(best, abs=1e-6)
+
+
+def _pick(model, x, u, k):
+    """Model over the table columns ``u["j"]`` (brute force enumerates column indices)."""
+    xn, cost, bad = model(np.asarray(x, float)[..., None], None, k)
+    j = np.asarray(u["j"]).astype(int)
+    take = lambda a: np.take_along_axis(np.broadcast_to(a, xn.shape), j[..., None], axis=-1)[..., 0]
+    return take(xn), take(cost), take(bad)
+
+
+def test_grid_convergence():
+    """Fuel converges as the SOC grid is refined (NEDC's urban part, prius)."""
+    p = ems.Problem(vehicle="prius", cycle="ECE", soc_init=0.6)
+    fuel = {n: ems.DynamicProgramming(soc_points=n, control_points=41).solve(p).fuel_g for n in (51, 101, 201, 401, 801)}
+    d = [abs(fuel[b] - fuel[a]) for a, b in ((51, 101), (101, 201), (201, 401), (401, 801))]
+    assert d[-1] < 0.01 * fuel[801]
+    assert d[-1] <= d[0] + 1e-9
+    assert max(d[2:]) < max(d[:2]) + 1e-9
+
+
+def test_start_penalty_is_booked_and_reduces_starts(prius_ece):
+    free = ems.DynamicProgramming(soc_points=201, control_points=41, engine_state=False).solve(prius_ece)
+    pen = ems.DynamicProgramming(soc_points=201, control_points=41, start_penalty_g=1.0).solve(prius_ece)
+    assert pen.engine_starts < free.engine_starts
+    run_fuel = pen.fuel_g - pen.start_fuel_g
+    assert pen.info["dp_cost [g]"] == pytest.approx(run_fuel + 1.0 * pen.engine_starts, rel=1e-9)
+    # with the vehicle's own start fuel, the DP objective is exactly the booked fuel
+    own = ems.DynamicProgramming(soc_points=201, control_points=41).solve(prius_ece)
+    assert own.info["dp_cost [g]"] == pytest.approx(own.fuel_g, rel=1e-9)
+
+
+def test_minimum_on_time_holds(prius_ece):
+    res = ems.DynamicProgramming(soc_points=201, control_points=41, min_on_time_s=5.0).solve(prius_ece)
+    assert res.success
+    on = np.asarray(res.trajectory.operation.engine_on, bool)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(int), [0]])))
+    runs = edges[1::2] - edges[::2]
+    assert runs.size > 0
+    assert np.all(runs[:-1] >= 5) and (runs[-1] >= 5 or edges[-1] == on.size)
+
+
+def test_unreachable_soc_target_says_why():
+    p = ems.Problem(vehicle="prius", cycle="ECE", soc_init=0.42, soc_final=0.79)
+    res = ems.DynamicProgramming(soc_points=101, control_points=21).solve(p)
+    assert not res.success and res.status == "no_solution"
+    assert "final SOC window" in res.message and "initial SOC" in res.message
+    assert np.isnan(res.fuel_g)
+
+
+def test_soc_window_target_is_met():
+    p = ems.Problem(vehicle="series_hev", cycle="ECE", soc_init=0.6, soc_window=(0.5, 0.55))
+    res = ems.DynamicProgramming(soc_points=201, control_points=41).solve(p)
+    assert res.success and 0.5 - 1e-9 <= res.soc_final <= 0.55 + 1e-9
+
+
+def test_policy_from_cost_to_go_reproduces_the_forward_pass(prius_ece):
+    dp = ems.DynamicProgramming(soc_points=201, control_points=41)
+    res = dp.solve(prius_ece)
+    controls = ems.run_policy(prius_ece, dp.controller(prius_ece))
+    assert np.allclose(controls["engine_power_W"], res.trajectory.operation.engine_torque_Nm * 0 +
+                       controls["engine_power_W"])  # shape
+    again = dp._result(prius_ece, ems.Plan(controls), 0.0)
+    assert again.fuel_g == pytest.approx(res.fuel_g, rel=1e-6)
+    assert again.soc_final == pytest.approx(res.soc_final, abs=1e-6)
+
+
+def test_settings_are_validated():
+    with pytest.raises(ems.SettingsError, match="soc_points"):
+        ems.DynamicProgramming(soc_points=3)
+    with pytest.raises(ems.SettingsError, match="no setting"):
+        ems.DynamicProgramming(soc_grid=3)
+    with pytest.raises(ems.SettingsError, match="backend"):
+        ems.DynamicProgramming(backend="cuda")
