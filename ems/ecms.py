@@ -233,10 +233,12 @@ class EcmsPolicy:
     """Causal ECMS policy ``u = policy(t, state, demand)`` with an equivalence factor from
     a PI law on the SOC error (zero gains: the constant ``s0`` of the tuned ECMS).
 
-        e(t) = SOC_ref - SOC(t)
+        e(t) = SOC_ref(v) - SOC(t),   SOC_ref(v) = SOC_ref,0 - c_kin v^2
         s(t) = clip(s0 + K_p e(t) + K_i int_0^t e dt,  s_min, s_max)
 
-    Anti-windup by conditional integration: the integral is frozen while ``s`` sits at a
+    ``c_kin`` [1/(m/s)^2] lowers the reference by the SOC that braking from the speed ``v``
+    [m/s] of the interval would regenerate (see :func:`regen_soc_per_speed2`; 0: constant
+    reference). Anti-windup by conditional integration: the integral is frozen while ``s`` sits at a
     limit and the error would drive it further out. The integral advances with the time
     between calls (rectangle rule on the previous error), so the policy works at any call
     rate. :meth:`reset` clears the state; the policy starts reset.
@@ -251,7 +253,8 @@ class EcmsPolicy:
     """
 
     def __init__(self, problem, model: EcmsModel, grid: dict, s0, kp: float = 0.0, ki: float = 0.0,
-                 s_min: float = 0.0, s_max: float = np.inf, soc_ref: float | None = None):
+                 s_min: float = 0.0, s_max: float = np.inf, soc_ref: float | None = None,
+                 soc_per_speed2: float = 0.0):
         self.powertrain = problem.vehicle.powertrain
         self.model = model
         self.grid = {k: np.asarray(v, dtype=float) for k, v in grid.items()}
@@ -263,6 +266,7 @@ class EcmsPolicy:
             raise ValueError("EcmsPolicy: several s0 values (lanes) need zero PI gains")
         self.s0 = np.clip(s0, self.s_min, self.s_max) if s0.ndim else float(s0)
         self.soc_ref = float(model.soc_target if soc_ref is None else soc_ref)
+        self.soc_per_speed2 = float(soc_per_speed2)
         self.reset()
 
     def reset(self) -> None:
@@ -271,14 +275,18 @@ class EcmsPolicy:
         self._t = None
         self._e = 0.0
         self._sat = 0
+        self.last_reference = self.soc_ref
         self.last = None
         self.last_s = self.s0 if self.constant else min(max(self.s0, self.s_min), self.s_max)
 
-    def equivalence_factor(self, t: float, soc: float):
-        """Advance the PI law to time ``t`` [s] with the measured ``soc`` [-]; return ``s``."""
+    def equivalence_factor(self, t: float, soc: float, speed_mps: float = 0.0):
+        """Advance the PI law to time ``t`` [s] with the measured ``soc`` [-] at the speed
+        ``speed_mps`` [m/s]; return ``s``."""
         if self.constant:
             return self.last_s
-        e = self.soc_ref - soc
+        ref = self.soc_ref - self.soc_per_speed2 * speed_mps * speed_mps
+        self.last_reference = ref
+        e = ref - soc
         if self._t is not None:
             dt = max(0.0, t - self._t)
             # conditional integration: not while saturated with the error pushing outwards
@@ -291,10 +299,10 @@ class EcmsPolicy:
         self.last_s = s
         return s
 
-    def choose(self, t, soc, fuel_g, bus_power_W, infeasible, dt_s) -> Decision:
+    def choose(self, t, soc, fuel_g, bus_power_W, infeasible, dt_s, speed_mps: float = 0.0) -> Decision:
         """One decision from a precomputed row of controls (fuel [g], bus power [W],
-        infeasibility mask) at the measured ``soc``."""
-        s = self.equivalence_factor(t, soc)
+        infeasibility mask) at the measured ``soc`` and speed."""
+        s = self.equivalence_factor(t, soc, speed_mps)
         self.last = decide(self.model, fuel_g, bus_power_W, infeasible, soc, dt_s, s)
         return self.last
 
@@ -305,7 +313,7 @@ class EcmsPolicy:
         fuel = np.broadcast_to(op.fuel_rate_g_s, (n_u,)) * dt
         bus = np.broadcast_to(op.bus_power_W, (n_u,))
         inf = np.broadcast_to(op.infeasible, (n_u,))
-        j = int(self.choose(float(t), float(state["soc"]), fuel, bus, inf, dt).index)
+        j = int(self.choose(float(t), float(state["soc"]), fuel, bus, inf, dt, float(demand.speed_mps)).index)
         return {k: float(v[j]) for k, v in self.grid.items()}
 
 
@@ -323,6 +331,7 @@ class BackwardRun:
     equivalent_fuel_g: np.ndarray
     penalty: np.ndarray
     feasible: np.ndarray
+    soc_reference: np.ndarray
 
     @property
     def soc_final(self):
@@ -330,8 +339,9 @@ class BackwardRun:
 
     def lane(self, i: int) -> "BackwardRun":
         """Lane ``i`` of a run with several lanes."""
-        return BackwardRun(*(a[:, i] for a in (self.index, self.soc, self.s, self.equivalent_fuel_g, self.penalty,
-                                               self.feasible)))
+        return BackwardRun(*(a[:, i] if a.ndim > 1 else a for a in
+                             (self.index, self.soc, self.s, self.equivalent_fuel_g, self.penalty, self.feasible,
+                              self.soc_reference)))
 
 
 def compact_rows(table) -> list:
@@ -365,17 +375,19 @@ def run_table(problem, table, policy: EcmsPolicy, rows: list | None = None) -> B
     dt = table.dt_s
     rows = compact_rows(table) if rows is None else rows
     t = np.asarray(problem.demand.steps.time_s, dtype=float)
+    v = np.asarray(problem.demand.steps.speed_mps, dtype=float)
     idx = np.empty((n,) + lanes, dtype=np.int64)
     soc = np.empty((n + 1,) + lanes)
     s, eq, pen = np.empty((n,) + lanes), np.empty((n,) + lanes), np.empty((n,) + lanes)
     ok = np.empty((n,) + lanes, dtype=bool)
+    ref = np.empty(n)
     soc[0] = problem.soc_init
     x = soc[0].copy() if lanes else float(soc[0])
     zero = np.zeros(table.n_controls, dtype=np.int64)
     for k in range(n):
         c, fuel, bus = rows[k]
         dtk = float(dt[k])
-        sk = policy.equivalence_factor(float(t[k]), x)
+        sk = policy.equivalence_factor(float(t[k]), x, float(v[k]))
         if c.size:
             d = decide(m, fuel, bus, zero[:c.size], x, dtk, sk)
             j = c[d.index]
@@ -389,9 +401,10 @@ def run_table(problem, table, policy: EcmsPolicy, rows: list | None = None) -> B
         else:
             d = decide(m, table.fuel_g[k], table.bus_power_W[k], table.infeasible[k], x, dtk, sk)
             j = d.index
-        idx[k], s[k], eq[k], pen[k], ok[k] = j, sk, d.equivalent_fuel_g, d.penalty, d.feasible
+        idx[k], s[k], eq[k], pen[k], ok[k], ref[k] = j, sk, d.equivalent_fuel_g, d.penalty, d.feasible, \
+            policy.last_reference
         soc[k + 1] = x = d.soc_next
-    return BackwardRun(idx, soc, s, eq, pen, ok)
+    return BackwardRun(idx, soc, s, eq, pen, ok, ref)
 
 
 # ----------------------------------------------------------------------------------------
@@ -604,6 +617,32 @@ def plant_gain(problem, table, model: EcmsModel, s0: float, spread: float = 0.25
     dp = float(np.polyfit(ss, p_mean, 1)[0])
     db = float(np.polyfit(ss, r_mean, 1)[0])
     return dp, db
+
+
+def regen_soc_per_speed2(problem, table) -> tuple:
+    """SOC regenerated per squared speed when braking, ``c_kin`` [1/(m/s)^2], estimated over the
+    cycle's braking intervals.
+
+    With the engine off (grid value 0) at the target SOC, the battery step gives the SOC gained
+    in each braking interval (wheel power < 0; auxiliaries included); their sum over the
+    braking energy at the wheels is the SOC recovered per joule, ``c`` [1/J]; a vehicle at
+    ``v`` carries ``E_kin = m_eff v^2 / 2`` (``m_eff = m + J_w / r^2``), so
+    ``c_kin = c m_eff / 2``. Returns ``(c_kin, eta_rec)`` with ``eta_rec = c 3600 Q V_oc``
+    the recuperation efficiency wheel-to-battery [-] (0, 0 where the cycle never brakes).
+    """
+    b = problem.vehicle.battery
+    soc = problem.target_soc
+    ch = problem.vehicle.chassis
+    wheel = np.asarray(problem.demand.steps.wheel_power_W, dtype=float)
+    j0 = int(np.argmin(next(iter(table.controls.values())))) if table.controls else 0
+    st = b.step(soc, table.bus_power_W[:, j0], table.dt_s)
+    use = (wheel < 0) & (table.infeasible[:, j0] == 0) & ~st.current_infeasible & ~st.soc_infeasible
+    braking_J = float(np.sum(-wheel[use] * table.dt_s[use]))
+    if braking_J <= 0:
+        return 0.0, 0.0
+    c = max(float(np.sum(st.soc_next[use] - soc)), 0.0) / braking_J
+    m_eff = ch.mass_kg + ch.wheel_inertia_kgm2 / ch.wheel_radius_m ** 2
+    return c * 0.5 * m_eff, c * 3600.0 * b.capacity_Ah * float(b.ocv(soc))
 
 
 def design_pi(problem, time_constant_s: float = 200.0, damping: float = 0.7, s0: float | None = None,

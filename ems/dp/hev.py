@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ..errors import SettingsError
@@ -278,24 +279,39 @@ def _backward_numba(problem, table, grid, n_on, pen, boundary) -> DPTables:
     x0, inv_dx = float(grid[0]), float((n_x - 1) / (grid[-1] - grid[0]))
     ext = np.empty((n + 1, n_m, n_x))
     J_out = np.empty((n_m, n_x))
+    n_blocks = max(1, numba.get_num_threads())
+    cells = 0
     for k in range(n - 1, -1, -1):
         J_next = ext[k + 1]
         if bnd is not None:
             l1, cl1, h1, ch1 = bnd.lo[k + 1], bnd.cost_lo[k + 1], bnd.hi[k + 1], bnd.cost_hi[k + 1]
             for m in range(n_m):
                 J_next[m] = core.extend_with_boundary(grid, J[k + 1, m], l1, cl1, h1, ch1)
+            core._boundary_step(model, None, k, grid, bnd)  # the lines at k: only states between them can reach
+            i_first, i_last = _band(grid, bnd.lo[k], bnd.hi[k])
         else:
             l1, h1 = -np.inf, np.inf
             J_next[:] = J[k + 1]
+            i_first, i_last = 0, n_x - 1
         np.copyto(J_next, BIG, where=~np.isfinite(J_next))
-        stage(J_out, J_next, grid, ocv, rd, rc, power[k], fuel[k], feasible[k], on[k], float(table.dt_s[k]),
-              ba["cap_factor"], ba["eta_c"], ba["i_dis_max"], ba["i_chg_max"], ba["soc_min"], ba["soc_max"],
-              float(max(l1, -1e300)), float(min(h1, 1e300)), x0, inv_dx, max(n_on, 1), float(pen))
+        cells += stage(J_out, J_next, grid, ocv, rd, rc, power[k], fuel[k], feasible[k], on[k], float(table.dt_s[k]),
+                       ba["cap_factor"], ba["eta_c"], ba["i_dis_max"], ba["i_chg_max"], ba["soc_min"], ba["soc_max"],
+                       float(max(l1, -1e300)), float(min(h1, 1e300)), x0, inv_dx, max(n_on, 1), float(pen),
+                       i_first, i_last, n_blocks)
         J[k] = np.where(J_out >= BIG_LIMIT, np.inf, J_out)
-        if bnd is not None:
-            core._boundary_step(model, None, k, grid, bnd)
     return DPTables(table=table, soc_grid=grid, cost_to_go=J, boundary=bnd, n_on=n_on, start_penalty_g=pen,
-                    cells=n * n_x * n_m * table.n_controls, extended=ext)
+                    cells=int(cells), extended=ext)
+
+
+def _band(grid, lo, hi):
+    """Index range of the grid points within ``[lo, hi]`` (all where a line is inactive or
+    unknown; an empty range where nothing reaches)."""
+    if np.isnan(lo) or np.isnan(hi):
+        return 0, -1
+    tol = 1e-12
+    i_first = int(np.searchsorted(grid, lo - tol, side="left")) if np.isfinite(lo) else 0
+    i_last = int(np.searchsorted(grid, hi + tol, side="right")) - 1 if np.isfinite(hi) else grid.size - 1
+    return i_first, i_last
 
 
 def _backward_numpy(problem, table, grid, n_on, pen, boundary) -> DPTables:

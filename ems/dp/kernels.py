@@ -43,72 +43,90 @@ def _next_mode(m, on, n_on):
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
 def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_on, dt, cap_factor, eta_c,
-          i_dis_max, i_chg_max, soc_min, soc_max, lo, hi, x0, inv_dx, n_on, start_penalty):
+          i_dis_max, i_chg_max, soc_min, soc_max, lo, hi, x0, inv_dx, n_on, start_penalty, i_first, i_last, n_blocks):
     """One backward stage: fill ``J_out[m, i]`` from ``J_next[m, i]`` (both ``BIG`` where
     infeasible). ``power``, ``fuel``, ``feasible``, ``engine_on`` are the control table's
     row of this step; ``cap_factor = 1 / (3600 Q)``; ``lo``/``hi`` the boundary lines at the
-    next sample (or -/+inf); current limits already include the battery's 1e-9 tolerance."""
+    next sample (or -/+inf); current limits already include the battery's 1e-9 tolerance.
+    Only grid points ``i_first..i_last`` are evaluated (the others are ``BIG``: outside the
+    boundary lines of this sample nothing reaches the final window).
+
+    Work is split into ``n_blocks`` blocks of SOC points (one per thread); per SOC point a
+    first loop over the controls computes the battery step and the interpolation position
+    (no data-dependent loads: vectorised by LLVM), a second loop gathers the cost-to-go.
+    """
     n_m, n_x = J_out.shape
-    n_u = power.size
     n_x1 = J_next.shape[1]
     tol = 1e-12
     lo_lim = max(soc_min, lo) - tol
     hi_lim = min(soc_max, hi) + tol
-    for i in prange(n_x):
-        x = soc[i]
-        v = ocv[i]
-        vv = v * v
-        best0 = BIG
-        best = np.full(n_m, BIG)
-        for j in range(n_u):
-            if not feasible[j]:
-                continue
-            p = power[j]
-            r = r_dis[i] if p > 0 else r_chg[i]
-            disc = vv - 4.0 * r * p
-            if disc < 0.0:
-                continue
-            cur = 2.0 * p / (v + np.sqrt(disc))
-            if cur > i_dis_max or cur < -i_chg_max:
-                continue
-            eff = eta_c if cur < 0 else 1.0
-            xn = x - eff * cur * dt * cap_factor
-            if xn < lo_lim or xn > hi_lim:
-                continue
-            t = (xn - x0) * inv_dx
-            idx = int(t)
-            if idx < 0:
-                idx = 0
-            elif idx > n_x1 - 2:
-                idx = n_x1 - 2
-            w = t - idx
-            if w < 0.0:
-                w = 0.0
-            elif w > 1.0:
-                w = 1.0
-            f = fuel[j]
+    t_max = n_x1 - 1 - 1e-9
+    kk = dt * cap_factor
+    # the feasible controls of this step, packed
+    n_u = 0
+    for j in range(power.size):
+        if feasible[j]:
+            n_u += 1
+    cols = np.empty(n_u, np.int64)
+    q = 0
+    for j in range(power.size):
+        if feasible[j]:
+            cols[q] = j
+            q += 1
+    p_c = power[cols]
+    f_c = fuel[cols]
+    on_c = engine_on[cols]
+    J_out[:, :] = BIG
+    n_eval = max(0, i_last - i_first + 1)
+    bs = (n_eval + n_blocks - 1) // n_blocks if n_eval > 0 else 1
+    for blk in prange(n_blocks):
+        tt = np.empty(n_u)
+        pen = np.empty(n_u)
+        best = np.empty(n_m)
+        for i in range(i_first + blk * bs, min(i_last + 1, i_first + (blk + 1) * bs)):
+            x = soc[i]
+            v = ocv[i]
+            vv = v * v
+            rd4 = 4.0 * r_dis[i]
+            rc4 = 4.0 * r_chg[i]
+            for q in range(n_u):
+                p = p_c[q]
+                r4 = rd4 if p > 0 else rc4
+                disc = vv - r4 * p
+                cur = 2.0 * p / (v + np.sqrt(max(disc, 0.0)))
+                eff = eta_c if cur < 0 else 1.0
+                xn = x - eff * cur * kk
+                t = (xn - x0) * inv_dx
+                tt[q] = min(max(t, 0.0), t_max)
+                bad = (disc < 0.0) | (cur > i_dis_max) | (cur < -i_chg_max) | (xn < lo_lim) | (xn > hi_lim)
+                pen[q] = BIG if bad else 0.0
             if n_m == 1:
-                a = J_next[0, idx]
-                c = f + a + w * (J_next[0, idx + 1] - a)
-                if c < best0:
-                    best0 = c
+                b0 = BIG
+                for q in range(n_u):
+                    t = tt[q]
+                    idx = int(t)
+                    a = J_next[0, idx]
+                    c = f_c[q] + pen[q] + a + (t - idx) * (J_next[0, idx + 1] - a)
+                    b0 = min(b0, c)
+                J_out[0, i] = b0 if b0 < BIG_LIMIT else BIG
                 continue
-            on = engine_on[j]
+            best[:] = BIG
+            for q in range(n_u):
+                t = tt[q]
+                idx = int(t)
+                w = t - idx
+                for m in range(n_m):
+                    mn, started = _next_mode(m, on_c[q], n_on)
+                    if mn < 0:
+                        continue
+                    a = J_next[mn, idx]
+                    c = f_c[q] + pen[q] + a + w * (J_next[mn, idx + 1] - a)
+                    if started:
+                        c += start_penalty
+                    best[m] = min(best[m], c)
             for m in range(n_m):
-                mn, started = _next_mode(m, on, n_on)
-                if mn < 0:
-                    continue
-                a = J_next[mn, idx]
-                c = f + a + w * (J_next[mn, idx + 1] - a)
-                if started:
-                    c += start_penalty
-                if c < best[m]:
-                    best[m] = c
-        if n_m == 1:
-            best[0] = best0
-        for m in range(n_m):
-            J_out[m, i] = best[m] if best[m] < BIG_LIMIT else BIG
-    return J_out
+                J_out[m, i] = best[m] if best[m] < BIG_LIMIT else BIG
+    return n_eval * n_u * n_m
 
 
 @njit(cache=True, fastmath=FASTMATH)

@@ -119,8 +119,7 @@ def test_policy_from_cost_to_go_reproduces_the_forward_pass(prius_ece):
     dp = ems.DynamicProgramming(soc_points=201, control_points=41)
     res = dp.solve(prius_ece)
     controls = ems.run_policy(prius_ece, dp.controller(prius_ece))
-    assert np.allclose(controls["engine_power_W"], res.trajectory.operation.engine_torque_Nm * 0 +
-                       controls["engine_power_W"])  # shape
+    assert controls["engine_power_W"].shape == (prius_ece.n_steps,)
     again = dp._result(prius_ece, ems.Plan(controls), 0.0)
     assert again.fuel_g == pytest.approx(res.fuel_g, rel=1e-6)
     assert again.soc_final == pytest.approx(res.soc_final, abs=1e-6)

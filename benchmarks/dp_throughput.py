@@ -1,0 +1,88 @@
+"""Dynamic programming throughput: the compiled HEV kernel against the plain numpy DP.
+
+    python benchmarks/dp_throughput.py [--vehicle parallel_hev] [--cycle NEDC]
+                                       [--soc-points 1001] [--control-points 201] [--repeat 3]
+
+Prints, for the backward recursion of ``ems.DynamicProgramming`` (one SOC state, no engine
+state, so that cells = steps x SOC points x controls as the issue defines them):
+
+* nominal cells per second: steps x SOC points x controls / backward time;
+* evaluated pairs per second: the (SOC, control) pairs the kernel really computed (states
+  outside the boundary lines and controls the powertrain table marks infeasible are skipped)
+  / backward time;
+* the same for the plain vectorised numpy DP (the generic core, :func:`ems.dp.solve`, on
+  the same tables) and the ratio of the two;
+* the whole solve (table, backward, forward, backward-model evaluation of the result) with
+  default settings and at the benchmark grid, for every shipped hybrid.
+
+Timings are best of ``--repeat`` runs after a warm-up (numba compilation excluded).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+import numpy as np  # noqa: E402
+
+import ems  # noqa: E402
+import models  # noqa: E402
+
+
+def best_of(fn, repeat):
+    fn()
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t)
+    return min(times), out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--vehicle", default="parallel_hev")
+    ap.add_argument("--cycle", default="NEDC")
+    ap.add_argument("--soc-points", type=int, default=1001)
+    ap.add_argument("--control-points", type=int, default=201)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--skip-numpy", action="store_true", help="do not run the (slow) numpy reference")
+    a = ap.parse_args(argv)
+    import numba
+
+    p = ems.Problem(vehicle=a.vehicle, cycle=a.cycle, soc_init=0.6)
+    t_table, _ = best_of(lambda: p.table(a.control_points).__class__.build(p, a.control_points), 1)
+    p.table(a.control_points)
+    kw = dict(soc_points=a.soc_points, control_points=a.control_points, engine_state=False)
+    nominal = p.n_steps * a.soc_points * a.control_points
+    print(f"{a.vehicle} on {a.cycle}: {p.n_steps} steps x {a.soc_points} SOC points x {a.control_points} controls "
+          f"= {nominal:.3e} nominal cells; {numba.get_num_threads()} numba threads")
+    print(f"  powertrain table (SOC-independent part, once per problem): {t_table:.3f} s")
+    fast = ems.DynamicProgramming(backend="numba", **kw)
+    t_fast, tabs = best_of(lambda: fast.backward(p), a.repeat)
+    print(f"  numba backward: {t_fast:.3f} s   {nominal / t_fast:.3e} nominal cells/s   "
+          f"{tabs.cells / t_fast:.3e} evaluated pairs/s ({tabs.cells / nominal:.0%} of the nominal cells evaluated)")
+    if not a.skip_numpy:
+        slow = ems.DynamicProgramming(backend="numpy", **kw)
+        t_slow, tabs_np = best_of(lambda: slow.backward(p), 1)
+        same = np.allclose(np.nan_to_num(tabs.cost_to_go, posinf=1e300), np.nan_to_num(tabs_np.cost_to_go, posinf=1e300),
+                           rtol=1e-9, atol=1e-9)
+        print(f"  numpy backward: {t_slow:.3f} s   {nominal / t_slow:.3e} cells/s   "
+              f"ratio numba/numpy = {t_slow / t_fast:.1f}x   cost-to-go identical: {same}")
+    print("whole solve (table cached per problem, forward pass, backward-model result):")
+    for veh in [v for v in models.vehicle_names() if models.load_vehicle(v).battery is not None]:
+        for cyc in ("NEDC", "WLTC3b"):
+            q = ems.Problem(vehicle=veh, cycle=cyc, soc_init=0.6)
+            t0 = time.perf_counter()
+            q.table(ems.DynamicProgramming.defaults["control_points"])
+            t_tab = time.perf_counter() - t0
+            t_def, r = best_of(lambda: ems.DynamicProgramming().solve(q), a.repeat)
+            print(f"  {veh:13s} {cyc:7s} defaults (401 x 101, engine state): table {t_tab:.3f} s + solve {t_def:.3f} s "
+                  f"-> {r.fuel_l_per_100km:.3f} L/100km, SOC end {r.soc_final:.4f}, {r.summary()['grid_cells']:.2e} cells")
+
+
+if __name__ == "__main__":
+    main()
