@@ -54,7 +54,9 @@ def main(argv=None):
     import numba
 
     p = ems.Problem(vehicle=a.vehicle, cycle=a.cycle, soc_init=0.6)
-    t_table, _ = best_of(lambda: p.table(a.control_points).__class__.build(p, a.control_points), 1)
+    from ems.table import ControlTable
+
+    t_table, _ = best_of(lambda: ControlTable.build(p, a.control_points), 1)
     p.table(a.control_points)
     kw = dict(soc_points=a.soc_points, control_points=a.control_points, engine_state=False)
     nominal = p.n_steps * a.soc_points * a.control_points

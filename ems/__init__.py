@@ -1,6 +1,6 @@
 """Energy management strategies for hybrid electric vehicles, and the ``ems`` command line.
 
-One interface for every strategy (see :mod:`ems.strategy`)::
+One interface for every strategy (see :mod:`ems.base`)::
 
     import ems
     problem = ems.Problem(vehicle="prius", cycle="NEDC", soc_init=0.6)   # charge-sustaining
@@ -11,7 +11,7 @@ from .errors import ProblemError, SettingsError
 from .problem import Problem
 from .registry import strategy, strategy_class, strategy_names
 from .result import Result
-from .strategy import Plan, Strategy, run_policy
+from .base import Plan, Strategy, run_policy
 from .dp import DynamicProgramming
 
 __version__ = "0.2.0"

@@ -70,7 +70,7 @@ import numpy as np
 
 from .errors import SettingsError
 from .registry import register
-from .strategy import Plan, Strategy, check_setting
+from .base import Plan, Strategy, check_setting
 
 #: Efficiency of the electric path assumed by the nominal equivalence factor [-]
 #: (machine, inverter and battery, one way).
@@ -233,12 +233,12 @@ class EcmsPolicy:
     """Causal ECMS policy ``u = policy(t, state, demand)`` with an equivalence factor from
     a PI law on the SOC error (zero gains: the constant ``s0`` of the tuned ECMS).
 
-        e(t) = SOC_ref(v) - SOC(t),   SOC_ref(v) = SOC_ref,0 - c_kin v^2
+        e(t) = SOC_ref(v) - SOC(t),   SOC_ref(v) = SOC_ref,0 - R(v)
         s(t) = clip(s0 + K_p e(t) + K_i int_0^t e dt,  s_min, s_max)
 
-    ``c_kin`` [1/(m/s)^2] lowers the reference by the SOC that braking from the speed ``v``
-    [m/s] of the interval would regenerate (see :func:`regen_soc_per_speed2`; 0: constant
-    reference). Anti-windup by conditional integration: the integral is frozen while ``s`` sits at a
+    ``R(v)`` lowers the reference by the SOC that braking from the speed ``v`` [m/s] of the
+    interval to rest would regenerate (``regen``: a pair of arrays ``(speed, SOC gain)``
+    from :func:`regen_soc`; None: constant reference). Anti-windup by conditional integration: the integral is frozen while ``s`` sits at a
     limit and the error would drive it further out. The integral advances with the time
     between calls (rectangle rule on the previous error), so the policy works at any call
     rate. :meth:`reset` clears the state; the policy starts reset.
@@ -253,8 +253,7 @@ class EcmsPolicy:
     """
 
     def __init__(self, problem, model: EcmsModel, grid: dict, s0, kp: float = 0.0, ki: float = 0.0,
-                 s_min: float = 0.0, s_max: float = np.inf, soc_ref: float | None = None,
-                 soc_per_speed2: float = 0.0):
+                 s_min: float = 0.0, s_max: float = np.inf, soc_ref: float | None = None, regen=None):
         self.powertrain = problem.vehicle.powertrain
         self.model = model
         self.grid = {k: np.asarray(v, dtype=float) for k, v in grid.items()}
@@ -266,7 +265,7 @@ class EcmsPolicy:
             raise ValueError("EcmsPolicy: several s0 values (lanes) need zero PI gains")
         self.s0 = np.clip(s0, self.s_min, self.s_max) if s0.ndim else float(s0)
         self.soc_ref = float(model.soc_target if soc_ref is None else soc_ref)
-        self.soc_per_speed2 = float(soc_per_speed2)
+        self.regen = None if regen is None else tuple(np.asarray(a, dtype=float) for a in regen)
         self.reset()
 
     def reset(self) -> None:
@@ -284,7 +283,7 @@ class EcmsPolicy:
         ``speed_mps`` [m/s]; return ``s``."""
         if self.constant:
             return self.last_s
-        ref = self.soc_ref - self.soc_per_speed2 * speed_mps * speed_mps
+        ref = self.soc_ref if self.regen is None else self.soc_ref - float(np.interp(speed_mps, *self.regen))
         self.last_reference = ref
         e = ref - soc
         if self._t is not None:
@@ -619,30 +618,38 @@ def plant_gain(problem, table, model: EcmsModel, s0: float, spread: float = 0.25
     return dp, db
 
 
-def regen_soc_per_speed2(problem, table) -> tuple:
-    """SOC regenerated per squared speed when braking, ``c_kin`` [1/(m/s)^2], estimated over the
-    cycle's braking intervals.
+#: Deceleration of the braking manoeuvre behind the A-ECMS SOC reference [m/s^2] (the
+#: regulatory cycles brake at 0.7 to 1.5 m/s^2).
+REFERENCE_DECELERATION_MPS2 = 1.0
 
-    With the engine off (grid value 0) at the target SOC, the battery step gives the SOC gained
-    in each braking interval (wheel power < 0; auxiliaries included); their sum over the
-    braking energy at the wheels is the SOC recovered per joule, ``c`` [1/J]; a vehicle at
-    ``v`` carries ``E_kin = m_eff v^2 / 2`` (``m_eff = m + J_w / r^2``), so
-    ``c_kin = c m_eff / 2``. Returns ``(c_kin, eta_rec)`` with ``eta_rec = c 3600 Q V_oc``
-    the recuperation efficiency wheel-to-battery [-] (0, 0 where the cycle never brakes).
+
+def regen_soc(vehicle, soc: float, v_max_mps: float = 60.0, deceleration_mps2: float = REFERENCE_DECELERATION_MPS2):
+    """SOC that braking to rest regenerates, as a function of the initial speed: ``R(v)``.
+
+    A synthetic deceleration at ``deceleration_mps2`` from ``v_max_mps`` to rest (flat road,
+    no gear schedule) through the vehicle's backward model with the engine off (control
+    value 0 of every control), the battery stepped from ``soc`` in each interval
+    (auxiliaries included; infeasible intervals count zero). ``R(v)`` sums the SOC gains of
+    the intervals below ``v``. It depends on the vehicle alone (machine and regeneration
+    power limits, efficiencies, mass), not on the cycle, so a causal controller may use it.
+
+    Returns ``(speed_mps, soc_gain)``, increasing speeds from 0, ``soc_gain[0] = 0``.
     """
-    b = problem.vehicle.battery
-    soc = problem.target_soc
-    ch = problem.vehicle.chassis
-    wheel = np.asarray(problem.demand.steps.wheel_power_W, dtype=float)
-    j0 = int(np.argmin(next(iter(table.controls.values())))) if table.controls else 0
-    st = b.step(soc, table.bus_power_W[:, j0], table.dt_s)
-    use = (wheel < 0) & (table.infeasible[:, j0] == 0) & ~st.current_infeasible & ~st.soc_infeasible
-    braking_J = float(np.sum(-wheel[use] * table.dt_s[use]))
-    if braking_J <= 0:
-        return 0.0, 0.0
-    c = max(float(np.sum(st.soc_next[use] - soc)), 0.0) / braking_J
-    m_eff = ch.mass_kg + ch.wheel_inertia_kgm2 / ch.wheel_radius_m ** 2
-    return c * 0.5 * m_eff, c * 3600.0 * b.capacity_Ah * float(b.ocv(soc))
+    from cycles.cycle import Cycle
+
+    n = int(np.ceil(v_max_mps / deceleration_mps2))
+    t = np.arange(n + 1, dtype=float)
+    v = np.maximum(v_max_mps - deceleration_mps2 * t, 0.0)
+    cyc = Cycle(name="reference deceleration", time_s=t, speed_mps=v)
+    pt = vehicle.powertrain
+    dem = pt.demand(cyc)
+    op = pt.evaluate(dem.steps, {k: np.zeros(dem.n_steps) for k in pt.control_grid(2)})
+    st = vehicle.battery.step(soc, op.bus_power_W, dem.steps.dt_s)
+    ok = (op.infeasible == 0) & ~st.current_infeasible & ~st.soc_infeasible
+    gain = np.where(ok, st.soc_next - soc, 0.0)
+    # interval k brakes from v[k] to v[k+1]; R(v[k]) = sum of the gains from k to the end
+    r = np.concatenate([np.cumsum(gain[::-1])[::-1], [0.0]])
+    return v[::-1].copy(), np.maximum(r[::-1], 0.0)
 
 
 def design_pi(problem, time_constant_s: float = 200.0, damping: float = 0.7, s0: float | None = None,
@@ -824,13 +831,22 @@ class ECMS(Strategy):
 class AdaptiveECMS(Strategy):
     """Adaptive ECMS: the equivalence factor from a PI law on the SOC error (causal).
 
+        SOC_ref(v) = SOC_ref,0 - c_kin v^2
         s(t) = clip(s0 + K_p (SOC_ref - SOC) + K_i int (SOC_ref - SOC) dt,  s_min, s_max)
 
-    (Onori, Serrao and Rizzoni 2016, chapter 6), anti-windup by conditional integration
-    (:class:`EcmsPolicy`). ``K_p, K_i`` by :func:`design_pi` unless given: the SOC loop is
-    ``b / z`` with ``b = d(dSOC/dt)/ds`` estimated over the cycle, closed to a damping of 0.7
-    and an envelope time constant of 200 s (slow against accelerations, fast against the
-    cycle), with a phase margin of some 65 degrees.
+    (Onori, Serrao and Rizzoni 2016, chapter 6; the speed-dependent reference after Ambuehl
+    and Guzzella 2009), anti-windup by conditional integration (:class:`EcmsPolicy`).
+
+    Gains: by :func:`design_pi` unless given. The SOC loop is ``b / z`` with
+    ``b = d(dSOC/dt)/ds`` estimated from the control table over the cycle; it is closed to a
+    damping of 0.7 and an envelope time constant of 200 s (slow against accelerations,
+    quick against the cycle), which gives a phase margin of about 65 degrees.
+
+    Reference: a PI law alone cannot know that the final deceleration will regenerate (on
+    the NEDC, 120 km/h to rest puts some 5 % SOC back into the Prius' battery), and it ends
+    that much above the target. The reference is therefore lowered by the SOC that braking
+    from the present speed would regenerate, ``c_kin v^2`` (:func:`regen_soc_per_speed2`;
+    setting ``kinetic_energy_reference``); at rest it is the target.
 
     ``s0`` cannot be the tuned ECMS factor (that needs the whole cycle ahead); it defaults to
     :func:`nominal_equivalence_factor`, ``1 / (eta_engine,max * eta_electric)`` from the
@@ -845,16 +861,25 @@ class AdaptiveECMS(Strategy):
     time_constant_s, damping : float
         Closed-loop design targets (defaults 200 s, 0.7).
     soc_reference : float or None
-        ``SOC_ref`` (None: the problem's target SOC).
+        ``SOC_ref,0`` (None: the problem's target SOC).
+    kinetic_energy_reference : bool
+        Lower the reference by the regenerable kinetic energy (default True).
     equivalence_factor_min, equivalence_factor_max : float
         Range of ``s`` (defaults 0.5, 10).
     control_points, soc_penalty : as :class:`ECMS`.
+
+    ``info``: ``equivalence_factor`` (mean), ``initial_equivalence_factor``,
+    ``final_equivalence_factor``, ``proportional_gain``, ``integral_gain``,
+    ``recuperation_efficiency``, ``infeasible_steps`` and, with designed gains,
+    ``phase_margin_deg``, ``crossover_rad_s``, ``plant_gain``. Columns as :class:`ECMS` plus
+    ``soc_reference [-]``.
     """
 
     name = "aecms"
     defaults = {"initial_equivalence_factor": None, "proportional_gain": None, "integral_gain": None,
-                "time_constant_s": 200.0, "damping": 0.7, "soc_reference": None, "control_points": 101,
-                "soc_penalty": 1.0, "equivalence_factor_min": 0.5, "equivalence_factor_max": 10.0}
+                "time_constant_s": 200.0, "damping": 0.7, "soc_reference": None, "kinetic_energy_reference": True,
+                "control_points": 101, "soc_penalty": 1.0, "equivalence_factor_min": 0.5,
+                "equivalence_factor_max": 10.0}
 
     def _check_settings(self, s):
         _check_common(s)
@@ -863,6 +888,7 @@ class AdaptiveECMS(Strategy):
         check_setting(s, "time_constant_s", low=1e-3, high=1e7)
         check_setting(s, "damping", low=1e-3, high=100.0)
         check_setting(s, "soc_reference", low=0.0, high=1.0)
+        check_setting(s, "kinetic_energy_reference", choices=(True, False))
         for k in ("time_constant_s", "damping"):
             if s[k] is None:
                 raise SettingsError(f"setting {k} must be a number")
@@ -886,8 +912,9 @@ class AdaptiveECMS(Strategy):
             des = self.design(problem)
             kp = des.kp if kp is None else kp
             ki = des.ki if ki is None else ki
+        regen = regen_soc(problem.vehicle, problem.target_soc) if st["kinetic_energy_reference"] else None
         pol = EcmsPolicy(problem, model, table.controls, self._s0(problem), kp, ki, st["equivalence_factor_min"],
-                         st["equivalence_factor_max"], st["soc_reference"])
+                         st["equivalence_factor_max"], st["soc_reference"], regen)
         return pol, table, des
 
     def _solve(self, problem):
@@ -902,7 +929,9 @@ class AdaptiveECMS(Strategy):
         if des is not None:
             info.update(phase_margin_deg=des.phase_margin_deg, crossover_rad_s=des.crossover_rad_s,
                         plant_gain=des.plant_gain)
-        return Plan(controls=_controls(table, run), columns=_columns(problem, table, run), info=info)
+        columns = _columns(problem, table, run)
+        columns["soc_reference [-]"] = run.soc_reference
+        return Plan(controls=_controls(table, run), columns=columns, info=info)
 
     def controller(self, problem):
         """The stateful causal policy (integrator inside; ``reset()`` clears it)."""

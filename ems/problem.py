@@ -88,7 +88,7 @@ class Problem:
         if not lo <= self.soc_init <= hi:
             raise ProblemError(f"soc_init = {self.soc_init} lies outside the SOC window [{lo}, {hi}] of "
                                f"vehicle '{self.vehicle.name}' (battery {b.name})")
-        wlo, whi = self.final_window
+        wlo, whi = self._window()
         if whi < lo or wlo > hi:
             raise ProblemError(f"final SOC window [{wlo:.4g}, {whi:.4g}] lies outside the SOC window [{lo}, {hi}] "
                                f"of vehicle '{self.vehicle.name}'")
@@ -107,13 +107,15 @@ class Problem:
             return 0.5 * (self.soc_window[0] + self.soc_window[1])
         return self.soc_init
 
+    def _window(self) -> tuple:
+        if self.soc_window is not None:
+            return self.soc_window
+        return self.target_soc - self.soc_tolerance, self.target_soc + self.soc_tolerance
+
     @property
     def final_window(self) -> tuple:
         """Allowed final SOC ``(low, high)``, clipped to the battery's SOC window."""
-        if self.soc_window is not None:
-            lo, hi = self.soc_window
-        else:
-            lo, hi = self.target_soc - self.soc_tolerance, self.target_soc + self.soc_tolerance
+        lo, hi = self._window()
         b = self.vehicle.battery
         if b is not None:
             lo, hi = max(lo, b.soc_min), min(hi, b.soc_max)

@@ -152,10 +152,11 @@ class Result:
 
     @property
     def battery_energy_J(self) -> float:
-        """Net chemical energy taken from the battery, ``sum V_oc I dt`` [J] (> 0 depleted)."""
+        """Net stored energy taken from the battery [J] (> 0 depleted): ``sum eta V_oc I dt``
+        = ``3600 Q sum V_oc (SOC_k - SOC_k+1)``, zero when the SOC returns to its start."""
         if self.trajectory is None:
             return float("nan")
-        return self.trajectory.energy()["battery_chemical_power_J"]
+        return self.trajectory.energy()["battery_stored_power_J"]
 
     @property
     def regenerated_energy_J(self) -> float:
@@ -202,9 +203,9 @@ class Result:
         e = self.energy()
         if not e:
             return {}
-        total = e["fuel_power_J"] + e["battery_chemical_power_J"]
+        total = e["fuel_power_J"] + e["battery_stored_power_J"]
         keys = ("wheel_power_J", "friction_brake_power_J", "aux_power_J", "engine_loss_J", "motor_loss_J",
-                "generator_loss_J", "transmission_loss_J", "clutch_loss_J", "battery_loss_J")
+                "generator_loss_J", "transmission_loss_J", "clutch_loss_J", "battery_loss_J", "battery_coulombic_loss_J")
         return {k.replace("_power_J", "").replace("_J", ""): e[k] / total for k in keys} if total else {}
 
     def summary(self) -> dict:

@@ -60,9 +60,12 @@ Every topology: feasibility and the conventional car
 ----------------------------------------------------
 Each request is checked on the backward model of the step at the current SOC (component
 limits, the battery's power and current limits, its SOC window); where it fails, the
-feasible grid power nearest to the request is used (mode ``"forced"``; engine on forced
-when the battery alone cannot supply the demand), and where nothing is feasible the one
-with the least battery-limit violation (``"infeasible"``), as in :mod:`ems.thermostat`.
+feasible grid power nearest to the request is used: mode ``"forced"`` where the rule asked
+for the engine off (engine on forced: the battery alone cannot supply the demand, or, in
+the Insight, the motor cannot turn the clutchless engine below idle speed), ``"limited"``
+where it asked for another engine power (e.g. a charge power the motor cannot take); where
+nothing is feasible, the one with the least battery-limit violation (``"infeasible"``), as
+in :mod:`ems.thermostat`.
 The conventional car has nothing to decide (mode ``"engine"``).
 
 Signs: battery power > 0 discharging. Columns: ``mode_rule``, ``mode_requested`` (the
@@ -86,7 +89,7 @@ import numpy as np
 
 from .errors import SettingsError
 from .registry import register
-from .strategy import check_setting
+from .base import check_setting
 from .thermostat import DEFAULT_SOC_INSET, _check_control_points, _check_soc_pair, _Policy, _RuleStrategy, _soc_band
 
 
@@ -185,7 +188,7 @@ class _ModePolicy(_Policy):
         return {"engine_alone_power [W]": np.asarray(c.extra["alone"], dtype=float)}
 
     def info(self):
-        return {"electric_speed [km/h]": self.v_el * 3.6, "electric_power [W]": self.p_el,
+        return {"electric_speed [km/h]": float(self.s["electric_speed_kmh"]), "electric_power [W]": self.p_el,
                 "assist_power [W]": self.p_as, "charge_power [W]": self.p_ch, "engine_max_power [W]": self.p_max,
                 "soc_charge_on [-]": self.soc_charge_on, "soc_charge_off [-]": self.soc_charge_off}
 

@@ -2,8 +2,9 @@
 
 Two usual methods (SAE J1711 and UN ECE R101 / WLTP GTR 15 Annex 8 use the same ideas):
 
-**Energy method** (one run). The net chemical energy taken from the battery,
-``dE = sum V_oc I dt`` [J] (> 0 when the battery was depleted), would have cost
+**Energy method** (one run). The net stored energy taken from the battery,
+``dE = sum eta V_oc I dt = 3600 Q sum V_oc dSOC`` [J] (> 0 when the battery was depleted;
+``eta`` the coulombic efficiency on charge, so ``dE = 0`` when the SOC returns), would have cost
 ``dE / (eta LHV)`` grams of fuel to put back, with ``eta`` the efficiency from fuel to
 stored battery energy:
 

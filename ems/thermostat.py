@@ -61,10 +61,13 @@ vehicle).
 Working point.
 
 * ``"best_efficiency"`` (default): the brake power of the engine's highest efficiency
-  ``eta = P / (mdot_f LHV)`` on its optimal operating line (FC_PRIUS_JPN: 21.4 kW at about
-  2250 rpm, 91 N m, eta = 0.393; FC_INSIGHT: 12.5 kW). For the series HEV that brake power
-  is converted to the genset electrical output whose least-fuel point (engine and
-  generator together) has that brake power (about 17 kW).
+  ``eta = P / (mdot_f LHV)`` on its optimal operating line (:func:`best_efficiency_power`;
+  FC_PRIUS_JPN: 21.3 kW at about 2230 rpm, 91 N m, eta = 0.394, 21.1 kW for the Prius
+  whose engine speed starts at 1200 rpm; FC_INSIGHT: 14.0 kW; both curves are flat, within
+  about 1.5 % from 15 to 35 kW). For the series HEV that brake power is converted to the
+  genset electrical output whose least-fuel point (engine and generator together) has that
+  brake power (17.0 kW). The Insight's engine speed is the one its gear gives (its
+  ``info`` speed, torque and efficiency of the working point are NaN).
 * ``(speed_rpm, torque_Nm)``: an explicit engine point. Series HEV: applied as that engine
   speed and torque (controls ``engine_speed_rad_s``, ``engine_torque_Nm``; the grid
   candidates are the genset optimal line's points). Parallel and power split: their engine
@@ -95,8 +98,11 @@ Examples
 >>> res = Thermostat().solve(ems.Problem(vehicle="series_hev", cycle="ECE", soc_init=0.352))
 >>> res.success, res.info["soc_on [-]"], res.info["soc_off [-]"]
 (True, 0.35, 0.65)
->>> bool(res.columns["thermostat_state [-]"][-1])    # switched on below 0.35
-True
+>>> import numpy as np
+>>> h = res.columns["thermostat_state [-]"]          # on below 0.35, off again above 0.65
+>>> k_on, k_off = np.flatnonzero(np.diff(h.astype(int))) + 1
+>>> bool(res.soc[k_on] < 0.35), bool(res.soc[k_off] > 0.65), res.engine_starts
+(True, True, 1)
 """
 from __future__ import annotations
 
@@ -105,11 +111,11 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from models.components.engine import RPM
-from models.topologies.base import Infeasible, StepDemand
+from models.topologies.base import StepDemand
 
 from .errors import SettingsError
 from .registry import register
-from .strategy import Plan, Strategy, check_setting
+from .base import Plan, Strategy, check_setting
 
 #: Fraction of the battery's SOC window kept between each window edge and the default thresholds.
 DEFAULT_SOC_INSET = 0.25
@@ -212,7 +218,9 @@ class _Policy:
         return np.asarray(controls[self.control_name], dtype=float)
 
     def override_mode(self, mode, power):
-        return "forced"
+        """Mode of a step whose request was infeasible: ``"forced"`` (engine on though the
+        rule asked for it off) or ``"limited"`` (another engine power than the rule's)."""
+        return "limited" if power > 0 else "forced"
 
     def state_columns(self) -> dict:
         return {}
@@ -463,12 +471,14 @@ class _ThermostatPolicy(_Policy):
         self.p_engine = p_e
         if self.kind == "explicit":
             self.w_wp, self.t_wp = w, t
+        elif pt.kind == "parallel" and not pt.is_cvt:  # manual gearbox: the gear sets the speed
+            self.w_wp = self.t_wp = float("nan")
         else:
             p, wl, tl, _ = e.optimal_operating_line(n_power=300, n_speed=300)
             ok = np.isfinite(wl)
             self.w_wp = float(np.interp(p_e, p[ok], wl[ok]))
             self.t_wp = p_e / self.w_wp
-        self.eta_wp = float(e.efficiency(self.w_wp, self.t_wp))
+        self.eta_wp = float(e.efficiency(self.w_wp, self.t_wp)) if np.isfinite(self.w_wp) else float("nan")
 
     def _check_point(self, w, t):
         e = self.engine
@@ -536,9 +546,6 @@ class _ThermostatPolicy(_Policy):
         if wheel_power < 0 and not self.series:
             return 0.0, 0, "brake_off"
         return self.p_wp, c.columns["working_point"], "on"
-
-    def override_mode(self, mode, power):
-        return "limited" if power > 0 else "forced"
 
     def state_columns(self):
         return {"thermostat_state [-]": self.h}

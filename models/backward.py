@@ -23,11 +23,11 @@ COLUMNS = {
 }
 
 _BATTERY_FIELDS = ("soc", "soc_next", "battery_current_A", "battery_voltage_V", "battery_loss_W",
-                   "battery_chemical_power_W")
+                   "battery_chemical_power_W", "battery_stored_power_W", "battery_coulombic_loss_W")
 
-ENERGY_TERMS = ("fuel_power_W", "battery_chemical_power_W", "wheel_power_W", "friction_brake_power_W", "aux_power_W",
-                "engine_loss_W", "motor_loss_W", "generator_loss_W", "transmission_loss_W", "clutch_loss_W",
-                "battery_loss_W")
+ENERGY_TERMS = ("fuel_power_W", "battery_stored_power_W", "battery_chemical_power_W", "wheel_power_W",
+                "friction_brake_power_W", "aux_power_W", "engine_loss_W", "motor_loss_W", "generator_loss_W",
+                "transmission_loss_W", "clutch_loss_W", "battery_loss_W", "battery_coulombic_loss_W")
 
 
 @dataclass(frozen=True)
@@ -67,13 +67,16 @@ class Trajectory:
         """Energy of each term over the trajectory [J] and the relative balance error.
 
         Keys are the :data:`ENERGY_TERMS` with ``_W`` replaced by ``_J``, plus
-        ``residual_J`` (fuel + battery chemical - wheel - brakes - aux - losses) and
-        ``relative_residual`` (residual over fuel + |battery| + positive wheel energy).
+        ``residual_J`` (fuel + battery stored - wheel - brakes - aux - losses, the battery's
+        resistive and coulombic losses included) and ``relative_residual`` (residual over
+        fuel + |battery| + positive wheel energy). ``battery_stored_power_J`` is the net
+        stored energy taken from the battery (> 0 depleted); it equals
+        ``3600 Q sum V_oc(SOC_k) (SOC_k - SOC_k+1)``.
         """
         op = self.operation
         out = {t.replace("_W", "_J"): float(np.sum(np.asarray(getattr(op, t)) * self.dt_s)) for t in ENERGY_TERMS}
         res = float(np.sum(balance_residual(op) * self.dt_s))
-        scale = out["fuel_power_J"] + abs(out["battery_chemical_power_J"]) + float(
+        scale = out["fuel_power_J"] + abs(out["battery_stored_power_J"]) + float(
             np.sum(np.maximum(op.wheel_power_W, 0) * self.dt_s))
         out["residual_J"] = res
         out["relative_residual"] = res / scale if scale > 0 else 0.0
@@ -132,6 +135,8 @@ def evaluate_trajectory(vehicle, cycle_or_demand, controls: dict | None = None, 
             parts["battery_voltage_V"][k] = float(b.voltage_V)
             parts["battery_loss_W"][k] = float(b.loss_W)
             parts["battery_chemical_power_W"][k] = float(b.chemical_power_W)
+            parts["battery_stored_power_W"][k] = float(b.stored_power_W)
+            parts["battery_coulombic_loss_W"][k] = float(b.coulombic_loss_W)
             for name, bit in bits.items():
                 if bool(getattr(b, name)):
                     flags[k] |= bit

@@ -102,9 +102,10 @@ class Map2D:
         In cell ``(i, j)`` with weights ``tx, ty`` (see :meth:`_Axis.locate`):
         ``z = (1 - tx) ((1 - ty) z_ij + ty z_i,j+1) + tx ((1 - ty) z_i+1,j + ty z_i+1,j+1)``.
         """
-        xq, yq = np.broadcast_arrays(np.asarray(xq, dtype=float), np.asarray(yq, dtype=float))
-        i, tx = self._x_axis.locate(xq)
-        j, ty = self._y_axis.locate(yq)
+        # each axis is located at its own shape (a step-only speed is located once per
+        # step, not once per control); cell and weights then broadcast
+        i, tx = self._x_axis.locate(np.asarray(xq, dtype=float))
+        j, ty = self._y_axis.locate(np.asarray(yq, dtype=float))
         cell = i * (self.y.size - 1) + j
         z00, z01, z10, z11 = (c.take(cell) for c in self._corners)
         return (1 - tx) * ((1 - ty) * z00 + ty * z01) + tx * ((1 - ty) * z10 + ty * z11)

@@ -19,9 +19,11 @@ The forward pass simulates the optimal policy on the exact SOC: at every step th
 battery step for all controls and a one-step look-ahead on the interpolated cost-to-go;
 :meth:`DynamicProgramming.controller` does the same on a measured state and demand.
 
-Grid cells (``Result.summary()["grid_cells"]``): steps x SOC points x engine modes x
-controls, every pair the backward pass considers (pairs the powertrain table already marks
-infeasible are rejected there at the cost of one test).
+Grid cells: ``Result.summary()["grid_cells_nominal"]`` = steps x SOC points x engine modes
+x controls; ``"grid_cells"`` = the (state, control) pairs the backward pass really evaluated
+(the compiled path skips SOC points outside the boundary lines, from which the final window
+cannot be reached, and controls the powertrain table marks infeasible; the numpy path
+evaluates every pair).
 """
 from __future__ import annotations
 
@@ -33,7 +35,7 @@ import numpy as np
 
 from ..errors import SettingsError
 from ..registry import register
-from ..strategy import Plan, Strategy, check_setting
+from ..base import Plan, Strategy, check_setting
 from . import core
 
 
@@ -112,8 +114,9 @@ class DynamicProgramming(Strategy):
     >>> res = ems.DynamicProgramming(soc_points=201, control_points=41).solve(problem)
     >>> res.success, abs(res.soc_final - 0.6) <= 0.001
     (True, True)
-    >>> res.summary()["grid_cells"] == 195 * 201 * 2 * 41
-    True
+    >>> s = res.summary()
+    >>> s["grid_cells_nominal"] == 195 * 201 * 2 * 41, s["grid_cells"] <= s["grid_cells_nominal"]
+    (True, True)
     """
 
     name = "dp"
@@ -165,7 +168,9 @@ class DynamicProgramming(Strategy):
                         info={"grid_cells": int(problem.n_steps * table.n_controls)})
         tabs = self.backward(problem)
         j, soc, cost, msg = _forward(problem, tabs)
-        info = {"grid_cells": int(tabs.cells), "soc_points": s["soc_points"], "control_points": s["control_points"],
+        info = {"grid_cells": int(tabs.cells),
+                "grid_cells_nominal": int(problem.n_steps * s["soc_points"] * tabs.n_modes * tabs.table.n_controls),
+                "soc_points": s["soc_points"], "control_points": s["control_points"],
                 "engine_modes": tabs.n_modes, "dp_cost [g]": cost}
         if j is None:
             return Plan(None, status="no_solution", message=msg, info=info)

@@ -9,7 +9,10 @@ Equivalent circuit (internal resistance, "Rint"):
     I = 2 P / (V_oc + sqrt(V_oc^2 - 4 R P))          (the physical, smaller root)
 
 ``V_oc^2 < 4 R P`` means the battery cannot deliver ``P`` at all (flagged, not clipped).
-Losses ``R I^2``; chemical (open-circuit) power ``V_oc I``.
+Losses ``R I^2``; chemical (open-circuit) power ``V_oc I``. On charge only ``eta_c`` of the
+charge is stored, so the stored power is ``eta_c V_oc I`` and ``(1 - eta_c) V_oc |I|`` is
+the coulombic loss (side reactions, heat); on discharge stored = chemical power. The
+stored energy is what the SOC measures: ``stored power dt = -3600 Q V_oc dSOC`` exactly.
 
 Charge balance (coulombic efficiency ``eta_c`` applied on charge, as ADVISOR does):
 
@@ -48,6 +51,8 @@ class BatteryStep:
     soc_next : state of charge at the end of the step [-].
     loss_W : resistive loss ``R I^2`` [W].
     chemical_power_W : ``V_oc I`` [W] (> 0 discharging).
+    stored_power_W : power taken from the stored energy, ``eta V_oc I`` [W] (> 0 discharging).
+    coulombic_loss_W : ``chemical - stored`` on charge, ``(1 - eta_c) V_oc |I|`` [W] (>= 0).
     power_infeasible, current_infeasible, soc_infeasible : bool masks.
     """
 
@@ -57,6 +62,8 @@ class BatteryStep:
     soc_next: np.ndarray
     loss_W: np.ndarray
     chemical_power_W: np.ndarray
+    stored_power_W: np.ndarray
+    coulombic_loss_W: np.ndarray
     power_infeasible: np.ndarray
     current_infeasible: np.ndarray
     soc_infeasible: np.ndarray
@@ -131,7 +138,8 @@ class Battery(abc.ABC):
         bad_i = (i > self.max_discharge_current_A * (1 + 1e-9)) | (i < -self.max_charge_current_A * (1 + 1e-9))
         bad_soc = (soc_next < self.soc_min - 1e-12) | (soc_next > self.soc_max + 1e-12)
         return BatteryStep(current_A=i, voltage_V=v - r * i, ocv_V=v, soc_next=soc_next, loss_W=r * i * i,
-                           chemical_power_W=v * i, power_infeasible=bad_p, current_infeasible=bad_i,
+                           chemical_power_W=v * i, stored_power_W=eff * v * i, coulombic_loss_W=(eff - 1.0) * v * i,
+                           power_infeasible=bad_p, current_infeasible=bad_i,
                            soc_infeasible=bad_soc | bad_p)
 
     def soc_tables(self):

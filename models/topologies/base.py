@@ -11,9 +11,10 @@ grid of controls and SOC values, which is what dynamic programming and ECMS need
 
 Energy balance of one interval (every term in W; checked by :func:`balance_residual`):
 
-    fuel power + battery chemical power (V_oc I)
+    fuel power + battery stored power (eta V_oc I, eta = eta_c when charging, else 1)
         = wheel power (F v, < 0 when braking) + friction-brake power + aux power
-          + losses of engine, machines, transmission, clutch and battery (R I^2)
+          + losses of engine, machines, transmission, clutch and battery
+            (resistive R I^2 and coulombic (1 - eta_c) V_oc |I| on charge)
 """
 from __future__ import annotations
 
@@ -136,6 +137,8 @@ class Operation:
     battery_voltage_V: np.ndarray | None = None
     battery_loss_W: np.ndarray | None = None
     battery_chemical_power_W: np.ndarray | None = None
+    battery_stored_power_W: np.ndarray | None = None
+    battery_coulombic_loss_W: np.ndarray | None = None
 
     @property
     def feasible(self) -> np.ndarray:
@@ -171,12 +174,13 @@ def make_operation(shape, **values) -> Operation:
 def balance_residual(op: Operation) -> np.ndarray:
     """Energy-balance residual of an operation [W] (0 when the books close).
 
-    ``fuel + battery chemical - wheel - brakes - aux - all losses``; the battery terms are
-    taken as zero when the battery has not been stepped.
+    ``fuel + battery stored - wheel - brakes - aux - all losses`` (battery resistive and
+    coulombic losses included); before the battery is stepped, the terminal power takes
+    the place of the battery terms.
     """
-    chem = 0.0 if op.battery_chemical_power_W is None else op.battery_chemical_power_W
-    bloss = 0.0 if op.battery_loss_W is None else op.battery_loss_W
-    elec_in = chem if op.battery_chemical_power_W is not None else op.bus_power_W
+    stepped = op.battery_stored_power_W is not None
+    elec_in = op.battery_stored_power_W if stepped else op.bus_power_W
+    bloss = (op.battery_loss_W + op.battery_coulombic_loss_W) if stepped else 0.0
     return (op.fuel_power_W + elec_in - op.wheel_power_W - op.friction_brake_power_W - op.aux_power_W
             - op.engine_loss_W - op.motor_loss_W - op.generator_loss_W - op.transmission_loss_W
             - op.clutch_loss_W - bloss)
@@ -278,7 +282,8 @@ class Powertrain(abc.ABC):
             soc_b = np.broadcast_to(np.asarray(soc, dtype=float), shape)
             z = np.zeros(shape)
             return replace(op, soc=soc_b, soc_next=soc_b, battery_current_A=z, battery_voltage_V=z,
-                           battery_loss_W=z, battery_chemical_power_W=np.broadcast_to(op.bus_power_W, shape))
+                           battery_loss_W=z, battery_chemical_power_W=np.broadcast_to(op.bus_power_W, shape),
+                           battery_stored_power_W=np.broadcast_to(op.bus_power_W, shape), battery_coulombic_loss_W=z)
         b = self.battery.step(soc, op.bus_power_W, dt_s)
         shape = b.current_A.shape
         flags = (np.broadcast_to(op.infeasible, shape)
@@ -288,7 +293,8 @@ class Powertrain(abc.ABC):
         bc = {f.name: np.broadcast_to(getattr(op, f.name), shape) for f in fields(Operation) if getattr(op, f.name) is not None}
         bc.update(soc=np.broadcast_to(np.asarray(soc, dtype=float), shape), soc_next=b.soc_next,
                   battery_current_A=b.current_A, battery_voltage_V=b.voltage_V, battery_loss_W=b.loss_W,
-                  battery_chemical_power_W=b.chemical_power_W, infeasible=flags.astype(np.int64))
+                  battery_chemical_power_W=b.chemical_power_W, battery_stored_power_W=b.stored_power_W,
+                  battery_coulombic_loss_W=b.coulombic_loss_W, infeasible=flags.astype(np.int64))
         return Operation(**bc)
 
     @abc.abstractmethod

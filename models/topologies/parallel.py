@@ -124,8 +124,8 @@ class Parallel(Powertrain):
         w_wheel = np.asarray(w_wheel, dtype=float)
         t_wheel = np.asarray(t_wheel, dtype=float)
         x = np.asarray(ratio_or_gear)
+        # inputs keep their own shapes (step-only terms are computed once per step)
         shape = np.broadcast_shapes(p_e.shape, w_wheel.shape, x.shape)
-        p_e, w_wheel, t_wheel, x = (np.broadcast_to(a, shape) for a in (p_e, w_wheel, t_wheel, x))
         flags = np.zeros(shape, dtype=np.int64)
         flags |= np.where(p_e < 0, Infeasible.CONTROL_RANGE.value, 0)
         fuelled = p_e > 0

@@ -88,14 +88,15 @@ class PowerSplit(Powertrain):
         screen_pk = engine_ok_pk & (p > 0)[..., None]
         screen_sk = self._kinematics_screen(w_wheel)
         order_pk = np.argsort(fuel_pk, axis=-1, kind="stable")
-        rank_pk = np.argsort(order_pk, axis=-1).astype(np.int16)
         # fuel rank of the least-fuel candidate that passes the screen (n_k where none does)
+        rank_pk = np.where(screen_pk, np.argsort(order_pk, axis=-1), n_k).astype(np.int16)
         first = np.full(shape, n_k, dtype=np.int16)
         for k in range(n_k):
-            np.minimum(first, np.where(screen_pk[..., k] & screen_sk[..., k], rank_pk[..., k], n_k), out=first)
+            np.minimum(first, np.where(screen_sk[..., k], rank_pk[..., k], n_k), out=first)
         none = first == n_k
         k0 = np.where(none, 0, _take_last(np.broadcast_to(order_pk, shape + (n_k,)), np.where(none, 0, first)))
-        op = self._evaluate_at(w_wheel, t_wheel, p, self.speed_candidates[k0])
+        op = self._evaluate_at(w_wheel, t_wheel, p, self.speed_candidates[k0],
+                               fuel_on=_take_last(np.broadcast_to(fuel_pk, shape + (n_k,)), k0))
 
         # settled: nothing to choose, or k0 feasible and no other candidate within the window
         cost = _cost(op)
@@ -104,16 +105,15 @@ class PowerSplit(Powertrain):
         redo = np.flatnonzero(~(none | (np.isfinite(cost) & (gap > window))))
         if redo.size == 0:
             return op
-        flat = lambda a: np.broadcast_to(a, shape).reshape(-1)
-        index = lambda a: flat(np.arange(np.size(a)).reshape(np.shape(a)))[redo]
+        index = lambda a: _at(np.arange(np.size(a)).reshape(np.shape(a)), shape, redo)
         screen = screen_pk.reshape(-1, n_k)[index(p)] & screen_sk.reshape(-1, n_k)[index(w_wheel)]
-        k_best = self._least_cost_candidate(*(flat(a)[redo] for a in (w_wheel, t_wheel, p)), screen)
-        moved = k_best != flat(k0)[redo]
+        k_best = self._least_cost_candidate(*(_at(a, shape, redo) for a in (w_wheel, t_wheel, p)), screen)
+        moved = k_best != _at(k0, shape, redo)
         if not np.any(moved):
             return op
         pts = redo[moved]
-        sub = self._evaluate_at(*(flat(a)[pts] for a in (w_wheel, t_wheel, p)), self.speed_candidates[k_best[moved]])
-        return _scatter(op, shape, pts, sub)
+        sub = self._evaluate_at(*(_at(a, shape, pts) for a in (w_wheel, t_wheel, p)), self.speed_candidates[k_best[moved]])
+        return op
 
     def _point_arrays(self, step, p):
         """Wheel speed, wheel torque and engine power, broadcastable to the output shape.
@@ -165,9 +165,10 @@ class PowerSplit(Powertrain):
         pick = lambda a: np.take_along_axis(np.broadcast_to(a, op.infeasible.shape), best, axis=-1)[..., 0]
         return Operation(**{f.name: None if getattr(op, f.name) is None else pick(getattr(op, f.name)) for f in fields(Operation)})
 
-    def _evaluate_at(self, w_wheel, t_wheel, p_e, w_e_on):
+    def _evaluate_at(self, w_wheel, t_wheel, p_e, w_e_on, fuel_on=None):
         """Operation at wheel speed [rad/s] and torque [N m], engine power [W] and engine
-        speed when fuelled [rad/s] (all broadcast together, point by point)."""
+        speed when fuelled [rad/s] (all broadcast together, point by point). ``fuel_on``:
+        the fuel rate ``F(w_e_on, p_e / w_e_on)`` [g/s] where the caller has it already."""
         e, g, m, pg, fd = self.engine, self.generator, self.motor, self.planetary, self.final_drive
         w_wheel = np.asarray(w_wheel, dtype=float)
         t_wheel = np.asarray(t_wheel, dtype=float)
@@ -192,7 +193,7 @@ class PowerSplit(Powertrain):
         t_m = np.where(braking, t_m_cl, t_m_req)
         t_m = np.where((w_r <= 0) & (t_m < 0), 0.0, t_m)
 
-        fuel = np.where(on, e.fuel_rate(w_e, t_e), 0.0)
+        fuel = np.where(on, e.fuel_rate(w_e, t_e) if fuel_on is None else fuel_on, 0.0)
         p_g = g.electric_power(w_g, t_g)
         p_m = m.electric_power(w_r, t_m)
         p_bus = p_g + p_m + self.aux_elec_W
@@ -242,16 +243,22 @@ def _take_last(a, index):
     return np.take_along_axis(a, index[..., None].astype(np.intp), axis=-1)[..., 0]
 
 
+def _at(a, shape, flat_index) -> np.ndarray:
+    """Values of ``a`` broadcast to ``shape`` at C-order flat indices (1-D), without
+    materialising the broadcast array."""
+    b = np.broadcast_to(a, shape)
+    return b.reshape(-1)[flat_index] if b.ndim == 0 else b[np.unravel_index(flat_index, shape)]
+
+
 def _scatter(op, shape, flat_index, sub):
-    """``op`` (fields of ``shape``) with the points ``flat_index`` replaced by ``sub``."""
+    """``op`` (fields of ``shape``) with the points ``flat_index`` replaced by ``sub``
+    (fields that ``sub`` leaves unchanged there are kept, not copied)."""
     out = {}
     for f in fields(Operation):
-        a = getattr(op, f.name)
-        if a is None:
-            out[f.name] = None
-            continue
-        a = np.array(np.broadcast_to(a, shape))
-        a.reshape(-1)[flat_index] = getattr(sub, f.name)
+        a, new = getattr(op, f.name), getattr(sub, f.name)
+        if a is not None and not np.array_equal(_at(a, shape, flat_index), new, equal_nan=True):
+            a = np.array(np.broadcast_to(a, shape))
+            a.reshape(-1)[flat_index] = new
         out[f.name] = a
     return Operation(**out)
 

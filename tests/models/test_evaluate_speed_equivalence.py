@@ -1,0 +1,168 @@
+"""The fast paths of the backward model give what the straightforward algorithms give.
+
+* :class:`models.maps.Map2D`: the bucket-table cell lookup equals ``searchsorted`` and the
+  interpolation equals the plain bilinear formula, bit for bit.
+* Power split without an engine speed: the least-fuel search
+  (:meth:`PowerSplit._least_fuel_operation`) equals evaluating all candidate speeds and
+  taking the least cost (:meth:`PowerSplit._evaluate_reference`), on every NEDC step, also
+  with a fuel map full of ties (where the bus-power term decides).
+* Parallel CVT without a ratio: the engine-off ratio search on the unfuelled points only
+  equals evaluating all nine ratios everywhere and keeping the first of least bus power.
+"""
+from __future__ import annotations
+
+from dataclasses import fields, replace
+from functools import lru_cache
+
+import numpy as np
+import pytest
+
+import cycles
+import models
+from models.maps import Map2D, _Axis
+from models.topologies.base import Operation, StepDemand
+
+N_CONTROLS = 11  # coarse grid: every NEDC step x 11 controls (x 25 speeds for the reference)
+
+
+@lru_cache(maxsize=None)
+def nedc(name):
+    """(powertrain, NEDC demand) of a shipped vehicle."""
+    pt = models.load_vehicle(name).powertrain
+    return pt, pt.demand(cycles.load("NEDC"))
+
+
+def column(steps) -> StepDemand:
+    """Step fields shaped (n_steps, 1), as dynamic programming evaluates them."""
+    return StepDemand(**{f.name: np.asarray(getattr(steps, f.name))[:, None] for f in fields(StepDemand)})
+
+
+def assert_same_operation(new, ref):
+    """Every field equal within 1e-9 relative; masks, flags and gears identical."""
+    for f in fields(Operation):
+        a, b = getattr(new, f.name), getattr(ref, f.name)
+        assert (a is None) == (b is None), f.name
+        if a is None:
+            continue
+        a, b = np.asarray(a), np.asarray(b)
+        assert a.shape == b.shape, f"{f.name}: shape {a.shape} != {b.shape}"
+        if a.dtype.kind in "biu":
+            np.testing.assert_array_equal(a, b, err_msg=f.name)
+        else:
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=0.0, equal_nan=True, err_msg=f.name)
+
+
+# -- Map2D -----------------------------------------------------------------------------
+
+def bilinear_reference(m, xq, yq):
+    """Bilinear interpolation with ``searchsorted`` (the former Map2D implementation)."""
+    xq, yq = np.broadcast_arrays(np.asarray(xq, dtype=float), np.asarray(yq, dtype=float))
+    x, y, z = m.x, m.y, m.z
+    xc, yc = np.clip(xq, x[0], x[-1]), np.clip(yq, y[0], y[-1])
+    i = np.clip(np.searchsorted(x, xc, side="right") - 1, 0, x.size - 2)
+    j = np.clip(np.searchsorted(y, yc, side="right") - 1, 0, y.size - 2)
+    tx = (xc - x[i]) / (x[i + 1] - x[i])
+    ty = (yc - y[j]) / (y[j + 1] - y[j])
+    return (1 - tx) * ((1 - ty) * z[i, j] + ty * z[i, j + 1]) + tx * ((1 - ty) * z[i + 1, j] + ty * z[i + 1, j + 1])
+
+
+def hard_queries(a, rng):
+    """Breakpoints, their floating-point neighbours, random points, out of range, inf, NaN."""
+    near = np.concatenate([a, np.nextafter(a, -np.inf), np.nextafter(a, np.inf)])
+    return np.concatenate([near, rng.uniform(a[0] - 1.0, a[-1] + 1.0, 100), [a[0] - 1e9, a[-1] + 1e9, -np.inf, np.inf, np.nan]])
+
+
+@pytest.mark.parametrize("axis", [np.array([0.0, 1.0]), np.array([-5.5, 0.0, 0.1, 0.3, 7.0, 1e3]),
+                                  np.array([104.72, 209.44, 314.16, 418.88]) * 1.0000001])
+def test_axis_lookup_equals_searchsorted(axis):
+    q = hard_queries(axis, np.random.default_rng(0))
+    i, t = _Axis(axis).locate(q)
+    qc = np.clip(q, axis[0], axis[-1])
+    i_ref = np.clip(np.searchsorted(axis, qc, side="right") - 1, 0, axis.size - 2)
+    finite = ~np.isnan(q)
+    np.testing.assert_array_equal(i[finite], i_ref[finite])
+    np.testing.assert_array_equal(t, (qc - axis[i_ref]) / (axis[i_ref + 1] - axis[i_ref]))
+
+
+@pytest.mark.parametrize("name", ["prius", "insight", "series_hev"])
+def test_map2d_equals_plain_bilinear_on_shipped_maps(name):
+    veh = models.load_vehicle(name)
+    rng = np.random.default_rng(1)
+    maps = [veh.engine._ext_map] + [c.loss_map for c in (veh.motor, getattr(veh, "generator", None)) if hasattr(c, "loss_map")]
+    for m in maps:
+        xq, yq = hard_queries(m.x, rng), hard_queries(m.y, rng)
+        X, Y = np.meshgrid(xq, yq, indexing="ij")
+        np.testing.assert_array_equal(m(X, Y), bilinear_reference(m, X, Y))
+        np.testing.assert_array_equal(m(xq[:, None], yq[None, :]), bilinear_reference(m, X, Y))  # broadcast
+        assert m(float(xq[3]), float(yq[5])) == bilinear_reference(m, xq[3], yq[5])  # scalars
+
+
+# -- power split -----------------------------------------------------------------------
+
+def power_split_cases(pt, d):
+    """(step, engine power) pairs of the shapes the strategies use."""
+    p = np.asarray(pt.control_grid(N_CONTROLS)["engine_power_W"])
+    return [(column(d.steps), p[None, :]),                         # DP / ECMS precompute
+            (d[300], p),                                            # one step, a grid
+            (d.steps, np.resize(p, d.n_steps)),                     # a trajectory
+            (column(d.steps), np.float64(12e3)),                    # every step, one power
+            (d[700], np.float64(0.0))]                              # one step, engine off
+
+
+def test_power_split_least_fuel_equals_all_candidates_on_nedc():
+    pt, d = nedc("prius")
+    for step, p in power_split_cases(pt, d):
+        assert_same_operation(pt.evaluate(step, {"engine_power_W": p}), pt._evaluate_reference(step, np.asarray(p)))
+
+
+@pytest.mark.parametrize("flat_below", [0.6, 1.0])
+def test_power_split_with_fuel_ties_lets_the_bus_power_decide(flat_below):
+    """Fuel map flat below a quantile of its values (constant when 1.0): candidates tie on
+    fuel exactly there, and the bus power decides."""
+    _, d = nedc("prius")
+    pt = models.load_vehicle("prius").powertrain
+    m = pt.engine.fuel_map
+    pt.engine = replace(pt.engine, fuel_map=Map2D(m.x, m.y, np.maximum(m.z, np.quantile(m.z, flat_below))))
+    for step, p in power_split_cases(pt, d)[:2]:
+        assert_same_operation(pt.evaluate(step, {"engine_power_W": p}), pt._evaluate_reference(step, np.asarray(p)))
+
+
+def test_power_split_bus_floor_bounds_every_feasible_candidate():
+    pt, d = nedc("prius")
+    s = column(d.steps)
+    p = np.asarray(pt.control_grid(N_CONTROLS)["engine_power_W"])
+    op = pt._evaluate_at(s.wheel_speed_rad_s[..., None], s.wheel_torque_Nm[..., None], p[None, :, None], pt.speed_candidates)
+    ok = op.infeasible == 0
+    assert ok.any() and np.min(op.bus_power_W[ok]) > pt._bus_floor_W
+
+
+# -- parallel CVT ----------------------------------------------------------------------
+
+def parallel_reference(pt, step, p):
+    """The engine-off ratio by evaluating all nine ratios at every point (fuelled points
+    keep their line ratio); the first of least feasible bus power wins."""
+    w, t, tx = step.wheel_speed_rad_s, step.wheel_torque_Nm, pt.transmission
+    w_out = np.asarray(w) * pt.final_drive.ratio
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r_on = np.clip(pt.ool_speed(p) / np.where(w_out > 0, w_out, np.nan), tx.ratio_min, tx.ratio_max)
+    r_on = np.where(np.isfinite(r_on), r_on, tx.ratio_max)  # the line ratio; the largest at standstill
+    best, best_score = None, None
+    for rc in np.linspace(tx.ratio_min, tx.ratio_max, 9):
+        op = pt._evaluate_at(w, t, p, np.where(p <= 0, rc, r_on))
+        score = np.where(op.infeasible == 0, op.bus_power_W, np.inf)
+        if best is None:
+            best, best_score = op, score
+            continue
+        better = score < best_score
+        best = Operation(**{f.name: None if getattr(op, f.name) is None else np.where(better, getattr(op, f.name), getattr(best, f.name))
+                            for f in fields(Operation)})
+        best_score = np.where(better, score, best_score)
+    return best
+
+
+def test_parallel_engine_off_ratio_equals_all_ratios_on_nedc():
+    pt, d = nedc("parallel_hev")
+    p = np.asarray(pt.control_grid(N_CONTROLS)["engine_power_W"])
+    cases = [(column(d.steps), p[None, :]), (d[300], p), (d.steps, np.resize(p, d.n_steps)), (d[1000], np.float64(0.0))]
+    for step, pw in cases:
+        assert_same_operation(pt.evaluate(step, {"engine_power_W": pw}), parallel_reference(pt, step, pw))
