@@ -13,8 +13,12 @@ from .registry import strategy, strategy_class, strategy_names
 from .result import Result
 from .base import Plan, Strategy, run_policy
 from .dp import DynamicProgramming
+from .thermostat import Thermostat
+from .rules import RuleBased
+from . import soc_correction
 
 __version__ = "0.2.0"
 
 __all__ = ["Problem", "Result", "Strategy", "Plan", "run_policy", "strategy", "strategy_class", "strategy_names",
-           "ProblemError", "SettingsError", "DynamicProgramming"]
+           "ProblemError", "SettingsError", "DynamicProgramming", "Thermostat", "RuleBased",
+           "soc_correction"]
