@@ -1,0 +1,82 @@
+"""Conformance suite: every registered strategy on every vehicle (ECE, short).
+
+SOC stays in its window, the energy books close, results are deterministic and picklable,
+settings are not mutated, the conventional car gives identical fuel under every strategy,
+and no strategy beats dynamic programming at the same final SOC beyond the grid tolerance.
+"""
+import copy
+import pickle
+
+import numpy as np
+import pytest
+
+import ems
+import models
+
+VEHICLES = models.vehicle_names()
+STRATEGIES = ems.strategy_names()
+CYCLE = "ECE"
+
+
+@pytest.fixture(scope="module")
+def problems():
+    return {v: ems.Problem(vehicle=v, cycle=CYCLE, soc_init=0.6) for v in VEHICLES}
+
+
+@pytest.fixture(scope="module")
+def results(problems):
+    return {(s, v): ems.strategy(s).solve(problems[v]) for s in STRATEGIES for v in VEHICLES}
+
+
+@pytest.mark.parametrize("vehicle", VEHICLES)
+@pytest.mark.parametrize("name", STRATEGIES)
+def test_feasible_in_window_and_books_close(results, name, vehicle):
+    r = results[(name, vehicle)]
+    assert r.success, r.message
+    assert r.strategy == name and r.computation_time_s > 0
+    b = r.problem.vehicle.battery
+    if b is not None:
+        assert np.all(r.soc >= b.soc_min - 1e-9) and np.all(r.soc <= b.soc_max + 1e-9)
+    assert abs(r.energy()["relative_residual"]) < 1e-9
+    s = r.summary()
+    assert s["strategy"] == name and np.isfinite(s["fuel [L/100km]"])
+    assert len(r.timeseries) == r.problem.n_steps
+
+
+@pytest.mark.parametrize("name", STRATEGIES)
+def test_deterministic_picklable_and_settings_untouched(problems, results, name):
+    settings = ems.strategy(name).settings
+    given = copy.deepcopy(settings)
+    strat = ems.strategy(name, **given)
+    problem = problems["prius"]
+    again = strat.solve(problem)
+    first = results[(name, "prius")]
+    assert again.fuel_g == first.fuel_g and again.soc_final == first.soc_final
+    assert again.timeseries.equals(first.timeseries)
+    assert given == settings and strat.settings == settings  # nothing mutated
+    out = strat.settings
+    out["__probe__"] = 1  # a copy: changing it does not reach the strategy
+    assert "__probe__" not in strat.settings
+    back = pickle.loads(pickle.dumps(again))
+    assert back.fuel_g == again.fuel_g and back.summary()["soc_final [-]"] == again.soc_final
+    assert pickle.loads(pickle.dumps(strat)).settings == settings
+
+
+def test_conventional_car_same_fuel_under_every_strategy(results):
+    fuels = {s: results[(s, "reference_car")].fuel_g for s in STRATEGIES}
+    ref = fuels["dp"]
+    assert all(f == pytest.approx(ref, rel=1e-12) for f in fuels.values()), fuels
+
+
+@pytest.mark.parametrize("vehicle", [v for v in VEHICLES if v != "reference_car"])
+def test_dp_is_the_lower_bound(problems, results, vehicle):
+    """DP solved to each strategy's own final SOC uses no more fuel (1 % grid tolerance:
+    DP at 801 SOC points x 201 controls; the other strategies may use off-grid controls)."""
+    for name in STRATEGIES:
+        if name == "dp":
+            continue
+        r = results[(name, vehicle)]
+        p = ems.Problem(vehicle=vehicle, cycle=CYCLE, soc_init=0.6, soc_final=r.soc_final, soc_tolerance=0.0002)
+        dp = ems.DynamicProgramming(soc_points=801, control_points=201).solve(p)
+        assert dp.success, dp.message
+        assert dp.fuel_g <= r.fuel_g * 1.01, (name, dp.fuel_g, r.fuel_g)
