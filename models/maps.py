@@ -30,8 +30,11 @@ class _Axis:
     ``b = max(floor((q - a_0) / h - 1/2), 0)``, so that ``q - 3h/2 < s_b < q`` (the half
     bucket absorbs rounding) and ``(s_b, q]`` holds at most one breakpoint: the table's
     cell is the query's cell or the one below, and one comparison with the next
-    breakpoint settles it.
+    breakpoint settles it. Axes that would need more than ``MAX_BUCKETS`` buckets (very
+    uneven breakpoints) use ``searchsorted``.
     """
+
+    MAX_BUCKETS = 1 << 16
 
     def __init__(self, a: np.ndarray):
         self.a = a
@@ -40,22 +43,32 @@ class _Axis:
         h = float(np.min(self.width)) / 4.0
         self.inv_h = 1.0 / h
         self.shift = self.lo + 0.5 * h
-        starts = self.lo + h * np.arange(int(np.ceil((self.hi - self.lo) / h)) + 2)
-        self.cell_of_bucket = np.clip(np.searchsorted(a, starts, side="right") - 1, 0, a.size - 2)
+        n_buckets = np.ceil((self.hi - self.lo) / h) + 2
+        self.cell_of_bucket = None
+        if n_buckets <= self.MAX_BUCKETS:
+            starts = self.lo + h * np.arange(int(n_buckets))
+            self.cell_of_bucket = self._searchsorted(starts)
         # breakpoint above each cell; the last cell is closed above (clamped queries at a_n-1)
         self.next_edge = np.concatenate([a[1:-1], [np.inf]])
+
+    def _searchsorted(self, q):
+        """Cell of (clipped) queries by binary search: the largest ``i <= n-2`` with ``a_i <= q``."""
+        return np.clip(np.searchsorted(self.a, q, side="right") - 1, 0, self.a.size - 2)
 
     def locate(self, q):
         """Cell ``i`` and weight ``t`` of queries ``q`` (array or scalar).
 
         ``qc = clip(q, a_0, a_n-1)``; ``i`` = the largest index <= n-2 with ``a_i <= qc``
         (``searchsorted(a, qc, "right") - 1`` clipped to the cells); ``t = (qc - a_i) /
-        (a_i+1 - a_i)`` in [0, 1]. NaN queries give ``t = NaN`` (cell 0).
+        (a_i+1 - a_i)`` in [0, 1]. NaN queries give ``t = NaN``.
         """
         qc = np.clip(q, self.lo, self.hi)
-        b = np.fmax((qc - self.shift) * self.inv_h, 0.0).astype(np.intp)  # fmax also maps NaN to 0
-        i = self.cell_of_bucket.take(b)
-        i = i + (qc >= self.next_edge.take(i))
+        if self.cell_of_bucket is None:
+            i = self._searchsorted(qc)
+        else:
+            b = np.fmax((qc - self.shift) * self.inv_h, 0.0).astype(np.intp)  # fmax also maps NaN to 0
+            i = self.cell_of_bucket.take(b)
+            i = i + (qc >= self.next_edge.take(i))
         return i, (qc - self.a.take(i)) / self.width.take(i)
 
 

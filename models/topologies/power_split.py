@@ -34,6 +34,7 @@ from ..components.transmission import stage_input_torque
 from .base import Infeasible, Operation, Powertrain, make_operation, regen_clamp, regen_limit
 
 BUS_TIE_WEIGHT = 1e-12  # [g/s per W]: candidate cost = fuel rate + BUS_TIE_WEIGHT * bus power
+COST_ROUNDING = 1e-12  # relative margin for the rounding of the cost sums (far above 1 ulp)
 
 
 class PowerSplit(Powertrain):
@@ -69,42 +70,28 @@ class PowerSplit(Powertrain):
     # -- the engine speed of least fuel --------------------------------------------------
     def _least_fuel_operation(self, step, p):
         """Operation at the candidate engine speed of least cost (module docstring), with
-        the same result as evaluating every candidate (see :meth:`_evaluate_reference`).
+        the same result as evaluating every candidate (:meth:`_evaluate_reference`).
 
         The fuel of a fuelled candidate depends on the engine power and speed alone, so the
         candidates are ranked by fuel on the small (power x candidate) table. Each point is
         evaluated once, at its least-fuel candidate that passes a screen of necessary
         feasibility conditions (engine torque and speed, MG1 and MG2 speed). The full rule
         is applied, to the screened candidates only, where that candidate turns out
-        infeasible or another could still cost less: where the fuel gap to the next
-        candidate is within ``BUS_TIE_WEIGHT (P_bus - P_bus,floor)`` (``P_bus,floor`` bounds
-        the bus power of every feasible point from below). Unfuelled points (``P_e <= 0``)
-        do not depend on the candidate and take the first.
+        infeasible or another one could still cost as little (:meth:`_settled`). Unfuelled
+        points (``P_e <= 0``) do not depend on the candidate and take the first.
         """
         w_wheel, t_wheel, p = self._point_arrays(step, p)
         shape = np.broadcast_shapes(np.shape(w_wheel), np.shape(t_wheel), np.shape(p))
-        n_k = self.speed_candidates.size
-        fuel_pk, engine_ok_pk = self._engine_table(p)
-        screen_pk = engine_ok_pk & (p > 0)[..., None]
+        fuel_pk, screen_pk = self._engine_table(p)
         screen_sk = self._kinematics_screen(w_wheel)
-        order_pk = np.argsort(fuel_pk, axis=-1, kind="stable")
-        # fuel rank of the least-fuel candidate that passes the screen (n_k where none does)
-        rank_pk = np.where(screen_pk, np.argsort(order_pk, axis=-1), n_k).astype(np.int16)
-        first = np.full(shape, n_k, dtype=np.int16)
-        for k in range(n_k):
-            np.minimum(first, np.where(screen_sk[..., k], rank_pk[..., k], n_k), out=first)
-        none = first == n_k
-        k0 = np.where(none, 0, _take_last(np.broadcast_to(order_pk, shape + (n_k,)), np.where(none, 0, first)))
+        k0, none = _least_fuel_screened(fuel_pk, screen_pk, screen_sk, shape)
         op = self._evaluate_at(w_wheel, t_wheel, p, self.speed_candidates[k0],
-                               fuel_on=_take_last(np.broadcast_to(fuel_pk, shape + (n_k,)), k0))
-
-        # settled: nothing to choose, or k0 feasible and no other candidate within the window
-        cost = _cost(op)
-        gap = np.min(np.diff(np.sort(fuel_pk, axis=-1), axis=-1), axis=-1, initial=np.inf)
-        window = BUS_TIE_WEIGHT * (op.bus_power_W - self._bus_floor_W + 1.0 + np.abs(cost))
-        redo = np.flatnonzero(~(none | (np.isfinite(cost) & (gap > window))))
+                               fuel_on=_take_last(np.broadcast_to(fuel_pk, shape + fuel_pk.shape[-1:]), k0))
+        redo = np.flatnonzero(~(none | self._settled(op, fuel_pk)))
         if redo.size == 0:
             return op
+        # the full rule on the screened candidates of the points not settled
+        n_k = self.speed_candidates.size
         index = lambda a: _at(np.arange(np.size(a)).reshape(np.shape(a)), shape, redo)
         screen = screen_pk.reshape(-1, n_k)[index(p)] & screen_sk.reshape(-1, n_k)[index(w_wheel)]
         k_best = self._least_cost_candidate(*(_at(a, shape, redo) for a in (w_wheel, t_wheel, p)), screen)
@@ -113,7 +100,22 @@ class PowerSplit(Powertrain):
             return op
         pts = redo[moved]
         sub = self._evaluate_at(*(_at(a, shape, pts) for a in (w_wheel, t_wheel, p)), self.speed_candidates[k_best[moved]])
-        return op
+        return _scatter(op, shape, pts, sub)
+
+    def _settled(self, op, fuel_pk) -> np.ndarray:
+        """Where the evaluated least-fuel screened candidate is certainly the least-cost one.
+
+        It must be feasible, and no candidate of more fuel may cost as little: with ``g``
+        the smallest fuel gap between candidates of that power and ``P_floor`` the least
+        bus power of any feasible point, another candidate costs at least
+        ``mdot_0 + g + w P_floor`` (``w = BUS_TIE_WEIGHT``), more than
+        ``cost_0 = mdot_0 + w P_bus,0`` when ``g > w (P_bus,0 - P_floor)`` (plus a margin
+        of ``COST_ROUNDING (1 + |cost_0|)`` for the rounding of the sums).
+        """
+        cost = _cost(op)
+        gap = np.min(np.diff(np.sort(fuel_pk, axis=-1), axis=-1), axis=-1, initial=np.inf)
+        window = BUS_TIE_WEIGHT * (op.bus_power_W - self._bus_floor_W) + COST_ROUNDING * (1.0 + np.abs(cost))
+        return np.isfinite(cost) & (gap > window)
 
     def _point_arrays(self, step, p):
         """Wheel speed, wheel torque and engine power, broadcastable to the output shape.
@@ -130,13 +132,14 @@ class PowerSplit(Powertrain):
         return drop(w_wheel), drop(t_wheel), p
 
     def _engine_table(self, p):
-        """Fuel rate [g/s] and engine feasibility of every power (array ``p`` [W]) at every
-        candidate speed (last axis), fuelled: ``T_e = P_e / w_k``, ``mdot = F(w_k, T_e)``,
-        as :meth:`_evaluate_at` computes them."""
+        """Fuel rate [g/s] of every power (array ``p`` [W]) at every candidate speed (last
+        axis), fuelled (``T_e = P_e / w_k``, ``mdot = F(w_k, T_e)``, as :meth:`_evaluate_at`
+        computes them), and the screen: fuelled (``P_e > 0``), within the engine's speed
+        range and full-load torque."""
         e, w = self.engine, self.speed_candidates
         t_e = p[..., None] / w
         bad_speed, bad_torque = e.limit_violations(w, t_e)
-        return e.fuel_rate(w, t_e), ~(bad_speed | bad_torque)
+        return e.fuel_rate(w, t_e), ~(bad_speed | bad_torque) & (p > 0)[..., None]
 
     def _kinematics_screen(self, w_wheel):
         """Per wheel speed [rad/s] and candidate (last axis): are MG1 (``w_g`` by Willis)
@@ -241,6 +244,24 @@ def _cost(op) -> np.ndarray:
 def _take_last(a, index):
     """``a[..., index]`` point by point (``index`` has the shape of ``a`` less its last axis)."""
     return np.take_along_axis(a, index[..., None].astype(np.intp), axis=-1)[..., 0]
+
+
+def _least_fuel_screened(fuel_pk, screen_pk, screen_sk, shape):
+    """Per point of ``shape``: the candidate of least fuel (the first on equal fuel) among
+    those that pass the screen (engine table ``screen_pk`` and kinematic table
+    ``screen_sk``, both with the candidates on the last axis), and where none passes.
+
+    Returns ``(k0, none)``; ``k0`` is 0 where none passes.
+    """
+    n_k = fuel_pk.shape[-1]
+    order_pk = np.argsort(fuel_pk, axis=-1, kind="stable")
+    rank_pk = np.where(screen_pk, np.argsort(order_pk, axis=-1), n_k).astype(np.int16)
+    first = np.full(shape, n_k, dtype=np.int16)  # least fuel rank passing the screen
+    for k in range(n_k):
+        np.minimum(first, np.where(screen_sk[..., k], rank_pk[..., k], n_k), out=first)
+    none = first == n_k
+    k0 = _take_last(np.broadcast_to(order_pk, shape + (n_k,)), np.where(none, 0, first))
+    return np.where(none, 0, k0), none
 
 
 def _at(a, shape, flat_index) -> np.ndarray:

@@ -73,10 +73,13 @@ def hard_queries(a, rng):
 
 
 @pytest.mark.parametrize("axis", [np.array([0.0, 1.0]), np.array([-5.5, 0.0, 0.1, 0.3, 7.0, 1e3]),
-                                  np.array([104.72, 209.44, 314.16, 418.88]) * 1.0000001])
+                                  np.array([104.72, 209.44, 314.16, 418.88]) * 1.0000001,
+                                  np.array([0.0, 1e-9, 1.0, 2.0])])  # too uneven for the table
 def test_axis_lookup_equals_searchsorted(axis):
     q = hard_queries(axis, np.random.default_rng(0))
-    i, t = _Axis(axis).locate(q)
+    lookup = _Axis(axis)
+    assert (lookup.cell_of_bucket is None) == (axis[1] == 1e-9)
+    i, t = lookup.locate(q)
     qc = np.clip(q, axis[0], axis[-1])
     i_ref = np.clip(np.searchsorted(axis, qc, side="right") - 1, 0, axis.size - 2)
     finite = ~np.isnan(q)
