@@ -27,9 +27,10 @@ Infeasibility and the final-state constraint (three treatments, ``boundary=``):
   them. Interpolating ``J_{k+1}`` in the grid cell that contains a boundary then uses the
   boundary point instead of the infeasible grid neighbour, and next states beyond a
   boundary are infeasible. No infinity or penalty enters a feasible cell, and the feasible
-  region is resolved exactly instead of to one grid cell. The lines are followed from the
-  final window backward as long as they lie inside the grid; where a line leaves the grid
-  the grid's own edge is the constraint (treated as below).
+  region is resolved exactly instead of to one grid cell. Where a line leaves the grid,
+  the grid's edge (a state constraint, such as the SOC window) takes its place; the line
+  comes back where the edge stops being reachable (e.g. a slow drift towards the edge:
+  without this, the conservative rule below loses one grid cell per step of drift).
 * ``"none"``: infeasibility is a true ``+inf``; a next state between a feasible and an
   infeasible grid point is infeasible (conservative: the feasible set shrinks by up to
   one grid cell at each step near the constraint; converges with the grid).
@@ -201,56 +202,75 @@ def _boundary_state(model, U, k, target, sense, grid, iters=30):
     Solves ``r(x) = f_extreme(x) - target = 0``: first by secant steps started with slope 1
     from ``x = target`` (state equations of the form ``x + small change`` converge in two
     or three model calls), else by a secant search bracketed by the grid's edges. Returns
-    ``(x, stage cost)``; ``x = -inf * sense`` when even the grid's far edge reaches the
-    target (the line is inactive) and ``nan`` when no grid state does (unreachable).
+    ``(x, stage cost, control index)``; ``x = -inf * sense`` when even the grid's far edge
+    reaches the target (the line is inactive) and ``nan`` when no grid state does.
     """
     lo_g, hi_g = grid[0], grid[-1]
     tol = 1e-13 * (1.0 + abs(target)) + 1e-13 * (hi_g - lo_g)
 
     def r(x):
-        xn, c, _ = _extreme_move(model, x, U, k, sense)
-        return xn - target, c
+        xn, c, j = _extreme_move(model, x, U, k, sense)
+        return xn - target, c, j
 
     # fast path: secant from x = target with slope 1
     x0 = float(np.clip(target, lo_g, hi_g))
-    r0, c0 = r(x0)
+    r0, c0, j0 = r(x0)
     if np.isfinite(r0):
         if abs(r0) <= tol:
-            return x0, c0
+            return x0, c0, j0
         x1 = x0 - r0
         for _ in range(6):
             if not lo_g <= x1 <= hi_g:
                 break
-            r1, c1 = r(x1)
+            r1, c1, j1 = r(x1)
             if not np.isfinite(r1):
                 break
             if abs(r1) <= tol:
-                return x1, c1
+                return x1, c1, j1
             if r1 == r0:
                 break
             x0, r0, x1 = x1, r1, x1 - r1 * (x1 - x0) / (r1 - r0)
     # robust path: bracket with the grid's edges (sense * r increases towards edge_near)
     edge_far, edge_near = (lo_g, hi_g) if sense > 0 else (hi_g, lo_g)
-    h = lambda x: (lambda rv: (sense * rv[0] if np.isfinite(rv[0]) else -np.inf, rv[1]))(r(x))
-    h_far, _ = h(edge_far)
+
+    def h(x):
+        rv, c, j = r(x)
+        return (sense * rv if np.isfinite(rv) else -np.inf), c, j
+
+    h_far, _, _ = h(edge_far)
     if h_far >= 0:
-        return -np.inf * sense, np.nan
-    h_near, c_near = h(edge_near)
+        return -np.inf * sense, np.nan, -1
+    h_near, c_near, j_near = h(edge_near)
     if h_near < 0:
-        return np.nan, np.nan
-    a, ha, b, hb, cb = edge_far, h_far, edge_near, h_near, c_near  # h(a) < 0 <= h(b)
+        return np.nan, np.nan, -1
+    a, ha, b, hb, cb, jb = edge_far, h_far, edge_near, h_near, c_near, j_near  # h(a) < 0 <= h(b)
     for _ in range(iters):
         x = b - hb * (b - a) / (hb - ha) if np.isfinite(ha) and hb != ha else 0.5 * (a + b)
         if not (min(a, b) < x < max(a, b)):
             x = 0.5 * (a + b)
-        hx, c = h(x)
+        hx, c, jx = h(x)
         if hx >= 0:
-            b, hb, cb = x, hx, c
+            b, hb, cb, jb = x, hx, c, jx
             if hx <= tol:
                 break
         else:
             a, ha = x, hx
-    return b, cb
+    return b, cb, jb
+
+
+def boundary_targets(line_next, cost_next, grid, J_next, edge):
+    """Where the boundary line at step ``k`` must lead: the line at ``k + 1`` with its cost,
+    or, once the line has left the grid, the grid's edge (a state constraint: the SOC
+    window) with its grid cost-to-go while that is finite. Returns ``(target, cost)`` or
+    ``None`` (the line stays inactive / unreachable: ``line_next`` is returned as is)."""
+    if np.isnan(line_next):
+        return None
+    if np.isinf(line_next):
+        edge_values = np.asarray(J_next)[..., edge]  # one value, or one per discrete mode
+        if not np.any(np.isfinite(edge_values)):
+            return None
+        return float(grid[edge]), edge_values
+    return float(line_next), cost_next
 
 
 # -- the solver ------------------------------------------------------------------------
@@ -352,7 +372,7 @@ def solve(model, x_grid, u_grids: dict, n_steps: int, x0, x_final=(-np.inf, np.i
         total = np.where(bad, bad_cost, cost + next_cost(x_next, k + 1))
         J[k] = np.min(total, axis=1)
         if boundary == "line":
-            _boundary_step(model, U, k, grid, bnd)
+            _boundary_step(model, U, k, grid, bnd, J[k + 1])
     if boundary == "line" and not (np.isnan(bnd.lo[0]) or np.isnan(bnd.hi[0])) and not (bnd.lo[0] - 1e-12 <= x0 <= bnd.hi[0] + 1e-12):
         message = (f"the final window [{lo:g}, {hi:g}] cannot be reached from x0 = {x0:g}: "
                    f"the reachable initial states are [{bnd.lo[0]:.6g}, {bnd.hi[0]:.6g}]")
@@ -383,16 +403,17 @@ def solve(model, x_grid, u_grids: dict, n_steps: int, x0, x_final=(-np.inf, np.i
                       boundary=bnd, message=message)
 
 
-def _boundary_step(model, U, k, grid, bnd: Boundary) -> None:
-    """Boundary lines at sample ``k`` from those at ``k + 1`` (in place)."""
-    for sense, line, cost in ((+1, bnd.lo, bnd.cost_lo), (-1, bnd.hi, bnd.cost_hi)):
-        target = line[k + 1]
-        if not np.isfinite(target):
-            line[k] = target
+def _boundary_step(model, U, k, grid, bnd: Boundary, J_next) -> None:
+    """Boundary lines at sample ``k`` from those at ``k + 1`` (in place); ``J_next`` is the
+    grid cost-to-go at ``k + 1`` (the value at a grid edge the lines fall back on)."""
+    for sense, line, cost, edge in ((+1, bnd.lo, bnd.cost_lo, 0), (-1, bnd.hi, bnd.cost_hi, -1)):
+        tgt = boundary_targets(line[k + 1], cost[k + 1], grid, J_next, edge)
+        if tgt is None:
+            line[k] = line[k + 1]
             continue
-        xb, c = _boundary_state(model, U, k, target, sense, grid)
+        xb, c, _ = _boundary_state(model, U, k, tgt[0], sense, grid)
         line[k] = xb
-        cost[k] = c + cost[k + 1] if np.isfinite(xb) else np.nan
+        cost[k] = c + float(tgt[1]) if np.isfinite(xb) else np.nan
 
 
 def _solve2(model, x_grid, u_grids, n_steps, x0, x_final, boundary):

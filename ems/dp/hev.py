@@ -78,7 +78,7 @@ class DPTables:
                 continue
             if b is not None:
                 jn = core.interp_boundary(soc_next[sel], self.soc_grid, self.cost_to_go[k + 1, m], b.lo[k + 1],
-                                          b.cost_lo[k + 1], b.hi[k + 1], b.cost_hi[k + 1])
+                                          b.cost_lo[k + 1, m], b.hi[k + 1], b.cost_hi[k + 1, m])
             else:
                 jn = core.interp_inf(soc_next[sel], self.soc_grid, self.cost_to_go[k + 1, m])
             cost[sel] = fuel_g[sel] + np.where(started[sel], self.start_penalty_g, 0.0) + jn
@@ -101,7 +101,10 @@ class DynamicProgramming(Strategy):
     start_penalty_g : float or None
         Fuel per engine start [g]; None: the engine data's ``start_fuel_g``.
     min_on_time_s : float
-        Minimum time the engine stays on once started [s] (default 0).
+        Minimum time the engine stays on once started [s] (default 0). The engine must then
+        be able to run at every step that follows a start: a topology whose control grid has
+        no "on at low load" option at standstill (the power split: engine power 0 means off)
+        may find no feasible trajectory; the series genset can always run.
     boundary : {"line", "none"}
         Final-constraint treatment (:mod:`ems.dp.core`).
     backend : {"numba", "numpy"}
@@ -277,7 +280,8 @@ def _backward_numba(problem, table, grid, n_on, pen, boundary) -> DPTables:
     J[n, :, :] = np.where((grid >= lo - tol) & (grid <= hi + tol), 0.0, np.inf)
     bnd = None
     if boundary == "line":
-        bnd = core.Boundary(*(np.full(n + 1, v) for v in (-np.inf, np.inf, np.nan, np.nan)))
+        bnd = core.Boundary(np.full(n + 1, -np.inf), np.full(n + 1, np.inf), np.full((n + 1, n_m), np.nan),
+                            np.full((n + 1, n_m), np.nan))
         bnd.lo[n], bnd.hi[n] = _final_boundary(grid, (lo, hi))
         bnd.cost_lo[n] = bnd.cost_hi[n] = 0.0
         model = _boundary_model_numba(problem, table, feasible)
@@ -289,10 +293,12 @@ def _backward_numba(problem, table, grid, n_on, pen, boundary) -> DPTables:
     for k in range(n - 1, -1, -1):
         J_next = ext[k + 1]
         if bnd is not None:
-            l1, cl1, h1, ch1 = bnd.lo[k + 1], bnd.cost_lo[k + 1], bnd.hi[k + 1], bnd.cost_hi[k + 1]
+            l1, h1 = bnd.lo[k + 1], bnd.hi[k + 1]
             for m in range(n_m):
-                J_next[m] = core.extend_with_boundary(grid, J[k + 1, m], l1, cl1, h1, ch1)
-            core._boundary_step(model, None, k, grid, bnd)  # the lines at k: only states between them can reach
+                J_next[m] = core.extend_with_boundary(grid, J[k + 1, m], l1, bnd.cost_lo[k + 1, m], h1,
+                                                      bnd.cost_hi[k + 1, m])
+            # the lines at k: only states between them can reach the final window
+            _boundary_step_modes(model, k, grid, bnd, J[k + 1], on[k], max(n_on, 1), pen)
             i_first, i_last = _band(grid, bnd.lo[k], bnd.hi[k])
         else:
             l1, h1 = -np.inf, np.inf
@@ -306,6 +312,28 @@ def _backward_numba(problem, table, grid, n_on, pen, boundary) -> DPTables:
         J[k] = np.where(J_out >= BIG_LIMIT, np.inf, J_out)
     return DPTables(table=table, soc_grid=grid, cost_to_go=J, boundary=bnd, n_on=n_on, start_penalty_g=pen,
                     cells=int(cells), extended=ext)
+
+
+def _boundary_step_modes(model, k, grid, bnd, J_next, on_row, n_on, pen) -> None:
+    """Boundary lines at sample ``k`` (in place), with one cost per engine mode: the
+    position as in :func:`ems.dp.core._boundary_step` (the extreme control does not depend
+    on the mode), the cost along the line through the mode transition of that control."""
+    from .kernels import _next_mode
+
+    n_m = J_next.shape[0]
+    for sense, line, cost, edge in ((+1, bnd.lo, bnd.cost_lo, 0), (-1, bnd.hi, bnd.cost_hi, -1)):
+        tgt = core.boundary_targets(line[k + 1], cost[k + 1], grid, J_next, edge)
+        if tgt is None:
+            line[k] = line[k + 1]
+            continue
+        xb, c, j = core._boundary_state(model, None, k, tgt[0], sense, grid)
+        line[k] = xb
+        if not np.isfinite(xb):
+            cost[k] = np.nan
+            continue
+        for m in range(n_m):
+            mn, started = _next_mode(m, bool(on_row[j]), n_on) if n_m > 1 else (0, False)
+            cost[k, m] = np.inf if mn < 0 else c + (pen if started else 0.0) + tgt[1][mn]
 
 
 def _band(grid, lo, hi):
@@ -330,7 +358,9 @@ def _backward_numpy(problem, table, grid, n_on, pen, boundary) -> DPTables:
             return xn, cost, bad
 
         sol = core.solve(model, grid, {"j": np.arange(n_u)}, n, problem.soc_init, window, boundary=boundary)
-        return DPTables(table=table, soc_grid=grid, cost_to_go=sol.cost_to_go[:, None, :], boundary=sol.boundary,
+        b = sol.boundary
+        bnd = None if b is None else core.Boundary(b.lo, b.hi, b.cost_lo[:, None], b.cost_hi[:, None])
+        return DPTables(table=table, soc_grid=grid, cost_to_go=sol.cost_to_go[:, None, :], boundary=bnd,
                         n_on=0, start_penalty_g=0.0, cells=sol.cells)
     if boundary != "none":
         raise SettingsError("backend='numpy' carries the engine state only with boundary='none' "

@@ -91,14 +91,22 @@ def test_start_penalty_is_booked_and_reduces_starts(prius_ece):
     assert own.info["dp_cost [g]"] == pytest.approx(own.fuel_g, rel=1e-9)
 
 
-def test_minimum_on_time_holds(prius_ece):
-    res = ems.DynamicProgramming(soc_points=201, control_points=41, min_on_time_s=5.0).solve(prius_ece)
+def test_minimum_on_time_holds():
+    """Series HEV: its genset can run at low power at standstill, so it can honour a minimum
+    on-time anywhere (the power split's engine cannot run unloaded at standstill: with a
+    minimum on-time, an engine started just before a stop has no feasible control)."""
+    p = ems.Problem(vehicle="series_hev", cycle="ECE", soc_init=0.6)
+    free = ems.DynamicProgramming(soc_points=201, control_points=41, engine_state=False).solve(p)
+    res = ems.DynamicProgramming(soc_points=201, control_points=41, min_on_time_s=5.0).solve(p)
     assert res.success
     on = np.asarray(res.trajectory.operation.engine_on, bool)
     edges = np.flatnonzero(np.diff(np.concatenate([[0], on.astype(int), [0]])))
     runs = edges[1::2] - edges[::2]
     assert runs.size > 0
     assert np.all(runs[:-1] >= 5) and (runs[-1] >= 5 or edges[-1] == on.size)
+    free_on = np.asarray(free.trajectory.operation.engine_on, int)
+    e = np.flatnonzero(np.diff(np.concatenate([[0], free_on, [0]])))
+    assert np.any((e[1::2] - e[::2]) < 5)  # without the constraint, shorter runs occur
 
 
 def test_unreachable_soc_target_says_why():
@@ -132,3 +140,15 @@ def test_settings_are_validated():
         ems.DynamicProgramming(soc_grid=3)
     with pytest.raises(ems.SettingsError, match="backend"):
         ems.DynamicProgramming(backend="cuda")
+
+
+def test_coarse_grids_stay_feasible_near_the_soc_window():
+    """Standstill drains the battery by far less than a grid cell per step; without the
+    boundary line on the SOC window's edge, the conservative rule loses one cell per step
+    and a 51-point grid finds nothing on the ECE. With it the coarse grid stays within 1 %."""
+    p = ems.Problem(vehicle="prius", cycle="ECE", soc_init=0.6)
+    coarse = ems.DynamicProgramming(soc_points=51, control_points=41).solve(p)
+    fine = ems.DynamicProgramming(soc_points=801, control_points=41).solve(p)
+    none = ems.DynamicProgramming(soc_points=51, control_points=41, boundary="none").solve(p)
+    assert coarse.success and fine.success and not none.success
+    assert coarse.fuel_g == pytest.approx(fine.fuel_g, rel=0.01)
