@@ -82,6 +82,9 @@ def main(argv=None):
             q.table(ems.DynamicProgramming.defaults["control_points"])
             t_tab = time.perf_counter() - t0
             t_def, r = best_of(lambda: ems.DynamicProgramming().solve(q), a.repeat)
+            if not r.success:
+                print(f"  {veh:13s} {cyc:7s} {r.status}: {r.message[:90]}")
+                continue
             print(f"  {veh:13s} {cyc:7s} defaults (401 x 101, engine state): table {t_tab:.3f} s + solve {t_def:.3f} s "
                   f"-> {r.fuel_l_per_100km:.3f} L/100km, SOC end {r.soc_final:.4f}, {r.summary()['grid_cells']:.2e} cells")
 

@@ -186,7 +186,10 @@ def control_mesh(u_grids: dict) -> dict:
 # -- boundary lines --------------------------------------------------------------------
 def _extreme_move(model, x, U, k, sense):
     """``max_u f(x, u)`` (sense +1) or ``min_u`` (sense -1) over feasible controls at the
-    scalar state ``x``: returns (next state, stage cost, control index) or (nan, nan, -1)."""
+    scalar state ``x``: returns (next state, stage cost, control index) or (nan, nan, -1).
+    A model with an ``extreme(x, k, sense)`` method answers this itself (a fast path)."""
+    if hasattr(model, "extreme"):
+        return model.extreme(float(x), k, sense)
     x_next, cost, bad = np.broadcast_arrays(*model(np.asarray(float(x)), U, k))
     ok = ~bad & np.isfinite(x_next) & np.isfinite(cost)
     if not np.any(ok):

@@ -224,22 +224,30 @@ def _battery_args(b):
                 soc_min=float(b.soc_min), soc_max=float(b.soc_max))
 
 
-def _boundary_model_numba(problem, table, feasible):
-    """Model function over the table's controls at one scalar SOC, via the compiled
-    battery row (for the boundary-line root search)."""
-    from .kernels import battery_row
+class _BoundaryModel:
+    """Model over the table's controls at one scalar SOC, through the compiled battery row,
+    with the compiled ``extreme`` move (for the boundary-line root search)."""
 
-    b = problem.vehicle.battery
-    tabs = tuple(np.ascontiguousarray(a, dtype=float) for a in b.soc_tables())
-    ba = _battery_args(b)
-    dt = table.dt_s
+    def __init__(self, problem, table, feasible):
+        b = problem.vehicle.battery
+        self.table, self.feasible = table, feasible
+        self.btab = tuple(np.ascontiguousarray(a, dtype=float) for a in b.soc_tables())
+        ba = _battery_args(b)
+        self.bargs = (ba["cap_factor"], ba["eta_c"], ba["i_dis_max"], ba["i_chg_max"], ba["soc_min"], ba["soc_max"])
 
-    def model(x, U, k):
-        xn = battery_row(float(x), table.bus_power_W[k], feasible[k], *tabs, float(dt[k]), ba["cap_factor"],
-                         ba["eta_c"], ba["i_dis_max"], ba["i_chg_max"], ba["soc_min"], ba["soc_max"])
-        return xn, table.fuel_g[k], np.isnan(xn)
+    def __call__(self, x, U, k):
+        from .kernels import battery_row
 
-    return model
+        t = self.table
+        xn = battery_row(float(x), t.bus_power_W[k], self.feasible[k], *self.btab, float(t.dt_s[k]), *self.bargs)
+        return xn, t.fuel_g[k], np.isnan(xn)
+
+    def extreme(self, x, k, sense):
+        from .kernels import extreme_move
+
+        t = self.table
+        return extreme_move(x, float(sense), t.bus_power_W[k], t.fuel_g[k], self.feasible[k], *self.btab,
+                            float(t.dt_s[k]), *self.bargs)
 
 
 def _boundary_model_numpy(problem, table):
@@ -284,7 +292,7 @@ def _backward_numba(problem, table, grid, n_on, pen, boundary) -> DPTables:
                             np.full((n + 1, n_m), np.nan))
         bnd.lo[n], bnd.hi[n] = _final_boundary(grid, (lo, hi))
         bnd.cost_lo[n] = bnd.cost_hi[n] = 0.0
-        model = _boundary_model_numba(problem, table, feasible)
+        model = _BoundaryModel(problem, table, feasible)
     x0, inv_dx = float(grid[0]), float((n_x - 1) / (grid[-1] - grid[0]))
     ext = np.empty((n + 1, n_m, n_x))
     J_out = np.empty((n_m, n_x))

@@ -222,3 +222,21 @@ def point_costs(x, tab_soc, tab_ocv, tab_rd, tab_rc, mode, power, fuel, feasible
             c += start_penalty
         out[j] = c if c < BIG_LIMIT else BIG
     return out, x_next
+
+
+@njit(cache=True)
+def extreme_move(x, sense, power, fuel, feasible, tab_soc, tab_ocv, tab_rd, tab_rc, dt, cap_factor, eta_c,
+                 i_dis_max, i_chg_max, soc_min, soc_max):
+    """The feasible control that raises (``sense`` +1) or lowers (-1) the SOC most from the
+    exact SOC ``x``: ``(next SOC, fuel, column)``, or ``(nan, nan, -1)`` when none is feasible
+    (for the boundary-line root search)."""
+    xn = battery_row(x, power, feasible, tab_soc, tab_ocv, tab_rd, tab_rc, dt, cap_factor, eta_c, i_dis_max,
+                     i_chg_max, soc_min, soc_max)
+    best, jb = np.nan, -1
+    for j in range(xn.size):
+        v = xn[j]
+        if v == v and (jb < 0 or sense * v > sense * best):
+            best, jb = v, j
+    if jb < 0:
+        return np.nan, np.nan, -1
+    return best, fuel[jb], jb
