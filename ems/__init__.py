@@ -13,6 +13,7 @@ from .registry import strategy, strategy_class, strategy_names
 from .result import Result
 from .base import Plan, Strategy, run_policy
 from .dp import DynamicProgramming
+from .ecms import ECMS, AdaptiveECMS
 from .thermostat import Thermostat
 from .rules import RuleBased
 from . import soc_correction
@@ -20,5 +21,5 @@ from . import soc_correction
 __version__ = "0.2.0"
 
 __all__ = ["Problem", "Result", "Strategy", "Plan", "run_policy", "strategy", "strategy_class", "strategy_names",
-           "ProblemError", "SettingsError", "DynamicProgramming", "Thermostat", "RuleBased",
+           "ProblemError", "SettingsError", "DynamicProgramming", "ECMS", "AdaptiveECMS", "Thermostat", "RuleBased",
            "soc_correction"]

@@ -122,6 +122,8 @@ class Strategy(abc.ABC):
 def run_policy(problem: Problem, policy) -> dict:
     """Run a causal ``policy(t, state, demand)`` over the problem's cycle on the backward
     model (exact SOC carried from step to step); returns the per-step controls."""
+    if hasattr(policy, "reset"):  # a stateful policy starts afresh
+        policy.reset()
     pt = problem.vehicle.powertrain
     demand = problem.demand
     soc, on = problem.soc_init, False

@@ -276,12 +276,12 @@ class ModulePack(Battery):
         return self.module.mass_kg * self.n_series * self.n_parallel
 
     def ocv(self, soc) -> np.ndarray:
-        return self.n_series * np.interp(soc, self.module.soc, self.module.ocv_V)
+        return np.interp(soc, self.module.soc, self.module.ocv_V * self.n_series)
 
     def resistance(self, soc, discharging) -> np.ndarray:
         m = self.module
-        r = np.where(discharging, np.interp(soc, m.soc, m.r_discharge_ohm), np.interp(soc, m.soc, m.r_charge_ohm))
-        return r * self.n_series / self.n_parallel
+        s = self.n_series / self.n_parallel
+        return np.where(discharging, np.interp(soc, m.soc, m.r_discharge_ohm * s), np.interp(soc, m.soc, m.r_charge_ohm * s))
 
     def soc_tables(self):
         t = self.as_table()

@@ -80,3 +80,17 @@ def test_dp_is_the_lower_bound(problems, results, vehicle):
         dp = ems.DynamicProgramming(soc_points=801, control_points=201).solve(p)
         assert dp.success, dp.message
         assert dp.fuel_g <= r.fuel_g * 1.01, (name, dp.fuel_g, r.fuel_g)
+
+
+@pytest.mark.parametrize("cycle", ["NEDC", "WLTC3b"])
+@pytest.mark.parametrize("vehicle", [v for v in VEHICLES if v != "reference_car"])
+def test_tuned_ecms_within_3_percent_of_dp(vehicle, cycle):
+    """Full cycles, both charge-sustaining to SOC 0.6 +- 0.001 (default problem)."""
+    p = ems.Problem(vehicle=vehicle, cycle=cycle, soc_init=0.6)
+    dp, ecms = ems.DynamicProgramming().solve(p), ems.ECMS().solve(p)
+    if vehicle == "insight" and cycle == "WLTC3b":  # the 20-module pack cannot give the power at t = 1538 s
+        assert dp.status == ecms.status == "cycle_infeasible" and "t = 1538 s" in dp.message
+        return
+    assert dp.status == ecms.status == "ok", (dp.message, ecms.message)
+    assert dp.fuel_g <= ecms.fuel_g * 1.002  # DP is the optimum (0.2 %: grids and the SOC window)
+    assert ecms.fuel_g <= 1.03 * dp.fuel_g

@@ -1,0 +1,167 @@
+"""Strategy comparison study: every shipped vehicle under every strategy on the backward model.
+
+For each vehicle, cycle and registered strategy (dynamic programming, ECMS, adaptive ECMS,
+thermostat, rules), charge-sustaining from SOC 0.6: fuel (L/100 km, g CO2/km), final SOC,
+SOC-corrected fuel (energy method, :mod:`ems.soc_correction`), engine starts, computation
+time, and the check that makes DP the reference: DP solved to the strategy's own final SOC
+(``dp_same_soc [L/100km]``) never uses more fuel. Also DP's grid convergence (fuel against
+SOC points) for one vehicle and cycle, and SOC and cumulative-fuel trajectories.
+
+Run (from the repository root)::
+
+    python studies/strategy_comparison.py --out out/strategies
+    python studies/strategy_comparison.py --out out/quick --cycles ECE --vehicles prius parallel_hev
+
+Writes ``report.html`` (self-contained), ``results.csv``, ``convergence.csv``, the time
+series of every run in ``timeseries/`` and PNG figures.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+from tqdm import tqdm  # noqa: E402
+
+import ems  # noqa: E402
+import models  # noqa: E402
+from ems.report import HtmlReport  # noqa: E402
+
+DEFAULT_CYCLES = ("NEDC", "WLTC3b")
+SOC_INIT = 0.6
+COLUMNS = ["vehicle", "cycle", "strategy", "status", "fuel [L/100km]", "CO2 [g/km]", "soc_final [-]",
+           "fuel_soc_corrected [L/100km]", "dp_same_soc [L/100km]", "engine_starts [-]", "engine_on_time [s]",
+           "computation_time [s]", "message"]
+
+
+def run_matrix(vehicles, cycle_names, strategies, out: Path, quiet=False) -> pd.DataFrame:
+    """Solve every (vehicle, cycle, strategy); DP again at each strategy's final SOC."""
+    rows = []
+    ts_dir = out / "timeseries"
+    ts_dir.mkdir(parents=True, exist_ok=True)
+    jobs = [(v, c) for v in vehicles for c in cycle_names]
+    for v, c in tqdm(jobs, desc="vehicles x cycles", disable=quiet):
+        problem = ems.Problem(vehicle=v, cycle=c, soc_init=SOC_INIT)
+        for name in strategies:
+            r = ems.strategy(name).solve(problem)
+            s = r.summary()
+            row = {k: s.get(k) for k in COLUMNS if k in s}
+            row["message"] = r.message
+            if r.trajectory is not None:
+                r.timeseries.to_csv(ts_dir / f"{v}_{c}_{name}.csv", index=False)
+            if r.success and problem.has_battery and name != "dp":
+                same = ems.Problem(vehicle=v, cycle=c, soc_init=SOC_INIT, soc_final=r.soc_final, soc_tolerance=0.0002)
+                row["dp_same_soc [L/100km]"] = ems.DynamicProgramming().solve(same).fuel_l_per_100km
+            elif r.success:
+                row["dp_same_soc [L/100km]"] = s["fuel [L/100km]"] if name == "dp" else np.nan
+            rows.append(row)
+    return pd.DataFrame(rows, columns=COLUMNS)
+
+
+def convergence(vehicle: str, cycle: str, points=(51, 101, 201, 401, 801, 1601)) -> pd.DataFrame:
+    """DP fuel and time against the number of SOC grid points (controls 201)."""
+    problem = ems.Problem(vehicle=vehicle, cycle=cycle, soc_init=SOC_INIT)
+    rows = []
+    for n in points:
+        r = ems.DynamicProgramming(soc_points=n, control_points=201).solve(problem)
+        rows.append({"soc_points": n, "fuel [g]": r.fuel_g, "fuel [L/100km]": r.fuel_l_per_100km,
+                     "soc_final [-]": r.soc_final, "computation_time [s]": r.computation_time_s,
+                     "grid_cells": r.summary()["grid_cells"]})
+    df = pd.DataFrame(rows)
+    df["change vs previous [%]"] = df["fuel [g]"].pct_change() * 100
+    return df
+
+
+def fuel_bars(df: pd.DataFrame, cycle: str):
+    sub = df[(df["cycle"] == cycle) & (df["status"].isin(["ok", "soc_target_missed"]))]
+    table = sub.pivot(index="vehicle", columns="strategy", values="fuel_soc_corrected [L/100km]")
+    fig, ax = plt.subplots(figsize=(8, 4))
+    table.plot.bar(ax=ax, rot=0)
+    ax.set_ylabel("SOC-corrected fuel [L/100 km]")
+    ax.set_title(f"{cycle}: fuel by vehicle and strategy (charge-sustaining from SOC {SOC_INIT})")
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def trajectories(out: Path, vehicle: str, cycle: str, strategies):
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for name in strategies:
+        f = out / "timeseries" / f"{vehicle}_{cycle}_{name}.csv"
+        if not f.exists():
+            continue
+        ts = pd.read_csv(f)
+        a1.plot(ts["time [s]"], ts["soc [-]"], label=name)
+        a2.plot(ts["time [s]"], ts["fuel_cumulative [g]"], label=name)
+    a1.set_ylabel("SOC [-]")
+    a2.set_ylabel("cumulative fuel [g]")
+    a2.set_xlabel("time [s]")
+    a1.legend(ncol=5, fontsize=8)
+    a1.set_title(f"{vehicle} on {cycle}")
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="out/strategies", help="output directory")
+    ap.add_argument("--cycles", nargs="+", default=list(DEFAULT_CYCLES))
+    ap.add_argument("--vehicles", nargs="+", default=models.vehicle_names())
+    ap.add_argument("--strategies", nargs="+", default=ems.strategy_names())
+    ap.add_argument("--convergence", default="prius:NEDC", help="VEHICLE:CYCLE for the DP grid convergence table")
+    ap.add_argument("--quiet", action="store_true")
+    a = ap.parse_args(argv)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    df = run_matrix(a.vehicles, a.cycles, a.strategies, out, a.quiet)
+    df.to_csv(out / "results.csv", index=False)
+    cv_vehicle, cv_cycle = a.convergence.split(":")
+    conv = convergence(cv_vehicle, cv_cycle)
+    conv.to_csv(out / "convergence.csv", index=False)
+
+    rep = HtmlReport("Energy-management strategies on the backward model")
+    rep.text(f"Every vehicle under every strategy, charge-sustaining from SOC {SOC_INIT}; fuel from the exact "
+             f"backward model (starts included at the engine data's start fuel). "
+             f"<b>dp_same_soc</b> is dynamic programming solved to the strategy's own final SOC: the lower bound "
+             f"of what any strategy ending there can use. SOC-corrected fuel: energy method, fuel + stored battery "
+             f"energy taken / (mean engine efficiency x 0.9 x LHV).")
+    rep.heading("Results")
+    rep.table(df.drop(columns=["message"]), caption="all runs (results.csv)", float_format="{:.4g}")
+    bad = df[~df["status"].isin(["ok", "soc_target_missed"])]
+    if len(bad):
+        rep.heading("Runs without a feasible trajectory", 3)
+        rep.table(bad[["vehicle", "cycle", "strategy", "status", "message"]])
+    for c in a.cycles:
+        fig = fuel_bars(df, c)
+        rep.figure(fig, f"fuel_{c}", caption=f"SOC-corrected fuel on {c}")
+        fig.savefig(out / f"fuel_{c}.png", dpi=120)
+        plt.close(fig)
+    for v in [x for x in ("prius", "parallel_hev") if x in a.vehicles]:
+        fig = trajectories(out, v, a.cycles[0], a.strategies)
+        rep.figure(fig, f"soc_{v}", caption=f"SOC and cumulative fuel of {v} on {a.cycles[0]}")
+        fig.savefig(out / f"soc_{v}_{a.cycles[0]}.png", dpi=120)
+        plt.close(fig)
+    rep.heading(f"DP grid convergence: {cv_vehicle} on {cv_cycle}")
+    rep.table(conv, caption="fuel against SOC grid points (201 controls)", float_format="{:.5g}")
+    rep.text(f"Total run time {time.perf_counter() - t0:.1f} s.")
+    path = rep.write(out)
+    print(df[["vehicle", "cycle", "strategy", "status", "fuel [L/100km]", "soc_final [-]",
+              "fuel_soc_corrected [L/100km]", "dp_same_soc [L/100km]"]].to_string(index=False,
+                                                                                  float_format="%.3f"))
+    print(conv.to_string(index=False, float_format="%.4f"))
+    print(f"report: {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
