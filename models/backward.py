@@ -125,20 +125,17 @@ def evaluate_trajectory(vehicle, cycle_or_demand, controls: dict | None = None, 
         parts = {k: np.empty(n) for k in _BATTERY_FIELDS}
         flags = np.asarray(op.infeasible).astype(np.int64, copy=True)
         bus = np.asarray(op.bus_power_W, dtype=float)
-        bits = {"power_infeasible": Infeasible.BATTERY_POWER.value, "current_infeasible": Infeasible.BATTERY_CURRENT.value,
-                "soc_infeasible": Infeasible.SOC_WINDOW.value}
+        names = ("battery_current_A", "battery_voltage_V", "soc_next", "battery_loss_W", "battery_chemical_power_W",
+                 "battery_stored_power_W", "battery_coulombic_loss_W")
+        bits = (Infeasible.BATTERY_POWER.value, Infeasible.BATTERY_CURRENT.value, Infeasible.SOC_WINDOW.value)
         for k in range(n):  # the battery carries the state: one step after the other
-            b = pt.battery.step(soc[k], bus[k], dt[k])
+            out = pt.battery.step_scalar(soc[k], bus[k], dt[k])
             parts["soc"][k] = soc[k]
-            parts["soc_next"][k] = soc[k + 1] = float(b.soc_next)
-            parts["battery_current_A"][k] = float(b.current_A)
-            parts["battery_voltage_V"][k] = float(b.voltage_V)
-            parts["battery_loss_W"][k] = float(b.loss_W)
-            parts["battery_chemical_power_W"][k] = float(b.chemical_power_W)
-            parts["battery_stored_power_W"][k] = float(b.stored_power_W)
-            parts["battery_coulombic_loss_W"][k] = float(b.coulombic_loss_W)
-            for name, bit in bits.items():
-                if bool(getattr(b, name)):
+            for name, value in zip(names, out[:7]):
+                parts[name][k] = value
+            soc[k + 1] = out[2]
+            for bad, bit in zip(out[7:], bits):
+                if bad:
                     flags[k] |= bit
     values = {f.name: getattr(op, f.name) for f in fields(Operation)}
     values.update(parts)

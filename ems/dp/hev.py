@@ -249,6 +249,14 @@ class _BoundaryModel:
         return extreme_move(x, float(sense), t.bus_power_W[k], t.fuel_g[k], self.feasible[k], *self.btab,
                             float(t.dt_s[k]), *self.bargs)
 
+    def boundary_state(self, target, k, sense, grid):
+        """Compiled :func:`ems.dp.core._boundary_state` (same algorithm, same results)."""
+        from .kernels import boundary_state
+
+        t = self.table
+        return boundary_state(float(target), float(sense), float(grid[0]), float(grid[-1]), t.bus_power_W[k],
+                              t.fuel_g[k], self.feasible[k], *self.btab, float(t.dt_s[k]), *self.bargs)
+
 
 def _boundary_model_numpy(problem, table):
     """The same model with :meth:`models.Battery.step` (reference)."""
@@ -296,7 +304,7 @@ def _backward_numba(problem, table, grid, n_on, pen, boundary) -> DPTables:
     x0, inv_dx = float(grid[0]), float((n_x - 1) / (grid[-1] - grid[0]))
     ext = np.empty((n + 1, n_m, n_x))
     J_out = np.empty((n_m, n_x))
-    n_blocks = max(1, numba.get_num_threads())
+    n_blocks = 4 * max(1, numba.get_num_threads())  # a few blocks per thread: the work per SOC point varies
     cells = 0
     for k in range(n - 1, -1, -1):
         J_next = ext[k + 1]
@@ -334,7 +342,7 @@ def _boundary_step_modes(model, k, grid, bnd, J_next, on_row, n_on, pen) -> None
         if tgt is None:
             line[k] = line[k + 1]
             continue
-        xb, c, j = core._boundary_state(model, None, k, tgt[0], sense, grid)
+        xb, c, j = model.boundary_state(tgt[0], k, sense, grid)
         line[k] = xb
         if not np.isfinite(xb):
             cost[k] = np.nan

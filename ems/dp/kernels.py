@@ -240,3 +240,62 @@ def extreme_move(x, sense, power, fuel, feasible, tab_soc, tab_ocv, tab_rd, tab_
     if jb < 0:
         return np.nan, np.nan, -1
     return best, fuel[jb], jb
+
+
+@njit(cache=True)
+def boundary_state(target, sense, grid_lo, grid_hi, power, fuel, feasible, tab_soc, tab_ocv, tab_rd, tab_rc, dt,
+                   cap_factor, eta_c, i_dis_max, i_chg_max, soc_min, soc_max):
+    """Compiled :func:`ems.dp.core._boundary_state` for the HEV step: the SOC whose extreme
+    move reaches ``target`` (secant from ``x = target`` with slope 1, then a search
+    bracketed by the grid's edges). Returns ``(x, fuel, column)``; ``x = -inf * sense``:
+    inactive, ``nan``: unreachable."""
+    args = (power, fuel, feasible, tab_soc, tab_ocv, tab_rd, tab_rc, dt, cap_factor, eta_c, i_dis_max, i_chg_max,
+            soc_min, soc_max)
+    tol = 1e-13 * (1.0 + abs(target)) + 1e-13 * (grid_hi - grid_lo)
+    x0 = min(max(target, grid_lo), grid_hi)
+    xn, c0, j0 = extreme_move(x0, sense, *args)
+    r0 = xn - target
+    if r0 == r0:
+        if abs(r0) <= tol:
+            return x0, c0, j0
+        x1 = x0 - r0
+        for _ in range(6):
+            if not (grid_lo <= x1 <= grid_hi):
+                break
+            xn, c1, j1 = extreme_move(x1, sense, *args)
+            r1 = xn - target
+            if r1 != r1:
+                break
+            if abs(r1) <= tol:
+                return x1, c1, j1
+            if r1 == r0:
+                break
+            x_new = x1 - r1 * (x1 - x0) / (r1 - r0)
+            x0, r0, x1 = x1, r1, x_new
+    # bracketed search: h = sense * (f_extreme - target) increases towards the near edge
+    far, near = (grid_lo, grid_hi) if sense > 0 else (grid_hi, grid_lo)
+    xn, _, _ = extreme_move(far, sense, *args)
+    h_far = sense * (xn - target) if xn == xn else -np.inf
+    if h_far >= 0:
+        return -np.inf * sense, np.nan, -1
+    xn, cb, jb = extreme_move(near, sense, *args)
+    h_near = sense * (xn - target) if xn == xn else -np.inf
+    if h_near < 0:
+        return np.nan, np.nan, -1
+    a, ha, b, hb = far, h_far, near, h_near
+    for _ in range(30):
+        if np.isfinite(ha) and hb != ha:
+            x = b - hb * (b - a) / (hb - ha)
+        else:
+            x = 0.5 * (a + b)
+        if not (min(a, b) < x < max(a, b)):
+            x = 0.5 * (a + b)
+        xn, c, jx = extreme_move(x, sense, *args)
+        hx = sense * (xn - target) if xn == xn else -np.inf
+        if hx >= 0:
+            b, hb, cb, jb = x, hx, c, jx
+            if hx <= tol:
+                break
+        else:
+            a, ha = x, hx
+    return b, cb, jb

@@ -31,6 +31,7 @@ Data: ADVISOR ``ESS_NIMH6`` (Panasonic NiMH module, 6 cells, 7.2 V, 6.0 Ah, NREL
 from __future__ import annotations
 
 import abc
+import math
 
 from dataclasses import dataclass
 
@@ -141,6 +142,26 @@ class Battery(abc.ABC):
                            chemical_power_W=v * i, stored_power_W=eff * v * i, coulombic_loss_W=(eff - 1.0) * v * i,
                            power_infeasible=bad_p, current_infeasible=bad_i,
                            soc_infeasible=bad_soc | bad_p)
+
+    def step_scalar(self, soc: float, power_W: float, dt_s: float) -> tuple:
+        """:meth:`step` for one SOC and one power, in plain floats (the sequential loop of a
+        trajectory): ``(current_A, voltage_V, soc_next, loss_W, chemical_power_W,
+        stored_power_W, coulombic_loss_W, power_infeasible, current_infeasible,
+        soc_infeasible)``, the same equations and limits as :meth:`step`."""
+        soc, p = float(soc), float(power_W)
+        v = float(self.ocv(soc))
+        r = float(self.resistance(soc, p > 0))
+        disc = v * v - 4.0 * r * p
+        if disc < 0:
+            nan = float("nan")
+            return nan, nan, nan, nan, nan, nan, nan, True, False, True
+        i = 2.0 * p / (v + math.sqrt(disc))
+        r = float(self.resistance(soc, i > 0))
+        eff = self.coulombic_efficiency if i < 0 else 1.0
+        soc_next = soc - eff * i * dt_s / (3600.0 * self.capacity_Ah)
+        bad_i = i > self.max_discharge_current_A * (1 + 1e-9) or i < -self.max_charge_current_A * (1 + 1e-9)
+        bad_soc = soc_next < self.soc_min - 1e-12 or soc_next > self.soc_max + 1e-12
+        return (i, v - r * i, soc_next, r * i * i, v * i, eff * v * i, (eff - 1.0) * v * i, False, bad_i, bad_soc)
 
     def soc_tables(self):
         """Pack-level piecewise-linear tables ``(soc, ocv_V, r_discharge_ohm, r_charge_ohm)``

@@ -169,3 +169,19 @@ def test_invalid_table_shapes():
 def test_invalid_module_pack(build, match):
     with pytest.raises(VehicleDataError, match=match):
         build()
+
+
+def test_step_scalar_equals_step():
+    """The float fast path of trajectories gives exactly what the array step gives."""
+    import models
+
+    b = models.load_vehicle("prius").battery
+    rng = np.random.default_rng(3)
+    fields = ("current_A", "voltage_V", "soc_next", "loss_W", "chemical_power_W", "stored_power_W",
+              "coulombic_loss_W", "power_infeasible", "current_infeasible", "soc_infeasible")
+    for soc, p in zip(rng.uniform(0.35, 0.85, 300), rng.uniform(-40e3, 80e3, 300)):
+        arr = b.step(soc, p, 1.0)
+        sc = b.step_scalar(soc, p, 1.0)
+        for f, v in zip(fields, sc):
+            a = np.asarray(getattr(arr, f)).item()
+            assert (a == v) or (np.isnan(a) and np.isnan(v)), (f, soc, p, a, v)
