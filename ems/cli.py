@@ -1,4 +1,4 @@
-"""The ``ems`` command line: ``ems cycles``, ``ems vehicles`` (``ems --help`` for more).
+"""The ``ems`` command line: ``ems cycles``, ``ems vehicles``, ``ems strategies`` (``ems --help``).
 
 Exit codes: 0 success, 2 bad input (the message says what to fix).
 """
@@ -35,11 +35,27 @@ def _vehicles(args) -> int:
     return 0
 
 
+def _strategies(args) -> int:
+    import ems
+
+    for name in ems.strategy_names():
+        cls = ems.strategy_class(name)
+        doc = (cls.__doc__ or "").strip().splitlines()[0]
+        print(f"{name:11s} {cls.__name__:19s} {doc}")
+        if args.settings:
+            for k, v in cls.defaults.items():
+                print(f"{'':11s}   {k} = {v!r}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ems", description="HEV energy management toolbox: drive cycles, vehicles, backward model.")
     sub = p.add_subparsers(dest="command", required=True)
     sub.add_parser("cycles", help="list the shipped drive cycles with their statistics").set_defaults(func=_cycles)
     sub.add_parser("vehicles", help="list the shipped vehicles").set_defaults(func=_vehicles)
+    st = sub.add_parser("strategies", help="list the energy-management strategies (ems.strategy names)")
+    st.add_argument("--settings", action="store_true", help="also list each strategy's settings and defaults")
+    st.set_defaults(func=_strategies)
     return p
 
 

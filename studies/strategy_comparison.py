@@ -66,8 +66,9 @@ def run_matrix(vehicles, cycle_names, strategies, out: Path, quiet=False) -> pd.
 
 
 def convergence(vehicle: str, cycle: str, points=(51, 101, 201, 401, 801, 1601)) -> pd.DataFrame:
-    """DP fuel and time against the number of SOC grid points (controls 201)."""
-    problem = ems.Problem(vehicle=vehicle, cycle=cycle, soc_init=SOC_INIT)
+    """DP fuel and time against the number of SOC grid points (controls 201; final SOC
+    window +-0.0002 so that where DP ends inside it does not blur the comparison)."""
+    problem = ems.Problem(vehicle=vehicle, cycle=cycle, soc_init=SOC_INIT, soc_tolerance=0.0002)
     rows = []
     for n in points:
         r = ems.DynamicProgramming(soc_points=n, control_points=201).solve(problem)

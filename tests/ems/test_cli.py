@@ -31,3 +31,13 @@ def test_console_script_help():
 def test_bad_command_exit_code():
     r = subprocess.run([sys.executable, "-m", "ems.cli", "nosuch"], capture_output=True, text=True)
     assert r.returncode == 2 and "invalid choice" in r.stderr
+
+
+def test_strategies_lists_every_registered_name(capsys):
+    import ems
+
+    assert main(["strategies", "--settings"]) == 0
+    out = capsys.readouterr().out
+    for name in ems.strategy_names():
+        assert any(line.startswith(name + " ") for line in out.splitlines())
+    assert "soc_points = 401" in out
