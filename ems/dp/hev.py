@@ -426,7 +426,11 @@ def _forward(problem, tabs: DPTables):
             if bl is not None and k == 0:
                 lo0, hi0 = bl.lo[0], bl.hi[0]
                 if np.isnan(lo0) or np.isnan(hi0):
-                    reach = "; no initial SOC in the battery window reaches it over this cycle"
+                    dead = np.flatnonzero(~np.any(np.isfinite(tabs.cost_to_go[:-1]), axis=(1, 2)))
+                    at = (f"; from t = {float(problem.demand.steps.time_s[dead[-1]]):g} s on, no SOC of the grid "
+                          f"reaches it (that step is infeasible from every SOC within the limits, or what follows "
+                          f"cannot bring the SOC back)" if dead.size else "")
+                    reach = "; no initial SOC in the battery window reaches it over this cycle" + at
                 else:
                     reach = (f"; the window is reachable only from an initial SOC in [{max(lo0, tabs.soc_grid[0]):.4f}, "
                              f"{min(hi0, tabs.soc_grid[-1]):.4f}]")

@@ -222,6 +222,20 @@ class Powertrain(abc.ABC):
         self.battery = vehicle.battery
         self.engine = vehicle.engine
 
+    def regen_power_limit(self, max_regen_power_W: float) -> float:
+        """Largest regenerative braking power [W] at the machine's shaft: the drivetrain's
+        ``max_regen_power_W`` and what the battery accepts at its charge-current limit
+        anywhere in its SOC window (``min |max_charge_power|``; the shaft power is above the
+        electrical power by the machine's losses, so the bound is safe). The braking split
+        of the backward model cannot depend on the SOC, so the friction brakes take the rest.
+        (In the power split, MG1 holding the unfuelled engine at high speed generates on top
+        of this; in hard stops from high speed that can still exceed the charge limit.)"""
+        if self.battery is None:
+            return float(max_regen_power_W)
+        socs = np.linspace(self.battery.soc_min, self.battery.soc_max, 21)
+        accept = float(np.min(-np.asarray(self.battery.max_charge_power(socs))))
+        return float(min(max_regen_power_W, accept))
+
     # -- demand ------------------------------------------------------------------------
     def demand(self, cycle, check: bool = False) -> Demand:
         """Precompute the per-interval demand of ``cycle`` on this vehicle.

@@ -49,7 +49,7 @@ class Parallel(Powertrain):
         self.engine_clutch = bool(d["engine_clutch"])
         self.motor_ratio = float(d.get("motor_ratio", 1.0))
         self.shift_speed_rad_s = d.get("shift_speed_rad_s", 2000 * np.pi / 30)
-        self.max_regen_power_W = float(d.get("max_regen_power_W", np.inf))
+        self.max_regen_power_W = self.regen_power_limit(float(d.get("max_regen_power_W", np.inf)))
         self.aux_elec_W = vehicle.aux_electrical_W
         self.control_names = ("engine_power_W", "cvt_ratio") if self.is_cvt else ("engine_power_W", "gear")
         e = self.engine

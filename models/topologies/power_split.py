@@ -50,7 +50,7 @@ class PowerSplit(Powertrain):
         self.generator = vehicle.generator
         self.planetary = d["planetary"]
         self.final_drive = d["final_drive"]
-        self.max_regen_power_W = float(d.get("max_regen_power_W", np.inf))
+        self.max_regen_power_W = self.regen_power_limit(float(d.get("max_regen_power_W", np.inf)))
         self.aux_elec_W = vehicle.aux_electrical_W
         e = self.engine
         self.speed_candidates = np.linspace(e.min_speed_rad_s, e.max_speed_rad_s, n_speed)

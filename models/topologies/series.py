@@ -38,7 +38,7 @@ class Series(Powertrain):
         self.motor = vehicle.motor
         self.generator = vehicle.generator
         self.reduction = d["reduction"]
-        self.max_regen_power_W = float(d.get("max_regen_power_W", np.inf))
+        self.max_regen_power_W = self.regen_power_limit(float(d.get("max_regen_power_W", np.inf)))
         self.aux_elec_W = vehicle.aux_electrical_W
         self._line = self.genset_operating_line()
 

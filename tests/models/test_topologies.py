@@ -255,7 +255,8 @@ def test_parallel_braking_regen_down_to_motor_limit_then_friction():
         t_w, w_w = float(s.wheel_torque_Nm), float(s.wheel_speed_rad_s)
         assert t_w < 0
         assert w_m == pytest.approx(w_w * 5.83 * r, rel=1e-12)
-        lim = float(m.min_torque(w_m))
+        # the machine's generating limit, or the battery's charge acceptance (regen_power_limit)
+        lim = float(max(m.min_torque(w_m), -pt.max_regen_power_W / w_m))
         assert t_m >= lim - 1e-9
         t_wheel_motor = t_m * r / 0.95 * 5.83 / 0.97  # regen torque seen at the wheel
         brake = (t_wheel_motor - t_w) * w_w
@@ -638,3 +639,23 @@ def test_heavy_prius_cannot_follow_us06():
 def test_every_vehicle_can_follow_the_nedc(name):
     veh = vehicle(name)
     veh.powertrain.check_cycle(demand(name))  # no exception
+
+
+def test_regen_is_limited_to_what_the_battery_accepts():
+    """A hard stop from highway speed: the bus never asks the battery for more charging
+    power than it accepts at its charge-current limit (friction brakes take the rest). Not
+    asserted for the power split: at high speed its unfuelled engine is held by MG1, whose
+    generated power comes on top of MG2's regeneration."""
+    for name in ("series_hev", "parallel_hev"):
+        veh = vehicle(name)
+        pt, b = veh.powertrain, veh.battery
+        d = pt.demand(synthetic("hard_stop", [30, 30, 30, 25, 20, 15, 10, 5, 0]))
+        socs = np.linspace(b.soc_min, b.soc_max, 21)
+        accept = float(np.min(-b.max_charge_power(socs)))
+        assert pt.max_regen_power_W == pytest.approx(accept)
+        grid = pt.control_grid(3)
+        off = {k: np.asarray(v)[:1] for k, v in grid.items()}  # engine off
+        for k in range(2, 8):
+            op = pt.evaluate(d[k], off, soc=0.6)
+            assert float(np.min(op.bus_power_W)) >= -accept * (1 + 1e-9)
+            assert np.all(op.infeasible == 0), models.reasons(int(np.max(op.infeasible)))
