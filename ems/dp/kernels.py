@@ -177,38 +177,21 @@ def battery_row(x, power, feasible, tab_soc, tab_ocv, tab_rd, tab_rc, dt, cap_fa
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def point_costs(x, tab_soc, tab_ocv, tab_rd, tab_rc, mode, power, fuel, feasible, engine_on, J_next, dt, cap_factor, eta_c, i_dis_max,
-                i_chg_max, soc_min, soc_max, lo, hi, x0, inv_dx, n_on, start_penalty):
+def point_costs(x, tab_soc, tab_ocv, tab_rd, tab_rc, mode, power, fuel, feasible, engine_on, J_next, dt, cap_factor,
+                eta_c, i_dis_max, i_chg_max, soc_min, soc_max, lo, hi, x0, inv_dx, n_on, start_penalty):
     """Look-ahead cost of every control at one exact SOC ``x`` in engine mode ``mode``
     (battery tables as in :func:`battery_row`): the cell of :func:`stage` for one state,
     every control's value instead of the minimum (``BIG`` where infeasible), and every
-    control's next SOC. Used by the forward pass."""
-    v = _interp_table(x, tab_soc, tab_ocv)
-    rd = _interp_table(x, tab_soc, tab_rd)
-    rc = _interp_table(x, tab_soc, tab_rc)
-    n_u = power.size
+    control's next SOC (:func:`battery_row`). Used by the forward pass."""
+    x_next = battery_row(x, power, feasible, tab_soc, tab_ocv, tab_rd, tab_rc, dt, cap_factor, eta_c, i_dis_max,
+                         i_chg_max, soc_min, soc_max)
     n_m = J_next.shape[0]
     n_x1 = J_next.shape[1]
     tol = 1e-12
-    lo_lim = max(soc_min, lo) - tol
-    hi_lim = min(soc_max, hi) + tol
-    out = np.full(n_u, BIG)
-    x_next = np.full(n_u, np.nan)
-    for j in range(n_u):
-        if not feasible[j]:
-            continue
-        p = power[j]
-        r = rd if p > 0 else rc
-        disc = v * v - 4.0 * r * p
-        if disc < 0.0:
-            continue
-        cur = 2.0 * p / (v + np.sqrt(disc))
-        if cur > i_dis_max or cur < -i_chg_max:
-            continue
-        eff = eta_c if cur < 0 else 1.0
-        xn = x - eff * cur * dt * cap_factor
-        x_next[j] = xn
-        if xn < lo_lim or xn > hi_lim:
+    out = np.full(power.size, BIG)
+    for j in range(power.size):
+        xn = x_next[j]
+        if xn != xn or xn < lo - tol or xn > hi + tol:
             continue
         mn, started = (0, False) if n_m == 1 else _next_mode(mode, engine_on[j], n_on)
         if mn < 0:
