@@ -10,6 +10,8 @@ state, so that cells = steps x SOC points x controls as the issue defines them):
 * evaluated pairs per second: the (SOC, control) pairs the kernel really computed (states
   outside the boundary lines and controls the powertrain table marks infeasible are skipped)
   / backward time;
+* the same with the engine on/off mode as a second (discrete) state, cells = steps x SOC
+  points x modes x controls;
 * the same for the plain vectorised numpy DP (the generic core, :func:`ems.dp.solve`, on
   the same tables) and the ratio of the two;
 * the whole solve (table, backward, forward, backward-model evaluation of the result) with
@@ -67,6 +69,13 @@ def main(argv=None):
     t_fast, tabs = best_of(lambda: fast.backward(p), a.repeat)
     print(f"  numba backward: {t_fast:.3f} s   {nominal / t_fast:.3e} nominal cells/s   "
           f"{tabs.cells / t_fast:.3e} evaluated pairs/s ({tabs.cells / nominal:.0%} of the nominal cells evaluated)")
+    two = ems.DynamicProgramming(backend="numba", soc_points=a.soc_points, control_points=a.control_points,
+                                 engine_state=True)
+    t_two, tabs2 = best_of(lambda: two.backward(p), a.repeat)
+    nominal2 = nominal * tabs2.n_modes
+    print(f"  numba backward with the engine on/off state ({tabs2.n_modes} modes): {t_two:.3f} s   "
+          f"{nominal2 / t_two:.3e} nominal (state, control) pairs/s ({nominal2:.3e} pairs; the battery step of a "
+          f"(SOC, control) pair serves every mode)")
     if not a.skip_numpy:
         slow = ems.DynamicProgramming(backend="numpy", **kw)
         t_slow, tabs_np = best_of(lambda: slow.backward(p), 1)
