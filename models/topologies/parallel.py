@@ -104,17 +104,11 @@ class Parallel(Powertrain):
         feasible ones (the first on ties, and where none is feasible), per point (1-D
         arrays of wheel speed [rad/s], wheel torque [N m] and engine power [W])."""
         tx = self.transmission
-        best, best_score = None, None
-        for rc in np.linspace(tx.ratio_min, tx.ratio_max, 9):
-            op = self._evaluate_at(w_wheel, t_wheel, p, rc)
-            score = np.where(op.infeasible == 0, op.bus_power_W, np.inf)
-            if best is None:
-                best, best_score = np.full(score.shape, rc), score
-                continue
-            better = score < best_score
-            best = np.where(better, rc, best)
-            best_score = np.where(better, score, best_score)
-        return best
+        ratios = np.linspace(tx.ratio_min, tx.ratio_max, 9)
+        w, t, pp = (np.asarray(a, dtype=float)[..., None] for a in (w_wheel, t_wheel, p))
+        op = self._evaluate_at(w, t, pp, ratios)  # all nine at once (last axis)
+        score = np.where(op.infeasible == 0, op.bus_power_W, np.inf)
+        return ratios[np.argmin(score, axis=-1)]  # argmin: the first on ties and where none is feasible
 
     def _evaluate_at(self, w_wheel, t_wheel, p_e, ratio_or_gear):
         """Operation at wheel speed [rad/s] and torque [N m], engine power [W] and CVT ratio
