@@ -17,9 +17,10 @@ from .ecms import ECMS, AdaptiveECMS
 from .thermostat import Thermostat
 from .rules import RuleBased
 from . import soc_correction
+from .validate import ForwardResult, validate
 
 __version__ = "0.2.0"
 
 __all__ = ["Problem", "Result", "Strategy", "Plan", "run_policy", "strategy", "strategy_class", "strategy_names",
            "ProblemError", "SettingsError", "DynamicProgramming", "ECMS", "AdaptiveECMS", "Thermostat", "RuleBased",
-           "soc_correction"]
+           "soc_correction", "validate", "ForwardResult"]

@@ -1,0 +1,499 @@
+"""Forward dynamic model: the vehicle driven by a driver, with a strategy's controller in the loop.
+
+The backward model assumes the cycle is followed exactly; this model checks that claim
+causally. At every time step ``h`` (default 0.1 s):
+
+1. **Driver** (PI on the speed error with feed-forward from the cycle). Pedal
+   ``u = clip(u_ff + Kp e + Ki int(e) dt, -1, 1)``, ``e = v_ref - v`` [m/s]; ``u = +1`` is full
+   throttle, the powertrain's largest wheel force at the current speed ``F_max(v)``
+   (precomputed on a speed grid from the backward model's limits, best SOC); ``u = -1`` is full
+   braking ``F_brake = m_eq * brake_deceleration``. Feed-forward ``u_ff = F_ff / F_max(v_ref)``
+   (``/ F_brake`` when negative) with ``F_ff = m_eq a_ref + F_aero(v_ref) + F_roll(v_ref) +
+   F_grade``. Anti-windup: the integrator stops while the pedal is saturated. Thesis gains
+   Kp = 0.3 /(m/s), Ki = 0.1 /m (the tuned defaults are justified in
+   :func:`ems.validate.driver_loop_analysis`).
+2. **Strategy** (``policy(t, state, demand) -> controls``) every ``decision_interval_s`` on
+   the measured state (SOC, engine on, speed) and the actual demand (the driver's wheel torque
+   at the measured speed), and again whenever its held control is infeasible.
+3. **Components** between decisions: the engine's power follows the command through a
+   first-order lag ``tau_e``; a start from off cranks the engine for ``engine_start_time_s``
+   (no engine power; the cranking machine draws ``|T_ct(w_idle)| w_idle / 2 + J_e w_idle^2 /
+   (2 t_start)`` from the battery, booked as ``engine_start_loss``), then ignites (the engine
+   data's ``start_fuel_g``); where the engine is decoupled from the wheels (series genset,
+   power split) its speed is a state following the operating point's speed with
+   ``tau_w``, the inertia power ``J_e w dw/dt`` being supplied through the generator (booked on
+   the bus and as engine kinetic energy); battery current and power limits are enforced by
+   reducing the delivered wheel torque (bisection) where the requested torque cannot be
+   given; a manual gearbox opens the clutch for ``shift_time_s`` at every gear change (no
+   traction, engine idling) and idles the engine at standstill.
+4. **Vehicle**: ``m_eq dv/dt = T_wheel / r - F_aero(v) - F_roll(v) - F_grade``, integrated
+   semi-implicitly (forward Euler on the force, the speed clamped at 0 when braking to rest);
+   SOC by the exact battery step of the backward model over ``h``.
+
+The powertrain's operating points at each step come from the same component equations as
+the backward model (:meth:`models.topologies.Powertrain.evaluate` at the measured speed and
+the delivered wheel torque), so planetary kinematics, machine limits and losses are the same.
+
+Energy books of a run (J): fuel + battery stored energy = wheel work + friction brakes + aux
++ component losses + battery losses + engine start losses + engine kinetic-energy change;
+the wheel work equals the vehicle's kinetic-energy change plus the road-load work up to the
+integration error (checked by :meth:`ForwardRun.energy`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+import pandas as pd
+
+from .topologies.base import Infeasible, StepDemand
+
+
+@dataclass(frozen=True)
+class ForwardSettings:
+    """Settings of the forward model (see the module docstring for their role).
+
+    Attributes
+    ----------
+    dt_s : integration step [s].
+    decision_interval_s : how often the strategy decides [s].
+    decision_horizon_s : the interval length the strategy is told it decides for (``demand.dt_s``;
+        the backward model's step, to which strategies are tuned) [s].
+    kp : driver proportional gain [pedal per m/s].
+    ki : driver integral gain [pedal per m].
+    feedforward : use the cycle's feed-forward (True) or PI alone.
+    engine_time_constant_s : engine power response [s].
+    engine_start_time_s : cranking time from off to ignition [s].
+    engine_speed_time_constant_s : speed response of a decoupled engine [s].
+    shift_time_s : clutch-open time of a manual gear change [s].
+    brake_deceleration_mps2 : deceleration of full braking (pedal -1) [m/s^2].
+    """
+
+    dt_s: float = 0.1
+    decision_interval_s: float = 1.0
+    decision_horizon_s: float = 1.0
+    kp: float = 0.3
+    ki: float = 0.1
+    feedforward: bool = True
+    engine_time_constant_s: float = 0.2
+    engine_start_time_s: float = 0.3
+    engine_speed_time_constant_s: float = 0.3
+    shift_time_s: float = 0.4
+    brake_deceleration_mps2: float = 8.0
+
+    def __post_init__(self):
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool):
+                continue
+            if not np.isfinite(v) or v < 0 or (f.name in ("dt_s", "decision_interval_s", "decision_horizon_s",
+                                                          "brake_deceleration_mps2") and v <= 0):
+                raise ValueError(f"forward setting {f.name} = {v!r} must be a finite number > 0 (>= 0 for time constants and gains)")
+        if self.decision_interval_s < self.dt_s - 1e-12:
+            raise ValueError(f"decision_interval_s = {self.decision_interval_s} must be at least dt_s = {self.dt_s}")
+
+
+COLUMNS = ("time [s]", "speed [m/s]", "reference_speed [m/s]", "pedal [-]", "wheel_torque_request [N m]",
+           "wheel_torque [N m]", "engine_on [-]", "engine_state", "engine_power_command [W]", "engine_speed [rad/s]",
+           "engine_torque [N m]", "motor_speed [rad/s]", "motor_torque [N m]", "generator_speed [rad/s]",
+           "generator_torque [N m]", "battery_discharge_power [W]", "battery_current [A]", "soc [-]",
+           "fuel_rate [g/s]", "gear [-]", "friction_brake_power [W]")
+
+
+@dataclass
+class ForwardRun:
+    """Time series and books of one forward simulation (arrays at the integration step)."""
+
+    vehicle_name: str
+    cycle_name: str
+    settings: ForwardSettings
+    data: dict
+    soc: np.ndarray
+    books: dict
+    fuel_g: float
+    engine_starts: int
+    gear_changes: int
+    distance_km: float
+    decisions: int
+    redecisions: int
+    torque_limited_steps: int
+    infeasible_steps: int
+
+    @property
+    def time_s(self) -> np.ndarray:
+        return self.data["time [s]"]
+
+    @property
+    def speed_mps(self) -> np.ndarray:
+        return self.data["speed [m/s]"]
+
+    @property
+    def reference_mps(self) -> np.ndarray:
+        return self.data["reference_speed [m/s]"]
+
+    @property
+    def soc_final(self) -> float:
+        return float(self.soc[-1])
+
+    def to_frame(self) -> pd.DataFrame:
+        return pd.DataFrame({k: self.data[k] for k in COLUMNS})
+
+    def speed_error_kmh(self) -> np.ndarray:
+        return (self.speed_mps - self.reference_mps) * 3.6
+
+    def tolerance_band_violation_s(self, speed_tol_kmh: float = 2.0, time_tol_s: float = 1.0) -> float:
+        """Time outside the regulatory band: at each sample the speed must lie within
+        ``[min v_ref - 2 km/h, max v_ref + 2 km/h]`` over ``[t - 1 s, t + 1 s]``."""
+        t, v, vr = self.time_s, self.speed_mps * 3.6, self.reference_mps * 3.6
+        h = self.settings.dt_s
+        w = int(round(time_tol_s / h))
+        pad_lo = np.concatenate([np.full(w, vr[0]), vr, np.full(w, vr[-1])])
+        win = np.lib.stride_tricks.sliding_window_view(pad_lo, 2 * w + 1)
+        lo, hi = win.min(axis=1) - speed_tol_kmh, win.max(axis=1) + speed_tol_kmh
+        return float(np.sum(((v < lo - 1e-9) | (v > hi + 1e-9)) * h))
+
+    def energy(self) -> dict:
+        """Energy books [J] and two checks: ``relative_residual`` (fuel + battery stored =
+        wheel + brakes + aux + losses + start losses + engine kinetic energy) and
+        ``wheel_residual`` (wheel work - vehicle kinetic-energy change - road-load work,
+        relative to the positive wheel work: the integration error)."""
+        return dict(self.books)
+
+
+def _lag(x, target, h, tau):
+    """Exact first-order lag step."""
+    if tau <= 0:
+        return target
+    return target + (x - target) * np.exp(-h / tau)
+
+
+class ForwardModel:
+    """Forward simulation of one vehicle on one cycle (see the module docstring).
+
+    Parameters
+    ----------
+    vehicle : models.Vehicle
+    cycle : cycles.Cycle
+    settings : ForwardSettings, optional
+    """
+
+    def __init__(self, vehicle, cycle, settings: ForwardSettings | None = None):
+        self.vehicle, self.cycle = vehicle, cycle
+        self.s = settings or ForwardSettings()
+        self.pt = vehicle.powertrain
+        self.ch = vehicle.chassis
+        self.m_eq = float(self.ch.equivalent_mass_kg)
+        self.r = float(self.ch.wheel_radius_m)
+        self.backward_demand = self.pt.demand(cycle)
+        self.control_names = tuple(self.pt.control_names)
+        self.decoupled = self.pt.kind in ("series", "power_split")
+        self.manual = self.pt.kind == "conventional" or (self.pt.kind == "parallel" and not self.pt.is_cvt)
+        self.no_clutch = self.pt.kind == "parallel" and not bool(self.vehicle.drivetrain.get("engine_clutch", True))
+        self._fmax_v, self._fmax = self._max_force_table()
+        e = vehicle.engine
+        w_idle = float(e.idle_speed_rad_s)
+        t_start = max(self.s.engine_start_time_s, 1e-9)
+        self.crank_power_W = abs(float(e.closed_throttle_torque(w_idle))) * w_idle / 2 + e.inertia_kgm2 * w_idle ** 2 / (2 * t_start)
+
+    # -- limits ------------------------------------------------------------------------
+    def _max_force_table(self):
+        """Largest wheel force [N] the powertrain delivers at each speed of a grid (bisection
+        on the wheel torque with the backward model's limits, battery at its best SOC)."""
+        vmax = float(np.max(self.cycle.speed_mps)) * 1.2 + 5.0
+        v = np.linspace(0.0, vmax, 41)
+        n = v.size
+        gear = self._gear_for_speed(v)
+        lo, hi = np.zeros(n), np.full(n, self.m_eq * 6.0 * self.r)
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            step = StepDemand(time_s=np.zeros(n), dt_s=np.ones(n), speed_mps=np.maximum(v, 0.1),
+                              acceleration_mps2=np.zeros(n), wheel_speed_rad_s=np.maximum(v, 0.1) / self.r,
+                              wheel_torque_Nm=mid, gear=gear)
+            ok = self.pt._feasible_any(step, 21)
+            lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+        return v, np.maximum(lo / self.r, 100.0)
+
+    def _gear_for_speed(self, v):
+        """Gear for the force table: the backward model's shift rule (no schedule) at a
+        moderate load of 0.3 g; first gear at rest."""
+        if not self.manual:
+            return np.full(v.size, -1)
+        step = StepDemand(time_s=np.zeros(v.size), dt_s=np.ones(v.size), speed_mps=np.maximum(v, 0.1),
+                          acceleration_mps2=np.zeros(v.size), wheel_speed_rad_s=np.maximum(v, 0.1) / self.r,
+                          wheel_torque_Nm=np.full(v.size, 0.3 * 9.81 * self.m_eq * self.r), gear=np.full(v.size, -1))
+        g = np.asarray(self.pt._gears(_NoSchedule(), step))
+        return np.where(g > 0, g, 1)
+
+    def max_force(self, v) -> float:
+        return float(np.interp(v, self._fmax_v, self._fmax))
+
+    def road_force(self, v) -> float:
+        _, aero, roll, grade = self.ch.forces(v, 0.0)
+        return float(aero + roll + grade)
+
+    # -- the loop ----------------------------------------------------------------------
+    def run(self, policy) -> ForwardRun:
+        """Simulate the cycle with ``policy(t, state, demand) -> controls`` in the loop."""
+        s, pt, cyc = self.s, self.pt, self.cycle
+        h = s.dt_s
+        n = int(round(float(cyc.time_s[-1]) / h))
+        times = np.arange(n) * h
+        vref = np.interp(times, cyc.time_s, cyc.speed_mps)
+        vref_next = np.interp(times + h, cyc.time_s, cyc.speed_mps)
+        gear_k = np.asarray(self.backward_demand.steps.gear)
+        cyc_t = np.asarray(self.backward_demand.steps.time_s)
+        e = self.vehicle.engine
+        lhv = e.lhv_J_per_g
+        data = {c: np.zeros(n) for c in COLUMNS if c != "engine_state"}
+        data["engine_state"] = np.empty(n, dtype=object)
+        soc = np.empty(n + 1)
+        soc[0] = self._soc_init
+        v, integ = float(cyc.speed_mps[0]), 0.0
+        eng = _Engine(self, "off")
+        controls, next_decision, t_lag = None, 0.0, 0.0
+        gear, shift_left = -1, 0.0
+        count = dict(fuel=0.0, starts=0, gears=0, decisions=0, redecisions=0, limited=0, bad=0)
+        books = {k: 0.0 for k in BOOK_KEYS}
+        if pt.kind == "conventional":  # key on: the engine starts before the cycle and idles
+            eng._ignite(count, books)
+        road_work, pos_wheel, v0 = 0.0, 0.0, v
+        fbrk = self.m_eq * s.brake_deceleration_mps2
+        for i in range(n):
+            t = times[i]
+            # driver: PI on the speed error with feed-forward
+            a_ref = (vref_next[i] - vref[i]) / h
+            moving = vref[i] > 0 or a_ref > 0
+            f_ff = self.m_eq * a_ref + self.road_force(vref[i]) if moving else 0.0
+            fmax = self.max_force(max(v, vref[i]))
+            u_ff = (f_ff / fmax if f_ff > 0 else f_ff / fbrk) if s.feedforward else 0.0
+            err = vref[i] - v
+            u_raw = u_ff + s.kp * err + s.ki * integ
+            u = min(max(u_raw, -1.0), 1.0)
+            if u == u_raw or (u_raw > 1 and err < 0) or (u_raw < -1 and err > 0):
+                integ += err * h  # anti-windup: no integration into the saturation
+            f_req = u * fmax if u > 0 else u * fbrk
+            if not moving and v < 0.05 and u <= 0:  # at rest and meant to stay: hold with the brakes
+                f_req, integ = 0.0, min(integ, 0.0)
+            t_req = f_req * self.r
+            # manual gearbox: the backward model's gear of this interval, clutch open while shifting
+            if self.manual:
+                k = int(min(np.searchsorted(cyc_t, t + 1e-9, side="right") - 1, gear_k.size - 1))
+                g_new = int(gear_k[k])
+                if g_new != gear:
+                    if g_new > 0 and (gear > 0 or v > 0.5):
+                        count["gears"] += 1
+                        shift_left = s.shift_time_s
+                    gear = g_new
+            in_shift = shift_left > 1e-12
+            t_deliver = 0.0 if in_shift and t_req > 0 else t_req
+            if pt.kind == "conventional":  # the engine's torque lag, seen at the wheels
+                t_lag = _lag(t_lag, max(t_deliver, 0.0), h, s.engine_time_constant_s)
+                t_deliver = t_lag if t_deliver > 0 else t_deliver
+            # mean speed over the step (the backward model's convention), from the asked force
+            a_est = (t_deliver / self.r - (self.road_force(v) if v > 0 else 0.0)) / self.m_eq
+            v_eval = max(v + 0.5 * h * a_est, 0.0) if (t_deliver > 0 or v > 0) else 0.0
+            step = StepDemand(time_s=np.asarray(t), dt_s=np.asarray(h), speed_mps=np.asarray(v_eval),
+                              acceleration_mps2=np.asarray(a_est), wheel_speed_rad_s=np.asarray(v_eval / self.r),
+                              wheel_torque_Nm=np.asarray(t_deliver), gear=np.asarray(0 if in_shift else gear))
+            state = {"soc": soc[i], "engine_on": eng.state == "on", "speed_mps": v, "time_s": t}
+            # strategy: every decision interval, on the measured state and the actual demand
+            if controls is None or t >= next_decision - 1e-9:
+                controls = dict(policy(t, state, replace(step, dt_s=np.asarray(s.decision_horizon_s))))
+                next_decision = t + s.decision_interval_s
+                count["decisions"] += 1
+            start_W = eng.advance(controls, h, v, count, books)
+            out = self._attempt(step, controls, eng, soc[i], h, start_W)
+            if not out.ok and pt.kind != "conventional":  # the held control fails: decide again here
+                controls = dict(policy(t, state, replace(step, dt_s=np.asarray(s.decision_horizon_s))))
+                count["redecisions"] += 1
+                eng.stop_if_off(controls)
+                out = self._attempt(step, controls, eng, soc[i], h, start_W)
+            if not out.ok:  # still not: deliver less wheel torque
+                out = self._limit_torque(step, controls, eng, soc[i], h, start_W)
+                count["limited"] += 1
+            if not out.ok:
+                count["bad"] += 1
+            op, b = out.op, out.battery
+            eng.w = out.w_engine
+            soc[i + 1] = b[2] if np.isfinite(b[2]) else soc[i]
+            fr = float(op.fuel_rate_g_s)
+            count["fuel"] += fr * h
+            for key in OP_BOOKS:
+                books[key.replace("_W", "_J")] += float(getattr(op, key)) * h
+            for key, val in (("battery_stored_power_J", b[5]), ("battery_loss_J", b[3]), ("battery_coulombic_loss_J", b[6]),
+                             ("engine_start_loss_J", start_W), ("engine_kinetic_J", out.inertia_W)):
+                books[key] += (val if np.isfinite(val) else 0.0) * h
+            # vehicle: m_eq dv/dt = T / r - road load (at the step's mean speed)
+            w_eval = v_eval / self.r
+            t_wheel = float(op.wheel_power_W) / w_eval if w_eval > 1e-9 else out.torque
+            f_road = self.road_force(v_eval) if v_eval > 0 else 0.0
+            v_new = v + h * (t_wheel / self.r - f_road) / self.m_eq
+            if v_new < 0 or (not moving and vref_next[i] == 0 and v_new < 0.05 and t_wheel <= 0):
+                v_new = 0.0
+            road_work += f_road * v_eval * h
+            pos_wheel += max(float(op.wheel_power_W), 0.0) * h
+            rec = data
+            rec["time [s]"][i], rec["speed [m/s]"][i], rec["reference_speed [m/s]"][i] = t, v, vref[i]
+            rec["pedal [-]"][i], rec["wheel_torque_request [N m]"][i], rec["wheel_torque [N m]"][i] = u, t_req, t_wheel
+            rec["engine_on [-]"][i] = float(op.engine_on)
+            rec["engine_state"][i] = eng.state
+            rec["engine_power_command [W]"][i] = eng.command
+            rec["engine_speed [rad/s]"][i], rec["engine_torque [N m]"][i] = float(op.engine_speed_rad_s), float(op.engine_torque_Nm)
+            rec["motor_speed [rad/s]"][i], rec["motor_torque [N m]"][i] = float(op.motor_speed_rad_s), float(op.motor_torque_Nm)
+            rec["generator_speed [rad/s]"][i] = float(op.generator_speed_rad_s)
+            rec["generator_torque [N m]"][i] = float(op.generator_torque_Nm)
+            rec["battery_discharge_power [W]"][i], rec["battery_current [A]"][i] = out.bus_W, b[0]
+            rec["soc [-]"][i], rec["fuel_rate [g/s]"][i], rec["gear [-]"][i] = soc[i], fr, float(op.gear)
+            rec["friction_brake_power [W]"][i] = float(op.friction_brake_power_W)
+            shift_left = max(0.0, shift_left - h)
+            v = v_new
+        books["fuel_power_J"] += books["start_fuel_J"]
+        kin = 0.5 * self.m_eq * (v ** 2 - v0 ** 2)
+        books["vehicle_kinetic_J"], books["road_work_J"] = kin, road_work
+        books["wheel_residual"] = (books["wheel_power_J"] - kin - road_work) / max(pos_wheel, 1.0)
+        inputs = books["fuel_power_J"] + books["battery_stored_power_J"]
+        outputs = sum(books[k] for k in OUT_BOOKS)
+        books["residual_J"] = inputs - outputs
+        books["relative_residual"] = books["residual_J"] / max(abs(inputs) + pos_wheel, 1.0)
+        dist = float(np.sum(data["speed [m/s]"]) * h) / 1e3
+        return ForwardRun(vehicle_name=self.vehicle.name, cycle_name=cyc.name, settings=s, data=data, soc=soc,
+                          books=books, fuel_g=count["fuel"], engine_starts=count["starts"], gear_changes=count["gears"],
+                          distance_km=dist, decisions=count["decisions"], redecisions=count["redecisions"],
+                          torque_limited_steps=count["limited"], infeasible_steps=count["bad"])
+
+    _soc_init = 0.6
+
+    def simulate(self, policy, soc_init: float = 0.6) -> ForwardRun:
+        """Run the cycle from ``soc_init`` with ``policy`` in the loop."""
+        self._soc_init = float(soc_init)
+        return self.run(policy)
+
+    # -- helpers -----------------------------------------------------------------------
+    def _attempt(self, step, controls, eng, soc, h, start_W) -> "_Outcome":
+        """Operating point at the step's wheel torque with the engine's actual power (and, where
+        decoupled, its speed state), then the battery step with everything on the bus."""
+        pt, b = self.pt, self.vehicle.battery
+        ctrl = {k: v for k, v in controls.items() if k in self.control_names and k not in ("engine_speed_rad_s",
+                                                                                         "engine_torque_Nm")}
+        for name in ("engine_power_W", "genset_power_W"):
+            if name in self.control_names:
+                ctrl[name] = eng.power
+        op = pt.evaluate(step, ctrl)
+        w_new, inertia_W = 0.0, 0.0
+        if self.decoupled:
+            e = self.vehicle.engine
+            if eng.state == "on" and bool(op.engine_on):
+                w_new = _lag(max(eng.w, float(e.idle_speed_rad_s)), float(op.engine_speed_rad_s), h,
+                             self.s.engine_speed_time_constant_s)
+                w_new = max(w_new, float(e.min_speed_rad_s))
+                if pt.kind == "power_split":
+                    op2 = pt.evaluate(step, {"engine_power_W": eng.power, "engine_speed_rad_s": w_new})
+                else:
+                    op2 = pt.evaluate(step, {"engine_speed_rad_s": w_new, "engine_torque_Nm": eng.power / w_new})
+                if int(op2.infeasible) == 0:
+                    op = op2
+                else:
+                    w_new = float(op.engine_speed_rad_s)
+            elif eng.state == "cranking":
+                w_new = float(e.idle_speed_rad_s)  # spun up by the cranking power
+            else:
+                w_new = float(op.engine_speed_rad_s)  # unfuelled: where the planetary puts it
+            if eng.state == "on":  # the generator holds the speed: it supplies the inertia power
+                inertia_W = e.inertia_kgm2 * 0.5 * (w_new ** 2 - max(eng.w, float(e.idle_speed_rad_s)) ** 2) / h
+        bus = float(op.bus_power_W) + start_W + inertia_W
+        if b is None:
+            batt = (0.0, 0.0, float("nan"), 0.0, bus, bus, 0.0, False, False, False)
+        else:
+            batt = b.step_scalar(soc, bus, h)
+        ok = int(op.infeasible) == 0 and not (batt[7] or batt[8] or batt[9])
+        return _Outcome(op=op, battery=batt, bus_W=bus, ok=ok, w_engine=w_new, inertia_W=inertia_W,
+                        torque=float(step.wheel_torque_Nm))
+
+    def _limit_torque(self, step, controls, eng, soc, h, start_W) -> "_Outcome":
+        """Largest wheel torque between 0 and the request (traction) that can be delivered
+        (bisection); braking asks keep their torque (the friction brakes take the rest)."""
+        t_req = float(step.wheel_torque_Nm)
+        lo, hi, best = 0.0, 1.0, None
+        for _ in range(12):
+            mid = 0.5 * (lo + hi)
+            out = self._attempt(replace(step, wheel_torque_Nm=np.asarray(t_req * mid)), controls, eng, soc, h, start_W)
+            if out.ok:
+                lo, best = mid, out
+            else:
+                hi = mid
+        if best is None:
+            best = self._attempt(replace(step, wheel_torque_Nm=np.asarray(0.0)), controls, eng, soc, h, start_W)
+        return best
+
+
+class _NoSchedule:
+    """A stand-in cycle without a gear schedule (the shift rule decides)."""
+
+    gear = None
+
+
+@dataclass
+class _Outcome:
+    op: object
+    battery: tuple
+    bus_W: float
+    ok: bool
+    w_engine: float
+    inertia_W: float
+    torque: float
+
+
+class _Engine:
+    """Engine on/off state, start sequence and power lag (module docstring, step 3)."""
+
+    def __init__(self, model: ForwardModel, state: str):
+        self.m, self.state, self.power, self.crank_left, self.w, self.command = model, state, 0.0, 0.0, 0.0, 0.0
+
+    def advance(self, controls, h, v, count, books) -> float:
+        """One step with the strategy's command; returns the cranking power drawn [W]."""
+        m, s = self.m, self.m.s
+        if m.pt.kind == "conventional":
+            return 0.0
+        cmd = float(controls.get("engine_power_W", controls.get("genset_power_W", 0.0)))
+        self.command = cmd if np.isfinite(cmd) else 0.0
+        if not self.command > 0:
+            self.state, self.power, self.crank_left = "off", 0.0, 0.0
+            return 0.0
+        start_W = 0.0
+        if self.state == "off":
+            if (m.no_clutch and v > 0.5) or s.engine_start_time_s <= 0:
+                self._ignite(count, books)  # already turning with the wheels: fuel it
+                return 0.0
+            self.state, self.crank_left = "cranking", s.engine_start_time_s
+        if self.state == "cranking":
+            start_W = 0.0 if m.no_clutch else m.crank_power_W
+            self.crank_left -= h
+            self.power = 0.0
+            if self.crank_left <= 1e-9:
+                self._ignite(count, books)
+            return start_W
+        self.power = _lag(self.power, self.command, h, s.engine_time_constant_s)
+        return 0.0
+
+    def _ignite(self, count, books):
+        e = self.m.vehicle.engine
+        self.state, self.power = "on", 0.0
+        count["starts"] += 1
+        count["fuel"] += e.start_fuel_g
+        books["start_fuel_J"] += e.start_fuel_g * e.lhv_J_per_g
+
+    def stop_if_off(self, controls):
+        """A re-decision may stop the engine at once (a start waits for the next step)."""
+        cmd = float(controls.get("engine_power_W", controls.get("genset_power_W", 0.0)))
+        if not cmd > 0:
+            self.state, self.power, self.command = "off", 0.0, 0.0
+
+
+OP_BOOKS = ("fuel_power_W", "wheel_power_W", "friction_brake_power_W", "aux_power_W", "engine_loss_W", "motor_loss_W",
+            "generator_loss_W", "transmission_loss_W", "clutch_loss_W")
+BOOK_KEYS = ("fuel_power_J", "battery_stored_power_J", "wheel_power_J", "friction_brake_power_J", "aux_power_J",
+             "engine_loss_J", "motor_loss_J", "generator_loss_J", "transmission_loss_J", "clutch_loss_J",
+             "battery_loss_J", "battery_coulombic_loss_J", "engine_start_loss_J", "engine_kinetic_J", "start_fuel_J")
+OUT_BOOKS = ("wheel_power_J", "friction_brake_power_J", "aux_power_J", "engine_loss_J", "motor_loss_J",
+             "generator_loss_J", "transmission_loss_J", "clutch_loss_J", "battery_loss_J", "battery_coulombic_loss_J",
+             "engine_start_loss_J", "engine_kinetic_J", "start_fuel_J")
