@@ -141,7 +141,8 @@ def validate(strategy, problem, settings: ForwardSettings | None = None, **setti
     if backward.success and not abs(res.soc_error) <= SOC_TOL:
         reasons.append(f"final SOC {res.soc_final:.4f} vs backward {backward.soc_final:.4f}")
     if run.infeasible_steps:
-        reasons.append(f"{run.infeasible_steps} step(s) violate a component or battery limit")
+        reasons.append(f"{run.infeasible_steps} step(s) violate a component or battery limit even at reduced torque "
+                       f"(first {'; '.join(run.violations[:3])})")
     if not backward.success:
         reasons.append(f"the backward solution failed ({backward.status}): {backward.message}")
     return ForwardResult(strategy=strategy.name, backward=backward, run=run, passed=not reasons, reasons=tuple(reasons),

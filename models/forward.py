@@ -46,7 +46,7 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 import pandas as pd
 
-from .topologies.base import Infeasible, StepDemand
+from .topologies.base import Infeasible, StepDemand, reasons
 
 
 @dataclass(frozen=True)
@@ -118,6 +118,7 @@ class ForwardRun:
     redecisions: int
     torque_limited_steps: int
     infeasible_steps: int
+    violations: list = field(default_factory=list)
 
     @property
     def time_s(self) -> np.ndarray:
@@ -224,6 +225,18 @@ class ForwardModel:
         g = np.asarray(self.pt._gears(_NoSchedule(), step))
         return np.where(g > 0, g, 1)
 
+    def _no_lugging(self, gear: int, v: float) -> int:
+        """The scheduled gear, or a lower one where the engine would turn below its minimum
+        speed at the actual speed (a driver behind the cycle does not lug the engine)."""
+        if gear <= 1 or v <= 0:
+            return gear
+        gb = getattr(self.pt, "gearbox", None) or self.pt.transmission
+        w_in = v / self.r * self.pt.final_drive.ratio
+        w_min = float(self.vehicle.engine.min_speed_rad_s)
+        while gear > 1 and w_in * float(gb.ratios[gear - 1]) < w_min:
+            gear -= 1
+        return gear
+
     def max_force(self, v) -> float:
         return float(np.interp(v, self._fmax_v, self._fmax))
 
@@ -254,6 +267,7 @@ class ForwardModel:
         gear, shift_left = -1, 0.0
         count = dict(fuel=0.0, starts=0, gears=0, decisions=0, redecisions=0, limited=0, bad=0)
         books = {k: 0.0 for k in BOOK_KEYS}
+        violations = []
         if pt.kind == "conventional":  # key on: the engine starts before the cycle and idles
             eng._ignite(count, books)
         road_work, pos_wheel, v0 = 0.0, 0.0, v
@@ -278,7 +292,7 @@ class ForwardModel:
             # manual gearbox: the backward model's gear of this interval, clutch open while shifting
             if self.manual:
                 k = int(min(np.searchsorted(cyc_t, t + 1e-9, side="right") - 1, gear_k.size - 1))
-                g_new = int(gear_k[k])
+                g_new = self._no_lugging(int(gear_k[k]), v)
                 if g_new != gear:
                     if g_new > 0 and (gear > 0 or v > 0.5):
                         count["gears"] += 1
@@ -308,11 +322,18 @@ class ForwardModel:
                 count["redecisions"] += 1
                 eng.stop_if_off(controls)
                 out = self._attempt(step, controls, eng, soc[i], h, start_W)
+            if not out.ok and eng.power > 0 and int(out.op.infeasible) & Infeasible.ENGINE_TORQUE:
+                # the engine cannot give its power at this speed (full load): it gives what it can
+                out = self._limit_engine(step, controls, eng, soc[i], h, start_W)
             if not out.ok:  # still not: deliver less wheel torque
                 out = self._limit_torque(step, controls, eng, soc[i], h, start_W)
                 count["limited"] += 1
             if not out.ok:
                 count["bad"] += 1
+                if len(violations) < 20:
+                    why = reasons(int(out.op.infeasible)) + [n for n, f in zip(("battery_power", "battery_current",
+                                                                                 "soc_window"), out.battery[7:]) if f]
+                    violations.append(f"t = {t:.1f} s: {', '.join(why)}")
             op, b = out.op, out.battery
             eng.w = out.w_engine
             soc[i + 1] = b[2] if np.isfinite(b[2]) else soc[i]
@@ -359,7 +380,7 @@ class ForwardModel:
         return ForwardRun(vehicle_name=self.vehicle.name, cycle_name=cyc.name, settings=s, data=data, soc=soc,
                           books=books, fuel_g=count["fuel"], engine_starts=count["starts"], gear_changes=count["gears"],
                           distance_km=dist, decisions=count["decisions"], redecisions=count["redecisions"],
-                          torque_limited_steps=count["limited"], infeasible_steps=count["bad"])
+                          torque_limited_steps=count["limited"], infeasible_steps=count["bad"], violations=violations)
 
     _soc_init = 0.6
 
@@ -388,8 +409,9 @@ class ForwardModel:
                 w_new = max(w_new, float(e.min_speed_rad_s))
                 if pt.kind == "power_split":
                     op2 = pt.evaluate(step, {"engine_power_W": eng.power, "engine_speed_rad_s": w_new})
-                else:
-                    op2 = pt.evaluate(step, {"engine_speed_rad_s": w_new, "engine_torque_Nm": eng.power / w_new})
+                else:  # the genset command is electrical: keep the engine's mechanical power of that point
+                    p_mech = float(op.engine_torque_Nm) * float(op.engine_speed_rad_s)
+                    op2 = pt.evaluate(step, {"engine_speed_rad_s": w_new, "engine_torque_Nm": p_mech / w_new})
                 if int(op2.infeasible) == 0:
                     op = op2
                 else:
@@ -408,6 +430,22 @@ class ForwardModel:
         ok = int(op.infeasible) == 0 and not (batt[7] or batt[8] or batt[9])
         return _Outcome(op=op, battery=batt, bus_W=bus, ok=ok, w_engine=w_new, inertia_W=inertia_W,
                         torque=float(step.wheel_torque_Nm))
+
+    def _limit_engine(self, step, controls, eng, soc, h, start_W) -> "_Outcome":
+        """Largest engine power between 0 and its actual power that makes the step feasible
+        (bisection; the engine's power is then that): the engine at its full-load torque, or
+        a motor that cannot absorb a held engine power when the driver lifts off."""
+        p0, lo, hi, best = eng.power, 0.0, 1.0, None
+        for _ in range(10):
+            mid = 0.5 * (lo + hi)
+            eng.power = p0 * mid
+            out = self._attempt(step, controls, eng, soc, h, start_W)
+            if out.ok:
+                lo, best = mid, out
+            else:
+                hi = mid
+        eng.power = p0 * lo
+        return best if best is not None else self._attempt(step, controls, eng, soc, h, start_W)
 
     def _limit_torque(self, step, controls, eng, soc, h, start_W) -> "_Outcome":
         """Largest wheel torque between 0 and the request (traction) that can be delivered

@@ -149,13 +149,17 @@ class Operation:
         return self.fuel_rate_g_s * dt_s
 
 
+_OPERATION_FIELDS = fields(Operation)
+
+
 def make_operation(shape, **values) -> Operation:
     """Build an :class:`Operation`, broadcasting every given field to ``shape`` and
     filling the ones not given with zeros (``gear``, ``ratio``: -1 / NaN)."""
     out = {}
-    for f in fields(Operation):
+    for f in _OPERATION_FIELDS:
         if f.name in values and values[f.name] is not None:
-            out[f.name] = np.broadcast_to(np.asarray(values[f.name]), shape)
+            a = np.asarray(values[f.name])
+            out[f.name] = a if a.shape == shape else np.broadcast_to(a, shape)
         elif f.default is None and f.name not in values:
             out[f.name] = None
         elif f.name == "gear":
