@@ -15,8 +15,9 @@ causally. At every time step ``h`` (default 0.1 s):
 2. **Strategy** (``policy(t, state, demand) -> controls``) every ``decision_interval_s`` on
    the measured state (SOC, engine on, speed) and the actual demand (the driver's wheel torque
    at the measured speed), and again whenever its held control is infeasible.
-3. **Components** between decisions: the engine's power follows the command through a
-   first-order lag ``tau_e``; a start from off cranks the engine for ``engine_start_time_s``
+3. **Components** between decisions: the engine's power follows a rising command through a
+   first-order lag ``tau_e`` (manifold filling) and a falling one at once (throttle, spark and
+   injection cut); a start from off cranks the engine for ``engine_start_time_s``
    (no engine power; the cranking machine draws ``|T_ct(w_idle)| w_idle / 2 + J_e w_idle^2 /
    (2 t_start)`` from the battery, booked as ``engine_start_loss``), then ignites (the engine
    data's ``start_fuel_g``); where the engine is decoupled from the wheels (series genset,
@@ -191,6 +192,10 @@ class ForwardModel:
         self.manual = self.pt.kind == "conventional" or (self.pt.kind == "parallel" and not self.pt.is_cvt)
         self.no_clutch = self.pt.kind == "parallel" and not bool(self.vehicle.drivetrain.get("engine_clutch", True))
         self._fmax_v, self._fmax = self._max_force_table()
+        self._ool = vehicle.engine.optimal_operating_line(300, 300) if self.pt.kind == "power_split" else None
+        f = self.ch
+        self._aero = 0.5 * f.air_density_kgpm3 * f.drag_coefficient * f.frontal_area_m2
+        self._roll = f.mass_kg * f.gravity_mps2
         e = vehicle.engine
         w_idle = float(e.idle_speed_rad_s)
         t_start = max(self.s.engine_start_time_s, 1e-9)
@@ -237,12 +242,30 @@ class ForwardModel:
             gear -= 1
         return gear
 
+    def _target_speed(self, power_W: float):
+        """Speed [rad/s] and mechanical power [W] the decoupled engine heads for at a power
+        command: the series genset's operating line (the command is its electrical output)
+        or the engine's optimal operating line (power split)."""
+        if self.pt.kind == "series":
+            pl, wl, tl, _ = self.pt._line
+            ok = np.isfinite(wl)
+            w = float(np.interp(power_W, pl[ok], wl[ok]))
+            return w, float(np.interp(power_W, pl[ok], tl[ok])) * w
+        p, w, _, _ = self._ool
+        ok = np.isfinite(w)
+        return float(np.interp(power_W, p[ok], w[ok])), power_W
+
     def max_force(self, v) -> float:
         return float(np.interp(v, self._fmax_v, self._fmax))
 
     def road_force(self, v) -> float:
-        _, aero, roll, grade = self.ch.forces(v, 0.0)
-        return float(aero + roll + grade)
+        """Aerodynamic and rolling resistance [N] at speed ``v`` (flat road, as
+        :meth:`models.Chassis.forces`)."""
+        if v <= 0:
+            return 0.0
+        ch = self.ch
+        vr = v + ch.head_wind_mps
+        return self._aero * vr * abs(vr) + self._roll * (ch.rolling_coefficient + ch.rolling_speed_coefficient_spm * v)
 
     # -- the loop ----------------------------------------------------------------------
     def run(self, policy) -> ForwardRun:
@@ -399,29 +422,28 @@ class ForwardModel:
         for name in ("engine_power_W", "genset_power_W"):
             if name in self.control_names:
                 ctrl[name] = eng.power
-        op = pt.evaluate(step, ctrl)
         w_new, inertia_W = 0.0, 0.0
-        if self.decoupled:
+        if self.decoupled and eng.state == "on" and eng.power > 0:
             e = self.vehicle.engine
-            if eng.state == "on" and bool(op.engine_on):
-                w_new = _lag(max(eng.w, float(e.idle_speed_rad_s)), float(op.engine_speed_rad_s), h,
-                             self.s.engine_speed_time_constant_s)
-                w_new = max(w_new, float(e.min_speed_rad_s))
-                if pt.kind == "power_split":
-                    op2 = pt.evaluate(step, {"engine_power_W": eng.power, "engine_speed_rad_s": w_new})
-                else:  # the genset command is electrical: keep the engine's mechanical power of that point
-                    p_mech = float(op.engine_torque_Nm) * float(op.engine_speed_rad_s)
-                    op2 = pt.evaluate(step, {"engine_speed_rad_s": w_new, "engine_torque_Nm": p_mech / w_new})
-                if int(op2.infeasible) == 0:
-                    op = op2
-                else:
-                    w_new = float(op.engine_speed_rad_s)
-            elif eng.state == "cranking":
-                w_new = float(e.idle_speed_rad_s)  # spun up by the cranking power
-            else:
-                w_new = float(op.engine_speed_rad_s)  # unfuelled: where the planetary puts it
-            if eng.state == "on":  # the generator holds the speed: it supplies the inertia power
-                inertia_W = e.inertia_kgm2 * 0.5 * (w_new ** 2 - max(eng.w, float(e.idle_speed_rad_s)) ** 2) / h
+            w_star, p_mech = self._target_speed(eng.power)
+            w_new = max(_lag(max(eng.w, float(e.idle_speed_rad_s)), w_star, h, self.s.engine_speed_time_constant_s),
+                        float(e.min_speed_rad_s))
+            if pt.kind == "power_split":
+                op = pt.evaluate(step, {"engine_power_W": eng.power, "engine_speed_rad_s": w_new})
+            else:  # the genset command is electrical: the engine keeps that point's mechanical power
+                op = pt.evaluate(step, {"engine_speed_rad_s": w_new, "engine_torque_Nm": p_mech / w_new})
+            if int(op.infeasible) != 0:  # off the line's reach (planetary limits): the static operating point
+                op = pt.evaluate(step, ctrl)
+                w_new = float(op.engine_speed_rad_s)
+        else:
+            op = pt.evaluate(step, ctrl)
+            if self.decoupled:
+                e = self.vehicle.engine
+                # cranking: spun up to idle by the cranking power; off: where the planetary puts it
+                w_new = float(e.idle_speed_rad_s) if eng.state == "cranking" else float(op.engine_speed_rad_s)
+        if self.decoupled and eng.state == "on":  # the generator holds the speed: it supplies the inertia power
+            e = self.vehicle.engine
+            inertia_W = e.inertia_kgm2 * 0.5 * (w_new ** 2 - max(eng.w, float(e.idle_speed_rad_s)) ** 2) / h
         bus = float(op.bus_power_W) + start_W + inertia_W
         if b is None:
             batt = (0.0, 0.0, float("nan"), 0.0, bus, bus, 0.0, False, False, False)
@@ -510,7 +532,9 @@ class _Engine:
             if self.crank_left <= 1e-9:
                 self._ignite(count, books)
             return start_W
-        self.power = _lag(self.power, self.command, h, s.engine_time_constant_s)
+        # torque rises with the manifold lag; it falls at once (throttle, spark and injection cut)
+        self.power = self.command if self.command < self.power else _lag(self.power, self.command, h,
+                                                                          s.engine_time_constant_s)
         return 0.0
 
     def _ignite(self, count, books):

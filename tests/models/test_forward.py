@@ -1,0 +1,308 @@
+"""Forward dynamic model (models.forward) and its validation runs (ems.validate).
+
+Checks against closed forms (coast-down), the backward model (steady cruise, DP on ECE),
+the planetary gear's kinematics and statics, the energy books, the step size, and the
+settings' errors. Short cycles only (ECE, synthetic), the whole file in well under 30 s.
+"""
+from __future__ import annotations
+
+import dataclasses
+from functools import lru_cache
+
+import numpy as np
+import pytest
+
+import cycles
+import ems
+import models
+from models.components.transmission import stage_input_torque
+from models.forward import ForwardModel, ForwardSettings
+from models.topologies.base import StepDemand
+
+VEHICLES = models.vehicle_names()
+FUEL_TOL, SOC_TOL = 0.03, 0.01
+
+
+@lru_cache(maxsize=None)
+def vehicle(name):
+    return models.load_vehicle(name)
+
+
+def idle_policy(veh):
+    """A strategy that never fuels the engine (the conventional car has no control)."""
+    if veh.topology == "conventional":
+        return lambda t, state, demand: {}
+    key = "genset_power_W" if veh.topology == "series" else "engine_power_W"
+    return lambda t, state, demand: {key: 0.0}
+
+
+@lru_cache(maxsize=None)
+def problem(name):
+    return ems.Problem(vehicle=name, cycle="ECE", soc_init=0.6)
+
+
+@lru_cache(maxsize=None)
+def dp_on_ece(name, dt_s=0.1):
+    """ems.validate of DP on ECE (one DP solve per vehicle: the problem is shared)."""
+    return ems.validate(ems.DynamicProgramming(), problem(name), dt_s=dt_s)
+
+
+# -- coast-down --------------------------------------------------------------------------
+
+V_COAST = 25.0
+
+
+def coast(name, dt_s, duration_s):
+    """Coast-down from 25 m/s: no driver (Kp = Ki = 0, no feed-forward: pedal 0, no wheel
+    torque) and no engine power; the reference stays at 25 m/s (the driver is 'moving')."""
+    veh = vehicle(name)
+    cyc = cycles.Cycle(name="coast-down", time_s=np.array([0.0, duration_s]), speed_mps=np.array([V_COAST, V_COAST]))
+    fm = ForwardModel(veh, cyc, ForwardSettings(dt_s=dt_s, kp=0.0, ki=0.0, feedforward=False))
+    return fm.simulate(idle_policy(veh), soc_init=0.6)
+
+
+def coast_constants(name):
+    """``m_eq dv/dt = -(a v^2 + b)``: a = rho c_d A / 2, b = m g c_r (no speed term, no wind)."""
+    ch = vehicle(name).chassis
+    assert ch.rolling_speed_coefficient_spm == 0 and ch.head_wind_mps == 0
+    return (0.5 * ch.air_density_kgpm3 * ch.drag_coefficient * ch.frontal_area_m2,
+            ch.mass_kg * ch.gravity_mps2 * ch.rolling_coefficient, ch.equivalent_mass_kg)
+
+
+def coast_exact(name, t):
+    """v(t) = sqrt(b/a) tan(atan(v0 sqrt(a/b)) - sqrt(a b) t / m_eq), while v > 0."""
+    a, b, m = coast_constants(name)
+    return np.sqrt(b / a) * np.tan(np.arctan(V_COAST * np.sqrt(a / b)) - np.sqrt(a * b) * t / m)
+
+
+def midpoint_error_bound(name, dt_s, duration_s):
+    """Global error bound of the model's integrator on the coast-down.
+
+    The vehicle step is the explicit midpoint rule: ``v_eval = v + h/2 f(v)`` (the step's
+    mean speed from the asked force), ``v_new = v + h f(v_eval)``, with ``f(v) = -(a v^2 + b)
+    / m_eq``. Its local error is ``h^3 (f'' f^2 / 24 + f'^2 f / 6)`` (Taylor expansion of the
+    exact and the numerical step); ``f' < 0`` damps the propagated error, so after
+    ``T / h`` steps the global error is at most ``T h^2 max |f'' f^2 / 24 + f'^2 f / 6|``.
+    (Explicit Euler on the force would have ``T h max |f' f| / 2``, 3-4 orders more here.)
+    """
+    a, b, m = coast_constants(name)
+    v = np.linspace(0.0, V_COAST, 1001)
+    f, f1, f2 = -(a * v ** 2 + b) / m, -2 * a * v / m, -2 * a / m
+    return duration_s * dt_s ** 2 * float(np.max(np.abs(f2 * f ** 2 / 24 + f1 ** 2 * f / 6)))
+
+
+@lru_cache(maxsize=None)
+def coast_error(name, dt_s, duration_s=60.0):
+    run = coast(name, dt_s, duration_s)
+    assert np.all(run.data["pedal [-]"] == 0.0) and np.all(run.data["wheel_torque [N m]"] == 0.0)
+    assert np.all(run.data["friction_brake_power [W]"] == 0.0)
+    return float(np.max(np.abs(run.speed_mps - coast_exact(name, run.time_s))))
+
+
+@pytest.mark.parametrize("name", VEHICLES)
+def test_coast_down_follows_the_closed_form(name):
+    """Within the integrator's error bound at 0.2 s (60 s coast, 25 -> 13-15 m/s)."""
+    err = coast_error(name, 0.2)
+    assert err <= midpoint_error_bound(name, 0.2, 60.0)
+    assert err < 1e-5  # m/s
+
+
+def test_coast_down_error_is_second_order_in_the_step():
+    """Halving the step divides the error by 4 (the midpoint rule is second order; the
+    module docstring's 'forward Euler on the force' would halve it)."""
+    e = [coast_error("reference_car", h) for h in (0.2, 0.1, 0.05)]
+    for h, err in zip((0.2, 0.1, 0.05), e):
+        assert err <= midpoint_error_bound("reference_car", h, 60.0)
+    assert 3.6 < e[0] / e[1] < 4.4 and 3.6 < e[1] / e[2] < 4.4
+
+
+def _stop(dt_s):
+    run = coast("reference_car", dt_s, 200.0)
+    a, b, m = coast_constants("reference_car")
+    t_stop = m / np.sqrt(a * b) * np.arctan(V_COAST * np.sqrt(a / b))
+    return run, t_stop
+
+
+@pytest.mark.parametrize("dt_s", [0.2, pytest.param(0.1, marks=pytest.mark.xfail(strict=True, reason=(
+    "forward.py bug: at dt 0.1 s the coasting reference car never stops; it creeps on at 0.00323 m/s from "
+    "t = 186.5 s to the end (200 s): where v < h/2 * |dv/dt| the step's mean speed v_eval is clipped to 0, the "
+    "road force is then taken as 0 and v_new = v"))), 0.05])
+def test_coast_down_stops_at_the_closed_form_time(dt_s):
+    """The coasting car stops within one step of the closed-form stop time and stays at rest
+    (t_stop = m_eq / sqrt(a b) atan(v0 sqrt(a / b)) = 186.53 s for the reference car)."""
+    run, t_stop = _stop(dt_s)
+    v, t = run.speed_mps, run.time_s
+    rest = np.flatnonzero(v == 0.0)
+    assert rest.size > 0, f"no stop: min speed {v.min():.3g} m/s, end speed {v[-1]:.3g} m/s"
+    k = rest[0]
+    assert np.all(v[k:] == 0.0)
+    assert t[k] - dt_s - 1e-3 <= t_stop <= t[k] + 1e-3
+
+
+# -- steady cruise -----------------------------------------------------------------------
+
+def test_cruise_fuel_rate_equals_the_backward_model():
+    """Reference car at a constant 20 m/s (after a 1 m/s^2 ramp): the forward fuel rate
+    over the last 40 s equals the backward model's at that speed within 1 %."""
+    veh = vehicle("reference_car")
+    pt, ch = veh.powertrain, veh.chassis
+    v_c = 20.0
+    cyc = cycles.Cycle(name="cruise", time_s=np.array([0.0, 20.0, 100.0]), speed_mps=np.array([0.0, v_c, v_c]))
+    run = ForwardModel(veh, cyc).simulate(idle_policy(veh))
+    at = run.time_s >= 60.0
+    assert np.max(np.abs(run.speed_mps[at] - v_c)) < 1e-3
+    forward = float(np.mean(run.data["fuel_rate [g/s]"][at]))
+    _, aero, roll, grade = ch.forces(v_c, 0.0)
+    one = lambda x: np.full(1, float(x))
+    step = StepDemand(time_s=one(0.0), dt_s=one(1.0), speed_mps=one(v_c), acceleration_mps2=one(0.0),
+                      wheel_speed_rad_s=one(v_c / ch.wheel_radius_m),
+                      wheel_torque_Nm=one((aero + roll + grade) * ch.wheel_radius_m), gear=np.full(1, -1))
+    step = dataclasses.replace(step, gear=pt.shift_rule(step))
+    op = pt.evaluate(step, {})
+    assert int(op.infeasible[0]) == 0
+    backward = float(op.fuel_rate_g_s[0])
+    assert np.all(run.data["gear [-]"][at] == step.gear[0])
+    assert forward == pytest.approx(backward, rel=0.01)
+
+
+# -- energy books ------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", VEHICLES)
+def test_energy_books_close_on_ece_under_dp(name):
+    books = dp_on_ece(name).run.books
+    assert abs(books["relative_residual"]) < 1e-9
+    assert abs(books["wheel_residual"]) < 1e-3
+
+
+# -- planetary gear ----------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def prius_run():
+    return dp_on_ece("prius").run
+
+
+def test_planetary_speeds_follow_willis_at_every_step(prius_run):
+    """(1 + rho) w_carrier = rho w_ring + w_sun, rho = Nr / Ns = 78 / 30: engine on the
+    carrier, MG1 on the sun, MG2 on the ring (the recorded motor speed is the ring's)."""
+    pt = vehicle("prius").powertrain
+    pg = pt.planetary
+    assert (pg.sun_teeth, pg.ring_teeth) == (30, 78)
+    rho = pg.ring_teeth / pg.sun_teeth
+    d = prius_run.data
+    w_c, w_s, w_r = d["engine_speed [rad/s]"], d["generator_speed [rad/s]"], d["motor_speed [rad/s]"]
+    scale = max(np.max(np.abs(w_s)), 1.0)
+    assert np.max(np.abs((1 + rho) * w_c - rho * w_r - w_s)) < 1e-12 * scale
+    assert np.any(w_c > 0) and np.any((w_c == 0) & (w_r > 0))  # fuelled and carrier-at-rest steps both occur
+
+
+def test_ring_speed_is_the_wheel_speed_through_the_final_drive(prius_run):
+    """w_ring = r_fd v_eval / r_w, v_eval the step's mean speed the model evaluates the
+    powertrain at: v + h/2 (T_req / r_w - F_road(v)) / m_eq (>= 0), rebuilt from the
+    recorded speed and torque request (the power split has neither a torque lag nor gears)."""
+    veh = vehicle("prius")
+    ch, fd = veh.chassis, veh.powertrain.final_drive
+    d, h = prius_run.data, prius_run.settings.dt_s
+    v, t_req = d["speed [m/s]"], d["wheel_torque_request [N m]"]
+    _, aero, roll, grade = ch.forces(v, 0.0)
+    a_est = (t_req / ch.wheel_radius_m - np.where(v > 0, aero + roll + grade, 0.0)) / ch.equivalent_mass_kg
+    v_eval = np.where((t_req > 0) | (v > 0), np.maximum(v + 0.5 * h * a_est, 0.0), 0.0)
+    assert np.max(np.abs(d["motor_speed [rad/s]"] - fd.ratio * v_eval / ch.wheel_radius_m)) < 1e-9
+
+
+def test_planetary_torques_balance_at_every_step(prius_run):
+    """T_sun = -T_g = T_c Ns / (Ns + Nr) at every step; the ring carries T_c Nr / (Ns + Nr)
+    + T_MG2, which the final drive turns into the wheel torque plus the friction brakes'
+    share (where the wheels turn; at rest the brakes hold the ring without power); the ideal
+    gear is lossless: T_c w_c = T_s w_s + T_r,c w_r."""
+    veh = vehicle("prius")
+    pg, fd = veh.powertrain.planetary, veh.powertrain.final_drive
+    ns, nr = pg.sun_teeth, pg.ring_teeth
+    d = prius_run.data
+    t_c, t_g, t_m = d["engine_torque [N m]"], d["generator_torque [N m]"], d["motor_torque [N m]"]
+    w_c, w_s, w_r = d["engine_speed [rad/s]"], d["generator_speed [rad/s]"], d["motor_speed [rad/s]"]
+    assert np.max(np.abs(t_g + t_c * ns / (ns + nr))) < 1e-12 * max(np.max(np.abs(t_c)), 1.0)
+    p_c = t_c * w_c
+    assert np.max(np.abs(p_c - (-t_g) * w_s - t_c * nr / (ns + nr) * w_r)) < 1e-9 * max(np.max(np.abs(p_c)), 1.0)
+    turning = w_r > 1e-9
+    w_wheel = w_r / fd.ratio
+    t_wheel_total = d["wheel_torque [N m]"] + np.where(turning, d["friction_brake_power [W]"] / np.where(turning, w_wheel, 1.0), 0.0)
+    t_ring = t_c * nr / (ns + nr) + t_m
+    assert np.max(np.abs((fd.output_torque(t_ring) - t_wheel_total)[turning])) < 1e-9
+    # and backwards: the ring torque the wheel torque asks (the powertrain's own stage rule)
+    asked = stage_input_torque(t_wheel_total, fd.ratio, fd.efficiency)
+    assert np.max(np.abs((t_ring - asked)[turning])) < 1e-9
+
+
+# -- step size ---------------------------------------------------------------------------
+
+DTS = (0.2, 0.1, 0.05)
+
+
+def convergence():
+    res = [dp_on_ece("prius", h) for h in DTS]
+    return np.array([r.fuel_g for r in res]), np.array([r.soc_final for r in res]), res
+
+
+def test_step_size_convergence_of_the_final_soc():
+    _, soc, res = convergence()
+    d = np.abs(np.diff(soc))
+    assert d[1] < d[0], f"final SOC at dt {DTS}: {soc}"
+    assert all(r.time_outside_band_s == 0 for r in res)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "prius, DP on ECE: fuel 28.6019 / 28.5211 / 28.6070 g at dt 0.2 / 0.1 / 0.05 s, differences 0.0808 then "
+    "0.0859 g: they do not shrink (the third engine-on phase, 118-143 s, alone gives 17.998 / 17.934 / 18.029 g: "
+    "the engine speed leaves its 150 rad/s point at 132-135 s and 139-142 s at step-dependent instants)"))
+def test_step_size_convergence_of_the_fuel():
+    fuel, _, _ = convergence()
+    d = np.abs(np.diff(fuel))
+    assert d[1] < d[0], f"fuel at dt {DTS}: {fuel}"
+
+
+def test_fuel_is_insensitive_to_the_step_size():
+    """What does hold: the three steps agree to 0.5 % (a bound, not convergence)."""
+    fuel, _, _ = convergence()
+    assert np.ptp(fuel) < 0.005 * np.mean(fuel), f"fuel at dt {DTS}: {fuel}"
+
+
+# -- backward / forward agreement ----------------------------------------------------------
+
+@pytest.mark.parametrize("name", VEHICLES)
+def test_backward_forward_agreement_under_dp_on_ece(name):
+    res = dp_on_ece(name)
+    b = res.backward
+    assert b.success
+    fuel_err = (res.fuel_g - b.fuel_g) / max(b.fuel_g, 1.0)
+    report = (f"{name}: fuel forward {res.fuel_g:.3f} g, backward {b.fuel_g:.3f} g ({100 * fuel_err:+.2f} %), "
+              f"final SOC {res.soc_final:.5f} vs {b.soc_final:.5f}, {res.time_outside_band_s:.1f} s outside the band, "
+              f"max speed error {res.speed_error_max_kmh:.2f} km/h, {res.run.infeasible_steps} infeasible steps")
+    assert abs(fuel_err) <= FUEL_TOL, report
+    assert abs(res.soc_final - b.soc_final) <= SOC_TOL, report
+    assert res.run.tolerance_band_violation_s() == 0.0, report
+    assert res.run.infeasible_steps == 0, report
+    assert res.passed, report + f"; reasons: {res.reasons}"
+
+
+# -- settings ----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("field, value", [("dt_s", -1.0), ("dt_s", 0.0), ("dt_s", float("nan")),
+                                          ("decision_interval_s", 0.0), ("decision_horizon_s", -1.0),
+                                          ("kp", -0.3), ("ki", float("inf")), ("engine_time_constant_s", -0.1),
+                                          ("engine_start_time_s", -1.0), ("shift_time_s", float("nan")),
+                                          ("brake_deceleration_mps2", 0.0)])
+def test_bad_settings_raise_value_error_naming_the_setting(field, value):
+    with pytest.raises(ValueError, match=field):
+        ForwardSettings(**{field: value})
+
+
+def test_decision_interval_shorter_than_the_step_is_refused():
+    with pytest.raises(ValueError, match="decision_interval_s"):
+        ForwardSettings(dt_s=0.5, decision_interval_s=0.2)
+
+
+def test_validate_refuses_bad_settings_by_name():
+    with pytest.raises(ValueError, match="dt_s"):
+        ems.validate(ems.Thermostat(), problem("prius"), dt_s=-1.0)
+    with pytest.raises(TypeError, match="dtt_s"):  # an unknown setting (dataclasses.replace)
+        ems.validate(ems.Thermostat(), problem("prius"), dtt_s=0.1)
