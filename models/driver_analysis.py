@@ -51,11 +51,12 @@ and slow: its time constant ``1 / (zeta w_n)`` is 2.0-3.9 s.
 
 Why the feed-forward matters. The loop is type 1 (one integrator), so PI alone follows a
 ramp ``v_ref = v0 + a t`` with the steady-state error ``e_ss = a c / (F_max Ki)``, small
-(``K_v = F_max Ki / c`` is large because the road load's slope ``c`` is), but it gets there
+(``K_v = F_max Ki / c`` is large: the road load's slope ``c`` is small), but it gets there
 with the loop's slow time constant while the cycles' ramps last only 4-10 s: on the way the
 error peaks at ``e_pk`` = 0.69-1.20 m/s per m/s^2 about 2 s into the ramp, i.e.
 2.6-4.5 km/h at the ECE's steepest 1.04 m/s^2, beyond the +-2 km/h band of the regulations
-(on the forward model, PI alone on ECE: 2.4-3.3 km/h maximum error). The feed-forward
+(the forward model under DP on ECE, PI alone: 2.4-3.3 km/h maximum error and up to
+2.5 s outside the band; with the feed-forward: 0.03-1.7 km/h, never outside). The feed-forward
 ``u_ff = (m_eq a_ref + F_road(v_ref)) / F_max`` supplies the ramp's force directly, so the
 linear error dynamics are unforced and the PI only corrects model mismatch (lags, torque
 limits, gear shifts); with it every shipped vehicle stays within the band on ECE (see
@@ -71,7 +72,7 @@ Examples
 (True, True)
 >>> kp, ki = tune_driver("insight", bandwidth_rad_s=1.0, damping=0.7, max_force_N=3500.0)
 >>> round(kp, 4), round(ki, 4)
-(0.4102, 0.2948)
+(0.4103, 0.2948)
 """
 from __future__ import annotations
 

@@ -10,8 +10,10 @@ causally. At every time step ``h`` (default 0.1 s):
    braking ``F_brake = m_eq * brake_deceleration``. Feed-forward ``u_ff = F_ff / F_max(v_ref)``
    (``/ F_brake`` when negative) with ``F_ff = m_eq a_ref + F_aero(v_ref) + F_roll(v_ref) +
    F_grade``. Anti-windup: the integrator stops while the pedal is saturated. Thesis gains
-   Kp = 0.3 /(m/s), Ki = 0.1 /m (the tuned defaults are justified in
-   :func:`ems.validate.driver_loop_analysis`).
+   Kp = 0.3 /(m/s), Ki = 0.1 /m, analysed with python-control in
+   :func:`models.driver_analysis.driver_loop_analysis` (phase margin 61-73 deg, bandwidth
+   0.8-1.3 rad/s on the shipped vehicles at 15 m/s; the feed-forward keeps the ramp error
+   inside the band, PI alone leaves 2.6-4.5 km/h on the ECE's ramps).
 2. **Strategy** (``policy(t, state, demand) -> controls``) every ``decision_interval_s`` on
    the measured state (SOC, engine on, speed) and the actual demand (the driver's wheel torque
    at the measured speed), and again whenever its held control is infeasible.
@@ -28,7 +30,9 @@ causally. At every time step ``h`` (default 0.1 s):
    given; a manual gearbox opens the clutch for ``shift_time_s`` at every gear change (no
    traction, engine idling) and idles the engine at standstill.
 4. **Vehicle**: ``m_eq dv/dt = T_wheel / r - F_aero(v) - F_roll(v) - F_grade``, integrated
-   semi-implicitly (forward Euler on the force, the speed clamped at 0 when braking to rest);
+   by the explicit midpoint rule (the powertrain and the road load at the step's predicted
+   mean speed, the backward model's convention; second order: a coast-down's error falls 4x
+   when the step halves), the speed clamped at 0 when braking to rest;
    SOC by the exact battery step of the backward model over ``h``.
 
 The powertrain's operating points at each step come from the same component equations as
@@ -272,8 +276,9 @@ class ForwardModel:
         """Simulate the cycle with ``policy(t, state, demand) -> controls`` in the loop."""
         s, pt, cyc = self.s, self.pt, self.cycle
         h = s.dt_s
-        n = int(round(float(cyc.time_s[-1]) / h))
-        times = np.arange(n) * h
+        t0 = float(cyc.time_s[0])
+        n = int(round((float(cyc.time_s[-1]) - t0) / h))
+        times = t0 + np.arange(n) * h
         vref = np.interp(times, cyc.time_s, cyc.speed_mps)
         vref_next = np.interp(times + h, cyc.time_s, cyc.speed_mps)
         gear_k = np.asarray(self.backward_demand.steps.gear)
@@ -372,7 +377,8 @@ class ForwardModel:
             t_wheel = float(op.wheel_power_W) / w_eval if w_eval > 1e-9 else out.torque
             f_road = self.road_force(v_eval) if v_eval > 0 else 0.0
             v_new = v + h * (t_wheel / self.r - f_road) / self.m_eq
-            if v_new < 0 or (not moving and vref_next[i] == 0 and v_new < 0.05 and t_wheel <= 0):
+            stops = v > 0 and v_eval == 0.0 and t_wheel <= 0  # comes to rest within the step
+            if v_new < 0 or stops or (not moving and vref_next[i] == 0 and v_new < 0.05 and t_wheel <= 0):
                 v_new = 0.0
             road_work += f_road * v_eval * h
             pos_wheel += max(float(op.wheel_power_W), 0.0) * h
@@ -466,8 +472,11 @@ class ForwardModel:
                 lo, best = mid, out
             else:
                 hi = mid
+        if best is None:  # no fraction helps: the engine keeps its power, the torque limiter takes over
+            eng.power = p0
+            return self._attempt(step, controls, eng, soc, h, start_W)
         eng.power = p0 * lo
-        return best if best is not None else self._attempt(step, controls, eng, soc, h, start_W)
+        return best
 
     def _limit_torque(self, step, controls, eng, soc, h, start_W) -> "_Outcome":
         """Largest wheel torque between 0 and the request (traction) that can be delivered
@@ -522,7 +531,7 @@ class _Engine:
         start_W = 0.0
         if self.state == "off":
             if (m.no_clutch and v > 0.5) or s.engine_start_time_s <= 0:
-                self._ignite(count, books)  # already turning with the wheels: fuel it
+                self._ignite(count, books, h)  # already turning with the wheels: fuel it
                 return 0.0
             self.state, self.crank_left = "cranking", s.engine_start_time_s
         if self.state == "cranking":
@@ -530,16 +539,19 @@ class _Engine:
             self.crank_left -= h
             self.power = 0.0
             if self.crank_left <= 1e-9:
-                self._ignite(count, books)
+                self._ignite(count, books, h)
             return start_W
         # torque rises with the manifold lag; it falls at once (throttle, spark and injection cut)
         self.power = self.command if self.command < self.power else _lag(self.power, self.command, h,
                                                                           s.engine_time_constant_s)
         return 0.0
 
-    def _ignite(self, count, books):
+    def _ignite(self, count, books, h=None):
+        """Ignition: on, the start fuel booked, power rising through the lag from 0 (so a
+        decoupled engine runs from idle speed in this very step)."""
         e = self.m.vehicle.engine
-        self.state, self.power = "on", 0.0
+        self.state = "on"
+        self.power = 0.0 if h is None else _lag(0.0, self.command, h, self.m.s.engine_time_constant_s)
         count["starts"] += 1
         count["fuel"] += e.start_fuel_g
         books["start_fuel_J"] += e.start_fuel_g * e.lhv_J_per_g
