@@ -55,8 +55,10 @@ def main(argv=None):
                       f"SOC {row['soc_error [-]']:+.4f}  loop {row.get('loop_time [s]', float('nan')):5.2f} s  {tail}",
                       flush=True)
     df = pd.DataFrame(rows)
-    ok = df["passed"].sum()
-    print(f"{ok} of {len(df)} runs pass")
+    ok = int(df["passed"].sum())
+    cannot = int((df["deficit"] != "").sum())
+    print(f"{ok} of {len(df)} runs pass; {cannot} cannot follow the cycle (deficit reported); "
+          f"{len(df) - ok - cannot} fail the verdict")
     if a.out:
         df.to_csv(a.out, index=False)
 
