@@ -144,13 +144,11 @@ def main(argv=None) -> int:
         rep.table(bad[["vehicle", "cycle", "strategy", "status", "message"]])
     for c in a.cycles:
         fig = fuel_bars(df, c)
-        rep.figure(fig, f"fuel_{c}", caption=f"SOC-corrected fuel on {c}")
-        fig.savefig(out / f"fuel_{c}.png", dpi=120)
+        rep.figure(fig, f"fuel_{c}", caption=f"SOC-corrected fuel on {c}")  # the report writes the PNG too
         plt.close(fig)
     for v in [x for x in ("prius", "parallel_hev") if x in a.vehicles]:
         fig = trajectories(out, v, a.cycles[0], a.strategies)
-        rep.figure(fig, f"soc_{v}", caption=f"SOC and cumulative fuel of {v} on {a.cycles[0]}")
-        fig.savefig(out / f"soc_{v}_{a.cycles[0]}.png", dpi=120)
+        rep.figure(fig, f"soc_{v}_{a.cycles[0]}", caption=f"SOC and cumulative fuel of {v} on {a.cycles[0]}")
         plt.close(fig)
     rep.heading(f"DP grid convergence: {cv_vehicle} on {cv_cycle}")
     rep.table(conv, caption="fuel against SOC grid points (201 controls)", float_format="{:.5g}")
