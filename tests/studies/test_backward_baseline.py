@@ -1,22 +1,10 @@
 """The README's main job runs end to end and its report holds its figures and tables."""
-import importlib.util
-from pathlib import Path
-
 import pandas as pd
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
 
-
-def _load():
-    spec = importlib.util.spec_from_file_location("backward_baseline", ROOT / "studies" / "backward_baseline.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_baseline_study_writes_report(tmp_path):
-    mod = _load()
+def test_baseline_study_writes_report(tmp_path, load_study):
+    mod = load_study("backward_baseline")
     assert mod.main(["--out", str(tmp_path), "--cycles", "ECE", "--vehicles", "reference_car", "prius"]) == 0
     html = (tmp_path / "report.html").read_text()
     assert html.count("data:image/png;base64,") == 3
@@ -32,7 +20,7 @@ def test_baseline_study_writes_report(tmp_path):
         assert (tmp_path / f"{png}.png").stat().st_size > 1000
 
 
-def test_baseline_bad_cycle_name(tmp_path, capsys):
-    mod = _load()
+def test_baseline_bad_cycle_name(tmp_path, capsys, load_study):
+    mod = load_study("backward_baseline")
     assert mod.main(["--out", str(tmp_path), "--cycles", "NEDX"]) == 2
     assert "NEDX" in capsys.readouterr().err

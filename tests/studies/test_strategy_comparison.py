@@ -1,24 +1,12 @@
 """The strategy comparison study (the README's main job) runs end to end on a short cycle."""
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
 
 import ems
 
-ROOT = Path(__file__).resolve().parents[2]
 
-
-def _load():
-    spec = importlib.util.spec_from_file_location("strategy_comparison", ROOT / "studies" / "strategy_comparison.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_strategy_study_writes_report(tmp_path):
-    mod = _load()
+def test_strategy_study_writes_report(tmp_path, load_study):
+    mod = load_study("strategy_comparison")
     assert mod.main(["--out", str(tmp_path), "--cycles", "ECE", "--vehicles", "reference_car", "prius",
                      "--convergence", "prius:ECE", "--quiet"]) == 0
     html = (tmp_path / "report.html").read_text()
