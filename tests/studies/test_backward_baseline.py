@@ -1,6 +1,5 @@
 """The README's main job runs end to end and its report holds its figures and tables."""
 import pandas as pd
-import pytest
 
 
 def test_baseline_study_writes_report(tmp_path, load_study):
