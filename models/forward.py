@@ -35,6 +35,9 @@ causally. At every time step ``h`` (default 0.1 s):
    when the step halves), the speed clamped at 0 when braking to rest;
    SOC by the exact battery step of the backward model over ``h``.
 
+Not modelled (yet): the DC machine's electrical dynamics (``L di/dt``; machines follow their
+torque command within the step) and wheel slip.
+
 The powertrain's operating points at each step come from the same component equations as
 the backward model (:meth:`models.topologies.Powertrain.evaluate` at the measured speed and
 the delivered wheel torque), so planetary kinematics, machine limits and losses are the same.
@@ -272,8 +275,12 @@ class ForwardModel:
         return self._aero * vr * abs(vr) + self._roll * (ch.rolling_coefficient + ch.rolling_speed_coefficient_spm * v)
 
     # -- the loop ----------------------------------------------------------------------
-    def run(self, policy) -> ForwardRun:
-        """Simulate the cycle with ``policy(t, state, demand) -> controls`` in the loop."""
+    def simulate(self, policy, soc_init: float = 0.6) -> ForwardRun:
+        """Simulate the cycle from ``soc_init`` with ``policy(t, state, demand) -> controls``
+        in the loop (``state``: soc, engine_on, speed_mps, time_s; ``demand``: the driver's
+        wheel torque at the measured speed, ``dt_s`` = ``decision_horizon_s``)."""
+        if hasattr(policy, "reset"):  # a stateful policy starts afresh
+            policy.reset()
         s, pt, cyc = self.s, self.pt, self.cycle
         h = s.dt_s
         t0 = float(cyc.time_s[0])
@@ -288,7 +295,7 @@ class ForwardModel:
         data = {c: np.zeros(n) for c in COLUMNS if c != "engine_state"}
         data["engine_state"] = np.empty(n, dtype=object)
         soc = np.empty(n + 1)
-        soc[0] = self._soc_init
+        soc[0] = float(soc_init)
         v, integ = float(cyc.speed_mps[0]), 0.0
         eng = _Engine(self, "off")
         controls, next_decision, t_lag = None, 0.0, 0.0
@@ -410,13 +417,6 @@ class ForwardModel:
                           books=books, fuel_g=count["fuel"], engine_starts=count["starts"], gear_changes=count["gears"],
                           distance_km=dist, decisions=count["decisions"], redecisions=count["redecisions"],
                           torque_limited_steps=count["limited"], infeasible_steps=count["bad"], violations=violations)
-
-    _soc_init = 0.6
-
-    def simulate(self, policy, soc_init: float = 0.6) -> ForwardRun:
-        """Run the cycle from ``soc_init`` with ``policy`` in the loop."""
-        self._soc_init = float(soc_init)
-        return self.run(policy)
 
     # -- helpers -----------------------------------------------------------------------
     def _attempt(self, step, controls, eng, soc, h, start_W) -> "_Outcome":
