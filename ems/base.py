@@ -88,9 +88,9 @@ class Strategy(abc.ABC):
     def _solve(self, problem: Problem) -> Plan:
         """The algorithm: per-step controls for ``problem``."""
 
+    @abc.abstractmethod
     def controller(self, problem: Problem):
         """A causal feedback policy ``u = policy(t, state, demand)`` for ``problem``."""
-        raise NotImplementedError(f"strategy '{self.name}' has no causal controller")
 
     # -- building the result -----------------------------------------------------------
     def _result(self, problem: Problem, plan: Plan, t0: float) -> Result:

@@ -106,6 +106,8 @@ Examples
 """
 from __future__ import annotations
 
+import abc
+
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -166,7 +168,7 @@ def _soc_band(battery, lo_name, lo, hi_name, hi, lo_default, hi_default):
     return lo, hi
 
 
-class _Policy:
+class _Policy(abc.ABC):
     """Causal step policy shared by the rule-based strategies.
 
     Subclasses implement :meth:`request` (the rule: desired candidate and mode, updating the
@@ -200,9 +202,9 @@ class _Policy:
     def setup(self):
         """Resolve the vehicle-dependent settings (raise SettingsError where impossible)."""
 
+    @abc.abstractmethod
     def request(self, c, i, soc, speed, wheel_power):
         """The rule: ``(power, column or None, mode)``; None = an off-grid power."""
-        raise NotImplementedError
 
     def special_columns(self, steps, power, bus, infeasible, extra) -> dict:
         """Extra candidates ``{label: {control: value or (n,) array}}`` of the steps, given the
