@@ -153,7 +153,7 @@ class ForwardRun:
     def tolerance_band_violation_s(self, speed_tol_kmh: float = 2.0, time_tol_s: float = 1.0) -> float:
         """Time outside the regulatory band: at each sample the speed must lie within
         ``[min v_ref - 2 km/h, max v_ref + 2 km/h]`` over ``[t - 1 s, t + 1 s]``."""
-        t, v, vr = self.time_s, self.speed_mps * 3.6, self.reference_mps * 3.6
+        v, vr = self.speed_mps * 3.6, self.reference_mps * 3.6
         h = self.settings.dt_s
         w = int(round(time_tol_s / h))
         pad_lo = np.concatenate([np.full(w, vr[0]), vr, np.full(w, vr[-1])])
@@ -290,8 +290,6 @@ class ForwardModel:
         vref_next = np.interp(times + h, cyc.time_s, cyc.speed_mps)
         gear_k = np.asarray(self.backward_demand.steps.gear)
         cyc_t = np.asarray(self.backward_demand.steps.time_s)
-        e = self.vehicle.engine
-        lhv = e.lhv_J_per_g
         data = {c: np.zeros(n) for c in COLUMNS if c != "engine_state"}
         data["engine_state"] = np.empty(n, dtype=object)
         soc = np.empty(n + 1)

@@ -44,7 +44,6 @@ as the HEV engine on/off state, is handled by the HEV client in :mod:`ems.dp.hev
 """
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np

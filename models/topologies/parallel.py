@@ -150,7 +150,6 @@ class Parallel(Powertrain):
             w_free = np.where(fuelled, np.maximum(self.ool_speed(p_e), launch), launch)
         else:
             w_free = np.full(shape, launch)
-        turning = fuelled | (~self.engine_clutch & (w_tx_in >= launch))
         slip = engaged & (w_tx_in < launch) & fuelled
         w_s = np.where(engaged & ~slip, w_tx_in, np.where(fuelled, w_free, w_tx_in))
         w_s = np.where(~engaged, np.where(fuelled, w_free, 0.0), w_s)

@@ -549,7 +549,7 @@ def test_vectorised_evaluation_equals_scalar_loop(name, control, t, grid):
 
 def test_feasibility_reasons_soc_window_and_battery_current():
     veh = vehicle("prius")
-    pt, b = veh.powertrain, veh.battery
+    pt = veh.powertrain
     s = demand("prius")[at("prius", 1100)]  # 104.5 km/h, 22.6 kW at the wheels
     grid = np.linspace(0.0, 40e3, 9)
     socs = np.array([0.401, 0.6, 0.799])

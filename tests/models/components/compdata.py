@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import models.maps
 from models.maps import read_table_csv, read_wide_csv
-from models.components.battery import BatteryModule, ModulePack
+from models.components.battery import BatteryModule
 from models.components.electric_machine import MapMachine
 from models.components.engine import RPM, Engine
 
