@@ -200,6 +200,7 @@ class ForwardModel:
         self.no_clutch = self.pt.kind == "parallel" and not bool(self.vehicle.drivetrain.get("engine_clutch", True))
         self._fmax_v, self._fmax = self._max_force_table()
         self._ool = vehicle.engine.optimal_operating_line(300, 300) if self.pt.kind == "power_split" else None
+        self._memo = {}
         f = self.ch
         self._aero = 0.5 * f.air_density_kgpm3 * f.drag_coefficient * f.frontal_area_m2
         self._roll = f.mass_kg * f.gravity_mps2
@@ -437,10 +438,10 @@ class ForwardModel:
             else:  # the genset command is electrical: the engine keeps that point's mechanical power
                 op = pt.evaluate(step, {"engine_speed_rad_s": w_new, "engine_torque_Nm": p_mech / w_new})
             if int(op.infeasible) != 0:  # off the line's reach (planetary limits): the static operating point
-                op = pt.evaluate(step, ctrl)
+                op = self._static(step, ctrl)
                 w_new = float(op.engine_speed_rad_s)
         else:
-            op = pt.evaluate(step, ctrl)
+            op = self._static(step, ctrl)
             if self.decoupled:
                 e = self.vehicle.engine
                 # cranking: spun up to idle by the cranking power; off: where the planetary puts it
@@ -456,6 +457,18 @@ class ForwardModel:
         ok = int(op.infeasible) == 0 and not (batt[7] or batt[8] or batt[9])
         return _Outcome(op=op, battery=batt, bus_W=bus, ok=ok, w_engine=w_new, inertia_W=inertia_W,
                         torque=float(step.wheel_torque_Nm))
+
+    def _static(self, step, ctrl):
+        """``Powertrain.evaluate`` at the step, remembered for an exactly repeated step (a car
+        at rest repeats the same standstill point for many steps)."""
+        key = (float(step.speed_mps), float(step.wheel_torque_Nm), int(step.gear), float(step.dt_s),
+               tuple(sorted((k, float(v)) for k, v in ctrl.items())))
+        op = self._memo.get(key)
+        if op is None:
+            op = self.pt.evaluate(step, ctrl)
+            if key[0] == 0.0:  # only standstill points repeat exactly; keep the memo small
+                self._memo[key] = op
+        return op
 
     def _limit_engine(self, step, controls, eng, soc, h, start_W) -> "_Outcome":
         """Largest engine power between 0 and its actual power that makes the step feasible
