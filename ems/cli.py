@@ -1,4 +1,5 @@
-"""The ``ems`` command line: ``ems cycles``, ``ems vehicles``, ``ems strategies`` (``ems --help``).
+"""The ``ems`` command line: ``ems run``, ``ems cycles``, ``ems vehicles``, ``ems strategies``
+(``ems --help``).
 
 Exit codes: 0 success, 2 bad input (the message says what to fix).
 """
@@ -48,6 +49,70 @@ def _strategies(args) -> int:
     return 0
 
 
+def _setting(text: str):
+    """``key=value`` of ``--set``: the value read as a Python literal (number, None, True,
+    a string otherwise)."""
+    import ast
+
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"--set {text!r}: write key=value, e.g. soc_points=801")
+    key, value = text.split("=", 1)
+    try:
+        return key.strip(), ast.literal_eval(value.strip())
+    except (ValueError, SyntaxError):
+        return key.strip(), value.strip()
+
+
+def _run(args) -> int:
+    import ems
+
+    problem = ems.Problem(vehicle=args.vehicle, cycle=args.cycle, soc_init=args.soc_init, soc_final=args.soc_final)
+    strategy = ems.strategy(args.strategy, **dict(args.set or []))
+    if args.validate:
+        fwd = ems.validate(strategy, problem)
+        res = fwd.backward
+    else:
+        fwd, res = None, strategy.solve(problem)
+    s = res.summary()
+    rows = [("vehicle / cycle / strategy", f"{problem.vehicle.name} / {problem.cycle.name} / {strategy.name}"),
+            ("status", f"{res.status}: {res.message}")]
+    if res.trajectory is not None:
+        rows += [("fuel [L/100km]", f"{s['fuel [L/100km]']:.3f}"), ("CO2 [g/km]", f"{s['CO2 [g/km]']:.1f}"),
+                 ("SOC start / end [-]", f"{s['soc_init [-]']:.4f} / {s['soc_final [-]']:.4f}"),
+                 ("SOC-corrected fuel [L/100km]", f"{s['fuel_soc_corrected [L/100km]']:.3f}"),
+                 ("engine starts [-]", f"{s['engine_starts [-]']}"),
+                 ("computation time [s]", f"{s['computation_time [s]']:.3f}")]
+    if fwd is not None:
+        rows += [("forward verdict", "passed" if fwd.passed else "failed: " + "; ".join(fwd.reasons) + fwd.deficit)]
+        if fwd.run is not None:
+            rows += [("forward fuel [L/100km]", f"{fwd.fuel_l_per_100km:.3f} ({100 * fwd.fuel_error:+.1f} %)"),
+                     ("forward SOC end [-]", f"{fwd.soc_final:.4f}"),
+                     ("speed error max [km/h]", f"{fwd.speed_error_max_kmh:.2f}")]
+    width = max(len(k) for k, _ in rows)
+    for k, v in rows:
+        print(f"{k:{width}s}  {v}")
+    if args.out:
+        _write_timeseries(fwd.timeseries if fwd is not None and fwd.run is not None else res.timeseries, args.out)
+    ok = res.success and (fwd is None or fwd.passed)
+    return 0 if ok else 1
+
+
+def _write_timeseries(df, path: str) -> None:
+    from pathlib import Path
+
+    out = Path(path)
+    if out.suffix == ".csv":
+        df.to_csv(out, index=False)
+    elif out.suffix == ".parquet":
+        try:
+            df.to_parquet(out, index=False)
+        except ImportError as e:
+            raise ValueError(f"--out {path}: writing parquet needs pyarrow ({e}); use a .csv name or pip install pyarrow") from None
+    else:
+        raise ValueError(f"--out {path}: the time series is written as .csv or .parquet, not {out.suffix or 'no suffix'!r}")
+    print(f"time series: {out}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ems", description="HEV energy management toolbox: drive cycles, vehicles, backward model.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -56,6 +121,18 @@ def build_parser() -> argparse.ArgumentParser:
     st = sub.add_parser("strategies", help="list the energy-management strategies (ems.strategy names)")
     st.add_argument("--settings", action="store_true", help="also list each strategy's settings and defaults")
     st.set_defaults(func=_strategies)
+    r = sub.add_parser("run", help="solve one vehicle on one cycle with one strategy and print its KPIs",
+                       description="Exit codes: 0 success, 1 no feasible result or a failed validation, 2 bad input.")
+    r.add_argument("--vehicle", required=True, help="a shipped vehicle (ems vehicles)")
+    r.add_argument("--cycle", required=True, help="a shipped cycle (ems cycles) or a CSV path")
+    r.add_argument("--strategy", default="dp", help="a strategy name (ems strategies); default dp")
+    r.add_argument("--soc-init", type=float, default=0.6, help="initial SOC [-] (default 0.6)")
+    r.add_argument("--soc-final", type=float, default=None, help="final SOC target [-] (default: the initial)")
+    r.add_argument("--set", action="append", type=_setting, metavar="KEY=VALUE",
+                   help="a strategy setting, e.g. --set soc_points=801 (repeatable)")
+    r.add_argument("--validate", action="store_true", help="also run the forward model in closed loop (ems.validate)")
+    r.add_argument("--out", help="write the time series to FILE.csv or FILE.parquet")
+    r.set_defaults(func=_run)
     return p
 
 

@@ -41,3 +41,32 @@ def test_strategies_lists_every_registered_name(capsys):
     for name in ems.strategy_names():
         assert any(line.startswith(name + " ") for line in out.splitlines())
     assert "soc_points = 401" in out
+
+
+def test_run_prints_kpis_and_writes_the_time_series(capsys, tmp_path):
+    import pandas as pd
+
+    out = tmp_path / "ts.csv"
+    assert main(["run", "--vehicle", "prius", "--cycle", "ECE", "--strategy", "dp", "--set", "soc_points=201",
+                 "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "fuel [L/100km]" in text and "SOC start / end [-]" in text and "ok: final SOC within" in text
+    df = pd.read_csv(out)
+    assert len(df) == 195 and "battery_discharge_power [W]" in df.columns
+
+
+def test_run_exit_codes(capsys, tmp_path):
+    # 1: solved, but no feasible result (unreachable SOC target); the message says why
+    assert main(["run", "--vehicle", "prius", "--cycle", "ECE", "--soc-init", "0.42", "--soc-final", "0.79"]) == 1
+    assert "reachable only from an initial SOC" in capsys.readouterr().out
+    # 2: bad input, one line naming the setting / the file suffix
+    assert main(["run", "--vehicle", "prius", "--cycle", "ECE", "--set", "soc_grid=3"]) == 2
+    assert "no setting(s) ['soc_grid']" in capsys.readouterr().err
+    assert main(["run", "--vehicle", "prius", "--cycle", "ECE", "--out", str(tmp_path / "x.xlsx")]) == 2
+    assert ".csv or .parquet" in capsys.readouterr().err
+
+
+def test_run_with_validation(capsys):
+    assert main(["run", "--vehicle", "prius", "--cycle", "ECE", "--strategy", "thermostat", "--validate"]) == 0
+    text = capsys.readouterr().out
+    assert "forward verdict" in text and "passed" in text
