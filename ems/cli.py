@@ -97,6 +97,19 @@ def _run(args) -> int:
     return 0 if ok else 1
 
 
+def _report(args) -> int:
+    from tqdm import tqdm
+
+    from .report import fuel_soc
+
+    df = fuel_soc.build(args.vehicle, args.cycle, args.out, soc_init=args.soc_init,
+                        progress=lambda jobs: tqdm(jobs, desc="runs", disable=args.quiet))
+    print(df[["strategy", "setting", "fuel [g]", "battery_energy [kJ]", "soc_final [-]",
+              "fuel_corrected [L/100km]"]].to_string(index=False, float_format="%.3f"))
+    print(f"report: {args.out}/report.html")
+    return 0
+
+
 def _write_timeseries(df, path: str) -> None:
     from pathlib import Path
 
@@ -133,6 +146,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--validate", action="store_true", help="also run the forward model in closed loop (ems.validate)")
     r.add_argument("--out", help="write the time series to FILE.csv or FILE.parquet")
     r.set_defaults(func=_run)
+    rp = sub.add_parser("report", help="write a report: fuel-soc")
+    rsub = rp.add_subparsers(dest="report", required=True)
+    fs = rsub.add_parser("fuel-soc", help="fuel against battery energy change: DP final-SOC sweep, ECMS factor sweep, "
+                                         "thermostat, rules, the regression (SOC correction)")
+    fs.add_argument("--vehicle", required=True)
+    fs.add_argument("--cycle", required=True)
+    fs.add_argument("--soc-init", type=float, default=0.6)
+    fs.add_argument("--out", required=True, help="output directory (report.html, fuel_soc.csv, PNG)")
+    fs.add_argument("--quiet", action="store_true", help="no progress bar")
+    fs.set_defaults(func=_report)
     return p
 
 

@@ -1,0 +1,114 @@
+"""Fuel-versus-SOC report for one vehicle on one cycle.
+
+What a charge-sustaining comparison hides: every strategy ends at some SOC, and fuel is only
+comparable at the same battery energy change. The report puts every run on one plane, fuel
+[g] against the net stored battery energy taken ``dE`` [kJ] (> 0 depleted):
+
+* **DP sweep**: dynamic programming to a range of final-SOC targets: the optimal
+  fuel-vs-dE line, the lower bound of every strategy on this plane;
+* **ECMS sweep**: ECMS at a range of equivalence factors (each ends where its factor takes it);
+* thermostat, rules and the adaptive ECMS at their defaults;
+* the **regression** of fuel against dE over the DP sweep (SAE J1711 / WLTP-style linear SOC
+  correction, :func:`ems.soc_correction.regression`): its intercept is the charge-sustaining
+  fuel, its slope the marginal fuel cost of battery energy; each strategy's corrected fuel is
+  ``m - slope dE``.
+
+``build(vehicle, cycle, out_dir)`` writes ``report.html`` (self-contained), ``fuel_soc.csv``
+and the PNG figures, and returns the table.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .. import soc_correction
+from ..problem import Problem
+from ..registry import strategy
+from .html import HtmlReport
+
+
+def runs(vehicle, cycle, soc_init=0.6, soc_targets=None, factors=None, progress=None) -> tuple[pd.DataFrame, dict]:
+    """Solve the sweeps; returns the table (one row per run) and the fitted regression."""
+    base = Problem(vehicle=vehicle, cycle=cycle, soc_init=soc_init)
+    b = base.vehicle.battery
+    if b is None:
+        raise ValueError(f"vehicle '{base.vehicle.name}' has no battery: a fuel-vs-SOC report needs a hybrid")
+    if soc_targets is None:  # +-0.1 on an NEDC-long cycle, less on shorter ones (fuel cannot go below 0)
+        span = 0.1 * min(1.0, base.cycle.duration_s / 1180.0)
+        lo, hi = max(b.soc_min + 0.005, soc_init - span), min(b.soc_max - 0.005, soc_init + span)
+        soc_targets = np.linspace(lo, hi, 7)
+    if factors is None:
+        s0 = strategy("ecms").solve(base).info.get("equivalence_factor", 2.5)
+        factors = s0 * np.array([0.9, 0.95, 0.98, 1.0, 1.02, 1.05, 1.1])
+    jobs = [("dp", {"soc_final": float(t)}, {}) for t in soc_targets]
+    jobs += [("ecms", {}, {"equivalence_factor": float(s)}) for s in factors]
+    jobs += [(name, {}, {}) for name in ("aecms", "thermostat", "rules")]
+    rows, dp_results = [], []
+    for name, pkw, skw in (progress(jobs) if progress else jobs):
+        p = Problem(vehicle=base.vehicle, cycle=base.cycle, soc_init=soc_init, **pkw) if pkw else base
+        r = strategy(name, **skw).solve(p)
+        if r.trajectory is None:
+            continue
+        if name == "dp":
+            dp_results.append(r)
+        rows.append({"strategy": name, "setting": (f"soc_final={pkw['soc_final']:.3f}" if pkw else
+                                                   f"s={skw['equivalence_factor']:.3f}" if skw else "default"),
+                     "fuel [g]": r.fuel_g, "battery_energy [kJ]": r.battery_energy_J / 1e3,
+                     "soc_final [-]": r.soc_final, "fuel [L/100km]": r.fuel_l_per_100km, "success": r.success})
+    df = pd.DataFrame(rows)
+    fit = soc_correction.regression(dp_results)
+    df["fuel_corrected [g]"] = df["fuel [g]"] - fit["slope_g_per_J"] * df["battery_energy [kJ]"] * 1e3
+    df["fuel_corrected [L/100km]"] = (df["fuel_corrected [g]"] / base.vehicle.engine.fuel_density_g_per_L
+                                      / base.cycle.distance_km * 100)
+    return df, fit
+
+
+def figure(df: pd.DataFrame, fit: dict, title: str):
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 5))
+    styles = {"dp": ("o-", "DP, final-SOC sweep"), "ecms": ("s--", "ECMS, equivalence-factor sweep"),
+              "aecms": ("^", "adaptive ECMS"), "thermostat": ("D", "thermostat"), "rules": ("v", "rules")}
+    for name, (style, label) in styles.items():
+        sub = df[df["strategy"] == name].sort_values("battery_energy [kJ]")
+        if len(sub):
+            ax.plot(sub["battery_energy [kJ]"], sub["fuel [g]"], style, label=label, ms=6)
+    x = np.linspace(df["battery_energy [kJ]"].min(), df["battery_energy [kJ]"].max(), 2)
+    ax.plot(x, fit["intercept_g"] + fit["slope_g_per_J"] * x * 1e3, ":", color="grey",
+            label=f"regression over DP: {fit['intercept_g']:.1f} g at dE = 0, {fit['slope_g_per_J'] * 1e6:.1f} g/MJ")
+    ax.axvline(0.0, color="k", lw=0.6)
+    ax.set_xlabel("net stored battery energy taken dE [kJ] (> 0 depleted)")
+    ax.set_ylabel("fuel [g]")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def build(vehicle, cycle, out_dir, soc_init: float = 0.6, progress=None) -> pd.DataFrame:
+    """Run the sweeps and write the report into ``out_dir`` (see the module docstring)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    df, fit = runs(vehicle, cycle, soc_init, progress=progress)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    df.to_csv(out / "fuel_soc.csv", index=False)
+    name_v = vehicle if isinstance(vehicle, str) else vehicle.name
+    name_c = cycle if isinstance(cycle, str) else cycle.name
+    rep = HtmlReport(f"Fuel versus SOC: {name_v} on {name_c}")
+    rep.text(__doc__.split("\n\n", 1)[1].replace("\n", " "))
+    fig = figure(df, fit, f"{name_v} on {name_c}, from SOC {soc_init}")
+    rep.figure(fig, "fuel_soc", caption="fuel against battery energy change, every run")
+    plt.close(fig)
+    rep.heading("Regression over the DP sweep")
+    rep.table(pd.DataFrame([{k: v for k, v in fit.items() if k != "corrected_g"}]), float_format="{:.5g}")
+    rep.heading("Runs")
+    rep.table(df, caption="fuel_soc.csv", float_format="{:.4g}")
+    rep.write(out)
+    return df
