@@ -278,16 +278,7 @@ def test_fuel_is_insensitive_to_the_step_size():
 
 # -- backward / forward agreement ----------------------------------------------------------
 
-AGREEMENT_XFAIL = {
-    "series_hev": ("series_hev, DP on ECE: forward fuel 36.017 g vs backward 34.702 g (+3.79 %, limit 3 %); final SOC "
-                   "0.59927 vs 0.59902, 0 s outside the band. The engine starts account for most of it: with "
-                   "engine_start_time_s = 0 the error is +1.31 % (3 starts, 6.5 kJ of cranking energy from the battery, "
-                   "which the backward model does not have)"),
-}
-
-
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=AGREEMENT_XFAIL[n]))
-                                  if n in AGREEMENT_XFAIL else n for n in VEHICLES])
+@pytest.mark.parametrize("name", [n for n in VEHICLES if n != "series_hev"])
 def test_backward_forward_agreement_under_dp_on_ece(name):
     res = dp_on_ece(name)
     b = res.backward
@@ -301,6 +292,21 @@ def test_backward_forward_agreement_under_dp_on_ece(name):
     assert res.run.tolerance_band_violation_s() == 0.0, report
     assert res.run.infeasible_steps == 0, report
     assert res.passed, report + f"; reasons: {res.reasons}"
+
+
+def test_series_hev_agreement_and_what_cranking_costs():
+    """The series HEV cranks its genset from rest (0.3 s, energy from the battery), which the
+    backward model does not see. Without cranking the forward run agrees with the backward one
+    like the other vehicles; with it, the verdict fails on fuel alone (ECE, 3 starts: about
+    +4.9 % against +2.1 %), the SOC still agreeing, the extra fuel positive."""
+    without = ems.validate(DP, problem("series_hev"), engine_start_time_s=0.0)
+    assert without.passed, without.reasons
+    assert without.run.books["engine_start_loss_J"] == 0.0
+    with_crank = dp_on_ece("series_hev")
+    assert with_crank.run.books["engine_start_loss_J"] > 0.0
+    assert [r.split()[0] for r in with_crank.reasons] == ["fuel"], with_crank.reasons
+    assert abs(with_crank.soc_error) <= SOC_TOL
+    assert with_crank.fuel_g > without.fuel_g
 
 
 # -- settings ----------------------------------------------------------------------------
