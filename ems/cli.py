@@ -1,7 +1,8 @@
-"""The ``ems`` command line: ``ems run``, ``ems cycles``, ``ems vehicles``, ``ems strategies``
-(``ems --help``).
+"""The ``ems`` command line: ``ems run``, ``ems study``, ``ems report fuel-soc``, ``ems cycles``,
+``ems vehicles``, ``ems strategies`` (``ems --help``).
 
-Exit codes: 0 success, 2 bad input (the message says what to fix).
+Exit codes: 0 success, 1 no feasible result or a failed validation (``ems run``), 2 bad input
+(the message, one line, says what to fix).
 """
 from __future__ import annotations
 
@@ -110,6 +111,21 @@ def _report(args) -> int:
     return 0
 
 
+def _study(args) -> int:
+    from tqdm import tqdm
+
+    from . import study
+
+    st = study.load(args.file)  # every key checked before anything runs
+    out = args.out or f"out/{st.path.stem}"
+    df, path = study.run(st, out, progress=lambda jobs: tqdm(jobs, desc=st.path.stem, disable=args.quiet))
+    cols = [c for c in ("vehicle", "cycle", "strategy", "status", "setting", "fuel [L/100km]", "soc_final [-]",
+                        "fuel_soc_corrected [L/100km]", "fuel_corrected [L/100km]", "forward_passed") if c in df]
+    print(df[cols].to_string(index=False, float_format="%.3f"))
+    print(f"report: {path}")
+    return 0
+
+
 def _write_timeseries(df, path: str) -> None:
     from pathlib import Path
 
@@ -146,6 +162,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--validate", action="store_true", help="also run the forward model in closed loop (ems.validate)")
     r.add_argument("--out", help="write the time series to FILE.csv or FILE.parquet")
     r.set_defaults(func=_run)
+    sy = sub.add_parser("study", help="run a declarative study file (vehicles x cycles x strategies x settings)",
+                        description="Runs a study TOML file (see ems.study; studies/*.toml) and writes DIR/report.html, "
+                                    "DIR/results.csv and the time series. Every key is checked first.")
+    sy.add_argument("file", help="the study file, e.g. studies/topology_comparison.toml")
+    sy.add_argument("--out", help="output directory (default out/<file stem>)")
+    sy.add_argument("--quiet", action="store_true", help="no progress bar")
+    sy.set_defaults(func=_study)
     rp = sub.add_parser("report", help="write a report: fuel-soc")
     rsub = rp.add_subparsers(dest="report", required=True)
     fs = rsub.add_parser("fuel-soc", help="fuel against battery energy change: DP final-SOC sweep, ECMS factor sweep, "

@@ -1,0 +1,141 @@
+"""Declarative study files (``ems study``): every key checked before anything runs, a small
+matrix run end to end, the fuel-soc kind, the shipped study files parse."""
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from ems import study
+from ems.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+
+SMALL = """title = "small"
+vehicles = ["prius", "reference_car"]
+cycles = ["ECE"]
+validate = true
+[[strategies]]
+name = "dp"
+settings = {soc_points = 401}
+[[strategies]]
+name = "thermostat"
+"""
+
+
+def _file(tmp_path, text, name="s.toml"):
+    f = tmp_path / name
+    f.write_text(text)
+    return f
+
+
+@pytest.mark.parametrize("text, words", [
+    ('title = "t"\nvehicle = ["prius"]\n', ["unknown key 'vehicle'", "the top level", "did you mean 'vehicles'", "'cycles'"]),
+    ('vehicles = ["pruis"]\ncycles = ["ECE"]\n[[strategies]]\nname = "dp"\n', ["vehicle 'pruis'", "did you mean 'prius'", "insight"]),
+    ('vehicles = ["prius"]\ncycles = ["NEDD"]\n[[strategies]]\nname = "dp"\n', ["cycle 'NEDD'", "did you mean 'NEDC'"]),
+    ('vehicles = ["prius"]\ncycles = ["ECE"]\n[[strategies]]\nname = "dpp"\n', ["strategy 'dpp'", "did you mean 'dp'"]),
+    ('vehicles = ["prius"]\ncycles = ["ECE"]\n[[strategies]]\nname = "dp"\nsettings = {soc_point = 3}\n',
+     ["no setting 'soc_point'", "did you mean 'soc_points'"]),
+    ('vehicles = ["prius"]\ncycles = ["ECE"]\n[[strategies]]\nname = "dp"\nsettings = {soc_points = 1}\n',
+     ["soc_points = 1", "lower limit"]),
+    ('vehicles = ["prius"]\ncycles = ["ECE"]\n[[strategies]]\nname = "dp"\nsweeps = {soc_points = [3]}\n',
+     ["unknown key 'sweeps'", "[[strategies]] entry 1", "did you mean 'sweep'"]),
+    ('vehicles = ["prius"]\ncycles = ["ECE"]\n[[strategies]]\nname = "dp"\nsweep = {soc_points = 201}\n',
+     ["sweep soc_points = 201", "non-empty list"]),
+    ('vehicles = ["prius"]\ncycles = ["ECE"]\nvalidate = "yes"\n[[strategies]]\nname = "dp"\n', ["'validate'", "must be a bool"]),
+    ('vehicles = ["prius"]\ncycles = ["ECE"]\n[forward]\ndt = 0.1\n[[strategies]]\nname = "dp"\n',
+     ["unknown key 'dt' in [forward]", "dt_s"]),
+    ('vehicles = ["prius"]\ncycles = ["ECE"]\n', ["needs a non-empty 'strategies'"]),
+    ('kind = "fuel_soc"\n', ["kind 'fuel_soc'", "did you mean 'fuel-soc'"]),
+    ('kind = "fuel-soc"\nvehicle = "prius"\n', ["needs 'cycle'"]),
+    ('title = "t\n', ["not valid TOML", "line 1"]),
+])
+def test_a_typo_is_named_with_the_allowed_values(tmp_path, text, words):
+    f = _file(tmp_path, text)
+    with pytest.raises(study.StudyError) as e:
+        study.load(f)
+    msg = str(e.value)
+    assert str(f) in msg
+    for w in words:
+        assert w in msg, (w, msg)
+
+
+def test_cli_study_bad_file_exit_code_2_and_one_line(tmp_path, capsys):
+    f = _file(tmp_path, 'vehicles = ["prius"]\ncycles = ["ECE"]\n[[strategies]]\nname = "ecms"\nsetting = {}\n')
+    assert main(["study", str(f), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "unknown key 'setting'" in err and "did you mean 'settings'" in err
+    assert not (tmp_path / "o").exists()  # nothing ran
+
+
+def test_sweep_expands_and_labels(tmp_path):
+    f = _file(tmp_path, 'vehicles = ["prius", "insight"]\ncycles = ["ECE", "EUDC"]\n[[strategies]]\nname = "dp"\n'
+                        'sweep = {soc_points = [101, 201], control_points = [51]}\n[[strategies]]\nname = "rules"\n')
+    runs = study.load(f).runs()
+    assert len(runs) == 2 * 2 * 3
+    assert [r.label for r in runs[:3]] == ["dp soc_points=101 control_points=51", "dp soc_points=201 control_points=51",
+                                           "rules"]
+    assert runs[1].settings == {"soc_points": 201, "control_points": 51}
+
+
+def test_a_cycle_csv_relative_to_the_study_file(tmp_path):
+    import cycles
+
+    cycles.write_csv(cycles.load("ECE"), tmp_path / "my_cycle.csv")
+    f = _file(tmp_path, 'vehicles = ["prius"]\ncycles = ["my_cycle.csv"]\n[[strategies]]\nname = "dp"\n')
+    assert study.load(f).cycles == (str(tmp_path / "my_cycle.csv"),)
+
+
+def test_small_matrix_end_to_end(tmp_path, capsys):
+    f = _file(tmp_path, SMALL)
+    out = tmp_path / "out"
+    assert main(["study", str(f), "--out", str(out), "--quiet"]) == 0
+    assert "report:" in capsys.readouterr().out
+    df = pd.read_csv(out / "results.csv")
+    assert len(df) == 4 and set(df["strategy"]) == {"dp", "thermostat"}
+    assert {"forward_passed", "forward_fuel_error [%]", "speed_error_max [km/h]", "fuel_soc_corrected [L/100km]"} <= set(df)
+    # the study runs exactly what ems.Problem + strategy.solve give
+    import ems
+
+    p = ems.Problem(vehicle="prius", cycle="ECE", soc_init=0.6)
+    direct = ems.DynamicProgramming(soc_points=401).solve(p).fuel_l_per_100km
+    got = df[(df["vehicle"] == "prius") & (df["strategy"] == "dp")]["fuel [L/100km]"].item()
+    assert got == pytest.approx(direct, rel=1e-12)
+    # the reference car has no battery: every strategy gives the same fuel
+    ref = df[df["vehicle"] == "reference_car"]["fuel [L/100km]"]
+    assert ref.max() == pytest.approx(ref.min(), rel=1e-12)
+    assert df["forward_passed"].all()
+    html = (out / "report.html").read_text()
+    assert html.count("<img") == 1 and "data:image/png;base64," in html  # the ECE bar chart, embedded
+    assert "Forward validation verdicts" in html and "<table" in html and "Is the parallel HEV" not in html
+    assert (out / "fuel_ECE.png").stat().st_size > 1000
+    ts = sorted(p.name for p in (out / "timeseries").iterdir())
+    assert "prius_ECE_dp.csv" in ts and "prius_ECE_dp_forward.csv" in ts and len(ts) == 8
+
+
+def test_parallel_vs_prius_table():
+    df = pd.DataFrame({"vehicle": ["parallel_hev", "prius", "parallel_hev", "prius", "series_hev"],
+                       "cycle": ["NEDC"] * 5, "strategy": ["dp", "dp", "rules", "rules", "dp"],
+                       "status": ["ok"] * 5, "fuel_soc_corrected [L/100km]": [3.5, 3.6, 4.2, 4.0, 4.4]})
+    t = study.parallel_vs_prius(df)
+    assert list(t["parallel / prius [-]"]) == pytest.approx([3.5 / 3.6, 4.2 / 4.0])
+    assert study.parallel_vs_prius(df[df["vehicle"] != "prius"]) is None
+
+
+def test_fuel_soc_kind(tmp_path, monkeypatch):
+    calls = {}
+    from ems.report import fuel_soc
+
+    def fake_build(vehicle, cycle, out, soc_init, progress):  # the report itself is tested in test_fuel_soc_report
+        calls.update(vehicle=vehicle, cycle=cycle, soc_init=soc_init)
+        return pd.DataFrame()
+
+    monkeypatch.setattr(fuel_soc, "build", fake_build)
+    f = _file(tmp_path, 'kind = "fuel-soc"\nvehicle = "prius"\ncycle = "ECE"\nsoc_init = 0.55\n')
+    study.run(f, tmp_path / "o")
+    assert calls == {"vehicle": "prius", "cycle": "ECE", "soc_init": 0.55}
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in (ROOT / "studies").glob("*.toml")))
+def test_shipped_study_files_parse(name):
+    s = study.load(ROOT / "studies" / name)
+    assert s.title and (s.kind == "fuel-soc" or s.runs())
