@@ -31,6 +31,7 @@ from tqdm import tqdm  # noqa: E402
 import cycles  # noqa: E402
 import models  # noqa: E402
 from ems.report import HtmlReport  # noqa: E402
+from ems.report.figures import bsfc_map  # noqa: E402
 
 CO2_PER_FUEL = 3.17  # kg CO2 per kg gasoline (DESIGN.md)
 DEFAULT_CYCLES = ("NEDC", "WLTC3b", "UDDS", "FTP75", "HWFET", "US06")
@@ -82,29 +83,6 @@ def reference_fuel(cycle_names):
             "feasible": tr.feasible, "time [s]": dt})
         trajs[c] = tr
     return veh, pd.DataFrame(rows), trajs
-
-
-def bsfc_figure(veh, traj, cycle_name):
-    e = veh.engine
-    w = np.linspace(e.min_speed_rad_s, e.max_speed_rad_s, 120)
-    tq = np.linspace(1.0, float(np.max(e.max_torque_Nm)), 120)
-    W, T = np.meshgrid(w, tq)
-    b = e.bsfc(W, T)
-    b = np.where(T <= e.max_torque(W), b, np.nan)
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    cs = ax.contour(W * 30 / np.pi, T, b, levels=[240, 250, 260, 280, 300, 350, 400, 500], colors="0.5", linewidths=0.8)
-    ax.clabel(cs, fmt="%d", fontsize=7)
-    ax.plot(w * 30 / np.pi, e.max_torque(w), "k-", label="full load")
-    p, ws, ts, _ = e.optimal_operating_line()
-    ax.plot(ws * 30 / np.pi, ts, "g--", label="optimal operating line")
-    op = traj.operation
-    ax.plot(np.asarray(op.engine_speed_rad_s) * 30 / np.pi, op.engine_torque_Nm, ".", ms=2, color="tab:red",
-            label=f"operating points ({cycle_name})")
-    ax.set_xlabel("engine speed [rpm]")
-    ax.set_ylabel("engine torque [N m]")
-    ax.set_title(f"{veh.name}: BSFC [g/kWh] map and operating points")
-    ax.legend(fontsize=8, loc="lower right")
-    return fig
 
 
 def speed_figure(cycle_names):
@@ -169,7 +147,9 @@ def main(argv=None) -> int:
     r.text("The 2004 thesis found 6.34 L/100 km on the NEDC for its reference car and expected 7-8 L/100 km. "
            "Here the reference car follows the R83 gear schedule on the NEDC and a speed-based shift rule elsewhere.")
     r.table(fuel, caption="reference car fuel consumption and energy flows")
-    r.figure(bsfc_figure(veh, trajs[args.cycles[0]], args.cycles[0]), "reference_bsfc", "engine operating points")
+    op = trajs[args.cycles[0]].operation
+    r.figure(bsfc_map(veh.engine, {f"operating points ({args.cycles[0]})": (op.engine_speed_rad_s, op.engine_torque_Nm)},
+                      f"{veh.name}: BSFC [g/kWh] map and operating points"), "reference_bsfc", "engine operating points")
     steps.update()
     steps.close()
 

@@ -11,7 +11,11 @@ comparable at the same battery energy change. The report puts every run on one p
 * the **regression** of fuel against dE over the DP sweep (SAE J1711 / WLTP-style linear SOC
   correction, :func:`ems.soc_correction.regression`): its intercept is the charge-sustaining
   fuel, its slope the marginal fuel cost of battery energy; each strategy's corrected fuel is
-  ``m - slope dE``.
+  ``m - slope dE``;
+* for one run of each strategy (DP charge-sustaining, ECMS at its tuned factor, the others at
+  their defaults): SOC trajectories and cumulative fuel, the engine operating points on the
+  BSFC map with the optimal operating line, and the energy flows (fuel, battery, the losses
+  of every component, auxiliaries, wheels, braking, regeneration; :mod:`ems.report.figures`).
 
 ``build(vehicle, cycle, out_dir)`` writes ``report.html`` (self-contained), ``fuel_soc.csv``
 and the PNG figures, and returns the table.
@@ -29,8 +33,9 @@ from ..registry import strategy
 from .html import HtmlReport
 
 
-def runs(vehicle, cycle, soc_init=0.6, soc_targets=None, factors=None, progress=None) -> tuple[pd.DataFrame, dict]:
-    """Solve the sweeps; returns the table (one row per run) and the fitted regression."""
+def runs(vehicle, cycle, soc_init=0.6, soc_targets=None, factors=None, progress=None) -> tuple[pd.DataFrame, dict, dict]:
+    """Solve the sweeps; returns the table (one row per run), the fitted regression and the
+    results by the table's ``label`` (``"dp soc_final=0.600"``, ``"ecms s=2.512"``, ``"rules"`` ...)."""
     base = Problem(vehicle=vehicle, cycle=cycle, soc_init=soc_init)
     b = base.vehicle.battery
     if b is None:
@@ -45,7 +50,7 @@ def runs(vehicle, cycle, soc_init=0.6, soc_targets=None, factors=None, progress=
     jobs = [("dp", {"soc_final": float(t)}, {}) for t in soc_targets]
     jobs += [("ecms", {}, {"equivalence_factor": float(s)}) for s in factors]
     jobs += [(name, {}, {}) for name in ("aecms", "thermostat", "rules")]
-    rows, dp_results = [], []
+    rows, dp_results, results = [], [], {}
     for name, pkw, skw in (progress(jobs) if progress else jobs):
         p = Problem(vehicle=base.vehicle, cycle=base.cycle, soc_init=soc_init, **pkw) if pkw else base
         r = strategy(name, **skw).solve(p)
@@ -53,8 +58,11 @@ def runs(vehicle, cycle, soc_init=0.6, soc_targets=None, factors=None, progress=
             continue
         if name == "dp":
             dp_results.append(r)
-        rows.append({"strategy": name, "setting": (f"soc_final={pkw['soc_final']:.3f}" if pkw else
-                                                   f"s={skw['equivalence_factor']:.3f}" if skw else "default"),
+        setting = (f"soc_final={pkw['soc_final']:.3f}" if pkw else
+                   f"s={skw['equivalence_factor']:.3f}" if skw else "default")
+        label = name if setting == "default" else f"{name} {setting}"
+        results[label] = r
+        rows.append({"strategy": name, "setting": setting, "label": label,
                      "fuel [g]": r.fuel_g, "battery_energy [kJ]": r.battery_energy_J / 1e3,
                      "soc_final [-]": r.soc_final, "fuel [L/100km]": r.fuel_l_per_100km, "success": r.success})
     df = pd.DataFrame(rows)
@@ -62,7 +70,22 @@ def runs(vehicle, cycle, soc_init=0.6, soc_targets=None, factors=None, progress=
     df["fuel_corrected [g]"] = df["fuel [g]"] - fit["slope_g_per_J"] * df["battery_energy [kJ]"] * 1e3
     df["fuel_corrected [L/100km]"] = (df["fuel_corrected [g]"] / base.vehicle.engine.fuel_density_g_per_L
                                       / base.cycle.distance_km * 100)
-    return df, fit
+    return df, fit, results
+
+
+def representatives(df: pd.DataFrame, results: dict, soc_init: float) -> dict:
+    """One run per strategy: DP with the final-SOC target nearest ``soc_init``, ECMS at the
+    factor of the sweep's middle (the tuned one), the others as they are."""
+    out = {}
+    for name, sub in df.groupby("strategy", sort=False):
+        if name == "dp":
+            i = (sub["setting"].str.slice(len("soc_final=")).astype(float) - soc_init).abs().idxmin()
+        elif name == "ecms":
+            i = sub.index[len(sub) // 2]
+        else:
+            i = sub.index[0]
+        out[df.loc[i, "label"]] = results[df.loc[i, "label"]]
+    return out
 
 
 def figure(df: pd.DataFrame, fit: dict, title: str):
@@ -95,7 +118,9 @@ def build(vehicle, cycle, out_dir, soc_init: float = 0.6, progress=None) -> pd.D
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    df, fit = runs(vehicle, cycle, soc_init, progress=progress)
+    from .figures import bsfc_map, energy_flows, engine_points, trajectories
+
+    df, fit, results = runs(vehicle, cycle, soc_init, progress=progress)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     df.to_csv(out / "fuel_soc.csv", index=False)
@@ -108,6 +133,22 @@ def build(vehicle, cycle, out_dir, soc_init: float = 0.6, progress=None) -> pd.D
     plt.close(fig)
     rep.heading("Regression over the DP sweep")
     rep.table(pd.DataFrame([{k: v for k, v in fit.items() if k != "corrected_g"}]), float_format="{:.5g}")
+    reps = representatives(df, results, soc_init)
+    rep.heading("One run of each strategy")
+    fig = trajectories(reps, f"{name_v} on {name_c}: SOC and cumulative fuel")
+    rep.figure(fig, "trajectories", caption="SOC and cumulative fuel against time")
+    plt.close(fig)
+    veh = next(iter(reps.values())).problem.vehicle
+    fig = bsfc_map(veh.engine, {k: engine_points(r) for k, r in reps.items()},
+                   f"{name_v} on {name_c}: fuelled engine operating points on the BSFC [g/kWh] map")
+    rep.figure(fig, "bsfc", caption="engine operating points, full load and the optimal operating line")
+    plt.close(fig)
+    fig, flows = energy_flows(reps, f"{name_v} on {name_c}: energy flows")
+    rep.figure(fig, "energy_flows", caption="inputs (upper bar) and where they went (lower bar) per run")
+    plt.close(fig)
+    flows.to_csv(out / "energy_flows.csv", index=False)
+    rep.table(flows, caption="energy books [kJ] (energy_flows.csv); wheel braking = regenerated + friction brakes "
+                             "+ the drivetrain losses while braking", float_format="{:.4g}")
     rep.heading("Runs")
     rep.table(df, caption="fuel_soc.csv", float_format="{:.4g}")
     rep.write(out)

@@ -1,6 +1,7 @@
 """The fuel-vs-SOC report: DP's final-SOC sweep is the lower envelope, the regression fits."""
 import numpy as np
 import pandas as pd
+import pytest
 
 from ems.cli import main
 from ems.report import fuel_soc
@@ -9,7 +10,7 @@ from ems.report import fuel_soc
 def test_fuel_soc_report_end_to_end(tmp_path, capsys):
     assert main(["report", "fuel-soc", "--vehicle", "prius", "--cycle", "ECE", "--out", str(tmp_path), "--quiet"]) == 0
     html = (tmp_path / "report.html").read_text()
-    assert html.count("data:image/png;base64,") == 1 and "Regression over the DP sweep" in html
+    assert html.count("data:image/png;base64,") == 4 and "Regression over the DP sweep" in html
     df = pd.read_csv(tmp_path / "fuel_soc.csv")
     assert set(df["strategy"]) >= {"dp", "ecms", "thermostat", "rules", "aecms"}
     dp = df[df["strategy"] == "dp"].sort_values("battery_energy [kJ]")
@@ -24,7 +25,7 @@ def test_fuel_soc_report_end_to_end(tmp_path, capsys):
 
 
 def test_regression_over_the_dp_sweep():
-    df, fit = fuel_soc.runs("parallel_hev", "ECE", soc_targets=np.linspace(0.585, 0.615, 5), factors=[2.5, 3.0])
+    df, fit, _ = fuel_soc.runs("parallel_hev", "ECE", soc_targets=np.linspace(0.585, 0.615, 5), factors=[2.5, 3.0])
     assert fit["r2"] > 0.99 and fit["n_runs"] == 5
     assert 0.2 < fit["marginal_efficiency"] < 0.5  # fuel -> stored battery energy, at the margin
     dp = df[df["strategy"] == "dp"]
@@ -33,7 +34,49 @@ def test_regression_over_the_dp_sweep():
 
 
 def test_conventional_car_is_refused_with_a_reason():
-    import pytest
-
     with pytest.raises(ValueError, match="no battery"):
         fuel_soc.runs("reference_car", "ECE")
+
+
+def test_energy_flows_close_and_split_the_wheel_work():
+    import ems
+    from ems.report import figures
+
+    p = ems.Problem(vehicle="series_hev", cycle="ECE", soc_init=0.6)
+    res = {"dp": ems.DynamicProgramming().solve(p), "thermostat": ems.Thermostat().solve(p)}
+    fig, t = figures.energy_flows(res)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    losses = [f"{n} [kJ]" for n, _ in figures._LOSSES]
+    stored = np.maximum(-t["battery_net_taken [kJ]"], 0)
+    ins = t["fuel [kJ]"] + np.maximum(t["battery_net_taken [kJ]"], 0)
+    outs = t[losses].sum(axis=1) + t["wheel_net [kJ]"] + stored
+    assert np.allclose(ins, outs, rtol=1e-9)  # the two bars of each run have the same length
+    assert np.allclose(t["wheel_traction [kJ]"] - t["wheel_braking [kJ]"], t["wheel_net [kJ]"], rtol=1e-9)
+    # the same cycle and vehicle: the wheels ask the same whatever the strategy
+    assert t["wheel_traction [kJ]"].nunique() == 1
+    # regeneration is what the braking energy gives back, never more
+    assert np.all(t["regenerated [kJ]"] <= t["wheel_braking [kJ]"]) and np.all(t["regenerated [kJ]"] > 0)
+    # the wheel energies are the road load's, computed independently of the powertrain
+    import models
+
+    rl = models.road_load(p.vehicle.chassis, p.cycle).energy_breakdown()
+    assert t["wheel_traction [kJ]"].iloc[0] == pytest.approx(rl["traction_J"] / 1e3, rel=1e-9)
+    assert t["wheel_braking [kJ]"].iloc[0] == pytest.approx(rl["braking_J"] / 1e3, rel=1e-9)
+
+
+def test_bsfc_map_draws_points_on_the_engine_map():
+    import ems
+    from ems.report import figures
+    import matplotlib.pyplot as plt
+
+    r = ems.DynamicProgramming().solve(ems.Problem(vehicle="parallel_hev", cycle="ECE", soc_init=0.6))
+    w, tq = figures.engine_points(r)
+    e = r.problem.vehicle.engine
+    assert len(w) == int(np.sum(r.timeseries["fuel_rate [g/s]"] > 0)) and len(w) > 10
+    assert np.all(tq <= e.max_torque(w) + 1e-9) and np.all(w >= e.min_speed_rad_s - 1e-9)
+    fig = figures.bsfc_map(e, {"dp": (w, tq)})
+    labels = [l.get_label() for l in fig.axes[0].lines]
+    assert {"full load", "optimal operating line", "dp"} <= set(labels)
+    plt.close(fig)
