@@ -331,7 +331,9 @@ class EcmsPolicy:
 
     ``R(v)`` lowers the reference by the SOC that braking from the interval's speed ``v``
     [m/s] to rest would regenerate (``regen``: arrays ``(speed, SOC gain)`` from
-    :func:`regen_soc`; None: a constant reference). Anti-windup by conditional
+    :func:`regen_soc`; None: a constant reference). With ``soc_trajectory`` (arrays
+    ``(time [s], SOC [-])``, e.g. the tuned ECMS's own backward run) the reference is that
+    planned trajectory, interpolated in time, instead. Anti-windup by conditional
     integration: the integral is frozen while ``s`` sits at a limit and the error would
     drive it further out. The integral advances with the time between calls (rectangle
     rule on the previous error), so the policy works at any call rate. :meth:`reset`
@@ -347,7 +349,8 @@ class EcmsPolicy:
     """
 
     def __init__(self, problem, model: EcmsModel, grid: dict, s0, kp: float = 0.0, ki: float = 0.0,
-                 s_min: float = 0.0, s_max: float = np.inf, soc_ref: float | None = None, regen=None):
+                 s_min: float = 0.0, s_max: float = np.inf, soc_ref: float | None = None, regen=None,
+                 soc_trajectory=None):
         self.powertrain = problem.vehicle.powertrain
         self.model = model
         self.grid = {k: np.asarray(v, dtype=float) for k, v in grid.items()}
@@ -360,6 +363,7 @@ class EcmsPolicy:
         self.s0 = np.clip(s0, self.s_min, self.s_max) if s0.ndim else float(s0)
         self.soc_ref = float(model.soc_target if soc_ref is None else soc_ref)
         self.regen = None if regen is None else tuple(np.asarray(a, dtype=float) for a in regen)
+        self.trajectory = None if soc_trajectory is None else tuple(np.asarray(a, dtype=float) for a in soc_trajectory)
         self.reset()
 
     def reset(self) -> None:
@@ -372,8 +376,11 @@ class EcmsPolicy:
         self.last_reference = self.soc_ref
         self.last_s = self.s0 if self.constant else min(max(self.s0, self.s_min), self.s_max)
 
-    def reference(self, speed_mps: float) -> float:
-        """The SOC reference at the speed ``speed_mps`` [m/s]."""
+    def reference(self, speed_mps: float, t: float = 0.0) -> float:
+        """The SOC reference at the speed ``speed_mps`` [m/s] and time ``t`` [s]: the planned
+        trajectory where one is given, otherwise the constant or speed-dependent one."""
+        if self.trajectory is not None:
+            return float(np.interp(t, *self.trajectory))
         return self.soc_ref if self.regen is None else self.soc_ref - float(np.interp(speed_mps, *self.regen))
 
     def equivalence_factor(self, t: float, soc, speed_mps: float = 0.0):
@@ -381,7 +388,7 @@ class EcmsPolicy:
         ``speed_mps`` [m/s]; return ``s``."""
         if self.constant:
             return self.last_s
-        ref = self.reference(speed_mps)
+        ref = self.reference(speed_mps, t)
         e = ref - float(soc)
         if self._t is not None:
             dt = max(0.0, t - self._t)
@@ -857,6 +864,9 @@ class ECMS(Strategy):
         Bracket limits of the tuning (default 0.5 and 10).
     tune_max_runs : int
         Most backward runs of the tuning (default 200; :data:`TUNE_LANES` per round).
+    tracking_time_constant_s : float or None
+        Time constant [s] of the causal controller's correction of ``s`` towards the planned
+        SOC trajectory (default 200; None: constant ``s``; :meth:`controller`).
 
     ``info``: ``equivalence_factor``, ``tuning_iterations`` (search rounds; each is one
     backward pass carrying :data:`TUNE_LANES` values of ``s``), ``tuning_runs`` (values of
@@ -869,11 +879,13 @@ class ECMS(Strategy):
     name = "ecms"
     defaults = {"equivalence_factor": None, "control_points": 101, "soc_penalty": 1.0, "battery_power": "stored",
                 "start_fuel": 0.25, "tune_tolerance": 0.005, "initial_equivalence_factor": None,
-                "equivalence_factor_min": 0.5, "equivalence_factor_max": 10.0, "tune_max_runs": 200}
+                "equivalence_factor_min": 0.5, "equivalence_factor_max": 10.0, "tune_max_runs": 200,
+                "tracking_time_constant_s": 200.0}
 
     def _check_settings(self, s):
         _check_common(s)
         check_setting(s, "equivalence_factor", low=0.0, high=1e3)
+        check_setting(s, "tracking_time_constant_s", low=1.0, high=1e7)
         if s["tune_tolerance"] is None or s["tune_max_runs"] is None:
             raise SettingsError(f"settings tune_tolerance = {s['tune_tolerance']!r} and tune_max_runs = "
                                 f"{s['tune_max_runs']!r} must be numbers")
@@ -907,13 +919,38 @@ class ECMS(Strategy):
                     columns=_columns(table, run), info=info)
 
     def controller(self, problem):
-        """The causal policy with the tuned (or given) ``s``: tuned once on the backward
-        model, then deciding on the measured SOC and the actual demand
-        (:class:`EcmsPolicy` with zero gains)."""
+        """The causal policy with the tuned (or given) ``s``, deciding on the measured SOC and
+        the actual demand (:class:`EcmsPolicy`).
+
+        With ``tracking_time_constant_s = tau`` (default 200 s) the policy also corrects
+        ``s`` in proportion to the deviation of the measured SOC from the SOC trajectory
+        that this ECMS plans on the backward model, ``s = s0 + K_p (SOC_plan(t) - SOC)``
+        with ``K_p = 1 / (b tau)`` (``b = d(dSOC/dt)/ds``, :func:`plant_gain`): a
+        first-order loop around the plan with time constant ``tau``, proportional only
+        (no integrator, so no overshoot). On the backward model the deviation is zero and
+        the policy is the constant-``s`` ECMS; on a plant that the backward model does not
+        describe exactly (the forward model's engine starts, lags and cranking energy) a
+        constant ``s`` lets the SOC drift: measured on the forward model (final SOC
+        against the backward run) WLTC3b series -0.078, parallel -0.016, Prius -0.013,
+        Insight on the NEDC -0.015 with the constant ``s`` (``tracking_time_constant_s =
+        None``). Why 200 s: a steady SOC-rate mismatch ``d`` leaves ``d tau`` of SOC error
+        (4e-5 /s on the series HEV's WLTC3b: 0.009), while ``s`` should not chase the
+        seconds-long swings of single accelerations (the A-ECMS discussion in
+        :func:`design_pi`)."""
         if not problem.has_battery:
             return _no_battery_policy
-        s, _, table, model = self._tuned(problem)
-        return EcmsPolicy(problem, model, table.controls, s)
+        s, tun, table, model = self._tuned(problem)
+        tau = self._settings["tracking_time_constant_s"]
+        if tau is None:
+            return EcmsPolicy(problem, model, table.controls, s)
+        run = tun.run if tun is not None else run_table(problem, table, EcmsPolicy(problem, model, table.controls, s))
+        _, b = plant_gain(problem, table, model, s)
+        if not b > 0:
+            return EcmsPolicy(problem, model, table.controls, s)
+        steps = problem.demand.steps
+        t = np.append(np.asarray(steps.time_s, float), float(steps.time_s[-1] + steps.dt_s[-1]))
+        return EcmsPolicy(problem, model, table.controls, s, kp=1.0 / (b * tau), s_min=self._settings["equivalence_factor_min"],
+                          s_max=self._settings["equivalence_factor_max"], soc_trajectory=(t, run.soc))
 
 
 @register

@@ -168,9 +168,30 @@ def test_tuned_controller_uses_the_tuned_factor(ece):
     strat = ECMS(control_points=21)
     res = strat.solve(p)
     pol = strat.controller(p)
-    assert pol.last_s == res.info["equivalence_factor"] and pol.kp == pol.ki == 0.0
+    assert pol.last_s == res.info["equivalence_factor"] and pol.kp > 0 and pol.ki == 0.0
     u = ems.run_policy(p, pol)
+    # on the backward model the SOC follows the plan exactly, the correction stays zero
     assert np.array_equal(u["engine_power_W"], strat._solve(p).controls["engine_power_W"])
+    # without tracking: the constant factor
+    const = ECMS(control_points=21, tracking_time_constant_s=None).controller(p)
+    assert const.kp == const.ki == 0.0 and const.last_s == res.info["equivalence_factor"]
+
+
+def test_tracking_gain_gives_the_stated_time_constant(ece):
+    """K_p = 1 / (b tau): a SOC deficit e below the plan raises s by e / (b tau), which
+    raises the SOC rate by e / tau (the plant gain b = d(dSOC/dt)/ds)."""
+    from ems.ecms import plant_gain
+
+    p = ece["prius"]
+    strat = ECMS(control_points=21, tracking_time_constant_s=150.0)
+    pol = strat.controller(p)
+    s0, _, table, model = strat._tuned(p)
+    _, b = plant_gain(p, table, model, s0)
+    assert pol.kp * b * 150.0 == pytest.approx(1.0, rel=1e-12)
+    t_mid = float(p.demand.steps.time_s[100])
+    planned = pol.reference(0.0, t_mid)
+    pol.reset()
+    assert pol.equivalence_factor(t_mid, planned - 0.01) == pytest.approx(s0 + 0.01 / (b * 150.0), rel=1e-12)
 
 
 # -- adaptive ECMS ---------------------------------------------------------------------------------
@@ -266,3 +287,14 @@ def test_deterministic_and_settings_untouched(ece):
     assert strat.settings["control_points"] == N_U
     x, y = AdaptiveECMS(control_points=N_U).solve(p), AdaptiveECMS(control_points=N_U).solve(p)
     assert x.fuel_g == y.fuel_g and np.array_equal(x.soc, y.soc)
+
+
+@pytest.mark.parametrize("vehicle", ["series_hev", "prius"])
+def test_tracking_holds_the_planned_soc_in_closed_loop(vehicle):
+    """On the forward model (starts, lags, cranking energy the backward model does not see)
+    the constant factor lets the SOC drift off the backward run within one ECE (measured
+    -0.014 / -0.012); tracking the planned SOC trajectory keeps it within 0.003."""
+    p = ems.Problem(vehicle=vehicle, cycle="ECE", soc_init=0.6)
+    drift = ems.validate(ECMS(tracking_time_constant_s=None), p).soc_error
+    tracked = ems.validate(ECMS(), p).soc_error
+    assert abs(drift) > 0.008 and abs(tracked) < 0.003
