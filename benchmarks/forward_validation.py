@@ -5,8 +5,10 @@
 
 For each run: the verdict of ``ems.validate`` (speed within the +-2 km/h / +-1 s band, fuel within
 3 % of the backward prediction, final SOC within 0.01, no limit violated), the figures behind it,
-and the wall time of the closed-loop simulation (the backward solve excluded). Where a vehicle
-cannot follow a cycle, the deficit is printed instead.
+and the wall time of the closed-loop simulation (the backward solve excluded) and its ratio to the
+1 s target of issue 4 (``x1s``). Where a vehicle cannot follow a cycle, the deficit is printed
+instead. ``benchmarks/forward_speed.py`` times the loop alone (best of several runs, against the
+reference evaluation with ``--reference``).
 """
 from __future__ import annotations
 
@@ -52,7 +54,8 @@ def main(argv=None):
                 tail = f.deficit[:80] if f.deficit else "; ".join(f.reasons)[:110]
                 print(f"{c:7s} {v:13s} {s:10s} {'PASS' if f.passed else 'FAIL'}  "
                       f"v err {row['speed_error_max [km/h]']:5.2f} km/h  fuel {100 * row['fuel_error [-]']:+5.1f} %  "
-                      f"SOC {row['soc_error [-]']:+.4f}  loop {row.get('loop_time [s]', float('nan')):5.2f} s  {tail}",
+                      f"SOC {row['soc_error [-]']:+.4f}  loop {row.get('loop_time [s]', float('nan')):5.2f} s "
+                      f"(x1s {row.get('loop_time [s]', float('nan')) / 1.0:4.2f})  {tail}",
                       flush=True)
     df = pd.DataFrame(rows)
     ok = int(df["passed"].sum())

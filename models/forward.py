@@ -42,6 +42,25 @@ The powertrain's operating points at each step come from the same component equa
 the backward model (:meth:`models.topologies.Powertrain.evaluate` at the measured speed and
 the delivered wheel torque), so planetary kinematics, machine limits and losses are the same.
 
+Speed (issue 4: a full NEDC with the strategy in the loop in about a second). The equations
+above are evaluated unchanged; what is fast is how: at every step the powertrain is evaluated
+at one scalar operating point, which through the broadcast numpy code of ``evaluate`` costs
+0.3-0.8 ms of interpreter and array overhead per call. By default (``compiled=True``) the
+loop calls the compiled scalar kernels of :mod:`models.topologies.scalar` instead (line-by-line
+ports of each topology's ``_evaluate``, of the map interpolation and of ``np.interp``, the
+same floating-point operations in the same order: the same floats, bit for bit; the battery
+step likewise, :func:`~models.topologies.scalar.battery_point`), the driver and vehicle
+arithmetic runs on plain floats, the lag factors ``exp(-h / tau)`` are computed once, and
+the strategy's :class:`~models.topologies.base.StepDemand` is built only at its decisions.
+The DP policy (:class:`ems.dp.hev.DPPolicy`) evaluates its control grid at the actual demand
+through the same kernels (:meth:`~models.topologies.scalar.ScalarPowertrain.row`, the power
+split's candidate fuel table kept for the fixed grid). ``compiled=False`` (or a component the
+kernels do not know) evaluates through :meth:`models.topologies.Powertrain.evaluate`, with
+standstill points remembered; ``tests/models/test_forward_speed_equivalence.py`` checks that
+both paths give identical points, grids, battery steps and whole closed-loop runs. NEDC,
+DP in the loop: 0.2 s (conventional) to 0.6 s per run instead of 1.8-5.3 s
+(``benchmarks/forward_speed.py``).
+
 Energy books of a run (J): fuel + battery stored energy = wheel work + friction brakes + aux
 + component losses + battery losses + engine start losses + engine kinetic-energy change;
 the wheel work equals the vehicle's kinetic-energy change plus the road-load work up to the
@@ -49,12 +68,15 @@ integration error (checked by :meth:`ForwardRun.energy`).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from bisect import bisect_right
+from dataclasses import dataclass, field, fields
+from functools import lru_cache
 
 import numpy as np
 import pandas as pd
 
 from .topologies.base import Infeasible, StepDemand, reasons
+from .topologies.scalar import ScalarPowertrain, battery_point, table_battery
 
 
 @dataclass(frozen=True)
@@ -169,11 +191,17 @@ class ForwardRun:
         return dict(self.books)
 
 
+@lru_cache(maxsize=None)
+def _decay(h, tau) -> float:
+    """``exp(-h / tau)`` of a lag (computed once per step size and time constant)."""
+    return float(np.exp(-h / tau))
+
+
 def _lag(x, target, h, tau):
     """Exact first-order lag step."""
     if tau <= 0:
         return target
-    return target + (x - target) * np.exp(-h / tau)
+    return target + (x - target) * _decay(h, tau)
 
 
 class ForwardModel:
@@ -184,9 +212,13 @@ class ForwardModel:
     vehicle : models.Vehicle
     cycle : cycles.Cycle
     settings : ForwardSettings, optional
+    compiled : bool, optional
+        Evaluate the powertrain's operating points with the compiled scalar kernels
+        (:class:`models.topologies.scalar.ScalarPowertrain`, the same floats; default) or
+        with :meth:`models.topologies.Powertrain.evaluate` (the reference).
     """
 
-    def __init__(self, vehicle, cycle, settings: ForwardSettings | None = None):
+    def __init__(self, vehicle, cycle, settings: ForwardSettings | None = None, compiled: bool = True):
         self.vehicle, self.cycle = vehicle, cycle
         self.s = settings or ForwardSettings()
         self.pt = vehicle.powertrain
@@ -201,6 +233,11 @@ class ForwardModel:
         self._fmax_v, self._fmax = self._max_force_table()
         self._ool = vehicle.engine.optimal_operating_line(300, 300) if self.pt.kind == "power_split" else None
         self._memo = {}
+        scalar = ScalarPowertrain(self.pt) if compiled else None
+        self._scalar = scalar if scalar is not None and scalar.supported else None
+        self._battery = table_battery(vehicle.battery) if compiled else None
+        self._w_idle = float(vehicle.engine.idle_speed_rad_s)
+        self._w_min = float(vehicle.engine.min_speed_rad_s)
         f = self.ch
         self._aero = 0.5 * f.air_density_kgpm3 * f.drag_coefficient * f.frontal_area_m2
         self._roll = f.mass_kg * f.gravity_mps2
@@ -287,45 +324,52 @@ class ForwardModel:
         t0 = float(cyc.time_s[0])
         n = int(round((float(cyc.time_s[-1]) - t0) / h))
         times = t0 + np.arange(n) * h
-        vref = np.interp(times, cyc.time_s, cyc.speed_mps)
-        vref_next = np.interp(times + h, cyc.time_s, cyc.speed_mps)
-        gear_k = np.asarray(self.backward_demand.steps.gear)
-        cyc_t = np.asarray(self.backward_demand.steps.time_s)
+        vref_a = np.interp(times, cyc.time_s, cyc.speed_mps)
+        vref_next_a = np.interp(times + h, cyc.time_s, cyc.speed_mps)
+        times_l, vref, vref_next = times.tolist(), vref_a.tolist(), vref_next_a.tolist()
+        gear_k = np.asarray(self.backward_demand.steps.gear).tolist()
+        cyc_t = np.asarray(self.backward_demand.steps.time_s).tolist()
+        n_gear_k = len(gear_k)
         data = {c: np.zeros(n) for c in COLUMNS if c != "engine_state"}
         data["engine_state"] = np.empty(n, dtype=object)
+        col = [data[c] for c in COLUMNS]
         soc = np.empty(n + 1)
         soc[0] = float(soc_init)
+        soc_i = float(soc_init)
         v, integ = float(cyc.speed_mps[0]), 0.0
         eng = _Engine(self, "off")
         controls, next_decision, t_lag = None, 0.0, 0.0
         gear, shift_left = -1, 0.0
         count = dict(fuel=0.0, starts=0, gears=0, decisions=0, redecisions=0, limited=0, bad=0)
         books = {k: 0.0 for k in BOOK_KEYS}
+        op_books = [(key, key.replace("_W", "_J")) for key in OP_BOOKS]
         violations = []
         if pt.kind == "conventional":  # key on: the engine starts before the cycle and idles
             eng._ignite(count, books)
         road_work, pos_wheel, v0 = 0.0, 0.0, v
         fbrk = self.m_eq * s.brake_deceleration_mps2
+        m_eq, r_w, kp, ki, ff = self.m_eq, self.r, s.kp, s.ki, s.feedforward
+        conventional, manual, horizon = pt.kind == "conventional", self.manual, s.decision_horizon_s
         for i in range(n):
-            t = times[i]
+            t, vr, vrn = times_l[i], vref[i], vref_next[i]
             # driver: PI on the speed error with feed-forward
-            a_ref = (vref_next[i] - vref[i]) / h
-            moving = vref[i] > 0 or a_ref > 0
-            f_ff = self.m_eq * a_ref + self.road_force(vref[i]) if moving else 0.0
-            fmax = self.max_force(max(v, vref[i]))
-            u_ff = (f_ff / fmax if f_ff > 0 else f_ff / fbrk) if s.feedforward else 0.0
-            err = vref[i] - v
-            u_raw = u_ff + s.kp * err + s.ki * integ
+            a_ref = (vrn - vr) / h
+            moving = vr > 0 or a_ref > 0
+            f_ff = m_eq * a_ref + self.road_force(vr) if moving else 0.0
+            fmax = self.max_force(max(v, vr))
+            u_ff = (f_ff / fmax if f_ff > 0 else f_ff / fbrk) if ff else 0.0
+            err = vr - v
+            u_raw = u_ff + kp * err + ki * integ
             u = min(max(u_raw, -1.0), 1.0)
             if u == u_raw or (u_raw > 1 and err < 0) or (u_raw < -1 and err > 0):
                 integ += err * h  # anti-windup: no integration into the saturation
             f_req = u * fmax if u > 0 else u * fbrk
             if not moving and v < 0.05 and u <= 0:  # at rest and meant to stay: hold with the brakes
                 f_req, integ = 0.0, min(integ, 0.0)
-            t_req = f_req * self.r
+            t_req = f_req * r_w
             # manual gearbox: the backward model's gear of this interval, clutch open while shifting
-            if self.manual:
-                k = int(min(np.searchsorted(cyc_t, t + 1e-9, side="right") - 1, gear_k.size - 1))
+            if manual:
+                k = min(bisect_right(cyc_t, t + 1e-9) - 1, n_gear_k - 1)
                 g_new = self._no_lugging(int(gear_k[k]), v)
                 if g_new != gear:
                     if g_new > 0 and (gear > 0 or v > 0.5):
@@ -334,33 +378,31 @@ class ForwardModel:
                     gear = g_new
             in_shift = shift_left > 1e-12
             t_deliver = 0.0 if in_shift and t_req > 0 else t_req
-            if pt.kind == "conventional":  # the engine's torque lag, seen at the wheels
+            if conventional:  # the engine's torque lag, seen at the wheels
                 t_lag = _lag(t_lag, max(t_deliver, 0.0), h, s.engine_time_constant_s)
                 t_deliver = t_lag if t_deliver > 0 else t_deliver
             # mean speed over the step (the backward model's convention), from the asked force
-            a_est = (t_deliver / self.r - (self.road_force(v) if v > 0 else 0.0)) / self.m_eq
+            a_est = (t_deliver / r_w - (self.road_force(v) if v > 0 else 0.0)) / m_eq
             v_eval = max(v + 0.5 * h * a_est, 0.0) if (t_deliver > 0 or v > 0) else 0.0
-            step = StepDemand(time_s=np.asarray(t), dt_s=np.asarray(h), speed_mps=np.asarray(v_eval),
-                              acceleration_mps2=np.asarray(a_est), wheel_speed_rad_s=np.asarray(v_eval / self.r),
-                              wheel_torque_Nm=np.asarray(t_deliver), gear=np.asarray(0 if in_shift else gear))
-            state = {"soc": soc[i], "engine_on": eng.state == "on", "speed_mps": v, "time_s": t}
+            step = _Step(t, h, v_eval, a_est, v_eval / r_w, t_deliver, 0 if in_shift else gear)
+            state = {"soc": soc_i, "engine_on": eng.state == "on", "speed_mps": v, "time_s": t}
             # strategy: every decision interval, on the measured state and the actual demand
             if controls is None or t >= next_decision - 1e-9:
-                controls = dict(policy(t, state, replace(step, dt_s=np.asarray(s.decision_horizon_s))))
+                controls = dict(policy(t, state, step.demand(horizon)))
                 next_decision = t + s.decision_interval_s
                 count["decisions"] += 1
             start_W = eng.advance(controls, h, v, count, books)
-            out = self._attempt(step, controls, eng, soc[i], h, start_W)
-            if not out.ok and pt.kind != "conventional":  # the held control fails: decide again here
-                controls = dict(policy(t, state, replace(step, dt_s=np.asarray(s.decision_horizon_s))))
+            out = self._attempt(step, controls, eng, soc_i, h, start_W)
+            if not out.ok and not conventional:  # the held control fails: decide again here
+                controls = dict(policy(t, state, step.demand(horizon)))
                 count["redecisions"] += 1
                 eng.stop_if_off(controls)
-                out = self._attempt(step, controls, eng, soc[i], h, start_W)
+                out = self._attempt(step, controls, eng, soc_i, h, start_W)
             if not out.ok and eng.power > 0 and int(out.op.infeasible) & Infeasible.ENGINE_TORQUE:
                 # the engine cannot give its power at this speed (full load): it gives what it can
-                out = self._limit_engine(step, controls, eng, soc[i], h, start_W)
+                out = self._limit_engine(step, controls, eng, soc_i, h, start_W)
             if not out.ok:  # still not: deliver less wheel torque
-                out = self._limit_torque(step, controls, eng, soc[i], h, start_W)
+                out = self._limit_torque(step, controls, eng, soc_i, h, start_W)
                 count["limited"] += 1
             if not out.ok:
                 count["bad"] += 1
@@ -370,37 +412,33 @@ class ForwardModel:
                     violations.append(f"t = {t:.1f} s: {', '.join(why)}")
             op, b = out.op, out.battery
             eng.w = out.w_engine
-            soc[i + 1] = b[2] if np.isfinite(b[2]) else soc[i]
+            soc_next = b[2] if np.isfinite(b[2]) else soc_i
+            soc[i + 1] = soc_next
             fr = float(op.fuel_rate_g_s)
             count["fuel"] += fr * h
-            for key in OP_BOOKS:
-                books[key.replace("_W", "_J")] += float(getattr(op, key)) * h
+            for key, jkey in op_books:
+                books[jkey] += float(getattr(op, key)) * h
             for key, val in (("battery_stored_power_J", b[5]), ("battery_loss_J", b[3]), ("battery_coulombic_loss_J", b[6]),
                              ("engine_start_loss_J", start_W), ("engine_kinetic_J", out.inertia_W)):
                 books[key] += (val if np.isfinite(val) else 0.0) * h
             # vehicle: m_eq dv/dt = T / r - road load (at the step's mean speed)
-            w_eval = v_eval / self.r
-            t_wheel = float(op.wheel_power_W) / w_eval if w_eval > 1e-9 else out.torque
+            w_eval = v_eval / r_w
+            p_wheel = float(op.wheel_power_W)
+            t_wheel = p_wheel / w_eval if w_eval > 1e-9 else out.torque
             f_road = self.road_force(v_eval) if v_eval > 0 else 0.0
-            v_new = v + h * (t_wheel / self.r - f_road) / self.m_eq
+            v_new = v + h * (t_wheel / r_w - f_road) / m_eq
             stops = v > 0 and v_eval == 0.0 and t_wheel <= 0  # comes to rest within the step
-            if v_new < 0 or stops or (not moving and vref_next[i] == 0 and v_new < 0.05 and t_wheel <= 0):
+            if v_new < 0 or stops or (not moving and vrn == 0 and v_new < 0.05 and t_wheel <= 0):
                 v_new = 0.0
             road_work += f_road * v_eval * h
-            pos_wheel += max(float(op.wheel_power_W), 0.0) * h
-            rec = data
-            rec["time [s]"][i], rec["speed [m/s]"][i], rec["reference_speed [m/s]"][i] = t, v, vref[i]
-            rec["pedal [-]"][i], rec["wheel_torque_request [N m]"][i], rec["wheel_torque [N m]"][i] = u, t_req, t_wheel
-            rec["engine_on [-]"][i] = float(op.engine_on)
-            rec["engine_state"][i] = eng.state
-            rec["engine_power_command [W]"][i] = eng.command
-            rec["engine_speed [rad/s]"][i], rec["engine_torque [N m]"][i] = float(op.engine_speed_rad_s), float(op.engine_torque_Nm)
-            rec["motor_speed [rad/s]"][i], rec["motor_torque [N m]"][i] = float(op.motor_speed_rad_s), float(op.motor_torque_Nm)
-            rec["generator_speed [rad/s]"][i] = float(op.generator_speed_rad_s)
-            rec["generator_torque [N m]"][i] = float(op.generator_torque_Nm)
-            rec["battery_discharge_power [W]"][i], rec["battery_current [A]"][i] = out.bus_W, b[0]
-            rec["soc [-]"][i], rec["fuel_rate [g/s]"][i], rec["gear [-]"][i] = soc[i], fr, float(op.gear)
-            rec["friction_brake_power [W]"][i] = float(op.friction_brake_power_W)
+            pos_wheel += max(p_wheel, 0.0) * h
+            row = (t, v, vr, u, t_req, t_wheel, float(op.engine_on), eng.state, eng.command,
+                   float(op.engine_speed_rad_s), float(op.engine_torque_Nm), float(op.motor_speed_rad_s),
+                   float(op.motor_torque_Nm), float(op.generator_speed_rad_s), float(op.generator_torque_Nm), out.bus_W,
+                   b[0], soc_i, fr, float(op.gear), float(op.friction_brake_power_W))
+            for c, x in zip(col, row):
+                c[i] = x
+            soc_i = float(soc_next)
             shift_left = max(0.0, shift_left - h)
             v = v_new
         books["fuel_power_J"] += books["start_fuel_J"]
@@ -422,50 +460,58 @@ class ForwardModel:
         """Operating point at the step's wheel torque with the engine's actual power (and, where
         decoupled, its speed state), then the battery step with everything on the bus."""
         pt, b = self.pt, self.vehicle.battery
-        ctrl = {k: v for k, v in controls.items() if k in self.control_names and k not in ("engine_speed_rad_s",
-                                                                                         "engine_torque_Nm")}
+        names = self.control_names
+        ctrl = {k: v for k, v in controls.items() if k in names and k not in ("engine_speed_rad_s", "engine_torque_Nm")}
         for name in ("engine_power_W", "genset_power_W"):
-            if name in self.control_names:
+            if name in names:
                 ctrl[name] = eng.power
         w_new, inertia_W = 0.0, 0.0
         if self.decoupled and eng.state == "on" and eng.power > 0:
-            e = self.vehicle.engine
             w_star, p_mech = self._target_speed(eng.power)
-            w_new = max(_lag(max(eng.w, float(e.idle_speed_rad_s)), w_star, h, self.s.engine_speed_time_constant_s),
-                        float(e.min_speed_rad_s))
+            w_new = max(_lag(max(eng.w, self._w_idle), w_star, h, self.s.engine_speed_time_constant_s), self._w_min)
             if pt.kind == "power_split":
-                op = pt.evaluate(step, {"engine_power_W": eng.power, "engine_speed_rad_s": w_new})
+                op = self._evaluate(step, {"engine_power_W": eng.power, "engine_speed_rad_s": w_new})
             else:  # the genset command is electrical: the engine keeps that point's mechanical power
-                op = pt.evaluate(step, {"engine_speed_rad_s": w_new, "engine_torque_Nm": p_mech / w_new})
+                op = self._evaluate(step, {"engine_speed_rad_s": w_new, "engine_torque_Nm": p_mech / w_new})
             if int(op.infeasible) != 0:  # off the line's reach (planetary limits): the static operating point
                 op = self._static(step, ctrl)
                 w_new = float(op.engine_speed_rad_s)
         else:
             op = self._static(step, ctrl)
             if self.decoupled:
-                e = self.vehicle.engine
                 # cranking: spun up to idle by the cranking power; off: where the planetary puts it
-                w_new = float(e.idle_speed_rad_s) if eng.state == "cranking" else float(op.engine_speed_rad_s)
+                w_new = self._w_idle if eng.state == "cranking" else float(op.engine_speed_rad_s)
         if self.decoupled and eng.state == "on":  # the generator holds the speed: it supplies the inertia power
             e = self.vehicle.engine
-            inertia_W = e.inertia_kgm2 * 0.5 * (w_new ** 2 - max(eng.w, float(e.idle_speed_rad_s)) ** 2) / h
+            inertia_W = e.inertia_kgm2 * 0.5 * (w_new ** 2 - max(eng.w, self._w_idle) ** 2) / h
         bus = float(op.bus_power_W) + start_W + inertia_W
         if b is None:
             batt = (0.0, 0.0, float("nan"), 0.0, bus, bus, 0.0, False, False, False)
+        elif self._battery is not None:  # compiled Battery.step_scalar (the same floats)
+            batt = battery_point(soc, bus, h, *self._battery)
         else:
             batt = b.step_scalar(soc, bus, h)
         ok = int(op.infeasible) == 0 and not (batt[7] or batt[8] or batt[9])
         return _Outcome(op=op, battery=batt, bus_W=bus, ok=ok, w_engine=w_new, inertia_W=inertia_W,
-                        torque=float(step.wheel_torque_Nm))
+                        torque=step.t_wheel)
+
+    def _evaluate(self, step, ctrl):
+        """``Powertrain.evaluate`` at the step: the compiled scalar path
+        (:class:`models.topologies.scalar.ScalarPowertrain`) or the reference."""
+        if self._scalar is not None:
+            return self._scalar.point(step.w_wheel, step.t_wheel, step.gear, ctrl)
+        return self.pt.evaluate(step.demand(), ctrl)
 
     def _static(self, step, ctrl):
-        """``Powertrain.evaluate`` at the step, remembered for an exactly repeated step (a car
-        at rest repeats the same standstill point for many steps)."""
-        key = (float(step.speed_mps), float(step.wheel_torque_Nm), int(step.gear), float(step.dt_s),
+        """:meth:`_evaluate` at the step; on the reference path remembered for an exactly
+        repeated step (a car at rest repeats the same standstill point for many steps)."""
+        if self._scalar is not None:
+            return self._scalar.point(step.w_wheel, step.t_wheel, step.gear, ctrl)
+        key = (step.v_eval, step.t_wheel, int(step.gear), float(step.h),
                tuple(sorted((k, float(v)) for k, v in ctrl.items())))
         op = self._memo.get(key)
         if op is None:
-            op = self.pt.evaluate(step, ctrl)
+            op = self.pt.evaluate(step.demand(), ctrl)
             if key[0] == 0.0:  # only standstill points repeat exactly; keep the memo small
                 self._memo[key] = op
         return op
@@ -492,18 +538,39 @@ class ForwardModel:
     def _limit_torque(self, step, controls, eng, soc, h, start_W) -> "_Outcome":
         """Largest wheel torque between 0 and the request (traction) that can be delivered
         (bisection); braking asks keep their torque (the friction brakes take the rest)."""
-        t_req = float(step.wheel_torque_Nm)
+        t_req = step.t_wheel
         lo, hi, best = 0.0, 1.0, None
         for _ in range(12):
             mid = 0.5 * (lo + hi)
-            out = self._attempt(replace(step, wheel_torque_Nm=np.asarray(t_req * mid)), controls, eng, soc, h, start_W)
+            out = self._attempt(step.with_torque(t_req * mid), controls, eng, soc, h, start_W)
             if out.ok:
                 lo, best = mid, out
             else:
                 hi = mid
         if best is None:
-            best = self._attempt(replace(step, wheel_torque_Nm=np.asarray(0.0)), controls, eng, soc, h, start_W)
+            best = self._attempt(step.with_torque(0.0), controls, eng, soc, h, start_W)
         return best
+
+
+class _Step:
+    """One integration step's operating conditions (floats): time, step, mean speed, estimated
+    acceleration, wheel speed and torque, gear; :meth:`demand` gives the
+    :class:`~models.topologies.base.StepDemand` the reference evaluation and the strategy see."""
+
+    __slots__ = ("t", "h", "v_eval", "a_est", "w_wheel", "t_wheel", "gear")
+
+    def __init__(self, t, h, v_eval, a_est, w_wheel, t_wheel, gear):
+        self.t, self.h, self.v_eval, self.a_est = t, h, v_eval, a_est
+        self.w_wheel, self.t_wheel, self.gear = w_wheel, t_wheel, gear
+
+    def demand(self, dt_s=None) -> StepDemand:
+        return StepDemand(time_s=np.asarray(self.t), dt_s=np.asarray(self.h if dt_s is None else dt_s),
+                          speed_mps=np.asarray(self.v_eval), acceleration_mps2=np.asarray(self.a_est),
+                          wheel_speed_rad_s=np.asarray(self.w_wheel), wheel_torque_Nm=np.asarray(self.t_wheel),
+                          gear=np.asarray(self.gear))
+
+    def with_torque(self, t_wheel) -> "_Step":
+        return _Step(self.t, self.h, self.v_eval, self.a_est, self.w_wheel, t_wheel, self.gear)
 
 
 class _NoSchedule:

@@ -198,21 +198,54 @@ class DPPolicy:
         self.pt = problem.vehicle.powertrain
         self.times = np.asarray(problem.demand.steps.time_s)
         self.grid = {k: np.asarray(v) for k, v in tabs.table.controls.items()}
+        self._fast = self._compiled_evaluation()
         self.reset()
+
+    def _compiled_evaluation(self):
+        """The compiled evaluation of the control grid at one step
+        (:class:`models.topologies.scalar.ScalarPowertrain` and the battery row: the same
+        floats as ``pt.evaluate(demand, grid, soc=...)``), or None where it does not apply
+        (then the policy evaluates through :meth:`Powertrain.evaluate`)."""
+        from models.topologies.scalar import ScalarPowertrain, table_battery
+
+        sp = ScalarPowertrain(self.pt)
+        batt = table_battery(self.problem.vehicle.battery)
+        if not sp.supported or batt is None or tuple(self.grid) != (sp.power_name,):
+            return None
+        powers = np.ascontiguousarray(self.grid[sp.power_name], dtype=float).ravel()
+        if powers.shape != self.grid[sp.power_name].shape:
+            return None
+        return sp, powers, batt
 
     def reset(self):
         self.mode = 0
 
+    def _evaluate(self, state, demand):
+        """Fuel [g] over the decision interval, next SOC, feasibility, engine on and bus power of
+        every control of the grid at the measured SOC and the actual demand."""
+        if self._fast is None:
+            op = self.pt.evaluate(demand, self.grid, soc=state["soc"])
+            return (np.asarray(op.fuel_rate_g_s * demand.dt_s, float), np.asarray(op.soc_next, float),
+                    np.asarray(op.infeasible == 0), op.engine_on, op.bus_power_W)
+        from models.topologies import scalar
+
+        sp, powers, batt = self._fast
+        dt = float(demand.dt_s)
+        rows = sp.row(float(demand.wheel_speed_rad_s), float(demand.wheel_torque_Nm), int(demand.gear), powers)
+        bus = rows[:, scalar.O_BUS]
+        soc_next, flags = np.empty(powers.size), np.empty(powers.size, dtype=np.int64)
+        scalar.battery_row(float(state["soc"]), bus, dt, *batt, soc_next, flags)
+        feasible = (rows[:, scalar.O_FLAGS] == 0) & (flags == 0)
+        return rows[:, scalar.O_FUEL] * dt, soc_next, feasible, rows[:, scalar.O_ON] > 0, bus
+
     def __call__(self, t, state, demand):
         k = int(np.clip(np.searchsorted(self.times, t + 1e-9, side="right") - 1, 0, self.times.size - 1))
-        op = self.pt.evaluate(demand, self.grid, soc=state["soc"])
-        fuel = np.asarray(op.fuel_rate_g_s * demand.dt_s, float)
-        feasible = np.asarray(op.infeasible == 0)
-        cost = self.tabs.lookahead(k, self.mode, np.asarray(op.soc_next, float), fuel, feasible, op.engine_on)
+        fuel, soc_next, feasible, engine_on, bus = self._evaluate(state, demand)
+        cost = self.tabs.lookahead(k, self.mode, soc_next, fuel, feasible, engine_on)
         if not np.any(np.isfinite(cost)):  # outside what the cost-to-go knows: least-infeasible fallback
-            cost = np.where(feasible, fuel, np.inf) if np.any(feasible) else np.asarray(op.bus_power_W, float) ** 2
+            cost = np.where(feasible, fuel, np.inf) if np.any(feasible) else np.asarray(bus, float) ** 2
         j = int(np.argmin(cost))
-        nxt, _ = self.tabs.next_mode(self.mode, np.asarray(op.engine_on))
+        nxt, _ = self.tabs.next_mode(self.mode, np.asarray(engine_on))
         self.mode = max(0, int(nxt[j]))
         return {n: float(v[j]) for n, v in self.grid.items()}
 
