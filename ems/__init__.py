@@ -16,6 +16,7 @@ from .dp import DynamicProgramming
 from .ecms import ECMS, AdaptiveECMS
 from .thermostat import Thermostat
 from .rules import RuleBased
+from .ocp import OptimalControl
 from . import soc_correction
 from .validate import ForwardResult, validate
 
@@ -23,4 +24,5 @@ __version__ = "0.2.0"
 
 __all__ = ["Problem", "Result", "Strategy", "Plan", "run_policy", "strategy", "strategy_class", "strategy_names",
            "ProblemError", "SettingsError", "DynamicProgramming", "ECMS", "AdaptiveECMS", "Thermostat", "RuleBased",
+           "OptimalControl",
            "soc_correction", "validate", "ForwardResult"]

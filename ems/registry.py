@@ -1,8 +1,8 @@
 """Strategies by name: ``ems.strategy("dp", soc_points=401)``.
 
 Registered: ``"dp"`` (:class:`ems.DynamicProgramming`), ``"ecms"`` (:class:`ems.ECMS`),
-``"aecms"`` (:class:`ems.AdaptiveECMS`), ``"thermostat"`` (:class:`ems.Thermostat`) and
-``"rules"`` (:class:`ems.RuleBased`).
+``"aecms"`` (:class:`ems.AdaptiveECMS`), ``"thermostat"`` (:class:`ems.Thermostat`),
+``"rules"`` (:class:`ems.RuleBased`) and ``"ocp"`` (:class:`ems.OptimalControl`).
 """
 from __future__ import annotations
 

@@ -1,0 +1,593 @@
+"""Whole-cycle fuel-optimal control as a nonlinear program (CasADi + IPOPT): a continuous
+optimum that certifies dynamic programming, and the Pontryagin view of it.
+
+DP is only as good as its grids (SOC points, control values). This strategy solves the
+same problem with continuous controls and a continuous SOC, by direct transcription over
+the backward model's intervals ``k = 0 .. N-1`` (length ``dt_k``):
+
+    min   sum_k  m_k(u_k)                                        fuel [g]
+    s.t.  SOC_{k+1} = SOC_k - eta(I_k) I_k dt_k / (3600 Q)        charge balance
+          V_oc(SOC_k) I_k - R(SOC_k, I_k) I_k^2 = P_bus,k(u_k)    battery terminal power (Rint)
+          u_lo,k <= u_k <= u_hi,k                                 the powertrain's limits at step k
+          -I_chg <= I_k <= I_dis,  SOC_min <= SOC_k <= SOC_max,   SOC_N in the final window
+
+``u`` is the topology's one continuous control (``engine_power_W`` of the parallel HEV,
+the Insight and the Prius, ``genset_power_W`` of the series HEV; the conventional car has
+none), ``m_k`` the fuel over the interval [g], ``P_bus,k`` the battery terminal power [W]
+(> 0 discharging), ``I`` the current [A] (> 0 discharging), ``Q`` the capacity [Ah],
+``eta`` the coulombic efficiency (``eta_c`` on charge, 1 on discharge). The current is a
+variable with the power balance as an equality (no square root in the NLP); its bounds
+``|I| <= 80 A`` lie far below ``V_oc / 2R``, so the solution is the physical root.
+
+Smooth fits (what CasADi differentiates) -- the same physics as the backward model:
+
+* **Powertrain, per interval.** For every interval with the engine on, the exact backward
+  model is sampled across the control's feasible range at that interval (the engine fuel
+  map on the least-fuel speed, the machine loss maps, the transmission, the planetary
+  gear: whatever the topology does for that ``u`` at that speed and wheel torque), and
+  ``m_k`` and ``P_bus,k`` are smoothed piecewise-linear interpolants through
+  ``fit_points`` knots (:class:`SmoothLinear`: corners rounded by softplus over a tenth of
+  the knot spacing, never below convex data). The feasible range is the contiguous run of
+  feasible samples around DP's control, shifted so that DP's control is a knot; a solution
+  that touches a limit between samples is moved back towards DP's control
+  (:meth:`PowertrainFit.repair`). The power split picks its engine speed among 97
+  candidates for the fits and passes it to the exact model (:meth:`OptimalControl.
+  powertrain`). What was tried and left: fitting the component maps (a fuel polynomial in
+  speed and torque, machine losses ``a(w) + b(w) T + c T^2``: with the engine speed free
+  the NLP ran to the full-load edge of the fitted maps, where fits and maps disagree, and
+  IPOPT cycled); per-interval polynomials (1.2 kW of bus-power error at the motor's
+  motoring/generating kink); cubic splines through the kink (their undershoot, which the
+  NLP exploits, cost 0.2 % of fuel on the exact model).
+* **Battery.** ``V_oc``, ``R_dis`` and ``R_chg`` over the SOC window by polynomials of
+  degree 6; the switch between charge and discharge resistance and coulombic efficiency is
+  blended over ``|I| < 0.5 A`` (``w = (1 + tanh(I / 0.5 A)) / 2``).
+
+:meth:`OptimalControl.fit_report` gives every fit's RMS and largest error against the exact
+model. Engine on/off is combinatorial; it is **fixed from a DP solution** (default grids),
+and the NLP optimises the continuous part, warm-started from DP. Fit errors leave the
+exact final SOC slightly off the NLP's; the final window is then shifted by the
+difference and the NLP solved again (``soc_iterations``), until the exact model ends
+inside the window. The solution is evaluated on the exact backward model (by the
+:class:`~ems.base.Strategy` base), so its fuel compares with DP's.
+
+Pontryagin. The multipliers ``nu_k`` of the charge-balance constraints are the discrete
+co-state: perturbing ``SOC_{k+1}`` by ``eps`` changes the optimal fuel by ``-nu_k eps``, so
+``lambda_{k+1} = dJ*/dSOC_{k+1} = -nu_k`` [g per unit SOC] (< 0: charge saves fuel). The
+Hamiltonian ``H = mdot + lambda dSOC/dt`` with ``dSOC/dt = -P_stored / (3600 Q V_oc)`` is
+ECMS's equivalent fuel ``mdot + s P_stored / LHV`` for
+
+    s(t) = -lambda(t) LHV / (3600 Q V_oc(SOC(t)))
+
+(:mod:`ems.ecms`, stored battery power). Columns ``costate [g/SOC]`` and
+``equivalence_factor [-]`` hold both per interval; where no SOC limit is active the
+co-state is nearly constant, which is why a constant-``s`` ECMS comes close to the optimum.
+
+Limits, measured (``python studies/ocp_certification.py``; parallel HEV and Prius, NEDC
+and WLTC3b): the OCP agrees with DP at its default grid (401 x 101) within 0.1 % and with
+DP at 1601 x 401 within 0.7 %, but it is a *local* optimum with DP's engine pattern and
+its fits round off the kinks of the exact functions (zero motor torque, where DP's controls
+often sit) by about 0.1-0.2 % of fuel, so DP refined beyond 801 x 201 ends 0.2-0.7 % below
+it: the OCP certifies DP's grid error to that level, it is no lower bound. An exact
+treatment of the kinks (each interval's bus power as the maximum of its smooth motoring
+and generating branches, by an epigraph variable) is the next step.
+
+Examples
+--------
+>>> import ems
+>>> p = ems.Problem(vehicle="parallel_hev", cycle="ECE", soc_init=0.6)
+>>> res = ems.strategy("ocp").solve(p)
+>>> res.status, res.info["ipopt_status"]
+('ok', 'Solve_Succeeded')
+>>> dp = ems.DynamicProgramming().solve(p)
+>>> abs(res.fuel_g / dp.fuel_g - 1) < 0.015
+True
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from .base import Plan, Strategy, check_setting
+from .errors import SettingsError
+from .registry import register
+
+#: Width of the blend between charge and discharge battery parameters [A].
+CURRENT_BLEND_A = 0.5
+#: Degree of the battery polynomials in SOC.
+BATTERY_DEGREE = 6
+
+
+def _poly_fit(x, y, degree):
+    """Least-squares polynomial coefficients (ascending powers) of ``y(x)``, rows of ``y``
+    fitted independently when ``y`` is 2-D (``x`` the same for every row or one row each)."""
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
+    if y.ndim == 1:
+        return np.polynomial.polynomial.polyfit(x, y, degree)
+    return np.stack([np.polynomial.polynomial.polyfit(xi, yi, degree) for xi, yi in zip(np.broadcast_to(x, y.shape), y)])
+
+
+def _horner(coef, x, wrap=np.asarray):
+    """``sum_j coef[..., j] x^j`` (``coef`` a numpy array, one row per element of ``x`` when
+    2-D; ``x`` numpy or a CasADi expression, ``wrap`` turning coefficient columns into its type)."""
+    col = (lambda j: wrap(coef[:, j])) if coef.ndim == 2 else (lambda j: float(coef[j]))
+    out = col(coef.shape[-1] - 1)
+    for j in range(coef.shape[-1] - 2, -1, -1):
+        out = out * x + col(j)
+    return out
+
+
+class BatteryFit:
+    """Smooth battery: ``V_oc``, ``R_dis``, ``R_chg`` polynomials in the normalised SOC
+    ``z = (SOC - SOC_min) / (SOC_max - SOC_min)``, blended charge/discharge (module docstring)."""
+
+    def __init__(self, battery):
+        self.battery = battery
+        self.lo, self.hi = float(battery.soc_min), float(battery.soc_max)
+        soc = np.linspace(self.lo, self.hi, 401)
+        z = self._z(soc)
+        self.c_ocv = _poly_fit(z, battery.ocv(soc), BATTERY_DEGREE)
+        self.c_rdis = _poly_fit(z, battery.resistance(soc, True), BATTERY_DEGREE)
+        self.c_rchg = _poly_fit(z, battery.resistance(soc, False), BATTERY_DEGREE)
+        self.eta_c = float(battery.coulombic_efficiency)
+        self.q_As = 3600.0 * float(battery.capacity_Ah)
+
+    def _z(self, soc):
+        return (soc - self.lo) / (self.hi - self.lo)
+
+    def ocv(self, soc):
+        return _horner(self.c_ocv, self._z(soc))
+
+    def parts(self, soc, current, tanh):
+        """``(V_oc, R, eta)`` at ``soc`` and ``current`` [A]; ``tanh`` of numpy or CasADi."""
+        z = self._z(soc)
+        w = 0.5 * (1.0 + tanh(current / CURRENT_BLEND_A))
+        r = w * _horner(self.c_rdis, z) + (1.0 - w) * _horner(self.c_rchg, z)
+        return _horner(self.c_ocv, z), r, w + (1.0 - w) * self.eta_c
+
+    def report(self) -> list[dict]:
+        soc = np.linspace(self.lo, self.hi, 2001)
+        rows = []
+        for q, exact, fit, unit in (("open-circuit voltage", self.battery.ocv(soc), _horner(self.c_ocv, self._z(soc)), "V"),
+                                    ("discharge resistance", self.battery.resistance(soc, True),
+                                     _horner(self.c_rdis, self._z(soc)), "ohm"),
+                                    ("charge resistance", self.battery.resistance(soc, False),
+                                     _horner(self.c_rchg, self._z(soc)), "ohm")):
+            err = fit - exact
+            rows.append({"component": f"battery {self.battery.name}", "quantity": q, "unit": unit,
+                         "rms_error": float(np.sqrt(np.mean(err ** 2))), "max_error": float(np.max(np.abs(err))),
+                         "max_relative_error [-]": float(np.max(np.abs(err) / np.abs(exact))), "points": soc.size})
+        return rows
+
+
+def softplus(z, m=np):
+    """``log(1 + exp(z))`` in its overflow-free form ``max(z, 0) + log(1 + exp(-|z|))``
+    (``m``: numpy or casadi)."""
+    return m.fmax(z, 0) + m.log(1 + m.exp(-m.fabs(z)))
+
+
+class SmoothLinear:
+    """Smoothed piecewise-linear interpolants through samples ``y[i, j]`` at the knots
+    ``x_j = j / (m - 1)`` (one row per function):
+
+        f_i(x) = y_i0 + d_i0 x + sum_{j=1}^{m-2} (d_ij - d_i,j-1) eps softplus((x - x_j) / eps)
+
+    ``d_ij`` the slope between knots ``j`` and ``j + 1``, ``eps = SMOOTHING`` times the knot
+    spacing: the linear interpolant with every corner rounded over a few ``eps`` (smooth,
+    convex where the data are, no overshoot). It never undershoots convex data (a spline
+    through a kink does, and the NLP would exploit it); at a knot it is above the data by at
+    most ``eps ln 2 |d_ij - d_i,j-1|``, between knots by the chord's error."""
+
+    SMOOTHING = 0.1
+
+    def __init__(self, y):
+        self.y = np.asarray(y, float)
+        m = self.y.shape[1]
+        self.h = 1.0 / (m - 1)
+        self.eps = self.SMOOTHING * self.h
+        self.knots = np.arange(1, m - 1) * self.h
+        d = np.diff(self.y, axis=1) / self.h
+        self.d0 = d[:, 0]
+        self.dd = np.diff(d, axis=1)
+
+    def __call__(self, x):
+        """Values at ``x`` (numpy): one value per row, or a row of values per row."""
+        x = np.asarray(x, float)
+        if x.ndim == 1:
+            return self(x[:, None])[:, 0]
+        z = (x[:, :, None] - self.knots) / self.eps
+        return (self.y[:, :1] + self.d0[:, None] * x
+                + np.sum(self.dd[:, None, :] * self.eps * softplus(z), axis=2))
+
+    def casadi(self, x):
+        """The same for a CasADi column ``x`` (one entry per row)."""
+        import casadi as ca
+
+        n, k = self.dd.shape
+        z = (ca.repmat(x, 1, k) - ca.repmat(ca.DM(self.knots).T, n, 1)) / self.eps
+        return ca.DM(self.y[:, 0]) + ca.DM(self.d0) * x + ca.sum2(ca.DM(self.dd * self.eps) * softplus(z, ca))
+
+
+class PowertrainFit:
+    """Per-interval smooth fits of fuel rate [g/s] and bus power [W] against the control
+    over its feasible range, for the intervals in ``on`` (module docstring).
+
+    The feasible range ``[u_lo, u_hi]`` of interval ``k`` is the contiguous run of feasible
+    (and fuelled) values around DP's control on a grid of ``points`` values over the
+    control's whole range; the exact model is then sampled on ``2 points - 1`` values across
+    it: the even samples are the knots of :class:`SmoothLinear`, the odd ones (half-way)
+    measure the fit error where the fit is worst."""
+
+    def __init__(self, problem, pt, name: str, u_dp: np.ndarray, on: np.ndarray, points: int):
+        self.pt = pt
+        u_max = float(np.asarray(pt.control_grid(2)[name], float)[-1])
+        index = np.flatnonzero(on)
+        m = int(points)
+        coarse = np.concatenate([np.linspace(u_max / (m - 1), u_max, m - 1)[None, :] * np.ones((index.size, 1)),
+                                 u_dp[index, None]], axis=1)
+        coarse.sort(axis=1)
+        ok = self._evaluate(problem, name, index, coarse)[2]
+        lo, hi = np.empty(index.size), np.empty(index.size)
+        for i in range(index.size):
+            j = int(np.searchsorted(coarse[i], u_dp[index[i]]))
+            a = b = min(j, coarse.shape[1] - 1)
+            while a > 0 and ok[i, a - 1] and ok[i, a]:
+                a -= 1
+            while b < coarse.shape[1] - 1 and ok[i, b + 1] and ok[i, b]:
+                b += 1
+            lo[i], hi[i] = coarse[i, a], coarse[i, b]
+        free = hi > lo + 1e-6 * u_max
+        self.index = index[free]
+        self.lo, self.hi = lo[free], hi[free]
+        # shift and shrink each range so that DP's control is a knot of a uniform grid of m knots
+        # (DP's controls often sit on a kink of the exact functions, such as zero motor torque,
+        # which the smoothing rounds off between knots; the NLP then starts from DP's exact point)
+        ud = np.clip(u_dp[self.index], self.lo, self.hi)
+        h0 = (self.hi - self.lo) / (m - 1)
+        a = np.clip(np.floor((ud - self.lo) / h0 + 1e-9), 0, m - 1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            h = np.fmin(np.where(a > 0, (ud - self.lo) / a, np.inf), np.where(a < m - 1, (self.hi - ud) / (m - 1 - a), np.inf))
+        self.lo, self.hi = ud - a * h, ud + (m - 1 - a) * h
+        x = np.linspace(0.0, 1.0, 2 * m - 1)
+        u = self.control(x[None, :])
+        fuel, bus, ok = self._evaluate(problem, name, self.index, u)
+        bad = ~ok.all(axis=1)
+        if bad.any():  # a gap inside the run at the fine grid: keep those intervals at DP's control
+            self.index, self.lo, self.hi = self.index[~bad], self.lo[~bad], self.hi[~bad]
+            fuel, bus = fuel[~bad], bus[~bad]
+        self.fuel = SmoothLinear(fuel[:, ::2])
+        self.bus = SmoothLinear(bus[:, ::2])
+        mid = x[1::2]
+        self.fuel_err = _midpoint_error(self.fuel, fuel[:, 1::2], mid)
+        self.bus_err = _midpoint_error(self.bus, bus[:, 1::2], mid)
+
+    def _evaluate(self, problem, name, index, u):
+        from dataclasses import fields
+
+        from models.topologies.base import StepDemand
+
+        s = problem.demand[index]
+        s = StepDemand(**{f.name: np.asarray(getattr(s, f.name))[:, None] for f in fields(StepDemand)})
+        op = self.pt.evaluate(s, {name: u})
+        ok = (np.broadcast_to(op.infeasible, u.shape) == 0) & np.broadcast_to(op.engine_on, u.shape)
+        return np.broadcast_to(op.fuel_rate_g_s, u.shape), np.broadcast_to(op.bus_power_W, u.shape), ok
+
+    def control(self, x):
+        """Control values [control's unit] of the normalised ``x`` in [0, 1] (one per row, or
+        a row of values per row); ``x`` clipped to [0, 1] (IPOPT relaxes bounds by ~1e-8, which
+        at the top of the range would put the engine 1e-8 beyond its full load)."""
+        x = np.clip(np.asarray(x, float), 0.0, 1.0)
+        lo, hi = (v if x.ndim < 2 else v[:, None] for v in (self.lo, self.hi))
+        return np.clip(lo + x * (hi - lo), lo, hi)
+
+    def repair(self, problem, name, u, u_safe, steps: int = 40):
+        """``u`` of the fitted intervals, each moved towards the feasible ``u_safe`` (DP's
+        control) by bisection where the exact model flags it: the feasible range is known
+        at the samples only, and between two feasible samples a limit can still be touched
+        (the series genset's operating line grazes the full-load curve; 1e-3 N m beyond it
+        has been seen)."""
+        u = np.asarray(u, float).copy()
+        i = np.flatnonzero(~self._evaluate(problem, name, self.index, u[:, None])[2][:, 0])
+        if i.size:
+            good, bad = np.asarray(u_safe, float)[i].copy(), u[i].copy()
+            for _ in range(steps):  # the bracket [good, bad] halves; good stays feasible
+                trial = 0.5 * (good + bad)
+                ok = self._evaluate(problem, name, self.index[i], trial[:, None])[2][:, 0]
+                good = np.where(ok, trial, good)
+                bad = np.where(ok, bad, trial)
+            u[i] = good
+        return u
+
+    def normalised(self, u):
+        """The inverse of :meth:`control` (one value per row), clipped to [0, 1]."""
+        return np.clip((np.asarray(u, float) - self.lo) / (self.hi - self.lo), 0.0, 1.0)
+
+    def report(self, vehicle) -> list[dict]:
+        n = self.index.size
+        return [{"component": f"powertrain {vehicle.name} (per interval, engine on)", "quantity": q, "unit": unit,
+                 "rms_error": float(np.sqrt(np.mean(e ** 2))) if n else 0.0,
+                 "max_error": float(np.max(e)) if n else 0.0,
+                 "max_relative_error [-]": float(np.max(e / scale)) if n else 0.0, "points": int(e.size)}
+                for q, e, unit, scale in (("fuel rate, half-way between knots", self.fuel_err, "g/s",
+                                           np.maximum(np.abs(self.fuel.y).max(axis=1, keepdims=True), 1e-9)),
+                                          ("bus power, half-way between knots", self.bus_err, "W",
+                                           np.maximum(np.abs(self.bus.y).max(axis=1, keepdims=True), 1.0)))]
+
+
+def _midpoint_error(fit: SmoothLinear, exact_mid, mid):
+    """|fit - exact| at the half-way samples, per interval and point."""
+    return np.abs(fit(np.broadcast_to(mid, exact_mid.shape)) - exact_mid)
+
+
+@register
+class OptimalControl(Strategy):
+    """Fuel-optimal control of the whole cycle as an NLP (CasADi, IPOPT), engine on/off
+    from DP, continuous control and SOC (equations in the module docstring).
+
+    Settings
+    --------
+    dp_soc_points, dp_control_points : int
+        Grids of the DP run that fixes the engine on/off pattern and warm-starts the NLP
+        (defaults 401, 101).
+    fit_points : int
+        Knots of the per-interval powertrain fits across the feasible range (default 41;
+        the exact model is sampled at twice as many points, the half-way ones measuring the
+        fit error).
+    speed_candidates : int
+        Engine speeds among which the power split's fits pick the least-fuel one (default
+        97; the backward model's own choice uses 25; :meth:`powertrain`).
+    soc_iterations : int
+        Most NLP solves with the final window shifted by the exact model's SOC mismatch
+        (default 4).
+    ipopt_max_iter : int
+        IPOPT's iteration limit (default 300).
+    tol : float
+        IPOPT's tolerance (default 1e-8).
+    print_level : int
+        IPOPT's print level 0..12 (default 0: silent).
+
+    ``info``: ``nlp_fuel_g`` (the NLP's own objective, on the fits, starts included),
+    ``ipopt_status``, ``ipopt_iterations``, ``nlp_solves``, ``nlp_time_s`` (the IPOPT solves with the exact
+    evaluation after each), ``setup_time_s`` (DP, fits and building the NLP with its derivatives),
+    ``dp_fuel_g``, ``free_intervals`` (intervals with a continuous control),
+    ``equivalence_factor`` (mean of ``s(t)`` over the cycle), ``costate_final_g_per_soc``.
+    Columns ``costate [g/SOC]``, ``equivalence_factor [-]``.
+    """
+
+    name = "ocp"
+    defaults = {"dp_soc_points": 401, "dp_control_points": 101, "fit_points": 41, "speed_candidates": 97,
+                "soc_iterations": 4, "ipopt_max_iter": 300, "tol": 1e-8, "print_level": 0}
+
+    def _check_settings(self, s):
+        for k in self.defaults:
+            if s[k] is None:
+                raise SettingsError(f"setting {k} = None must be a number")
+        check_setting(s, "dp_soc_points", low=11, high=100_001, integer=True)
+        check_setting(s, "dp_control_points", low=3, high=100_001, integer=True)
+        check_setting(s, "fit_points", low=5, high=10_000, integer=True)
+        check_setting(s, "speed_candidates", low=2, high=10_000, integer=True)
+        check_setting(s, "soc_iterations", low=1, high=50, integer=True)
+        check_setting(s, "ipopt_max_iter", low=1, high=100_000, integer=True)
+        check_setting(s, "tol", low=1e-14, high=1e-2)
+        check_setting(s, "print_level", low=0, high=12, integer=True)
+
+    # -- the pieces -------------------------------------------------------------------
+    def _dp(self, problem):
+        from .dp import DynamicProgramming
+
+        st = self._settings
+        return DynamicProgramming(soc_points=st["dp_soc_points"], control_points=st["dp_control_points"])._solve(problem)
+
+    def powertrain(self, problem):
+        """The powertrain the fits sample: the vehicle's, except that the power split picks
+        its least-fuel engine speed among ``speed_candidates`` speeds (the backward model's
+        25 make the fuel a saw-tooth in the engine power, which a smooth NLP cannot use);
+        the chosen speeds are passed to the exact model as the control
+        ``engine_speed_rad_s``, so the exact evaluation reproduces them."""
+        pt = problem.vehicle.powertrain
+        if pt.kind == "power_split":
+            from models.topologies.power_split import PowerSplit
+
+            return PowerSplit(problem.vehicle, n_speed=self._settings["speed_candidates"])
+        return pt
+
+    @staticmethod
+    def exact_controls(problem, pt, name, u) -> dict:
+        """Controls for the exact backward model that reproduce ``pt`` at ``u`` (the power
+        split's engine speed added, see :meth:`powertrain`)."""
+        controls = {name: np.asarray(u, float)}
+        if pt is not problem.vehicle.powertrain:
+            controls["engine_speed_rad_s"] = np.asarray(pt.evaluate(problem.demand.steps, controls).engine_speed_rad_s)
+        return controls
+
+    def fits(self, problem, dp_controls: dict | None = None):
+        """``(BatteryFit, PowertrainFit, name, u_dp, traj)`` for ``problem``: the fits, the
+        control's name and DP's values, and DP's controls evaluated on the exact model
+        (DP solved if its controls are not given)."""
+        from models.backward import evaluate_trajectory
+
+        if dp_controls is None:
+            plan = self._dp(problem)
+            if plan.controls is None:
+                raise ValueError(f"ocp: the DP that fixes the engine pattern found no solution: {plan.message}")
+            dp_controls = plan.controls
+        (name, u_dp), = dp_controls.items()
+        u_dp = np.asarray(u_dp, float)
+        pt = self.powertrain(problem)
+        traj = evaluate_trajectory(problem.vehicle, problem.demand, self.exact_controls(problem, pt, name, u_dp),
+                                   problem.soc_init)
+        on = np.asarray(traj.operation.engine_on, bool)
+        ptf = PowertrainFit(problem, pt, name, u_dp, on, self._settings["fit_points"])
+        return BatteryFit(problem.vehicle.battery), ptf, name, u_dp, traj
+
+    def fit_report(self, problem) -> pd.DataFrame:
+        """RMS and largest error of every fit against the exact model (units in ``unit``)."""
+        if not problem.has_battery:
+            return pd.DataFrame()
+        bf, ptf, *_ = self.fits(problem)
+        return pd.DataFrame(bf.report() + ptf.report(problem.vehicle))
+
+    # -- the NLP ----------------------------------------------------------------------
+    def transcription(self, problem, dp_controls: dict | None = None) -> "Transcription":
+        """The NLP of ``problem`` (DP run for the engine pattern unless its controls are
+        given), ready to solve for any final-SOC window (:class:`Transcription`)."""
+        bf, ptf, name, u_dp, traj = self.fits(problem, dp_controls)
+        st = self._settings
+        opts = {"ipopt.print_level": st["print_level"], "print_time": False, "ipopt.max_iter": st["ipopt_max_iter"],
+                "ipopt.tol": st["tol"], "ipopt.sb": "yes", "ipopt.mu_init": 1e-4, "ipopt.bound_push": 1e-6,
+                "ipopt.bound_frac": 1e-6}
+        return Transcription(problem, bf, ptf, traj, name, u_dp, opts)
+
+    def _solve(self, problem) -> Plan:
+        if not problem.has_battery:  # nothing to control: the conventional car
+            table = problem.table(2)
+            return Plan(controls={k: v[np.zeros(problem.n_steps, int)] for k, v in table.controls.items()})
+        t0 = time.perf_counter()
+        plan = self._dp(problem)
+        if plan.controls is None:
+            return Plan(None, status="no_solution", message=f"the DP that fixes the engine pattern found no solution: "
+                                                             f"{plan.message}")
+        tr = self.transcription(problem, plan.controls)
+        t_setup = time.perf_counter() - t0
+        lo, hi = problem.final_window
+        target = lo + 0.1 * (hi - lo)  # the cheapest end is the window's bottom (where DP ends too)
+        shift, iters, solves, best, sol = 0.0, 0, 0, None, None
+        t1 = time.perf_counter()
+        for _ in range(self._settings["soc_iterations"]):
+            sol = tr.solve((lo + shift, hi + shift), start=sol)
+            solves += 1
+            iters += sol.iterations
+            if not sol.success:
+                break
+            controls, exact = tr.evaluate(sol)
+            best = (sol, controls, exact)
+            if lo - 1e-12 <= exact.soc[-1] <= hi + 1e-12:
+                break
+            shift += target - exact.soc[-1]  # the fits' SOC error over the cycle, taken out
+        t_nlp = time.perf_counter() - t1
+        if best is None:
+            return Plan(None, status="no_solution", message=f"IPOPT: {sol.status} after {iters} iterations")
+        good, controls, exact = best
+        engine = problem.vehicle.engine
+        steps = problem.demand.steps
+        info = {"nlp_fuel_g": good.fuel_g + _starts(exact.operation.engine_on) * engine.start_fuel_g,
+                "ipopt_status": sol.status, "ipopt_iterations": iters, "nlp_solves": solves, "nlp_time_s": t_nlp,
+                "setup_time_s": t_setup, "dp_fuel_g": tr.traj.fuel_g + _starts(tr.traj.operation.engine_on) * engine.start_fuel_g,
+                "free_intervals": int(tr.ptf.index.size),
+                "equivalence_factor": float(np.sum(good.equivalence_factor * steps.dt_s) / np.sum(steps.dt_s)),
+                "costate_final_g_per_soc": float(good.costate[-1])}
+        msg = "" if sol.status == "Solve_Succeeded" else f"IPOPT: {sol.status}"
+        return Plan(controls=controls, message=msg, info=info,
+                    columns={"costate [g/SOC]": good.costate, "equivalence_factor [-]": good.equivalence_factor})
+
+    def controller(self, problem):
+        """A causal policy from the OCP: ECMS at the OCP's mean equivalence factor (the
+        Pontryagin link, module docstring), tracking its own planned SOC trajectory
+        (:meth:`ems.ECMS.controller`)."""
+        from .ecms import ECMS
+
+        if not problem.has_battery:
+            return ECMS().controller(problem)
+        s = self._solve(problem).info.get("equivalence_factor")
+        return ECMS(equivalence_factor=s).controller(problem)
+
+
+@dataclass(frozen=True)
+class NlpSolution:
+    """One IPOPT solve of a :class:`Transcription`.
+
+    ``fuel_g`` the NLP's objective (on the fits, without start fuel) [g]; ``x`` the
+    normalised controls of the fitted intervals, ``soc`` (``N + 1`` values), ``current_A``;
+    ``costate`` ``lambda_{k+1} = -nu_k`` per interval [g per unit SOC]; ``equivalence_factor``
+    ``s_k = -lambda LHV / (3600 Q V_oc(SOC_k))`` [-]; IPOPT's ``status``, ``success``,
+    ``iterations``; ``lam_g`` all multipliers (for a warm start)."""
+
+    fuel_g: float
+    x: np.ndarray
+    soc: np.ndarray
+    current_A: np.ndarray
+    costate: np.ndarray
+    equivalence_factor: np.ndarray
+    status: str
+    success: bool
+    iterations: int
+    lam_g: np.ndarray
+    w: np.ndarray
+
+
+class Transcription:
+    """The NLP of one problem (module docstring): fits and DP's engine pattern fixed, the
+    final-SOC window free to choose per solve (:meth:`solve`)."""
+
+    def __init__(self, problem, bf: BatteryFit, ptf: PowertrainFit, traj, name: str, u_dp, options: dict):
+        import casadi as ca
+
+        self.problem, self.bf, self.ptf, self.traj, self.name = problem, bf, ptf, traj, name
+        self.u_dp = np.asarray(u_dp, float)
+        n = problem.n_steps
+        dt = np.asarray(problem.demand.steps.dt_s, float)
+        op = traj.operation
+        b = problem.vehicle.battery
+        k = ptf.index
+        self.n, self.nf = n, k.size
+        # the other intervals keep DP's control: their exact fuel and bus power are constants
+        fuel_fixed = np.asarray(op.fuel_rate_g_s, float) * dt
+        bus_fixed = np.asarray(op.bus_power_W, float).copy()
+        fuel_fixed[k] = 0.0
+        bus_fixed[k] = 0.0
+        x = ca.SX.sym("x", self.nf)    # normalised control of the fitted intervals, in [0, 1]
+        soc = ca.SX.sym("soc", n + 1)
+        cur = ca.SX.sym("i", n)        # battery current / 100 A
+        bus = ca.DM(bus_fixed) + (ca.mtimes(ca.DM(np.eye(n)[:, k]), ptf.bus.casadi(x)) if self.nf else 0)
+        i_a = 100.0 * cur
+        v, r, eta = bf.parts(soc[:-1], i_a, ca.tanh)
+        g_dyn = soc[1:] - soc[:-1] + eta * i_a * ca.DM(dt) / bf.q_As      # charge balance (multipliers: co-state)
+        g_pow = (v * i_a - r * i_a * i_a - bus) / 1e3                     # Rint power balance [kW]
+        f = (ca.sum1(ptf.fuel.casadi(x) * ca.DM(dt[k])) if self.nf else 0) + float(np.sum(fuel_fixed))
+        self.solver = ca.nlpsol("ocp", "ipopt", {"x": ca.vertcat(x, soc, cur), "f": f, "g": ca.vertcat(g_dyn, g_pow)},
+                                options)
+        self.w0 = np.concatenate([ptf.normalised(self.u_dp[k]), traj.soc, np.asarray(op.battery_current_A, float) / 100])
+        lo_soc, hi_soc = np.full(n + 1, b.soc_min), np.full(n + 1, b.soc_max)
+        lo_soc[0] = hi_soc[0] = problem.soc_init
+        self.lbx = np.concatenate([np.zeros(self.nf), lo_soc, np.full(n, -b.max_charge_current_A / 100.0)])
+        self.ubx = np.concatenate([np.ones(self.nf), hi_soc, np.full(n, b.max_discharge_current_A / 100.0)])
+
+    def solve(self, final_window, start: NlpSolution | None = None) -> NlpSolution:
+        """Solve with ``SOC_N`` in ``final_window`` (lo, hi), warm-started from ``start`` or
+        from DP."""
+        nf, n = self.nf, self.n
+        lbx, ubx = self.lbx.copy(), self.ubx.copy()
+        lbx[nf + n], ubx[nf + n] = final_window
+        kw = dict(x0=self.w0 if start is None else start.w, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+        if start is not None:
+            kw["lam_g0"] = start.lam_g
+        sol = self.solver(**kw)
+        st = self.solver.stats()
+        w = np.asarray(sol["x"]).ravel()
+        lam_g = np.asarray(sol["lam_g"]).ravel()
+        soc = w[nf:nf + n + 1]
+        lam = -lam_g[:n]  # lambda_{k+1} = dJ*/dSOC_{k+1} = -nu_k, held over interval k
+        s = -lam * self.problem.vehicle.engine.lhv_J_per_g / (self.bf.q_As * self.bf.ocv(soc[:-1]))
+        return NlpSolution(fuel_g=float(sol["f"]), x=w[:nf], soc=soc, current_A=100.0 * w[nf + n + 1:], costate=lam,
+                           equivalence_factor=s, status=st["return_status"], success=bool(st["success"]),
+                           iterations=int(st["iter_count"]), lam_g=lam_g, w=w)
+
+    def evaluate(self, sol: NlpSolution):
+        """``(controls, trajectory)``: the solution's controls for the exact backward model
+        (repaired where a limit is touched between samples) and their exact evaluation."""
+        from models.backward import evaluate_trajectory
+
+        u = self.u_dp.copy()
+        k = self.ptf.index
+        u[k] = self.ptf.repair(self.problem, self.name, self.ptf.control(sol.x), self.u_dp[k])
+        controls = OptimalControl.exact_controls(self.problem, self.ptf.pt, self.name, u)
+        return controls, evaluate_trajectory(self.problem.vehicle, self.problem.demand, controls, self.problem.soc_init)
+
+
+def _starts(on) -> int:
+    """Engine starts of an on/off sequence (off before the cycle)."""
+    on = np.asarray(on, bool)
+    return int(np.count_nonzero(on & ~np.concatenate([[False], on[:-1]])))

@@ -1,0 +1,109 @@
+"""The CasADi/IPOPT optimal-control strategy: fits, agreement with DP, the co-state.
+
+ECE (195 s) keeps the NLPs small; the NEDC / WLTC3b acceptance runs are in
+``studies/ocp_certification.py``."""
+import numpy as np
+import pytest
+
+import ems
+from ems.errors import SettingsError
+from ems.ocp import OptimalControl, SmoothLinear
+
+
+@pytest.fixture(scope="module")
+def ece():
+    return {v: ems.Problem(vehicle=v, cycle="ECE", soc_init=0.6) for v in ("parallel_hev", "prius")}
+
+
+@pytest.fixture(scope="module")
+def solved(ece):
+    return {v: (OptimalControl().solve(p), ems.DynamicProgramming().solve(p)) for v, p in ece.items()}
+
+
+def test_smooth_linear_interpolates_without_undershoot():
+    # a kinked convex function (|x - 0.37|, the motor's motoring/generating switch) and a smooth one
+    x = np.linspace(0, 1, 41)
+    y = np.vstack([np.abs(x - 0.37), np.exp(x)])
+    f = SmoothLinear(y)
+    # at the knots: the data, up to the rounding eps ln 2 |slope change|
+    # (every other corner adds at most eps ln(1 + e^(-h/eps)) per unit of its slope change)
+    tails = f.eps * np.log1p(np.exp(-f.h / f.eps)) * np.abs(f.dd).sum(axis=1, keepdims=True)
+    assert np.all(np.abs(f(np.tile(x, (2, 1)))[:, 1:-1] - y[:, 1:-1]) <= f.eps * np.log(2) * np.abs(f.dd) + tails + 1e-15)
+    dense = np.linspace(0, 1, 2001)
+    exact = np.vstack([np.abs(dense - 0.37), np.exp(dense)])
+    err = f(np.tile(dense, (2, 1))) - exact
+    assert np.all(err >= -1e-12)  # never below convex data: the NLP cannot exploit an overshoot
+    # chord error of exp between knots h^2/8 max|f''| plus the rounding at a knot
+    assert err[1].max() <= f.h ** 2 / 8 * np.e + f.eps * np.log(2) * np.abs(f.dd[1]).max() + 1e-12
+    import casadi as ca
+
+    xs = ca.SX.sym("x", 2)
+    fc = ca.Function("f", [xs], [f.casadi(xs)])
+    pts = np.array([0.123, 0.777])
+    assert np.allclose(np.asarray(fc(pts)).ravel(), f(pts), rtol=1e-12)
+
+
+@pytest.mark.parametrize("vehicle", ["parallel_hev", "prius"])
+def test_fit_report_errors(ece, vehicle):
+    rep = OptimalControl().fit_report(ece[vehicle]).set_index("quantity")
+    assert rep.loc["open-circuit voltage", "max_relative_error [-]"] < 1e-3
+    assert rep.loc["discharge resistance", "max_relative_error [-]"] < 0.01
+    assert rep.loc["charge resistance", "max_relative_error [-]"] < 0.01
+    fuel = rep.loc["fuel rate, half-way between knots"]
+    assert fuel["rms_error"] < 0.01 and fuel["max_error"] < 0.06  # g/s, against 0.2-2 g/s when on
+    bus = rep.loc["bus power, half-way between knots"]
+    assert bus["rms_error"] < 100.0 and bus["max_error"] < 1500.0  # W
+
+
+@pytest.mark.parametrize("vehicle", ["parallel_hev", "prius"])
+def test_ocp_agrees_with_dp_on_the_exact_model(solved, vehicle):
+    ocp, dp = solved[vehicle]
+    assert ocp.status == "ok" and ocp.success, ocp.message
+    assert ocp.info["ipopt_status"] == "Solve_Succeeded"
+    # the issue's acceptance tolerance; measured 0.1-0.4 % on ECE
+    assert abs(ocp.fuel_g / dp.fuel_g - 1) < 0.015
+    # the NLP's own objective (on the fits) predicts the exact fuel
+    assert ocp.info["nlp_fuel_g"] == pytest.approx(ocp.fuel_g, rel=0.01)
+    lo, hi = ocp.problem.final_window
+    assert lo <= ocp.soc_final <= hi
+
+
+def test_costate_is_the_derivative_of_the_optimal_fuel(ece):
+    """The co-state from IPOPT's multipliers against finite differences: re-solve the same
+    NLP with the final SOC moved by +-delta (central difference of J*)."""
+    tr = OptimalControl().transcription(ece["parallel_hev"])
+    mid, d = 0.6, 0.002
+    base = tr.solve((mid, mid))
+    up = tr.solve((mid + d, mid + d), start=base)
+    down = tr.solve((mid - d, mid - d), start=base)
+    assert base.success and up.success and down.success
+    fd = (up.fuel_g - down.fuel_g) / (2 * d)  # dJ*/d(final SOC target) [g per unit SOC]
+    assert fd > 0  # ending with more charge costs fuel
+    # SOC given to the end for free saves what a higher target costs: lambda_N = -dJ*/dtarget < 0
+    assert base.costate[-1] == pytest.approx(-fd, rel=0.05)
+
+
+def test_pontryagin_factor_is_close_to_the_tuned_ecms_factor(solved, ece):
+    for v, (ocp, _) in solved.items():
+        s = ocp.timeseries["equivalence_factor [-]"].to_numpy()
+        assert np.all(np.isfinite(s)) and np.all(s > 0)
+        tuned = ems.ECMS().solve(ece[v]).info["equivalence_factor"]
+        assert ocp.info["equivalence_factor"] == pytest.approx(tuned, rel=0.1)
+        # no SOC limit active on the ECE: the co-state is nearly constant
+        lam = ocp.timeseries["costate [g/SOC]"].to_numpy()
+        assert np.ptp(lam) < 0.1 * abs(np.mean(lam))
+
+
+def test_conventional_car_and_errors(ece):
+    ref = ems.Problem(vehicle="reference_car", cycle="ECE", soc_init=0.6)
+    assert OptimalControl().solve(ref).fuel_g == pytest.approx(ems.DynamicProgramming().solve(ref).fuel_g, rel=1e-12)
+    with pytest.raises(SettingsError, match="fit_points = 2 is below its lower limit 5"):
+        OptimalControl(fit_points=2)
+    with pytest.raises(SettingsError, match="tol = 0.0 is below"):
+        OptimalControl(tol=0.0)
+    with pytest.raises(SettingsError, match="no setting"):
+        OptimalControl(degree=3)
+    # an unreachable SOC target: DP (which fixes the engine pattern) has no solution, and says so
+    far = ems.Problem(vehicle="prius", cycle="ECE", soc_init=0.42, soc_final=0.79)
+    r = OptimalControl().solve(far)
+    assert r.status == "no_solution" and "DP that fixes the engine pattern" in r.message
