@@ -7,15 +7,17 @@ comparable at the same battery energy change. The report puts every run on one p
 * **DP sweep**: dynamic programming to a range of final-SOC targets: the optimal
   fuel-vs-dE line, the lower bound of every strategy on this plane;
 * **ECMS sweep**: ECMS at a range of equivalence factors (each ends where its factor takes it);
-* thermostat, rules and the adaptive ECMS at their defaults;
+* the OCP (:mod:`ems.ocp`, charge-sustaining), thermostat, rules and the adaptive ECMS at
+  their defaults;
 * the **regression** of fuel against dE over the DP sweep (SAE J1711 / WLTP-style linear SOC
   correction, :func:`ems.soc_correction.regression`): its intercept is the charge-sustaining
   fuel, its slope the marginal fuel cost of battery energy; each strategy's corrected fuel is
   ``m - slope dE``;
 * for one run of each strategy (DP charge-sustaining, ECMS at its tuned factor, the others at
   their defaults): SOC trajectories and cumulative fuel, the engine operating points on the
-  BSFC map with the optimal operating line, and the energy flows (fuel, battery, the losses
-  of every component, auxiliaries, wheels, braking, regeneration; :mod:`ems.report.figures`).
+  BSFC map with the optimal operating line, the energy flows (fuel, battery, the losses
+  of every component, auxiliaries, wheels, braking, regeneration; :mod:`ems.report.figures`)
+  and the Pontryagin view: the OCP's co-state as an equivalence factor against ECMS's.
 
 ``build(vehicle, cycle, out_dir)`` writes ``report.html`` (self-contained), ``fuel_soc.csv``
 and the PNG figures, and returns the table.
@@ -49,7 +51,7 @@ def runs(vehicle, cycle, soc_init=0.6, soc_targets=None, factors=None, progress=
         factors = s0 * np.array([0.9, 0.95, 0.98, 1.0, 1.02, 1.05, 1.1])
     jobs = [("dp", {"soc_final": float(t)}, {}) for t in soc_targets]
     jobs += [("ecms", {}, {"equivalence_factor": float(s)}) for s in factors]
-    jobs += [(name, {}, {}) for name in ("aecms", "thermostat", "rules")]
+    jobs += [(name, {}, {}) for name in ("ocp", "aecms", "thermostat", "rules")]
     rows, dp_results, results = [], [], {}
     for name, pkw, skw in (progress(jobs) if progress else jobs):
         p = Problem(vehicle=base.vehicle, cycle=base.cycle, soc_init=soc_init, **pkw) if pkw else base
@@ -93,7 +95,8 @@ def figure(df: pd.DataFrame, fit: dict, title: str):
 
     fig, ax = plt.subplots(figsize=(8, 5))
     styles = {"dp": ("o-", "DP, final-SOC sweep"), "ecms": ("s--", "ECMS, equivalence-factor sweep"),
-              "aecms": ("^", "adaptive ECMS"), "thermostat": ("D", "thermostat"), "rules": ("v", "rules")}
+              "aecms": ("^", "adaptive ECMS"), "thermostat": ("D", "thermostat"), "rules": ("v", "rules"),
+              "ocp": ("*", "OCP (CasADi/IPOPT)")}
     for name, (style, label) in styles.items():
         sub = df[df["strategy"] == name].sort_values("battery_energy [kJ]")
         if len(sub):
@@ -107,6 +110,32 @@ def figure(df: pd.DataFrame, fit: dict, title: str):
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def pontryagin_figure(reps: dict, title: str):
+    """The OCP's co-state as an equivalence factor ``s(t) = -lambda LHV / (3600 Q V_oc)``
+    (:mod:`ems.ocp`) against the tuned ECMS factor and the adaptive ECMS's ``s(t)``, and the
+    co-state itself [g per unit SOC]."""
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+    for label, r in reps.items():
+        ts = r.timeseries
+        if "equivalence_factor [-]" not in ts:
+            continue
+        style = {"ocp": dict(lw=1.2), "aecms": dict(lw=0.8, alpha=0.8)}.get(r.strategy, dict(lw=1.0, ls="--"))
+        a1.plot(ts["time [s]"], ts["equivalence_factor [-]"], label=label, **style)
+        if "costate [g/SOC]" in ts:
+            a2.plot(ts["time [s]"], ts["costate [g/SOC]"], label=f"{label}: lambda(t)")
+    a1.set_ylabel("equivalence factor s [-]")
+    a2.set_ylabel("co-state lambda [g per unit SOC]")
+    a2.set_xlabel("time [s]")
+    a1.set_title(title)
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
     fig.tight_layout()
     return fig
 
@@ -143,6 +172,11 @@ def build(vehicle, cycle, out_dir, soc_init: float = 0.6, progress=None) -> pd.D
                    f"{name_v} on {name_c}: fuelled engine operating points on the BSFC [g/kWh] map")
     rep.figure(fig, "bsfc", caption="engine operating points, full load and the optimal operating line")
     plt.close(fig)
+    if "ocp" in reps:
+        fig = pontryagin_figure(reps, f"{name_v} on {name_c}: the Pontryagin view (OCP co-state) and ECMS")
+        rep.figure(fig, "pontryagin", caption="the OCP's co-state as an equivalence factor against the tuned ECMS "
+                                              "factor and the adaptive ECMS's; below, the co-state")
+        plt.close(fig)
     fig, flows = energy_flows(reps, f"{name_v} on {name_c}: energy flows")
     rep.figure(fig, "energy_flows", caption="inputs (upper bar) and where they went (lower bar) per run")
     plt.close(fig)

@@ -10,9 +10,9 @@ from ems.report import fuel_soc
 def test_fuel_soc_report_end_to_end(tmp_path, capsys):
     assert main(["report", "fuel-soc", "--vehicle", "prius", "--cycle", "ECE", "--out", str(tmp_path), "--quiet"]) == 0
     html = (tmp_path / "report.html").read_text()
-    assert html.count("data:image/png;base64,") == 4 and "Regression over the DP sweep" in html
+    assert html.count("data:image/png;base64,") == 5 and "Regression over the DP sweep" in html
     df = pd.read_csv(tmp_path / "fuel_soc.csv")
-    assert set(df["strategy"]) >= {"dp", "ecms", "thermostat", "rules", "aecms"}
+    assert set(df["strategy"]) >= {"dp", "ecms", "thermostat", "rules", "aecms", "ocp"}
     dp = df[df["strategy"] == "dp"].sort_values("battery_energy [kJ]")
     assert len(dp) == 7 and np.all(np.diff(dp["fuel [g]"].to_numpy()) < 0)  # more battery energy, less fuel
     # no run lies below the DP line at its own battery energy (1 % grid tolerance)
