@@ -1,7 +1,7 @@
 """Strategy comparison study: every shipped vehicle under every strategy on the backward model.
 
 For each vehicle, cycle and registered strategy (dynamic programming, ECMS, adaptive ECMS,
-thermostat, rules), charge-sustaining from SOC 0.6: fuel (L/100 km, g CO2/km), final SOC,
+thermostat, rules; the CasADi OCP with ``--strategies ... ocp``, see ``ocp_certification.py``), charge-sustaining from SOC 0.6: fuel (L/100 km, g CO2/km), final SOC,
 SOC-corrected fuel (energy method, :mod:`ems.soc_correction`), engine starts, computation
 time, and the check that makes DP the reference: DP solved to the strategy's own final SOC
 (``dp_same_soc [L/100km]``) never uses more fuel. Also DP's grid convergence (fuel against
@@ -117,7 +117,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="out/strategies", help="output directory")
     ap.add_argument("--cycles", nargs="+", default=list(DEFAULT_CYCLES))
     ap.add_argument("--vehicles", nargs="+", default=models.vehicle_names())
-    ap.add_argument("--strategies", nargs="+", default=ems.strategy_names())
+    ap.add_argument("--strategies", nargs="+", default=[n for n in ems.strategy_names() if n != "ocp"],
+                    help="strategy names (default: all but ocp, which has its own study, ocp_certification.py, and "
+                         "takes 4-15 s per run)")
     ap.add_argument("--convergence", default="prius:NEDC", help="VEHICLE:CYCLE for the DP grid convergence table")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)

@@ -13,7 +13,7 @@ def test_strategy_study_writes_report(tmp_path, load_study):
     assert html.count("data:image/png;base64,") == 2  # fuel bars and the prius SOC trajectories
     assert "DP grid convergence" in html
     res = pd.read_csv(tmp_path / "results.csv")
-    assert len(res) == 2 * len(ems.strategy_names())
+    assert len(res) == 2 * (len(ems.strategy_names()) - 1)  # all but ocp
     prius = res[res["vehicle"] == "prius"]
     assert (prius["status"].isin(["ok", "soc_target_missed"])).all()
     # DP at the strategy's own final SOC is never above the strategy (1 % grid tolerance)
@@ -23,4 +23,4 @@ def test_strategy_study_writes_report(tmp_path, load_study):
     assert np.allclose(ref, ref.iloc[0], rtol=1e-12)
     conv = pd.read_csv(tmp_path / "convergence.csv")
     assert conv["fuel [g]"].notna().all()
-    assert len(list((tmp_path / "timeseries").glob("*.csv"))) == 2 * len(ems.strategy_names())
+    assert len(list((tmp_path / "timeseries").glob("*.csv"))) == 2 * (len(ems.strategy_names()) - 1)  # all but ocp
