@@ -242,7 +242,9 @@ def _row(run: Run, res, fwd, problem) -> dict:
     if fwd is not None:
         f = fwd.summary()
         row.update({"forward_passed": fwd.passed, "forward_fuel [L/100km]": fwd.fuel_l_per_100km,
-                    "forward_fuel_error [%]": 100 * f["fuel_error [-]"], "forward_soc_final [-]": f["soc_final_forward [-]"],
+                    "forward_fuel_error [%]": 100 * f["fuel_error [-]"],
+                    "forward_soc_corrected_fuel_error [%]": 100 * f["soc_corrected_fuel_error [-]"],
+                    "forward_soc_final [-]": f["soc_final_forward [-]"],
                     "forward_soc_error [-]": f["soc_error [-]"], "speed_error_max [km/h]": f["speed_error_max [km/h]"],
                     "time_outside_band [s]": f["time_outside_band [s]"],
                     "forward_time [s]": fwd.computation_time_s - res.computation_time_s,

@@ -6,7 +6,9 @@
 
 * speed error: maximum and RMS [km/h], and the time outside the regulatory tolerance band
   (+-2 km/h around the cycle within +-1 s, as UN ECE R83 / GTR 15 allow);
-* fuel [g] (starts included) and final SOC against the backward prediction;
+* fuel [g] (starts included) and final SOC against the backward prediction, and the fuel
+  error at equal battery energy (both SOC-corrected by the energy method with the backward
+  run's efficiency, ``soc_corrected_fuel_error``; reported, not part of the verdict);
 * engine starts and gear changes; steps where the torque had to be reduced.
 
 Verdict (``passed``, with ``reasons``): the speed stays within 2 km/h of the band, the fuel
@@ -79,6 +81,39 @@ class ForwardResult:
         return self.soc_final - self.backward.soc_final
 
     @property
+    def battery_energy_J(self) -> float:
+        """Net stored energy taken from the battery in the forward run [J] (> 0 depleted)."""
+        return float("nan") if self.run is None else float(self.run.books["battery_stored_power_J"])
+
+    def soc_corrected_fuel(self, efficiency: float | None = None) -> float:
+        """Forward fuel [g] corrected to zero battery energy change by the energy method
+        (:mod:`ems.soc_correction`) with the efficiency of the backward run (its mean engine
+        efficiency x 0.9, unless given), so forward and backward correct alike."""
+        from .soc_correction import ELECTRICAL_PATH_EFFICIENCY, mean_engine_efficiency
+
+        de = self.battery_energy_J
+        if not np.isfinite(de) or de == 0.0:
+            return self.fuel_g
+        eta = efficiency
+        if eta is None:
+            eta = mean_engine_efficiency(self.backward) * ELECTRICAL_PATH_EFFICIENCY
+            eta = eta if np.isfinite(eta) and eta > 0 else 0.3
+        return self.fuel_g + de / (eta * self.backward.problem.vehicle.engine.lhv_J_per_g)
+
+    @property
+    def soc_corrected_fuel_error(self) -> float:
+        """(forward - backward) / backward SOC-corrected fuel [-] (both by the backward run's
+        efficiency): the fuel difference at equal battery energy."""
+        if self.run is None or self.backward.trajectory is None:
+            return float("nan")
+        from .soc_correction import ELECTRICAL_PATH_EFFICIENCY, mean_engine_efficiency
+
+        eta = mean_engine_efficiency(self.backward) * ELECTRICAL_PATH_EFFICIENCY
+        eta = eta if np.isfinite(eta) and eta > 0 else 0.3
+        b = self.backward.soc_corrected_fuel(eta)
+        return (self.soc_corrected_fuel(eta) - b) / max(b, 1.0)
+
+    @property
     def timeseries(self) -> pd.DataFrame:
         return pd.DataFrame() if self.run is None else self.run.to_frame()
 
@@ -87,7 +122,8 @@ class ForwardResult:
         return {"vehicle": self.backward.problem.vehicle.name, "cycle": self.backward.problem.cycle.name,
                 "strategy": self.strategy, "passed": self.passed, "reasons": "; ".join(self.reasons),
                 "fuel_forward [g]": self.fuel_g, "fuel_backward [g]": self.backward.fuel_g,
-                "fuel_error [-]": self.fuel_error, "soc_final_forward [-]": self.soc_final,
+                "fuel_error [-]": self.fuel_error, "soc_corrected_fuel_error [-]": self.soc_corrected_fuel_error,
+                "soc_final_forward [-]": self.soc_final,
                 "soc_final_backward [-]": self.backward.soc_final, "soc_error [-]": self.soc_error,
                 "speed_error_max [km/h]": self.speed_error_max_kmh, "speed_error_rms [km/h]": self.speed_error_rms_kmh,
                 "time_outside_band [s]": self.time_outside_band_s,

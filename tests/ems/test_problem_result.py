@@ -122,3 +122,20 @@ def test_stored_energy_is_what_the_soc_measures(dp_prius):
     e = r.energy()
     assert e["battery_coulombic_loss_J"] > 0  # charging with eta_c = 0.905 loses energy
     assert e["battery_chemical_power_J"] == pytest.approx(e["battery_stored_power_J"] - e["battery_coulombic_loss_J"])
+
+
+def test_forward_result_soc_correction_by_hand():
+    """The forward run's SOC-corrected fuel is fuel + dE / (eta LHV) with the backward run's
+    efficiency; at zero battery energy it is the fuel itself."""
+    import ems
+    from ems.soc_correction import ELECTRICAL_PATH_EFFICIENCY, mean_engine_efficiency
+
+    fwd = ems.validate(ems.DynamicProgramming(), ems.Problem(vehicle="prius", cycle="ECE", soc_init=0.6))
+    de = fwd.run.books["battery_stored_power_J"]
+    eta = mean_engine_efficiency(fwd.backward) * ELECTRICAL_PATH_EFFICIENCY
+    lhv = fwd.backward.problem.vehicle.engine.lhv_J_per_g
+    assert fwd.battery_energy_J == de
+    assert fwd.soc_corrected_fuel() == pytest.approx(fwd.fuel_g + de / (eta * lhv), rel=1e-12)
+    b = fwd.backward.soc_corrected_fuel(eta)
+    assert fwd.soc_corrected_fuel_error == pytest.approx((fwd.fuel_g + de / (eta * lhv) - b) / b, rel=1e-12)
+    assert "soc_corrected_fuel_error [-]" in fwd.summary()
