@@ -6,8 +6,8 @@
 Per run: the best of ``--repeat`` closed-loop simulations (``ForwardModel.simulate`` with the
 strategy's controller; the backward solve, the controller's set-up and the first, compiling
 run excluded) and its ratio to the 1 s target of issue 4 (``x target`` < 1: faster). With
-``--reference`` the same runs on the reference evaluation (``compiled=False``; the DP policy
-then evaluates its grid through ``Powertrain.evaluate``), and the speed-up. The machine is
+``--reference`` the same runs on the reference evaluation (``compiled=False``; the DP and ECMS
+policies then evaluate their grids through ``Powertrain.evaluate``), and the speed-up. The machine is
 shared and timings are noisy: compare numbers of one invocation only.
 """
 from __future__ import annotations

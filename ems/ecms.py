@@ -340,8 +340,9 @@ class EcmsPolicy:
     clears the state; a new policy starts reset.
 
     Calling the policy evaluates the powertrain at the given demand over the control grid
-    (``powertrain.evaluate(demand, {name: grid})``) and then :func:`decide` at the measured
-    SOC; :func:`run_table` feeds it the precomputed table rows instead. The last decision
+    (``powertrain.evaluate(demand, {name: grid})``, through the compiled row of
+    :class:`models.topologies.scalar.ScalarPowertrain` where it applies: the same floats)
+    and then :func:`decide` at the measured SOC; :func:`run_table` feeds it the precomputed table rows instead. The last decision
     is in ``last``, the last ``s`` in ``last_s``, the last reference in ``last_reference``.
 
     With zero gains ``s0`` may be an array of ``K`` values (lanes: the tuning runs several
@@ -364,6 +365,7 @@ class EcmsPolicy:
         self.soc_ref = float(model.soc_target if soc_ref is None else soc_ref)
         self.regen = None if regen is None else tuple(np.asarray(a, dtype=float) for a in regen)
         self.trajectory = None if soc_trajectory is None else tuple(np.asarray(a, dtype=float) for a in soc_trajectory)
+        self._fast = False  # the compiled evaluation: built at the first call
         self.reset()
 
     def reset(self) -> None:
@@ -409,14 +411,47 @@ class EcmsPolicy:
         self.last = decide(self.model, fuel_g, bus_power_W, infeasible, soc, dt_s, s, engine_on, was_on)
         return self.last
 
-    def __call__(self, t, state, demand) -> dict:
+    def _compiled_evaluation(self):
+        """The compiled row of the control grid at one step
+        (:meth:`models.topologies.scalar.ScalarPowertrain.row`: the same floats as
+        ``powertrain.evaluate(demand, grid)``), or None where it does not apply (a grid of
+        other controls than the engine / genset power, a component the kernels do not
+        know; then :meth:`__call__` evaluates through :meth:`Powertrain.evaluate`). Built
+        at the first call (the backward runs of :func:`run_table` never need it)."""
+        from models.topologies.scalar import ScalarPowertrain
+
+        sp = ScalarPowertrain(self.powertrain)
+        if not sp.supported or sp.power_name is None or tuple(self.grid) != (sp.power_name,):
+            return None
+        powers = np.ascontiguousarray(self.grid[sp.power_name], dtype=float).ravel()
+        if powers.shape != self.grid[sp.power_name].shape:
+            return None
+        return sp, powers
+
+    def _evaluate(self, demand):
+        """Fuel [g] over the interval, bus power [W], infeasibility mask and engine on of every
+        control of the grid at ``demand`` (compiled row, or ``powertrain.evaluate``)."""
+        if self._fast is False:
+            self._fast = self._compiled_evaluation()
+        dt = float(demand.dt_s)
+        if self._fast is not None and np.size(demand.wheel_speed_rad_s) == 1 and np.size(demand.wheel_torque_Nm) == 1:
+            from models.topologies import scalar
+
+            sp, powers = self._fast
+            rows = sp.row(float(demand.wheel_speed_rad_s), float(demand.wheel_torque_Nm), int(demand.gear), powers)
+            return (rows[:, scalar.O_FUEL] * dt, rows[:, scalar.O_BUS], rows[:, scalar.O_FLAGS].astype(np.int64),
+                    rows[:, scalar.O_ON] > 0)
         op = self.powertrain.evaluate(demand, self.grid)
         n_u = next(iter(self.grid.values())).size
-        dt = float(demand.dt_s)
         fuel = np.broadcast_to(op.fuel_rate_g_s, (n_u,)) * dt
         bus = np.broadcast_to(op.bus_power_W, (n_u,))
         inf = np.broadcast_to(op.infeasible, (n_u,))
         on = np.broadcast_to(op.engine_on, (n_u,))
+        return fuel, bus, inf, on
+
+    def __call__(self, t, state, demand) -> dict:
+        fuel, bus, inf, on = self._evaluate(demand)
+        dt = float(demand.dt_s)
         j = self.choose(float(t), float(state["soc"]), fuel, bus, inf, dt, float(demand.speed_mps), on,
                         bool(state.get("engine_on", False))).index
         return {k: float(v[j]) for k, v in self.grid.items()}

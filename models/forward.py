@@ -35,8 +35,16 @@ causally. At every time step ``h`` (default 0.1 s):
    when the step halves), the speed clamped at 0 when braking to rest;
    SOC by the exact battery step of the backward model over ``h``.
 
-Not modelled (yet): the DC machine's electrical dynamics (``L di/dt``; machines follow their
-torque command within the step) and wheel slip.
+Option ``dc_inductance`` (series vehicles whose traction motor is the thesis's
+:class:`~models.components.electric_machine.DCMachine`): the armature current is a state,
+``L di/dt = u - R i - k w``, the converter voltage ``u`` from a proportional current
+controller tracking ``i_ref = T_ref / k`` (closed-loop pole ``dc_current_bandwidth_rad_s``,
+default 100 rad/s, ten times the machine's ``R / L``; ``|u|`` limited to the machine's supply
+voltage), integrated exactly over the step (:func:`dc_current_step`); the machine gives the
+step's mean torque ``k i_mean`` and the magnetic energy ``L i^2 / 2`` is a stored term of the
+books (``motor_magnetic_J``); the run's data then has ``motor_current [A]`` and
+``motor_current_command [A]``. Off (default), and for every other machine, machines follow
+their torque command within the step. Not modelled: wheel slip.
 
 The powertrain's operating points at each step come from the same component equations as
 the backward model (:meth:`models.topologies.Powertrain.evaluate` at the measured speed and
@@ -62,7 +70,8 @@ DP in the loop: 0.2 s (conventional) to 0.6 s per run instead of 1.8-5.3 s
 (``benchmarks/forward_speed.py``).
 
 Energy books of a run (J): fuel + battery stored energy = wheel work + friction brakes + aux
-+ component losses + battery losses + engine start losses + engine kinetic-energy change;
++ component losses + battery losses + engine start losses + engine kinetic-energy change
+(+ the DC machine's magnetic-energy change with ``dc_inductance``);
 the wheel work equals the vehicle's kinetic-energy change plus the road-load work up to the
 integration error (checked by :meth:`ForwardRun.energy`).
 """
@@ -75,6 +84,7 @@ from functools import lru_cache
 import numpy as np
 import pandas as pd
 
+from .components.electric_machine import DCMachine
 from .topologies.base import Infeasible, StepDemand, reasons
 from .topologies.scalar import ScalarPowertrain, battery_point, table_battery
 
@@ -97,6 +107,11 @@ class ForwardSettings:
     engine_speed_time_constant_s : speed response of a decoupled engine [s].
     shift_time_s : clutch-open time of a manual gear change [s].
     brake_deceleration_mps2 : deceleration of full braking (pedal -1) [m/s^2].
+    dc_inductance : the traction DC machine's armature current as a state (``L di/dt``, see
+        :func:`dc_current_step`; series vehicles with a :class:`~models.components.electric_machine.DCMachine`
+        motor only); off: the machine follows its torque command within the step.
+    dc_current_bandwidth_rad_s : bandwidth of the DC machine's current controller [rad/s]
+        (above the electrical pole ``R / L``).
     """
 
     dt_s: float = 0.1
@@ -110,6 +125,8 @@ class ForwardSettings:
     engine_speed_time_constant_s: float = 0.3
     shift_time_s: float = 0.4
     brake_deceleration_mps2: float = 8.0
+    dc_inductance: bool = False
+    dc_current_bandwidth_rad_s: float = 100.0
 
     def __post_init__(self):
         for f in fields(self):
@@ -117,7 +134,8 @@ class ForwardSettings:
             if isinstance(v, bool):
                 continue
             if not np.isfinite(v) or v < 0 or (f.name in ("dt_s", "decision_interval_s", "decision_horizon_s",
-                                                          "brake_deceleration_mps2") and v <= 0):
+                                                          "brake_deceleration_mps2", "dc_current_bandwidth_rad_s")
+                                                          and v <= 0):
                 raise ValueError(f"forward setting {f.name} = {v!r} must be a finite number > 0 (>= 0 for time constants and gains)")
         if self.decision_interval_s < self.dt_s - 1e-12:
             raise ValueError(f"decision_interval_s = {self.decision_interval_s} must be at least dt_s = {self.dt_s}")
@@ -245,6 +263,18 @@ class ForwardModel:
         w_idle = float(e.idle_speed_rad_s)
         t_start = max(self.s.engine_start_time_s, 1e-9)
         self.crank_power_W = abs(float(e.closed_throttle_torque(w_idle))) * w_idle / 2 + e.inertia_kgm2 * w_idle ** 2 / (2 * t_start)
+        self._dc = None
+        if self.s.dc_inductance:
+            m = getattr(self.pt, "motor", None)
+            if self.pt.kind != "series" or not isinstance(m, DCMachine):
+                raise ValueError(f"dc_inductance: the traction machine of {vehicle.name} ({self.pt.kind}) is not the "
+                                 "DC machine of a series powertrain")
+            if not m.inductance_H > 0 or not self.s.dc_current_bandwidth_rad_s > m.resistance_ohm / m.inductance_H:
+                raise ValueError(f"dc_current_bandwidth_rad_s = {self.s.dc_current_bandwidth_rad_s} must be above the "
+                                 f"electrical pole R / L = {m.resistance_ohm / max(m.inductance_H, 1e-300):g} rad/s "
+                                 "(and L > 0)")
+            self._dc = (float(m.k_Vs_per_rad), float(m.resistance_ohm), float(m.inductance_H),
+                        float(self.s.dc_current_bandwidth_rad_s), float(m.max_voltage_V))
 
     # -- limits ------------------------------------------------------------------------
     def _max_force_table(self):
@@ -350,6 +380,10 @@ class ForwardModel:
         fbrk = self.m_eq * s.brake_deceleration_mps2
         m_eq, r_w, kp, ki, ff = self.m_eq, self.r, s.kp, s.ki, s.feedforward
         conventional, manual, horizon = pt.kind == "conventional", self.manual, s.decision_horizon_s
+        i_arm = 0.0  # the DC machine's armature current [A] (dc_inductance)
+        if self._dc is not None:
+            data["motor_current [A]"] = np.zeros(n)  # at the step's start
+            data["motor_current_command [A]"] = np.zeros(n)  # T_ref / k of the step
         for i in range(n):
             t, vr, vrn = times_l[i], vref[i], vref_next[i]
             # driver: PI on the speed error with feed-forward
@@ -399,8 +433,10 @@ class ForwardModel:
                 eng.stop_if_off(controls)
                 out = self._attempt(step, controls, eng, soc_i, h, start_W)
             if not out.ok and eng.power > 0 and int(out.op.infeasible) & Infeasible.ENGINE_TORQUE:
-                # the engine cannot give its power at this speed (full load): it gives what it can
-                out = self._limit_engine(step, controls, eng, soc_i, h, start_W)
+                # the engine cannot give its power at this speed: it gives its full load ...
+                out = self._full_load(step, controls, eng, soc_i, h, start_W, out)
+                if not out.ok:  # ... or less, where the rest of the powertrain cannot take it
+                    out = self._limit_engine(step, controls, eng, soc_i, h, start_W)
             if not out.ok:  # still not: deliver less wheel torque
                 out = self._limit_torque(step, controls, eng, soc_i, h, start_W)
                 count["limited"] += 1
@@ -410,6 +446,14 @@ class ForwardModel:
                     why = reasons(int(out.op.infeasible)) + [n for n, f in zip(("battery_power", "battery_current",
                                                                                  "soc_window"), out.battery[7:]) if f]
                     violations.append(f"t = {t:.1f} s: {', '.join(why)}")
+            if self._dc is not None:
+                data["motor_current [A]"][i] = i_arm
+                data["motor_current_command [A]"][i] = float(out.op.motor_torque_Nm) / self._dc[0]
+                out, i_arm = self._dc_step(out, step, soc_i, h, i_arm)
+                if not out.ok:
+                    count["bad"] += 1
+                    if len(violations) < 20:
+                        violations.append(f"t = {t:.1f} s: battery limit with the DC machine's current lag")
             op, b = out.op, out.battery
             eng.w = out.w_engine
             soc_next = b[2] if np.isfinite(b[2]) else soc_i
@@ -419,7 +463,8 @@ class ForwardModel:
             for key, jkey in op_books:
                 books[jkey] += float(getattr(op, key)) * h
             for key, val in (("battery_stored_power_J", b[5]), ("battery_loss_J", b[3]), ("battery_coulombic_loss_J", b[6]),
-                             ("engine_start_loss_J", start_W), ("engine_kinetic_J", out.inertia_W)):
+                             ("engine_start_loss_J", start_W), ("engine_kinetic_J", out.inertia_W),
+                             ("motor_magnetic_J", out.magnetic_W)):
                 books[key] += (val if np.isfinite(val) else 0.0) * h
             # vehicle: m_eq dv/dt = T / r - road load (at the step's mean speed)
             w_eval = v_eval / r_w
@@ -536,20 +581,153 @@ class ForwardModel:
         return best
 
     def _limit_torque(self, step, controls, eng, soc, h, start_W) -> "_Outcome":
-        """Largest wheel torque between 0 and the request (traction) that can be delivered
-        (bisection); braking asks keep their torque (the friction brakes take the rest)."""
-        t_req = step.t_wheel
-        lo, hi, best = 0.0, 1.0, None
-        for _ in range(12):
-            mid = 0.5 * (lo + hi)
-            out = self._attempt(step.with_torque(t_req * mid), controls, eng, soc, h, start_W)
-            if out.ok:
-                lo, best = mid, out
-            else:
-                hi = mid
-        if best is None:
-            best = self._attempt(step.with_torque(0.0), controls, eng, soc, h, start_W)
+        """Largest wheel torque between 0 and the request that can be delivered (bisection).
+        With the engine's power held (the strategy's, or its full load,
+        :meth:`_full_load`) first; where no torque is feasible with it (a motor that cannot
+        absorb the engine's power at low torque), with the engine at the largest feasible
+        fraction of its power at each trial torque (:meth:`_limit_engine`)."""
+        t_req, p0 = step.t_wheel, eng.power
+        for nested in (False, True) if p0 > 0 else (False,):
+            lo, hi, best, p_best = 0.0, 1.0, None, p0
+            for _ in range(12):
+                mid = 0.5 * (lo + hi)
+                eng.power = p0
+                trial = step.with_torque(t_req * mid)
+                out = self._attempt(trial, controls, eng, soc, h, start_W)
+                if nested and not out.ok:
+                    out = self._limit_engine(trial, controls, eng, soc, h, start_W)
+                if out.ok:
+                    lo, best, p_best = mid, out, eng.power
+                else:
+                    hi = mid
+            if best is not None:
+                eng.power = p_best
+                return best
+        eng.power = p0
+        best = self._attempt(step.with_torque(0.0), controls, eng, soc, h, start_W)
+        if not best.ok and p0 > 0:
+            best = self._limit_engine(step.with_torque(0.0), controls, eng, soc, h, start_W)
         return best
+
+    def _full_load(self, step, controls, eng, soc, h, start_W, out) -> "_Outcome":
+        """The engine at most at its full-load torque at its speed: a held power the engine
+        cannot give there (its speed dropped under it: an upshift, a driver behind the
+        cycle) is cut to what it gives at full throttle, ``T_max(w_e) w_e``, where the
+        engine's speed does not depend on its power (a geared parallel, the power split's
+        speed state), otherwise to the largest fraction of it within the full load
+        (bisection on the engine-torque limit alone)."""
+        p0, w_e = eng.power, float(out.op.engine_speed_rad_s)
+        if w_e > 0:
+            eng.power = min(p0, float(self.vehicle.engine.max_torque(w_e)) * w_e)
+            cut = self._attempt(step, controls, eng, soc, h, start_W)
+            if not int(cut.op.infeasible) & Infeasible.ENGINE_TORQUE:
+                return cut
+        lo, hi, best = 0.0, 1.0, None
+        for _ in range(14):
+            mid = 0.5 * (lo + hi)
+            eng.power = p0 * mid
+            trial = self._attempt(step, controls, eng, soc, h, start_W)
+            if int(trial.op.infeasible) & Infeasible.ENGINE_TORQUE:
+                hi = mid
+            else:
+                lo, best = mid, trial
+        if best is None:
+            eng.power = p0
+            return out
+        eng.power = p0 * lo
+        return best
+
+
+    def _dc_step(self, out, step, soc, h, i0):
+        """The DC machine's armature current over the step (:func:`dc_current_step`) from
+        ``i0`` towards the command ``i_ref = T_ref / k`` of the quasi-static point ``out``:
+        the machine gives the step's mean torque ``k i_mean`` (through the reduction to the
+        wheels; a braking ask the machine does not meet is completed by the friction
+        brakes), draws ``int u i dt / h = R mean(i^2) + k w i_mean + L (i_1^2 - i_0^2) / (2 h)``
+        from the bus (the first term its copper loss, the last the magnetic energy it
+        stores), and the battery is stepped with that bus power. Returns the outcome and the
+        current at the step's end."""
+        k, R, L, wc, u_max = self._dc
+        op = out.op
+        t_ref, w_m = float(op.motor_torque_Nm), float(op.motor_speed_rad_s)
+        i1, si, si2 = dc_current_step(i0, t_ref / k, w_m, h, k, R, L, wc, u_max)
+        i_mean = si / h
+        t_act = k * i_mean
+        loss_W, mag_W = R * si2 / h, 0.5 * L * (i1 * i1 - i0 * i0) / h
+        p_el = loss_W + k * w_m * i_mean + mag_W
+        t_w_motor = float(self.pt.reduction.output_torque(t_act))
+        t_req, w_wh = step.t_wheel, step.w_wheel
+        delivered = t_req if (t_req < 0 and t_w_motor > t_req) else t_w_motor
+        bus = out.bus_W - float(op.motor_electric_power_W) + p_el
+        op = _replace(op, motor_torque_Nm=t_act, motor_electric_power_W=p_el,
+                      bus_power_W=float(op.bus_power_W) - float(op.motor_electric_power_W) + p_el, motor_loss_W=loss_W,
+                      transmission_loss_W=t_act * w_m - t_w_motor * w_wh, wheel_power_W=delivered * w_wh,
+                      friction_brake_power_W=(t_w_motor - delivered) * w_wh)
+        b = self.vehicle.battery
+        if self._battery is not None:
+            batt = battery_point(soc, bus, h, *self._battery)
+        else:
+            batt = b.step_scalar(soc, bus, h)
+        ok = int(op.infeasible) == 0 and not (batt[7] or batt[8] or batt[9])
+        return _Outcome(op=op, battery=batt, bus_W=bus, ok=ok, w_engine=out.w_engine, inertia_W=out.inertia_W,
+                        torque=delivered, magnetic_W=mag_W), i1
+
+
+def _replace(op, **values):
+    """``op`` with some fields replaced (a compiled :class:`PointOperation` or a reference
+    :class:`~models.topologies.base.Operation` of 0-d arrays)."""
+    if hasattr(op, "_replace"):
+        return op._replace(**values)
+    from dataclasses import replace
+
+    return replace(op, **{k: np.asarray(v, dtype=float) for k, v in values.items()})
+
+
+def _exp_phase(a, b, tau, T):
+    """Integrals over ``[0, T]`` of ``i(t) = a + b exp(-t / tau)``: ``(i(T), int i, int i^2)``."""
+    e1 = np.exp(-T / tau)
+    e2 = e1 * e1
+    return (a + b * e1, a * T + b * tau * (1.0 - e1),
+            a * a * T + 2.0 * a * b * tau * (1.0 - e1) + b * b * 0.5 * tau * (1.0 - e2))
+
+
+def dc_current_step(i0, i_ref, w, h, k, R, L, wc, u_max):
+    """Exact step of the DC machine's armature current over ``h`` at the speed ``w``.
+
+    Armature ``L di/dt = u - R i - k w``; current controller (proportional, with the
+    back-EMF and resistive feed-forward) ``u = clip(k w + R i_ref + K_p (i_ref - i), -u_max,
+    u_max)``, ``K_p = wc L - R``, so that unsaturated the current follows the command as
+    ``L di/dt = wc L (i_ref - i)``: ``i(t) = i_ref + (i0 - i_ref) exp(-wc t)`` (the closed
+    loop's pole at ``wc``, above the machine's own ``R / L``). Saturated at ``+-u_max`` the
+    current heads for ``(+-u_max - k w) / R`` with the electrical time constant ``L / R``
+    until ``|u|`` falls back to ``u_max`` (it decreases monotonically, as ``i`` approaches
+    ``i_ref``, the steady voltage ``k w + R i_ref`` being within the limit at a feasible
+    point); the switching time is solved exactly. Returns ``(i(h), int_0^h i dt,
+    int_0^h i^2 dt)``; the source's energy is ``R int i^2 + k w int i + L (i(h)^2 - i0^2) / 2``.
+    """
+    kp = wc * L - R
+    u_ss = k * w + R * i_ref
+
+    def u_of(i):
+        return u_ss + kp * (i_ref - i)
+
+    u0 = u_of(i0)
+    if -u_max <= u0 <= u_max or not (-u_max <= u_ss <= u_max):
+        if not (-u_max <= u_ss <= u_max):  # a command beyond the voltage: saturated throughout
+            u_lim = u_max if u0 > 0 else -u_max
+            i_s = (u_lim - k * w) / R
+            return _exp_phase(i_s, i0 - i_s, L / R, h)
+        return _exp_phase(i_ref, i0 - i_ref, 1.0 / wc, h)
+    u_lim = u_max if u0 > u_max else -u_max
+    i_s = (u_lim - k * w) / R  # where the saturated current heads
+    i_sw = i_ref - (u_lim - u_ss) / kp  # where the controller leaves the saturation
+    ratio = (i_s - i0) / (i_s - i_sw)
+    t_sw = L / R * np.log(ratio) if ratio > 0 else np.inf
+    if t_sw >= h:
+        return _exp_phase(i_s, i0 - i_s, L / R, h)
+    i_a, si_a, si2_a = _exp_phase(i_s, i0 - i_s, L / R, t_sw)
+    i_b, si_b, si2_b = _exp_phase(i_ref, i_a - i_ref, 1.0 / wc, h - t_sw)
+    return i_b, si_a + si_b, si2_a + si2_b
 
 
 class _Step:
@@ -588,6 +766,7 @@ class _Outcome:
     w_engine: float
     inertia_W: float
     torque: float
+    magnetic_W: float = 0.0
 
 
 class _Engine:
@@ -645,7 +824,8 @@ OP_BOOKS = ("fuel_power_W", "wheel_power_W", "friction_brake_power_W", "aux_powe
             "generator_loss_W", "transmission_loss_W", "clutch_loss_W")
 BOOK_KEYS = ("fuel_power_J", "battery_stored_power_J", "wheel_power_J", "friction_brake_power_J", "aux_power_J",
              "engine_loss_J", "motor_loss_J", "generator_loss_J", "transmission_loss_J", "clutch_loss_J",
-             "battery_loss_J", "battery_coulombic_loss_J", "engine_start_loss_J", "engine_kinetic_J", "start_fuel_J")
+             "battery_loss_J", "battery_coulombic_loss_J", "engine_start_loss_J", "engine_kinetic_J", "start_fuel_J",
+             "motor_magnetic_J")
 OUT_BOOKS = ("wheel_power_J", "friction_brake_power_J", "aux_power_J", "engine_loss_J", "motor_loss_J",
              "generator_loss_J", "transmission_loss_J", "clutch_loss_J", "battery_loss_J", "battery_coulombic_loss_J",
-             "engine_start_loss_J", "engine_kinetic_J", "start_fuel_J")
+             "engine_start_loss_J", "engine_kinetic_J", "start_fuel_J", "motor_magnetic_J")

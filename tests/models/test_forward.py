@@ -331,3 +331,72 @@ def test_validate_refuses_bad_settings_by_name():
         ems.validate(ems.Thermostat(), problem("prius"), dt_s=-1.0)
     with pytest.raises(TypeError, match="dtt_s"):  # an unknown setting (dataclasses.replace)
         ems.validate(ems.Thermostat(), problem("prius"), dtt_s=0.1)
+
+
+# -- an upshift under a held engine power (the Insight on the HWFET) ------------------------
+
+def hwfet_slice(t0=280.0, t1=330.0):
+    """HWFET from 280 to 330 s: the Insight's 2 -> 3 upshift at 300 s in a 1 m/s^2
+    acceleration at 15 m/s (engine speed 304 -> 191 rad/s, full load there 81 N m)."""
+    c = cycles.load("HWFET")
+    k = (c.time_s >= t0) & (c.time_s <= t1)
+    return cycles.Cycle(name="HWFET 280-330 s", time_s=c.time_s[k] - t0, speed_mps=c.speed_mps[k])
+
+
+def assert_physical(run, veh, speed_tol_kmh=2.0):
+    """The SOC within the battery window (and [0, 1]), the speed within ``speed_tol_kmh``, no
+    step over a limit, the engine never above its full-load torque, the books closed."""
+    b = veh.battery
+    assert run.infeasible_steps == 0, run.violations
+    assert b.soc_min - 1e-12 <= run.soc.min() and run.soc.max() <= b.soc_max + 1e-12
+    assert 0.0 <= run.soc.min() and run.soc.max() <= 1.0
+    assert np.max(np.abs(run.speed_error_kmh())) < speed_tol_kmh
+    assert run.tolerance_band_violation_s() == 0.0
+    w, te = run.data["engine_speed [rad/s]"], run.data["engine_torque [N m]"]
+    on = run.data["engine_on [-]"] > 0
+    assert np.all(te[on] <= veh.engine.max_torque(w[on]) + 1e-9)
+    i = run.data["battery_current [A]"]
+    assert np.all(i <= b.max_discharge_current_A * (1 + 1e-9)) and np.all(i >= -b.max_charge_current_A * (1 + 1e-9))
+    assert abs(run.books["relative_residual"]) < 1e-9
+
+
+def compiled_and_reference(veh, cyc, make_policy):
+    runs = []
+    for compiled in (True, False):
+        policy = make_policy()
+        if not compiled and hasattr(policy, "_fast"):
+            policy._fast = None
+        runs.append(ForwardModel(veh, cyc, compiled=compiled).simulate(policy, 0.6))
+    fast, ref = runs
+    for k in ref.data:
+        if k != "engine_state":
+            assert np.array_equal(fast.data[k], ref.data[k], equal_nan=True), k
+    assert np.array_equal(fast.soc, ref.soc) and fast.books == ref.books
+    return fast
+
+
+def test_insight_upshift_on_the_hwfet_under_dp_stays_physical():
+    """Regression: the engine power DP holds through the 2 -> 3 upshift (24 kW) is more than the
+    engine gives at its new speed (15.5 kW); the torque limiter kept it, found no feasible
+    wheel torque and booked the zero-torque fallback, where the motor absorbed an engine power
+    that cannot exist: 0 wheel torque, the car never caught up (95 km/h behind on the whole
+    HWFET), the battery charged at -135 A to SOC 2.08. Now the engine gives its full load and
+    the motor assists up to the battery's 80 A: within 2 km/h, the SOC in the window."""
+    veh, cyc = vehicle("insight"), hwfet_slice()
+    p = ems.Problem(vehicle=veh, cycle=cyc, soc_init=0.6)
+    run = compiled_and_reference(veh, cyc, lambda: DP.controller(p))
+    assert_physical(run, veh)
+    gear, t = run.data["gear [-]"], run.time_s
+    assert gear[np.searchsorted(t, 19.9)] == 2 and gear[np.searchsorted(t, 20.5)] == 3
+    k = (t > 20.6) & (t < 21.0)  # after the shift: engine at full load, motor at the current limit
+    assert np.all(run.data["wheel_torque [N m]"][k] > 370.0)
+    assert np.allclose(run.data["battery_current [A]"][k], veh.battery.max_discharge_current_A, rtol=2e-3)
+
+
+@pytest.mark.parametrize("power_W", [30e3, 50e3])
+def test_a_held_engine_power_above_full_load_gives_the_full_load(power_W):
+    """A strategy holding more engine power than the engine has at its speed: the engine gives
+    its full-load torque (never more), the rest of the powertrain and the driver what they can."""
+    veh, cyc = vehicle("insight"), hwfet_slice()
+    run = compiled_and_reference(veh, cyc, lambda: (lambda t, state, demand: {"engine_power_W": power_W}))
+    assert_physical(run, veh)
