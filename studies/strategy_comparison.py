@@ -7,6 +7,9 @@ time, and the check that makes DP the reference: DP solved to the strategy's own
 (``dp_same_soc [L/100km]``) never uses more fuel. Also DP's grid convergence (fuel against
 SOC points) for one vehicle and cycle, and SOC and cumulative-fuel trajectories.
 
+The vehicles, cycles and strategies come from ``strategy_comparison.toml`` beside this script
+(a study file, :mod:`ems.study`; ``--cycles``, ``--vehicles`` and ``--strategies`` override it).
+
 Run (from the repository root)::
 
     python studies/strategy_comparison.py --out out/strategies
@@ -31,33 +34,35 @@ import pandas as pd  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 import ems  # noqa: E402
-import models  # noqa: E402
+import cycles  # noqa: E402
 from ems.report import HtmlReport  # noqa: E402
+from ems.study import load as load_study  # noqa: E402
 
-DEFAULT_CYCLES = ("NEDC", "WLTC3b")
+STUDY_FILE = Path(__file__).with_suffix(".toml")
 SOC_INIT = 0.6
 COLUMNS = ["vehicle", "cycle", "strategy", "status", "fuel [L/100km]", "CO2 [g/km]", "soc_final [-]",
            "fuel_soc_corrected [L/100km]", "dp_same_soc [L/100km]", "engine_starts [-]", "engine_on_time [s]",
            "computation_time [s]", "message"]
 
 
-def run_matrix(vehicles, cycle_names, strategies, out: Path, quiet=False) -> pd.DataFrame:
-    """Solve every (vehicle, cycle, strategy); DP again at each strategy's final SOC."""
+def run_matrix(vehicles, cycle_names, strategies, out: Path, quiet=False, soc_init=SOC_INIT) -> pd.DataFrame:
+    """Solve every (vehicle, cycle, strategy); DP again at each strategy's final SOC.
+    ``strategies``: ``(label, registry name, settings)`` (as :meth:`ems.study.Study` has them)."""
     rows = []
     ts_dir = out / "timeseries"
     ts_dir.mkdir(parents=True, exist_ok=True)
     jobs = [(v, c) for v in vehicles for c in cycle_names]
     for v, c in tqdm(jobs, desc="vehicles x cycles", disable=quiet):
-        problem = ems.Problem(vehicle=v, cycle=c, soc_init=SOC_INIT)
-        for name in strategies:
-            r = ems.strategy(name).solve(problem)
+        problem = ems.Problem(vehicle=v, cycle=c, soc_init=soc_init)
+        for label, name, settings in strategies:
+            r = ems.strategy(name, **settings).solve(problem)
             s = r.summary()
             row = {k: s.get(k) for k in COLUMNS if k in s}
-            row["message"] = r.message
+            row["strategy"], row["message"] = label, r.message
             if r.trajectory is not None:
-                r.timeseries.to_csv(ts_dir / f"{v}_{c}_{name}.csv", index=False)
+                r.timeseries.to_csv(ts_dir / f"{v}_{c}_{label}.csv".replace(" ", "_"), index=False)
             if r.success and problem.has_battery and name != "dp":
-                same = ems.Problem(vehicle=v, cycle=c, soc_init=SOC_INIT, soc_final=r.soc_final, soc_tolerance=0.0002)
+                same = ems.Problem(vehicle=v, cycle=c, soc_init=soc_init, soc_final=r.soc_final, soc_tolerance=0.0002)
                 row["dp_same_soc [L/100km]"] = ems.DynamicProgramming().solve(same).fuel_l_per_100km
             elif r.success:
                 row["dp_same_soc [L/100km]"] = s["fuel [L/100km]"] if name == "dp" else np.nan
@@ -115,18 +120,32 @@ def trajectories(out: Path, vehicle: str, cycle: str, strategies):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/strategies", help="output directory")
-    ap.add_argument("--cycles", nargs="+", default=list(DEFAULT_CYCLES))
-    ap.add_argument("--vehicles", nargs="+", default=models.vehicle_names())
-    ap.add_argument("--strategies", nargs="+", default=[n for n in ems.strategy_names() if n != "ocp"],
-                    help="strategy names (default: all but ocp, which has its own study, ocp_certification.py, and "
-                         "takes 4-15 s per run)")
+    ap.add_argument("--study", default=str(STUDY_FILE), help="the study file with the vehicles, cycles and "
+                                                            "strategies (default: strategy_comparison.toml beside this script)")
+    ap.add_argument("--cycles", nargs="+", help="override the study file's cycles")
+    ap.add_argument("--vehicles", nargs="+", help="override the study file's vehicles")
+    ap.add_argument("--strategies", nargs="+", help="override the study file's strategies by registry names "
+                                                    "(e.g. add ocp: 4-15 s per run, its own study is ocp_certification.py)")
     ap.add_argument("--convergence", default="prius:NEDC", help="VEHICLE:CYCLE for the DP grid convergence table")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
+    try:
+        st = load_study(a.study)
+        for c in a.cycles or ():
+            cycles.load(c)
+        strategies = [(n, n, {}) for n in a.strategies] if a.strategies else list(st.strategies)
+        for _, n, _ in strategies:
+            ems.strategy(n)
+    except ValueError as e:
+        print(f"strategy_comparison: error: {e}", file=sys.stderr)
+        return 2
+    a.cycles = a.cycles or list(st.cycles)
+    a.vehicles = a.vehicles or list(st.vehicles)
+    a.strategies = [label for label, _, _ in strategies]
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    df = run_matrix(a.vehicles, a.cycles, a.strategies, out, a.quiet)
+    df = run_matrix(a.vehicles, a.cycles, strategies, out, a.quiet, st.problem["soc_init"])
     df.to_csv(out / "results.csv", index=False)
     cv_vehicle, cv_cycle = a.convergence.split(":")
     conv = convergence(cv_vehicle, cv_cycle)
