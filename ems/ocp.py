@@ -25,19 +25,34 @@ Smooth fits (what CasADi differentiates) -- the same physics as the backward mod
   model is sampled across the control's feasible range at that interval (the engine fuel
   map on the least-fuel speed, the machine loss maps, the transmission, the planetary
   gear: whatever the topology does for that ``u`` at that speed and wheel torque), and
-  ``m_k`` and ``P_bus,k`` are smoothed piecewise-linear interpolants through
-  ``fit_points`` knots (:class:`SmoothLinear`: corners rounded by softplus over a tenth of
-  the knot spacing, never below convex data). The feasible range is the contiguous run of
-  feasible samples around DP's control, shifted so that DP's control is a knot; a solution
-  that touches a limit between samples is moved back towards DP's control
-  (:meth:`PowertrainFit.repair`). The power split picks its engine speed among 97
-  candidates for the fits and passes it to the exact model (:meth:`OptimalControl.
-  powertrain`). What was tried and left: fitting the component maps (a fuel polynomial in
-  speed and torque, machine losses ``a(w) + b(w) T + c T^2``: with the engine speed free
-  the NLP ran to the full-load edge of the fitted maps, where fits and maps disagree, and
-  IPOPT cycled); per-interval polynomials (1.2 kW of bus-power error at the motor's
-  motoring/generating kink); cubic splines through the kink (their undershoot, which the
-  NLP exploits, cost 0.2 % of fuel on the exact model).
+  ``m_k`` and ``P_bus,k`` are piecewise-linear interpolants through ``fit_points`` knots
+  whose convex corners are exact and whose concave corners are rounded from above
+  (:class:`ConvexCornerLinear`): the convex part is the maximum of its pieces, taken by
+  one epigraph variable per interval and function (``t_k >= a_l + b_l u_k`` for every
+  piece ``l``; ``t_k`` sits on the maximum, as less fuel and less bus power are better).
+  So the fits are the exact model at every knot and never below the interpolant; the
+  kinks of the exact functions where DP's controls often sit (zero motor torque: motoring
+  slope ``-1/eta``, generating ``-eta``) cost nothing at a knot, and started from DP's
+  controls (a knot) the NLP can only improve on the exact model, up to the fits' error
+  between knots. Knots are dropped where the chord stays above the data by less than
+  ``1e-4 g/s`` or ``3 W`` (fewer pieces, a smaller NLP). The feasible range is the
+  contiguous run of feasible samples around DP's control, shifted so that DP's control is
+  a knot; a solution that touches a limit between samples is moved back towards DP's
+  control (:meth:`PowertrainFit.repair`). The power split picks its engine speed among 97
+  candidates at the knots and runs it linearly in ``u`` between them (the candidates'
+  switching makes the fuel a saw-tooth in ``u``, whose teeth between knots an interpolant
+  cuts below); these speeds are passed to the exact model as the control
+  ``engine_speed_rad_s`` (:meth:`OptimalControl.powertrain`,
+  :meth:`PowertrainFit.engine_speed`). What was tried and left: fitting the component maps
+  (a fuel polynomial in speed and torque, machine losses ``a(w) + b(w) T + c T^2``: with
+  the engine speed free the NLP ran to the full-load edge of the fitted maps, where fits
+  and maps disagree, and IPOPT cycled); per-interval polynomials (1.2 kW of bus-power error
+  at the motor's motoring/generating kink); cubic splines through the kink (their
+  undershoot, which the NLP exploits, cost 0.2 % of fuel on the exact model); smooth
+  interpolants with every corner rounded by softplus over a tenth of the knot spacing
+  (:class:`SmoothLinear`: above the data by ``eps ln2 |slope change|`` at every convex
+  corner, so DP's point looked 0.1-0.3 % too expensive and the NLP left it for points
+  worse on the exact model: it ended 0.1-0.4 % above DP at DP's own engine pattern).
 * **Battery.** ``V_oc``, ``R_dis`` and ``R_chg`` over the SOC window by polynomials of
   degree 6; the switch between charge and discharge resistance and coulombic efficiency is
   blended over ``|I| < 0.5 A`` (``w = (1 + tanh(I / 0.5 A)) / 2``).
@@ -45,9 +60,11 @@ Smooth fits (what CasADi differentiates) -- the same physics as the backward mod
 :meth:`OptimalControl.fit_report` gives every fit's RMS and largest error against the exact
 model. Engine on/off is combinatorial; it is **fixed from a DP solution** (default grids),
 and the NLP optimises the continuous part, warm-started from DP. Fit errors leave the
-exact final SOC slightly off the NLP's; the final window is then shifted by the
-difference and the NLP solved again (``soc_iterations``), until the exact model ends
-inside the window. The solution is evaluated on the exact backward model (by the
+exact final SOC slightly off the NLP's; after each solve the NLP's SOC change over every
+interval is corrected by the exact model's at that solution (a constant per interval,
+:meth:`Transcription.soc_correction`) and the NLP solved again (``soc_iterations``), until
+the exact model ends inside the window, within 2 % of its width of the NLP's aim just
+above the window's bottom. The solution is evaluated on the exact backward model (by the
 :class:`~ems.base.Strategy` base), so its fuel compares with DP's.
 
 Pontryagin. The multipliers ``nu_k`` of the charge-balance constraints are the discrete
@@ -63,13 +80,16 @@ ECMS's equivalent fuel ``mdot + s P_stored / LHV`` for
 co-state is nearly constant, which is why a constant-``s`` ECMS comes close to the optimum.
 
 Limits, measured (``python studies/ocp_certification.py``; parallel HEV and Prius, NEDC
-and WLTC3b): the OCP agrees with DP at its default grid (401 x 101) within 0.1 % and with
-DP at 1601 x 401 within 0.7 %, but it is a *local* optimum with DP's engine pattern and
-its fits round off the kinks of the exact functions (zero motor torque, where DP's controls
-often sit) by about 0.1-0.2 % of fuel, so DP refined beyond 801 x 201 ends 0.2-0.7 % below
-it: the OCP certifies DP's grid error to that level, it is no lower bound. An exact
-treatment of the kinks (each interval's bus power as the maximum of its smooth motoring
-and generating branches, by an epigraph variable) is the next step.
+and WLTC3b; fuel on the exact model): at DP's own engine pattern the OCP never ends above
+DP: 0.005 / 0.018 / 0.39 / 0.24 % below DP at 401 x 101 with its pattern (parallel NEDC,
+WLTC3b, Prius NEDC, WLTC3b), 0.003 / 0.001 / 0.063 / 0.038 % below DP at 1601 x 401 with
+that DP's pattern, and the NLP's objective predicts the exact fuel within 0.011 g. It is a
+*local* optimum with DP's engine pattern, so DP refined to 801 x 201 and beyond still ends
+0.06-0.36 % below the OCP at the default pattern (1601 x 401: 0.15-0.36 %): what is left is
+the pattern, not the fits; the OCP certifies DP's grid error at a fixed pattern, it is no
+lower bound. Solve time 3-21 s per NEDC/WLTC3b run (``python benchmarks/ocp_solve.py``;
+the epigraphs add 10-30 thousand linear inequalities, so IPOPT takes 1-15 s of it, the
+Prius on WLTC3b the longest).
 
 Examples
 --------
@@ -98,6 +118,10 @@ from .registry import register
 CURRENT_BLEND_A = 0.5
 #: Degree of the battery polynomials in SOC.
 BATTERY_DEGREE = 6
+#: Knots of the powertrain fits are dropped where the interpolant moves by less than this
+#: (fuel rate [g/s], bus power [W]; :class:`ConvexCornerLinear`).
+FUEL_TOL_G_S = 1e-4
+BUS_TOL_W = 3.0
 
 
 def _poly_fit(x, y, degree):
@@ -169,6 +193,12 @@ def softplus(z, m=np):
     return m.fmax(z, 0) + m.log(1 + m.exp(-m.fabs(z)))
 
 
+def silu(z, m=np):
+    """``z / (1 + exp(-z))`` as ``z (1 + tanh(z / 2)) / 2``: ``0`` at ``z = 0``, at most
+    ``0.279`` below ``max(z, 0)`` and never above it (``m``: numpy or casadi)."""
+    return 0.5 * z * (1 + m.tanh(0.5 * z))
+
+
 class SmoothLinear:
     """Smoothed piecewise-linear interpolants through samples ``y[i, j]`` at the knots
     ``x_j = j / (m - 1)`` (one row per function):
@@ -179,7 +209,9 @@ class SmoothLinear:
     spacing: the linear interpolant with every corner rounded over a few ``eps`` (smooth,
     convex where the data are, no overshoot). It never undershoots convex data (a spline
     through a kink does, and the NLP would exploit it); at a knot it is above the data by at
-    most ``eps ln 2 |d_ij - d_i,j-1|``, between knots by the chord's error."""
+    most ``eps ln 2 |d_ij - d_i,j-1|``, between knots by the chord's error. (The NLP used it
+    until the convex corners were made exact, :class:`ConvexCornerLinear`; the module
+    docstring says what that bias cost.)"""
 
     SMOOTHING = 0.1
 
@@ -211,6 +243,121 @@ class SmoothLinear:
         return ca.DM(self.y[:, 0]) + ca.DM(self.d0) * x + ca.sum2(ca.DM(self.dd * self.eps) * softplus(z, ca))
 
 
+class ConvexCornerLinear:
+    """Piecewise-linear interpolants through samples ``y[i, j]`` at knots ``knots[i, j]``
+    (increasing along each row; default ``j / (m - 1)``), one row per function, with their
+    **convex corners exact** and their concave corners rounded from above:
+
+        f_i(x) = max_l (a_il + b_il x)  +  sum_{j concave} c_ij eps_ij silu((x - x_ij) / eps_ij)
+
+    ``c_ij`` is the slope change at knot ``j`` (> 0 convex); the first part is the
+    interpolant's convex part ``y_i0 + d_i0 (x - x_i0) + sum_{j convex} c_ij max(x - x_ij, 0)``
+    written as the maximum of its pieces, which the NLP takes by an epigraph variable
+    ``t_i >= a_il + b_il x_i`` (:meth:`lines`; ``t_i`` sits on the maximum wherever less of
+    the function is better: fuel, and the bus power, whose every watt costs charge). The
+    second rounds each concave corner over ``eps_ij = SMOOTHING`` times the shorter knot
+    spacing beside it with ``silu(z) = z / (1 + e^-z)``, which is ``max(z, 0)`` at ``z = 0``
+    and at most ``0.279`` below it (:func:`silu`): at a concave corner, too, the fit is the
+    data, and near it above the interpolant by at most ``0.279 eps |c|``. So the fit is
+    the data at every knot (up to ``4.5e-4 eps |c|`` from a concave corner one knot away)
+    and never below the interpolant: where the data are convex it never undershoots them,
+    and a point where the exact function has a kink, being a knot, is exact (the
+    :class:`SmoothLinear` rounding put DP's controls, often at such kinks, 0.1-0.3 % of fuel
+    too high, and the NLP away from them).
+
+    ``tol`` (one value per row, or None): knots are dropped (the data replaced by the chord
+    of the kept neighbours) where that chord lies above every dropped knot's data by at
+    most ``tol``, never below (so the fit stays at or above the data at every knot), except
+    where ``keep`` (a mask like ``y``) is set; fewer corners make a smaller NLP."""
+
+    SMOOTHING = SmoothLinear.SMOOTHING
+
+    def __init__(self, y, knots=None, tol=None, keep=None):
+        self.y = np.array(y, float)
+        n, m = self.y.shape
+        self.x = (np.broadcast_to(np.linspace(0.0, 1.0, m), (n, m)) if knots is None
+                  else np.asarray(knots, float)).copy()
+        if tol is not None:
+            self._simplify(np.broadcast_to(np.asarray(tol, float), (n,)),
+                           np.zeros((n, m), bool) if keep is None else np.asarray(keep, bool))
+        h = np.diff(self.x, axis=1)
+        d = np.diff(self.y, axis=1) / h
+        c = np.diff(d, axis=1)
+        c[np.abs(c) <= 1e-9 * (np.abs(d).max(axis=1, keepdims=True) + 1e-300)] = 0.0  # rounding, no corner
+        convex = c > 0
+        # the concave corners (flat: row, position, width, slope change)
+        eps = self.SMOOTHING * np.fmin(h[:, :-1], h[:, 1:])
+        row, j = np.nonzero(c < 0)
+        self.cc_row, self.cc_x, self.cc_eps, self.cc = row, self.x[row, j + 1], eps[row, j], c[row, j]
+        # the convex part's pieces: a break at each convex corner; piece l of row i is the line
+        # through (x_ij, cvx(x_ij)) with slope d_i0 + (convex slope changes left of it)
+        slope = d[:, :1] + np.concatenate([np.zeros((n, 1)), np.cumsum(np.where(convex, c, 0.0), axis=1)], axis=1)
+        cvx = self.y[:, :1] + np.concatenate([np.zeros((n, 1)), np.cumsum(slope * h, axis=1)], axis=1)
+        start = np.concatenate([np.ones((n, 1), bool), convex], axis=1)  # knot j starts a piece
+        row, j = np.nonzero(start)
+        self.line_row = row
+        self.line_b = slope[row, j]
+        self.line_a = cvx[row, j] - self.line_b * self.x[row, j]
+
+    def _simplify(self, tol, keep):
+        """Drop knots in place (class docstring): a greedy pass along each row."""
+        n, m = self.y.shape
+        for i in range(n):
+            x, y = self.x[i], self.y[i]
+            last, run = 0, []
+            for j in range(1, m - 1):
+                run.append(j)
+                idx = np.array(run)
+                chord = y[last] + (y[j + 1] - y[last]) * (x[idx] - x[last]) / (x[j + 1] - x[last])
+                gap = chord - y[idx]  # >= 0: the chord above the data (conservative)
+                if keep[i, j] or gap.max() > tol[i] or gap.min() < -1e-12 * tol[i]:
+                    if len(run) > 1:  # the run before j goes; j stays
+                        r = idx[:-1]
+                        y[r] = y[last] + (y[j] - y[last]) * (x[r] - x[last]) / (x[j] - x[last])
+                    last, run = j, []
+            if run:
+                r = np.array(run)
+                y[r] = y[last] + (y[m - 1] - y[last]) * (x[r] - x[last]) / (x[m - 1] - x[last])
+
+    def convex_part(self, x):
+        """``max_l (a_il + b_il x_i)`` (numpy, one ``x`` per row, or a row of values per row)."""
+        x = np.asarray(x, float)
+        if x.ndim == 1:
+            return self.convex_part(x[:, None])[:, 0]
+        out = np.full(x.shape, -np.inf)
+        np.maximum.at(out, self.line_row, self.line_a[:, None] + self.line_b[:, None] * x[self.line_row])
+        return out
+
+    def concave_part(self, x, m=np):
+        """The rounded concave corners (numpy: one ``x`` per row, or a row of values per row;
+        or a CasADi column ``x``, one entry per row)."""
+        if m is np:
+            x = np.asarray(x, float)
+            if x.ndim == 1:
+                return self.concave_part(x[:, None])[:, 0]
+            out = np.zeros(x.shape)
+            z = (x[self.cc_row] - self.cc_x[:, None]) / self.cc_eps[:, None]
+            np.add.at(out, self.cc_row, (self.cc * self.cc_eps)[:, None] * silu(z))
+            return out
+        import casadi as ca
+
+        if self.cc.size == 0:
+            return ca.DM.zeros(x.shape[0], 1)
+        z = (x[self.cc_row.tolist()] - ca.DM(self.cc_x)) / ca.DM(self.cc_eps)
+        terms = ca.DM(self.cc * self.cc_eps) * silu(z, ca)
+        rows = ca.DM(ca.Sparsity.triplet(x.shape[0], self.cc.size, self.cc_row.tolist(), list(range(self.cc.size))),
+                     1.0)
+        return ca.mtimes(rows, terms)
+
+    def __call__(self, x):
+        """Values at ``x`` (numpy): one value per row, or a row of values per row."""
+        return self.convex_part(x) + self.concave_part(x)
+
+    def lines(self):
+        """``(row, a, b)``: the convex part's pieces ``a + b x`` of row ``row`` (flat arrays)."""
+        return self.line_row, self.line_a, self.line_b
+
+
 class PowertrainFit:
     """Per-interval smooth fits of fuel rate [g/s] and bus power [W] against the control
     over its feasible range, for the intervals in ``on`` (module docstring).
@@ -218,8 +365,10 @@ class PowertrainFit:
     The feasible range ``[u_lo, u_hi]`` of interval ``k`` is the contiguous run of feasible
     (and fuelled) values around DP's control on a grid of ``points`` values over the
     control's whole range; the exact model is then sampled on ``2 points - 1`` values across
-    it: the even samples are the knots of :class:`SmoothLinear`, the odd ones (half-way)
-    measure the fit error where the fit is worst."""
+    it: the even samples are the knots of :class:`ConvexCornerLinear` (DP's control one of
+    them), the odd ones (half-way) measure the fit error where the fit is worst. The power
+    split's engine speed is its least-fuel candidate at the knots and linear in between
+    (``speed``, :meth:`engine_speed`; None for the other topologies)."""
 
     def __init__(self, problem, pt, name: str, u_dp: np.ndarray, on: np.ndarray, points: int):
         self.pt = pt
@@ -229,6 +378,7 @@ class PowertrainFit:
         coarse = np.concatenate([np.linspace(u_max / (m - 1), u_max, m - 1)[None, :] * np.ones((index.size, 1)),
                                  u_dp[index, None]], axis=1)
         coarse.sort(axis=1)
+        self.index, self.speed = index, None
         ok = self._evaluate(problem, name, index, coarse)[2]
         lo, hi = np.empty(index.size), np.empty(index.size)
         for i in range(index.size):
@@ -253,27 +403,70 @@ class PowertrainFit:
         self.lo, self.hi = ud - a * h, ud + (m - 1 - a) * h
         x = np.linspace(0.0, 1.0, 2 * m - 1)
         u = self.control(x[None, :])
-        fuel, bus, ok = self._evaluate(problem, name, self.index, u)
+        self.speed = None
+        if pt.kind == "power_split":
+            # the engine speed: the powertrain's least-fuel candidate at the knots, linear in the
+            # control between them (the candidates' switching makes the fuel a saw-tooth in u,
+            # whose concave teeth between knots the interpolants would cut below)
+            fuel, bus, ok = (np.empty(u.shape) for _ in range(3))
+            fuel[:, ::2], bus[:, ::2], ok[:, ::2], self.speed = self._evaluate(problem, name, self.index, u[:, ::2],
+                                                                              speed=True)
+            fuel[:, 1::2], bus[:, 1::2], ok[:, 1::2] = self._evaluate(
+                problem, name, self.index, u[:, 1::2], speed=0.5 * (self.speed[:, :-1] + self.speed[:, 1:]))[:3]
+            ok = ok.astype(bool)
+        else:
+            fuel, bus, ok = self._evaluate(problem, name, self.index, u)[:3]
         bad = ~ok.all(axis=1)
         if bad.any():  # a gap inside the run at the fine grid: keep those intervals at DP's control
             self.index, self.lo, self.hi = self.index[~bad], self.lo[~bad], self.hi[~bad]
             fuel, bus = fuel[~bad], bus[~bad]
-        self.fuel = SmoothLinear(fuel[:, ::2])
-        self.bus = SmoothLinear(bus[:, ::2])
+            if self.speed is not None:
+                self.speed = self.speed[~bad]
+            a = a[~bad]
+        keep = np.arange(m) == a[:, None]  # DP's control stays a knot
+        self.fuel = ConvexCornerLinear(fuel[:, ::2], tol=FUEL_TOL_G_S, keep=keep)
+        self.bus = ConvexCornerLinear(bus[:, ::2], tol=BUS_TOL_W, keep=keep)
         mid = x[1::2]
         self.fuel_err = _midpoint_error(self.fuel, fuel[:, 1::2], mid)
         self.bus_err = _midpoint_error(self.bus, bus[:, 1::2], mid)
 
-    def _evaluate(self, problem, name, index, u):
+    def _evaluate(self, problem, name, index, u, speed=None):
+        """``(fuel rate, bus power, ok, engine speed)`` of the exact model at the controls
+        ``u`` (a row per interval of ``index``), with the engine speeds ``speed`` where given
+        (an array like ``u``; ``True``: the powertrain's own, returned; None: the speeds of
+        :meth:`engine_speed` where the fits have them)."""
         from dataclasses import fields
 
         from models.topologies.base import StepDemand
 
         s = problem.demand[index]
         s = StepDemand(**{f.name: np.asarray(getattr(s, f.name))[:, None] for f in fields(StepDemand)})
-        op = self.pt.evaluate(s, {name: u})
+        controls = {name: u}
+        if speed is None and getattr(self, "speed", None) is not None:
+            speed = self.engine_speed(u, np.searchsorted(self.index, index))
+        if speed is not None and speed is not True:
+            controls["engine_speed_rad_s"] = speed
+        op = self.pt.evaluate(s, controls)
         ok = (np.broadcast_to(op.infeasible, u.shape) == 0) & np.broadcast_to(op.engine_on, u.shape)
-        return np.broadcast_to(op.fuel_rate_g_s, u.shape), np.broadcast_to(op.bus_power_W, u.shape), ok
+        return (np.broadcast_to(op.fuel_rate_g_s, u.shape), np.broadcast_to(op.bus_power_W, u.shape), ok,
+                np.broadcast_to(op.engine_speed_rad_s, u.shape))
+
+    def engine_speed(self, u, rows=None):
+        """The power split's engine speed [rad/s] at controls ``u`` of the fitted intervals
+        ``rows`` (positions in ``index``, default all; one value per row, or a row of values per
+        row): linear between the knots (None for the other topologies)."""
+        if self.speed is None:
+            return None
+        rows = np.arange(self.index.size) if rows is None else np.asarray(rows)
+        u = np.asarray(u, float)
+        lo, hi = self.lo[rows], self.hi[rows]
+        if u.ndim == 2:
+            lo, hi = lo[:, None], hi[:, None]
+        t = np.clip((u - lo) / (hi - lo), 0.0, 1.0) * (self.speed.shape[1] - 1)
+        j = np.minimum(np.floor(t).astype(int), self.speed.shape[1] - 2)
+        r = rows[:, None] if u.ndim == 2 else rows
+        w0, w1 = self.speed[r, j], self.speed[r, j + 1]
+        return w0 + (t - j) * (w1 - w0)
 
     def control(self, x):
         """Control values [control's unit] of the normalised ``x`` in [0, 1] (one per row, or
@@ -317,7 +510,7 @@ class PowertrainFit:
                                            np.maximum(np.abs(self.bus.y).max(axis=1, keepdims=True), 1.0)))]
 
 
-def _midpoint_error(fit: SmoothLinear, exact_mid, mid):
+def _midpoint_error(fit: ConvexCornerLinear, exact_mid, mid):
     """|fit - exact| at the half-way samples, per interval and point."""
     return np.abs(fit(np.broadcast_to(mid, exact_mid.shape)) - exact_mid)
 
@@ -340,8 +533,8 @@ class OptimalControl(Strategy):
         Engine speeds among which the power split's fits pick the least-fuel one (default
         97; the backward model's own choice uses 25; :meth:`powertrain`).
     soc_iterations : int
-        Most NLP solves with the final window shifted by the exact model's SOC mismatch
-        (default 4).
+        Most NLP solves, each after the first with its SOC changes corrected by the exact
+        model's at the previous solution (default 4; module docstring).
     ipopt_max_iter : int
         IPOPT's iteration limit (default 300).
     tol : float
@@ -453,33 +646,39 @@ class OptimalControl(Strategy):
         tr = self.transcription(problem, plan.controls)
         t_setup = time.perf_counter() - t0
         lo, hi = problem.final_window
-        target = lo + 0.1 * (hi - lo)  # the cheapest end is the window's bottom (where DP ends too)
-        shift, iters, solves, best, sol = 0.0, 0, 0, None, None
+        # the cheapest end is the window's bottom (where DP ends too); the NLP aims a little above
+        # it, and its SOC changes are corrected by the exact model's after each solve
+        # (Transcription.soc_correction) until the exact end is inside the window, near the aim
+        aim, close = lo + 0.002 * (hi - lo), 0.02 * (hi - lo)
+        corr, iters, solves, best, sol = None, 0, 0, None, None
         t1 = time.perf_counter()
         for _ in range(self._settings["soc_iterations"]):
-            sol = tr.solve((lo + shift, hi + shift), start=sol)
+            sol = tr.solve((aim, hi), start=sol, soc_correction=corr)
             solves += 1
             iters += sol.iterations
             if not sol.success:
                 break
             controls, exact = tr.evaluate(sol)
-            best = (sol, controls, exact)
-            if lo - 1e-12 <= exact.soc[-1] <= hi + 1e-12:
+            inside = lo - 1e-12 <= exact.soc[-1] <= hi + 1e-12
+            # keep the least fuel inside the window (or, while none is inside, the latest)
+            if best is None or (inside and (not best[3] or exact.fuel_g < best[2].fuel_g)) or not best[3]:
+                best = (sol, controls, exact, inside)
+            if inside and abs(exact.soc[-1] - sol.soc[-1]) <= close:
                 break
-            shift += target - exact.soc[-1]  # the fits' SOC error over the cycle, taken out
+            corr = tr.soc_correction(sol, exact)
         t_nlp = time.perf_counter() - t1
         if best is None:
             return Plan(None, status="no_solution", message=f"IPOPT: {sol.status} after {iters} iterations")
-        good, controls, exact = best
+        good, controls, exact, _ = best
         engine = problem.vehicle.engine
         steps = problem.demand.steps
         info = {"nlp_fuel_g": good.fuel_g + _starts(exact.operation.engine_on) * engine.start_fuel_g,
-                "ipopt_status": sol.status, "ipopt_iterations": iters, "nlp_solves": solves, "nlp_time_s": t_nlp,
+                "ipopt_status": good.status, "ipopt_iterations": iters, "nlp_solves": solves, "nlp_time_s": t_nlp,
                 "setup_time_s": t_setup, "dp_fuel_g": tr.traj.fuel_g + _starts(tr.traj.operation.engine_on) * engine.start_fuel_g,
                 "free_intervals": int(tr.ptf.index.size),
                 "equivalence_factor": float(np.sum(good.equivalence_factor * steps.dt_s) / np.sum(steps.dt_s)),
                 "costate_final_g_per_soc": float(good.costate[-1])}
-        msg = "" if sol.status == "Solve_Succeeded" else f"IPOPT: {sol.status}"
+        msg = "" if good.status == "Solve_Succeeded" else f"IPOPT: {good.status}"
         return Plan(controls=controls, message=msg, info=info,
                     columns={"costate [g/SOC]": good.costate, "equivalence_factor [-]": good.equivalence_factor})
 
@@ -503,7 +702,9 @@ class NlpSolution:
     normalised controls of the fitted intervals, ``soc`` (``N + 1`` values), ``current_A``;
     ``costate`` ``lambda_{k+1} = -nu_k`` per interval [g per unit SOC]; ``equivalence_factor``
     ``s_k = -lambda LHV / (3600 Q V_oc(SOC_k))`` [-]; IPOPT's ``status``, ``success``,
-    ``iterations``; ``lam_g`` all multipliers (for a warm start)."""
+    ``iterations``; ``lam_g`` all multipliers (for a warm start); ``w`` all variables
+    (normalised controls, the epigraph variables of fuel [g/s] and bus power [kW], SOC,
+    current / 100 A); ``soc_correction`` the one it was solved with."""
 
     fuel_g: float
     x: np.ndarray
@@ -516,6 +717,7 @@ class NlpSolution:
     iterations: int
     lam_g: np.ndarray
     w: np.ndarray
+    soc_correction: np.ndarray
 
 
 class Transcription:
@@ -538,42 +740,68 @@ class Transcription:
         bus_fixed = np.asarray(op.bus_power_W, float).copy()
         fuel_fixed[k] = 0.0
         bus_fixed[k] = 0.0
-        x = ca.SX.sym("x", self.nf)    # normalised control of the fitted intervals, in [0, 1]
+        nf = self.nf
+        x = ca.SX.sym("x", nf)         # normalised control of the fitted intervals, in [0, 1]
+        tf = ca.SX.sym("tf", nf)       # epigraph of the fuel fits' convex parts [g/s]
+        tb = ca.SX.sym("tb", nf)       # epigraph of the bus-power fits' convex parts [kW]
         soc = ca.SX.sym("soc", n + 1)
         cur = ca.SX.sym("i", n)        # battery current / 100 A
-        bus = ca.DM(bus_fixed) + (ca.mtimes(ca.DM(np.eye(n)[:, k]), ptf.bus.casadi(x)) if self.nf else 0)
+        bus_fit = 1e3 * tb + ptf.bus.concave_part(x, ca) if nf else 0
+        bus = ca.DM(bus_fixed) + (ca.mtimes(ca.DM(np.eye(n)[:, k]), bus_fit) if nf else 0)
         i_a = 100.0 * cur
         v, r, eta = bf.parts(soc[:-1], i_a, ca.tanh)
-        g_dyn = soc[1:] - soc[:-1] + eta * i_a * ca.DM(dt) / bf.q_As      # charge balance (multipliers: co-state)
+        corr = ca.SX.sym("corr", n)    # per-interval SOC correction (the exact model's, see solve)
+        g_dyn = soc[1:] - soc[:-1] + eta * i_a * ca.DM(dt) / bf.q_As - corr  # charge balance (multipliers: co-state)
         g_pow = (v * i_a - r * i_a * i_a - bus) / 1e3                     # Rint power balance [kW]
-        f = (ca.sum1(ptf.fuel.casadi(x) * ca.DM(dt[k])) if self.nf else 0) + float(np.sum(fuel_fixed))
-        self.solver = ca.nlpsol("ocp", "ipopt", {"x": ca.vertcat(x, soc, cur), "f": f, "g": ca.vertcat(g_dyn, g_pow)},
+        g = [g_dyn, g_pow]
+        if nf:  # t_i >= a_il + b_il x_i for every piece l of the convex parts (>= 0)
+            for t, fit, scale in ((tf, ptf.fuel, 1.0), (tb, ptf.bus, 1e3)):
+                row, a, slope = fit.lines()
+                g.append(t[row.tolist()] - (ca.DM(slope / scale) * x[row.tolist()] + ca.DM(a / scale)))
+        self.n_epigraph = sum(int(gi.shape[0]) for gi in g[2:])
+        f = (ca.sum1((tf + ptf.fuel.concave_part(x, ca)) * ca.DM(dt[k])) if nf else 0) + float(np.sum(fuel_fixed))
+        self.solver = ca.nlpsol("ocp", "ipopt", {"x": ca.vertcat(x, tf, tb, soc, cur), "p": corr, "f": f,
+                                                    "g": ca.vertcat(*g)},
                                 options)
-        self.w0 = np.concatenate([ptf.normalised(self.u_dp[k]), traj.soc, np.asarray(op.battery_current_A, float) / 100])
+        x0 = ptf.normalised(self.u_dp[k])
+        self.w0 = np.concatenate([x0, ptf.fuel.convex_part(x0), ptf.bus.convex_part(x0) / 1e3, traj.soc,
+                                  np.asarray(op.battery_current_A, float) / 100])
         lo_soc, hi_soc = np.full(n + 1, b.soc_min), np.full(n + 1, b.soc_max)
         lo_soc[0] = hi_soc[0] = problem.soc_init
-        self.lbx = np.concatenate([np.zeros(self.nf), lo_soc, np.full(n, -b.max_charge_current_A / 100.0)])
-        self.ubx = np.concatenate([np.ones(self.nf), hi_soc, np.full(n, b.max_discharge_current_A / 100.0)])
+        free = np.full(2 * nf, np.inf)
+        self.lbx = np.concatenate([np.zeros(nf), -free, lo_soc, np.full(n, -b.max_charge_current_A / 100.0)])
+        self.ubx = np.concatenate([np.ones(nf), free, hi_soc, np.full(n, b.max_discharge_current_A / 100.0)])
+        self.ubg = np.concatenate([np.zeros(2 * n), np.full(self.n_epigraph, np.inf)])
+        self.i_soc = 3 * nf  # where SOC starts in the variables
 
-    def solve(self, final_window, start: NlpSolution | None = None) -> NlpSolution:
+    def solve(self, final_window, start: NlpSolution | None = None, soc_correction=None) -> NlpSolution:
         """Solve with ``SOC_N`` in ``final_window`` (lo, hi), warm-started from ``start`` or
-        from DP."""
-        nf, n = self.nf, self.n
+        from DP; ``soc_correction`` (``n`` values, default 0) is added to each interval's SOC
+        change (:meth:`soc_correction`)."""
+        nf, n, i0 = self.nf, self.n, self.i_soc
         lbx, ubx = self.lbx.copy(), self.ubx.copy()
-        lbx[nf + n], ubx[nf + n] = final_window
-        kw = dict(x0=self.w0 if start is None else start.w, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+        lbx[i0 + n], ubx[i0 + n] = final_window
+        corr = np.zeros(n) if soc_correction is None else np.asarray(soc_correction, float)
+        kw = dict(x0=self.w0 if start is None else start.w, lbx=lbx, ubx=ubx, lbg=0.0, ubg=self.ubg, p=corr)
         if start is not None:
             kw["lam_g0"] = start.lam_g
         sol = self.solver(**kw)
         st = self.solver.stats()
         w = np.asarray(sol["x"]).ravel()
         lam_g = np.asarray(sol["lam_g"]).ravel()
-        soc = w[nf:nf + n + 1]
+        soc = w[i0:i0 + n + 1]
         lam = -lam_g[:n]  # lambda_{k+1} = dJ*/dSOC_{k+1} = -nu_k, held over interval k
         s = -lam * self.problem.vehicle.engine.lhv_J_per_g / (self.bf.q_As * self.bf.ocv(soc[:-1]))
-        return NlpSolution(fuel_g=float(sol["f"]), x=w[:nf], soc=soc, current_A=100.0 * w[nf + n + 1:], costate=lam,
+        return NlpSolution(fuel_g=float(sol["f"]), x=w[:nf], soc=soc, current_A=100.0 * w[i0 + n + 1:], costate=lam,
                            equivalence_factor=s, status=st["return_status"], success=bool(st["success"]),
-                           iterations=int(st["iter_count"]), lam_g=lam_g, w=w)
+                           iterations=int(st["iter_count"]), lam_g=lam_g, w=w, soc_correction=corr)
+
+    @staticmethod
+    def soc_correction(sol: NlpSolution, exact) -> np.ndarray:
+        """The correction that makes the NLP's SOC changes those of the exact model at
+        ``sol`` (``exact`` its :meth:`evaluate` trajectory): the fits' error per interval
+        (battery polynomials, charge/discharge blend, powertrain fits) taken out."""
+        return sol.soc_correction + np.diff(np.asarray(exact.soc, float)) - np.diff(sol.soc)
 
     def evaluate(self, sol: NlpSolution):
         """``(controls, trajectory)``: the solution's controls for the exact backward model
@@ -584,6 +812,8 @@ class Transcription:
         k = self.ptf.index
         u[k] = self.ptf.repair(self.problem, self.name, self.ptf.control(sol.x), self.u_dp[k])
         controls = OptimalControl.exact_controls(self.problem, self.ptf.pt, self.name, u)
+        if self.ptf.speed is not None:  # the fits' engine speeds (PowertrainFit.engine_speed)
+            controls["engine_speed_rad_s"][k] = self.ptf.engine_speed(u[k])
         return controls, evaluate_trajectory(self.problem.vehicle, self.problem.demand, controls, self.problem.soc_init)
 
 

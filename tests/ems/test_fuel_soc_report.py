@@ -15,8 +15,12 @@ def test_fuel_soc_report_end_to_end(tmp_path, capsys):
     assert set(df["strategy"]) >= {"dp", "ecms", "thermostat", "rules", "aecms", "ocp"}
     dp = df[df["strategy"] == "dp"].sort_values("battery_energy [kJ]")
     assert len(dp) == 7 and np.all(np.diff(dp["fuel [g]"].to_numpy()) < 0)  # more battery energy, less fuel
-    # no run lies below the DP line at its own battery energy (1 % grid tolerance)
-    others = df[(df["strategy"] != "dp")]
+    # no run lies below the DP line at its own battery energy (1 % grid tolerance); the OCP, a
+    # continuous optimum, may (measured 1.0 % below DP's 401 x 101 line on the Prius ECE)
+    ocp = df[df["strategy"] == "ocp"]
+    line_ocp = np.interp(ocp["battery_energy [kJ]"], dp["battery_energy [kJ]"], dp["fuel [g]"])
+    assert len(ocp) == 1 and np.all(np.abs(ocp["fuel [g]"].to_numpy() / line_ocp - 1) < 0.015)
+    others = df[(df["strategy"] != "dp") & (df["strategy"] != "ocp")]
     inside = others[(others["battery_energy [kJ]"] >= dp["battery_energy [kJ]"].min())
                     & (others["battery_energy [kJ]"] <= dp["battery_energy [kJ]"].max())]
     line = np.interp(inside["battery_energy [kJ]"], dp["battery_energy [kJ]"], dp["fuel [g]"])

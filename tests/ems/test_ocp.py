@@ -7,7 +7,7 @@ import pytest
 
 import ems
 from ems.errors import SettingsError
-from ems.ocp import OptimalControl, SmoothLinear
+from ems.ocp import ConvexCornerLinear, OptimalControl, SmoothLinear
 
 
 @pytest.fixture(scope="module")
@@ -43,6 +43,38 @@ def test_smooth_linear_interpolates_without_undershoot():
     assert np.allclose(np.asarray(fc(pts)).ravel(), f(pts), rtol=1e-12)
 
 
+def test_convex_corners_are_exact_and_concave_ones_rounded_from_above():
+    # a convex kink (the motor's motoring/generating switch), a concave one, a wavy function
+    x = np.linspace(0, 1, 41)
+    y = np.vstack([np.abs(x - 0.375), -np.abs(x - 0.625), np.sin(7 * x)])
+    f = ConvexCornerLinear(y)
+    # at the knots: the data (a concave corner one knot away adds 4.5e-4 eps |slope change|)
+    assert np.all(np.abs(f(np.tile(x, (3, 1))) - y) <= 5e-4 * 0.1 / 40 * np.abs(np.diff(y, 2, axis=1) * 40 ** 2).max()
+                  + 1e-14)
+    assert np.abs(f(np.array([0.375, 0.625, 0.5])) - [0.0, 0.0, np.sin(3.5)]).max() < 1e-12
+    dense = np.linspace(0, 1, 2001)
+    chord = np.vstack([np.interp(dense, x, r) for r in y])
+    err = f(np.tile(dense, (3, 1))) - chord
+    assert np.all(err >= -1e-12)  # never below the interpolant: nothing for the NLP to exploit
+    assert err[0].max() < 1e-12  # convex: the interpolant itself (the epigraph's maximum)
+    assert err[1].max() <= 0.279 * f.SMOOTHING / 40 * 2 + 1e-12  # concave: rounded over a tenth of a knot
+    # the pieces of the convex part, and the CasADi expression of the concave part
+    row, a, b = f.lines()
+    assert np.bincount(row).tolist()[0] == 2  # |x - 0.375|: two pieces
+    import casadi as ca
+
+    xs = ca.SX.sym("x", 3)
+    fc = ca.Function("f", [xs], [f.concave_part(xs, ca)])
+    pts = np.array([0.123, 0.63, 0.5])
+    assert np.allclose(np.asarray(fc(pts)).ravel(), f.concave_part(pts), rtol=1e-12, atol=1e-15)
+    # dropping knots keeps the chord above the data, by at most tol, and keeps the kept knots
+    g = ConvexCornerLinear(y, tol=1e-3, keep=np.tile(np.arange(41) == 20, (3, 1)))
+    at = g(np.tile(x, (3, 1))) - y
+    assert np.all(at >= -5e-4 * 0.1 / 40 * 2 * 49 - 1e-12) and at.max() <= 1e-3 + 1e-12
+    assert np.abs(at[:, 20]).max() < 1e-6
+    assert g.line_row.size + g.cc.size < f.line_row.size + f.cc.size
+
+
 @pytest.mark.parametrize("vehicle", ["parallel_hev", "prius"])
 def test_fit_report_errors(ece, vehicle):
     rep = OptimalControl().fit_report(ece[vehicle]).set_index("quantity")
@@ -62,6 +94,9 @@ def test_ocp_agrees_with_dp_on_the_exact_model(solved, vehicle):
     assert ocp.info["ipopt_status"] == "Solve_Succeeded"
     # the issue's acceptance tolerance; measured 0.1-0.4 % on ECE
     assert abs(ocp.fuel_g / dp.fuel_g - 1) < 0.015
+    # started from DP's controls (knots, where the fits are exact) at DP's engine pattern, the
+    # OCP only improves on the exact model: measured 0.19 % (parallel) and 1.07 % (Prius) below
+    assert ocp.fuel_g <= dp.fuel_g
     # the NLP's own objective (on the fits) predicts the exact fuel
     assert ocp.info["nlp_fuel_g"] == pytest.approx(ocp.fuel_g, rel=0.01)
     lo, hi = ocp.problem.final_window
@@ -70,9 +105,12 @@ def test_ocp_agrees_with_dp_on_the_exact_model(solved, vehicle):
 
 def test_costate_is_the_derivative_of_the_optimal_fuel(ece):
     """The co-state from IPOPT's multipliers against finite differences: re-solve the same
-    NLP with the final SOC moved by +-delta (central difference of J*)."""
+    NLP with the final SOC moved by +-delta (central difference of J*). The fits' convex
+    corners are exact, so J* has kinks where a solution crosses a knot: at delta = 0.002 the
+    one-sided differences were 447 and 491 g/SOC about a co-state of 492; at delta = 2e-4
+    they are 491.6 and 492.5 (measured on this ECE case)."""
     tr = OptimalControl().transcription(ece["parallel_hev"])
-    mid, d = 0.6, 0.002
+    mid, d = 0.6, 0.0002
     base = tr.solve((mid, mid))
     up = tr.solve((mid + d, mid + d), start=base)
     down = tr.solve((mid - d, mid - d), start=base)
