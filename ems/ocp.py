@@ -50,7 +50,7 @@ Smooth fits (what CasADi differentiates) -- the same physics as the backward mod
   at the motor's motoring/generating kink); cubic splines through the kink (their
   undershoot, which the NLP exploits, cost 0.2 % of fuel on the exact model); smooth
   interpolants with every corner rounded by softplus over a tenth of the knot spacing
-  (:class:`SmoothLinear`: above the data by ``eps ln2 |slope change|`` at every convex
+  (above the data by ``eps ln2 |slope change|`` at every convex
   corner, so DP's point looked 0.1-0.3 % too expensive and the NLP left it for points
   worse on the exact model: it ended 0.1-0.4 % above DP at DP's own engine pattern).
 * **Battery.** ``V_oc``, ``R_dis`` and ``R_chg`` over the SOC window by polynomials of
@@ -187,60 +187,10 @@ class BatteryFit:
         return rows
 
 
-def softplus(z, m=np):
-    """``log(1 + exp(z))`` in its overflow-free form ``max(z, 0) + log(1 + exp(-|z|))``
-    (``m``: numpy or casadi)."""
-    return m.fmax(z, 0) + m.log(1 + m.exp(-m.fabs(z)))
-
-
 def silu(z, m=np):
     """``z / (1 + exp(-z))`` as ``z (1 + tanh(z / 2)) / 2``: ``0`` at ``z = 0``, at most
     ``0.279`` below ``max(z, 0)`` and never above it (``m``: numpy or casadi)."""
     return 0.5 * z * (1 + m.tanh(0.5 * z))
-
-
-class SmoothLinear:
-    """Smoothed piecewise-linear interpolants through samples ``y[i, j]`` at the knots
-    ``x_j = j / (m - 1)`` (one row per function):
-
-        f_i(x) = y_i0 + d_i0 x + sum_{j=1}^{m-2} (d_ij - d_i,j-1) eps softplus((x - x_j) / eps)
-
-    ``d_ij`` the slope between knots ``j`` and ``j + 1``, ``eps = SMOOTHING`` times the knot
-    spacing: the linear interpolant with every corner rounded over a few ``eps`` (smooth,
-    convex where the data are, no overshoot). It never undershoots convex data (a spline
-    through a kink does, and the NLP would exploit it); at a knot it is above the data by at
-    most ``eps ln 2 |d_ij - d_i,j-1|``, between knots by the chord's error. (The NLP used it
-    until the convex corners were made exact, :class:`ConvexCornerLinear`; the module
-    docstring says what that bias cost.)"""
-
-    SMOOTHING = 0.1
-
-    def __init__(self, y):
-        self.y = np.asarray(y, float)
-        m = self.y.shape[1]
-        self.h = 1.0 / (m - 1)
-        self.eps = self.SMOOTHING * self.h
-        self.knots = np.arange(1, m - 1) * self.h
-        d = np.diff(self.y, axis=1) / self.h
-        self.d0 = d[:, 0]
-        self.dd = np.diff(d, axis=1)
-
-    def __call__(self, x):
-        """Values at ``x`` (numpy): one value per row, or a row of values per row."""
-        x = np.asarray(x, float)
-        if x.ndim == 1:
-            return self(x[:, None])[:, 0]
-        z = (x[:, :, None] - self.knots) / self.eps
-        return (self.y[:, :1] + self.d0[:, None] * x
-                + np.sum(self.dd[:, None, :] * self.eps * softplus(z), axis=2))
-
-    def casadi(self, x):
-        """The same for a CasADi column ``x`` (one entry per row)."""
-        import casadi as ca
-
-        n, k = self.dd.shape
-        z = (ca.repmat(x, 1, k) - ca.repmat(ca.DM(self.knots).T, n, 1)) / self.eps
-        return ca.DM(self.y[:, 0]) + ca.DM(self.d0) * x + ca.sum2(ca.DM(self.dd * self.eps) * softplus(z, ca))
 
 
 class ConvexCornerLinear:
@@ -261,16 +211,16 @@ class ConvexCornerLinear:
     data, and near it above the interpolant by at most ``0.279 eps |c|``. So the fit is
     the data at every knot (up to ``4.5e-4 eps |c|`` from a concave corner one knot away)
     and never below the interpolant: where the data are convex it never undershoots them,
-    and a point where the exact function has a kink, being a knot, is exact (the
-    :class:`SmoothLinear` rounding put DP's controls, often at such kinks, 0.1-0.3 % of fuel
-    too high, and the NLP away from them).
+    and a point where the exact function has a kink, being a knot, is exact (a softplus
+    rounding of every corner put DP's controls, often at such kinks, 0.1-0.3 % of fuel too
+    high, and the NLP away from them).
 
     ``tol`` (one value per row, or None): knots are dropped (the data replaced by the chord
     of the kept neighbours) where that chord lies above every dropped knot's data by at
     most ``tol``, never below (so the fit stays at or above the data at every knot), except
     where ``keep`` (a mask like ``y``) is set; fewer corners make a smaller NLP."""
 
-    SMOOTHING = SmoothLinear.SMOOTHING
+    SMOOTHING = 0.1
 
     def __init__(self, y, knots=None, tol=None, keep=None):
         self.y = np.array(y, float)

@@ -7,7 +7,7 @@ import pytest
 
 import ems
 from ems.errors import SettingsError
-from ems.ocp import ConvexCornerLinear, OptimalControl, SmoothLinear
+from ems.ocp import ConvexCornerLinear, OptimalControl
 
 
 @pytest.fixture(scope="module")
@@ -18,29 +18,6 @@ def ece():
 @pytest.fixture(scope="module")
 def solved(ece):
     return {v: (OptimalControl().solve(p), ems.DynamicProgramming().solve(p)) for v, p in ece.items()}
-
-
-def test_smooth_linear_interpolates_without_undershoot():
-    # a kinked convex function (|x - 0.37|, the motor's motoring/generating switch) and a smooth one
-    x = np.linspace(0, 1, 41)
-    y = np.vstack([np.abs(x - 0.37), np.exp(x)])
-    f = SmoothLinear(y)
-    # at the knots: the data, up to the rounding eps ln 2 |slope change|
-    # (every other corner adds at most eps ln(1 + e^(-h/eps)) per unit of its slope change)
-    tails = f.eps * np.log1p(np.exp(-f.h / f.eps)) * np.abs(f.dd).sum(axis=1, keepdims=True)
-    assert np.all(np.abs(f(np.tile(x, (2, 1)))[:, 1:-1] - y[:, 1:-1]) <= f.eps * np.log(2) * np.abs(f.dd) + tails + 1e-15)
-    dense = np.linspace(0, 1, 2001)
-    exact = np.vstack([np.abs(dense - 0.37), np.exp(dense)])
-    err = f(np.tile(dense, (2, 1))) - exact
-    assert np.all(err >= -1e-12)  # never below convex data: the NLP cannot exploit an overshoot
-    # chord error of exp between knots h^2/8 max|f''| plus the rounding at a knot
-    assert err[1].max() <= f.h ** 2 / 8 * np.e + f.eps * np.log(2) * np.abs(f.dd[1]).max() + 1e-12
-    import casadi as ca
-
-    xs = ca.SX.sym("x", 2)
-    fc = ca.Function("f", [xs], [f.casadi(xs)])
-    pts = np.array([0.123, 0.777])
-    assert np.allclose(np.asarray(fc(pts)).ravel(), f(pts), rtol=1e-12)
 
 
 def test_convex_corners_are_exact_and_concave_ones_rounded_from_above():
