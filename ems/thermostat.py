@@ -196,6 +196,7 @@ class _Policy(abc.ABC):
         self.message = ""
         self._fast = None
         self._times = None
+        self._row = False  # the compiled row of the grid at one step: built at the first forward call
         self.setup()
 
     # -- to override ---------------------------------------------------------------------
@@ -236,8 +237,13 @@ class _Policy(abc.ABC):
         :class:`ems.table.ControlTable` of the same grid to reuse."""
         pt, grid = self.pt, self.grid
         n, m = int(np.size(steps.time_s)), grid.size
+        rows = self._compiled_row(steps) if table is None else None
         if table is not None:
             bus, inf = np.asarray(table.bus_power_W), np.asarray(table.infeasible)
+        elif rows is not None:
+            from models.topologies import scalar
+
+            bus, inf = rows[None, :, scalar.O_BUS], rows[None, :, scalar.O_FLAGS].astype(np.int64)
         else:
             s2 = StepDemand(**{f.name: np.asarray(getattr(steps, f.name))[:, None] for f in fields(StepDemand)})
             op = pt.evaluate(s2, {self.control_name: grid[None, :]})
@@ -261,6 +267,24 @@ class _Policy(abc.ABC):
         return _Candidates(power=np.hstack(p_cols), bus_W=np.hstack(b_cols), infeasible=np.hstack(f_cols),
                            controls={k: np.hstack(v) for k, v in ctrl_cols.items()}, n_grid=m, columns=cols,
                            extra=extra)
+
+    def _compiled_row(self, steps):
+        """The grid at one step by :meth:`models.topologies.scalar.ScalarPowertrain.row` (the
+        same floats as ``Powertrain.evaluate``, without its array overhead: the forward
+        model calls the policy once a second), or None where it does not apply (several
+        steps, another control, a component the kernels do not know)."""
+        if np.size(steps.time_s) != 1:
+            return None
+        if self._row is False:
+            from models.topologies.scalar import ScalarPowertrain
+
+            sp = ScalarPowertrain(self.pt)
+            self._row = sp if sp.supported and sp.power_name == self.control_name else None
+        if self._row is None:
+            return None
+        g = np.ravel(np.asarray(steps.gear))
+        return self._row.row(float(np.ravel(steps.wheel_speed_rad_s)[0]), float(np.ravel(steps.wheel_torque_Nm)[0]),
+                             int(g[0]) if g.size else -1, np.ascontiguousarray(self.grid, dtype=float))
 
     def fast(self) -> _Candidates:
         """Candidates over the problem's cycle (built once, on the problem's cached table)."""

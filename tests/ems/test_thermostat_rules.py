@@ -377,3 +377,24 @@ def test_solve_is_fast():
     p = problem("prius")
     res = Thermostat().solve(p)
     assert res.computation_time_s < 1.5
+
+
+@pytest.mark.parametrize("vehicle", ["series_hev", "parallel_hev", "prius", "insight"])
+@pytest.mark.parametrize("name", ["thermostat", "rules"])
+def test_compiled_row_in_the_loop_is_bit_identical(vehicle, name):
+    """The forward model's calls evaluate the grid by the compiled row; forcing the
+    reference evaluation (``Powertrain.evaluate``) gives the same run to the last bit."""
+    from models.forward import ForwardModel, ForwardSettings
+
+    p = ems.Problem(vehicle=vehicle, cycle="ECE", soc_init=0.6)
+    runs, policies = [], []
+    for compiled in (True, False):
+        pol = ems.strategy(name).controller(p)
+        if not compiled:
+            pol._row = None
+        runs.append(ForwardModel(p.vehicle, p.cycle, ForwardSettings()).simulate(pol, soc_init=0.6))
+        policies.append(pol)
+    assert policies[0]._row is not None  # the compiled row was used
+    fast, ref = runs
+    assert fast.fuel_g == ref.fuel_g and fast.soc_final == ref.soc_final
+    assert fast.to_frame().equals(ref.to_frame())
