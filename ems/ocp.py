@@ -125,22 +125,15 @@ BUS_TOL_W = 3.0
 
 
 def _poly_fit(x, y, degree):
-    """Least-squares polynomial coefficients (ascending powers) of ``y(x)``, rows of ``y``
-    fitted independently when ``y`` is 2-D (``x`` the same for every row or one row each)."""
-    x = np.asarray(x, float)
-    y = np.asarray(y, float)
-    if y.ndim == 1:
-        return np.polynomial.polynomial.polyfit(x, y, degree)
-    return np.stack([np.polynomial.polynomial.polyfit(xi, yi, degree) for xi, yi in zip(np.broadcast_to(x, y.shape), y)])
+    """Least-squares polynomial coefficients (ascending powers) of ``y(x)``."""
+    return np.polynomial.polynomial.polyfit(np.asarray(x, float), np.asarray(y, float), degree)
 
 
-def _horner(coef, x, wrap=np.asarray):
-    """``sum_j coef[..., j] x^j`` (``coef`` a numpy array, one row per element of ``x`` when
-    2-D; ``x`` numpy or a CasADi expression, ``wrap`` turning coefficient columns into its type)."""
-    col = (lambda j: wrap(coef[:, j])) if coef.ndim == 2 else (lambda j: float(coef[j]))
-    out = col(coef.shape[-1] - 1)
-    for j in range(coef.shape[-1] - 2, -1, -1):
-        out = out * x + col(j)
+def _horner(coef, x):
+    """``sum_j coef[j] x^j`` for ``x`` numpy or a CasADi expression."""
+    out = float(coef[-1])
+    for c in coef[-2::-1]:
+        out = out * x + float(c)
     return out
 
 

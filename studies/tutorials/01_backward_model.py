@@ -28,32 +28,15 @@
 # (default `out/tutorials/01_backward_model`).
 
 # %%
-import os
-import sys
 from collections import Counter
-from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-if "ipykernel" not in sys.modules:  # a script: draw into files only
-    matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import cycles
+import models
+from ems.report.lesson import plt, saver
 
-import cycles  # noqa: E402
-import models  # noqa: E402
-
-OUT = Path(os.environ.get("EMS_TUTORIAL_OUT", "out/tutorials/01_backward_model"))
-OUT.mkdir(parents=True, exist_ok=True)
-
-
-def save(fig, name):
-    """Write ``fig`` as ``OUT/name.png`` (and show it in a notebook), then close it."""
-    fig.tight_layout()
-    fig.savefig(OUT / f"{name}.png", dpi=100)
-    if "ipykernel" in sys.modules:
-        plt.show()
-    plt.close(fig)
+save = saver("01_backward_model")
 
 
 # %% [markdown]

@@ -26,33 +26,16 @@
 # lines of the final-SOC constraint, and the effect of the grid size.
 
 # %%
-import os
-import sys
 import time
-from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-if "ipykernel" not in sys.modules:  # a script: draw into files only
-    matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import ems
+from ems.dp import solve
+from ems.dp.core import brute_force
+from ems.report.lesson import plt, saver
 
-import ems  # noqa: E402
-from ems.dp import solve  # noqa: E402
-from ems.dp.core import brute_force  # noqa: E402
-
-OUT = Path(os.environ.get("EMS_TUTORIAL_OUT", "out/tutorials/02_dynamic_programming"))
-OUT.mkdir(parents=True, exist_ok=True)
-
-
-def save(fig, name):
-    """Write ``fig`` as ``OUT/name.png`` (and show it in a notebook), then close it."""
-    fig.tight_layout()
-    fig.savefig(OUT / f"{name}.png", dpi=100)
-    if "ipykernel" in sys.modules:
-        plt.show()
-    plt.close(fig)
+save = saver("02_dynamic_programming")
 
 
 # %% [markdown]

@@ -28,33 +28,16 @@
 # of the cycle.
 
 # %%
-import os
-import sys
 import time
-from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-if "ipykernel" not in sys.modules:  # a script: draw into files only
-    matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import ems
+import models
+from ems.ecms import nominal_equivalence_factor
+from ems.report.lesson import plt, saver
 
-import ems  # noqa: E402
-import models  # noqa: E402
-from ems.ecms import nominal_equivalence_factor  # noqa: E402
-
-OUT = Path(os.environ.get("EMS_TUTORIAL_OUT", "out/tutorials/03_ecms"))
-OUT.mkdir(parents=True, exist_ok=True)
-
-
-def save(fig, name):
-    """Write ``fig`` as ``OUT/name.png`` (and show it in a notebook), then close it."""
-    fig.tight_layout()
-    fig.savefig(OUT / f"{name}.png", dpi=100)
-    if "ipykernel" in sys.modules:
-        plt.show()
-    plt.close(fig)
+save = saver("03_ecms")
 
 
 problem = ems.Problem(vehicle="prius", cycle="NEDC", soc_init=0.6)

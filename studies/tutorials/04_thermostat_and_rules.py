@@ -17,31 +17,13 @@
 #    (`ems.soc_correction`), and the honest alternative, DP solved to the same final SOC.
 
 # %%
-import os
-import sys
-from pathlib import Path
+from matplotlib.patches import Patch
+import numpy as np
 
-import matplotlib
+import ems
+from ems.report.lesson import plt, saver
 
-if "ipykernel" not in sys.modules:  # a script: draw into files only
-    matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib.patches import Patch  # noqa: E402
-import numpy as np  # noqa: E402
-
-import ems  # noqa: E402
-
-OUT = Path(os.environ.get("EMS_TUTORIAL_OUT", "out/tutorials/04_thermostat_and_rules"))
-OUT.mkdir(parents=True, exist_ok=True)
-
-
-def save(fig, name):
-    """Write ``fig`` as ``OUT/name.png`` (and show it in a notebook), then close it."""
-    fig.tight_layout()
-    fig.savefig(OUT / f"{name}.png", dpi=100)
-    if "ipykernel" in sys.modules:
-        plt.show()
-    plt.close(fig)
+save = saver("04_thermostat_and_rules")
 
 
 problem = ems.Problem(vehicle="prius", cycle="NEDC", soc_init=0.6)

@@ -23,32 +23,14 @@
 # We use the Prius on one urban ECE-15 segment (195 s) to keep it quick.
 
 # %%
-import os
-import sys
-from pathlib import Path
+import numpy as np
 
-import matplotlib
+import ems
+from ems import soc_correction
+from ems.validate import FUEL_TOL, SOC_TOL, SPEED_TOL_KMH
+from ems.report.lesson import plt, saver
 
-if "ipykernel" not in sys.modules:  # a script: draw into files only
-    matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-import ems  # noqa: E402
-from ems import soc_correction  # noqa: E402
-from ems.validate import FUEL_TOL, SOC_TOL, SPEED_TOL_KMH  # noqa: E402
-
-OUT = Path(os.environ.get("EMS_TUTORIAL_OUT", "out/tutorials/05_forward_validation"))
-OUT.mkdir(parents=True, exist_ok=True)
-
-
-def save(fig, name):
-    """Write ``fig`` as ``OUT/name.png`` (and show it in a notebook), then close it."""
-    fig.tight_layout()
-    fig.savefig(OUT / f"{name}.png", dpi=100)
-    if "ipykernel" in sys.modules:
-        plt.show()
-    plt.close(fig)
+save = saver("05_forward_validation")
 
 
 problem = ems.Problem(vehicle="prius", cycle="ECE", soc_init=0.6)

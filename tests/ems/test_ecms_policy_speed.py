@@ -9,7 +9,6 @@ and whole closed-loop ECE runs (tuned ECMS and A-ECMS) with identical time serie
 from __future__ import annotations
 
 import copy
-from dataclasses import fields
 
 import numpy as np
 import pytest
@@ -62,19 +61,9 @@ def test_rows_and_decisions_equal_the_reference(name):
 
 @pytest.mark.parametrize("strategy", [ems.ECMS(), ems.AdaptiveECMS()], ids=["ecms", "aecms"])
 @pytest.mark.parametrize("name", ["prius", "parallel_hev", "series_hev"])
-def test_closed_loop_compiled_policy_equals_reference(name, strategy):
+def test_closed_loop_compiled_policy_equals_reference(name, strategy, assert_same_run):
     problem = ems.Problem(vehicle=name, cycle="ECE", soc_init=0.6)
     runs = []
     for pol in policies(strategy, problem):
         runs.append(ForwardModel(problem.vehicle, problem.cycle).simulate(pol, 0.6))
-    fast, ref = runs
-    for k in ref.data:
-        if k == "engine_state":
-            assert list(fast.data[k]) == list(ref.data[k])
-        else:
-            assert same(fast.data[k], ref.data[k]), k
-    assert same(fast.soc, ref.soc)
-    assert fast.books == ref.books
-    for f in fields(type(ref)):
-        if f.name not in ("data", "soc", "books", "settings"):
-            assert getattr(fast, f.name) == getattr(ref, f.name), f.name
+    assert_same_run(*runs)

@@ -381,7 +381,7 @@ def test_solve_is_fast():
 
 @pytest.mark.parametrize("vehicle", ["series_hev", "parallel_hev", "prius", "insight"])
 @pytest.mark.parametrize("name", ["thermostat", "rules"])
-def test_compiled_row_in_the_loop_is_bit_identical(vehicle, name):
+def test_compiled_row_in_the_loop_is_bit_identical(vehicle, name, assert_same_run):
     """The forward model's calls evaluate the grid by the compiled row; forcing the
     reference evaluation (``Powertrain.evaluate``) gives the same run to the last bit."""
     from models.forward import ForwardModel, ForwardSettings
@@ -395,6 +395,4 @@ def test_compiled_row_in_the_loop_is_bit_identical(vehicle, name):
         runs.append(ForwardModel(p.vehicle, p.cycle, ForwardSettings()).simulate(pol, soc_init=0.6))
         policies.append(pol)
     assert policies[0]._row is not None  # the compiled row was used
-    fast, ref = runs
-    assert fast.fuel_g == ref.fuel_g and fast.soc_final == ref.soc_final
-    assert fast.to_frame().equals(ref.to_frame())
+    assert_same_run(*runs)

@@ -13,7 +13,6 @@
 """
 from __future__ import annotations
 
-from dataclasses import fields
 from functools import lru_cache
 
 import numpy as np
@@ -125,7 +124,7 @@ class SharedDP(ems.DynamicProgramming):
 
 
 @pytest.mark.parametrize("name", VEHICLES)
-def test_closed_loop_compiled_equals_reference(name):
+def test_closed_loop_compiled_equals_reference(name, assert_same_run):
     """The whole ECE in closed loop with the DP policy: the compiled forward model (and the
     policy's compiled grid) against the reference evaluation, bit for bit."""
     problem = ems.Problem(vehicle=name, cycle="ECE", soc_init=0.6)
@@ -136,14 +135,4 @@ def test_closed_loop_compiled_equals_reference(name):
         if not compiled and hasattr(policy, "_fast"):
             policy._fast = None  # the DP policy's reference grid evaluation
         runs.append(ForwardModel(problem.vehicle, problem.cycle, compiled=compiled).simulate(policy, 0.6))
-    fast, ref = runs
-    for k in ref.data:
-        if k == "engine_state":
-            assert list(fast.data[k]) == list(ref.data[k])
-        else:
-            assert same(fast.data[k], ref.data[k]), k
-    assert same(fast.soc, ref.soc)
-    assert fast.books == ref.books
-    for f in fields(type(ref)):
-        if f.name not in ("data", "soc", "books", "settings"):
-            assert getattr(fast, f.name) == getattr(ref, f.name), f.name
+    assert_same_run(*runs)
