@@ -3,8 +3,10 @@
     python benchmarks/forward_validation.py [--cycles NEDC WLTC3b] [--strategies dp ecms thermostat]
                                             [--vehicles ...] [--dt 0.1] [--out out/forward.csv]
 
-For each run: the verdict of ``ems.validate`` (speed within the +-2 km/h / +-1 s band, fuel within
-3 % of the backward prediction, final SOC within 0.01, no limit violated), the figures behind it,
+For each run: the verdict of ``ems.validate`` (speed within the +-2 km/h / +-1 s band, no limit
+violated; fuel within 3 % of the backward prediction and final SOC within 0.01 for the strategies
+that steer to a final SOC, fuel at equal battery energy within 3 % for the rule-based ones, marked
+``*``), the figures behind it,
 and the wall time of the closed-loop simulation (the backward solve excluded) and its ratio to the
 1 s target of issue 4 (``x1s``). Where a vehicle cannot follow a cycle, the deficit is printed
 instead. ``benchmarks/forward_speed.py`` times the loop alone (best of several runs, against the
@@ -54,7 +56,8 @@ def main(argv=None):
                 tail = f.deficit[:80] if f.deficit else "; ".join(f.reasons)[:110]
                 print(f"{c:7s} {v:13s} {s:10s} {'PASS' if f.passed else 'FAIL'}  "
                       f"v err {row['speed_error_max [km/h]']:5.2f} km/h  fuel {100 * row['fuel_error [-]']:+5.1f} %  "
-                      f"SOC {row['soc_error [-]']:+.4f}  loop {row.get('loop_time [s]', float('nan')):5.2f} s "
+                      f"SOC {row['soc_error [-]']:+.4f}  at equal energy {100 * row['soc_corrected_fuel_error [-]']:+5.1f} %"
+                      f"{'*' if row['fuel_judged'] != 'as run' else ' '}  loop {row.get('loop_time [s]', float('nan')):5.2f} s "
                       f"(x1s {row.get('loop_time [s]', float('nan')) / 1.0:4.2f})  {tail}",
                       flush=True)
     df = pd.DataFrame(rows)

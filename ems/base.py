@@ -51,6 +51,9 @@ class Strategy(abc.ABC):
 
     name: str = ""
     defaults: dict = {}
+    #: the strategy steers to the problem's final SOC window (its final SOC is a prediction
+    #: the forward validation checks, :func:`ems.validate`); False for rule-based controllers
+    targets_final_soc: bool = True
 
     def __init__(self, **settings):
         unknown = sorted(set(settings) - set(self.defaults))

@@ -403,9 +403,12 @@ class _ConventionalPolicy:
 
 
 class _RuleStrategy(Strategy):
-    """A strategy whose ``_solve`` runs its own causal policy on the backward model."""
+    """A strategy whose ``_solve`` runs its own causal policy on the backward model. It
+    does not steer to the problem's final SOC (its SOC hysteresis decides where the battery
+    ends): ``targets_final_soc = False``."""
 
     _policy_class = _Policy
+    targets_final_soc = False
 
     def _policy(self, problem):
         if problem.vehicle.powertrain.kind == "conventional":

@@ -8,13 +8,26 @@
   (+-2 km/h around the cycle within +-1 s, as UN ECE R83 / GTR 15 allow);
 * fuel [g] (starts included) and final SOC against the backward prediction, and the fuel
   error at equal battery energy (both SOC-corrected by the energy method with the backward
-  run's efficiency, ``soc_corrected_fuel_error``; reported, not part of the verdict);
+  run's efficiency, ``soc_corrected_fuel_error``);
 * engine starts and gear changes; steps where the torque had to be reduced.
 
-Verdict (``passed``, with ``reasons``): the speed stays within 2 km/h of the band, the fuel
-within 3 % of the backward prediction, the final SOC within 0.01 of it, and no step violates
-a limit. Where the vehicle physically cannot follow the cycle (the backward model says so),
-the verdict says so and reports the deficit (time, power asked and available) instead of
+Verdict (``passed``, with ``reasons``): the speed stays within 2 km/h of the band, no step
+violates a limit, and the backward prediction holds, judged by what the strategy predicts:
+
+* a strategy that steers to the problem's final SOC (``Strategy.targets_final_soc``: DP,
+  ECMS, A-ECMS, OCP): fuel within 3 % of the backward prediction and final SOC within 0.01
+  of it;
+* a rule-based controller (thermostat, rules: ``targets_final_soc = False``): its final SOC is
+  wherever its SOC hysteresis happens to leave the battery, not a prediction. A forward run
+  that charges a per cent slower than the backward one (clutch-open gear changes, engine
+  starts and lags the backward model does not see) switches its engine a little later, and
+  after a few passes through the hysteresis band it ends at another point of the band (the
+  Insight's thermostat on the NEDC: 0.030 lower, raw fuel -3.2 %, at equal battery energy
+  -0.7 %). The fuel is therefore compared at equal battery energy (``soc_corrected_fuel_error``
+  within 3 %); the final SOC difference is reported, not judged.
+
+Where the vehicle physically cannot follow the cycle (the backward model says so), the
+verdict says so and reports the deficit (time, power asked and available) instead of
 comparing fuel.
 """
 from __future__ import annotations
@@ -43,6 +56,7 @@ class ForwardResult:
     reasons: tuple
     computation_time_s: float
     deficit: str = ""
+    targets_final_soc: bool = True  # judged on fuel and final SOC (True) or at equal battery energy
 
     @property
     def fuel_g(self) -> float:
@@ -123,6 +137,7 @@ class ForwardResult:
                 "strategy": self.strategy, "passed": self.passed, "reasons": "; ".join(self.reasons),
                 "fuel_forward [g]": self.fuel_g, "fuel_backward [g]": self.backward.fuel_g,
                 "fuel_error [-]": self.fuel_error, "soc_corrected_fuel_error [-]": self.soc_corrected_fuel_error,
+                "fuel_judged": "as run" if self.targets_final_soc else "at equal battery energy",
                 "soc_final_forward [-]": self.soc_final,
                 "soc_final_backward [-]": self.backward.soc_final, "soc_error [-]": self.soc_error,
                 "speed_error_max [km/h]": self.speed_error_max_kmh, "speed_error_rms [km/h]": self.speed_error_rms_kmh,
@@ -159,27 +174,32 @@ def validate(strategy, problem, settings: ForwardSettings | None = None, **setti
     """
     t0 = time.perf_counter()
     settings = replace(settings or ForwardSettings(), **setting_overrides)
+    targeted = bool(getattr(strategy, "targets_final_soc", True))
     backward = strategy.solve(problem)
     if backward.status == "cycle_infeasible":
         return ForwardResult(strategy=strategy.name, backward=backward, run=None, passed=False,
                              reasons=("the vehicle cannot follow the cycle",), computation_time_s=time.perf_counter() - t0,
-                             deficit=backward.message)
+                             deficit=backward.message, targets_final_soc=targeted)
     model = ForwardModel(problem.vehicle, problem.cycle, settings)
     run = model.simulate(strategy.controller(problem), soc_init=problem.soc_init)
     reasons = []
     res = ForwardResult(strategy=strategy.name, backward=backward, run=run, passed=True, reasons=(),
-                        computation_time_s=0.0)
+                        computation_time_s=0.0, targets_final_soc=targeted)
     band = res.time_outside_band_s
     if band > 0:
         reasons.append(f"{band:.1f} s outside the +-{SPEED_TOL_KMH:g} km/h band (max error {res.speed_error_max_kmh:.2f} km/h)")
-    if backward.success and not abs(res.fuel_error) <= FUEL_TOL:
+    if backward.success and targeted and not abs(res.fuel_error) <= FUEL_TOL:
         reasons.append(f"fuel {res.fuel_g:.1f} g is {100 * res.fuel_error:+.1f} % off the backward {backward.fuel_g:.1f} g")
-    if backward.success and not abs(res.soc_error) <= SOC_TOL:
+    if backward.success and targeted and not abs(res.soc_error) <= SOC_TOL:
         reasons.append(f"final SOC {res.soc_final:.4f} vs backward {backward.soc_final:.4f}")
+    if backward.success and not targeted and not abs(res.soc_corrected_fuel_error) <= FUEL_TOL:
+        reasons.append(f"fuel at equal battery energy {100 * res.soc_corrected_fuel_error:+.1f} % off the backward "
+                       f"(as run {res.fuel_g:.1f} g vs {backward.fuel_g:.1f} g, final SOC {res.soc_final:.4f} vs "
+                       f"{backward.soc_final:.4f})")
     if run.infeasible_steps:
         reasons.append(f"{run.infeasible_steps} step(s) violate a component or battery limit even at reduced torque "
                        f"(first {'; '.join(run.violations[:3])})")
     if not backward.success:
         reasons.append(f"the backward solution failed ({backward.status}): {backward.message}")
     return ForwardResult(strategy=strategy.name, backward=backward, run=run, passed=not reasons, reasons=tuple(reasons),
-                         computation_time_s=time.perf_counter() - t0)
+                         computation_time_s=time.perf_counter() - t0, targets_final_soc=targeted)

@@ -21,11 +21,20 @@ causally. At every time step ``h`` (default 0.1 s):
    first-order lag ``tau_e`` (manifold filling) and a falling one at once (throttle, spark and
    injection cut); a start from off cranks the engine for ``engine_start_time_s``
    (no engine power; the cranking machine draws ``|T_ct(w_idle)| w_idle / 2 + J_e w_idle^2 /
-   (2 t_start)`` from the battery, booked as ``engine_start_loss``), then ignites (the engine
-   data's ``start_fuel_g``); where the engine is decoupled from the wheels (series genset,
-   power split) its speed is a state following the operating point's speed with
-   ``tau_w``, the inertia power ``J_e w dw/dt`` being supplied through the generator (booked on
-   the bus and as engine kinetic energy); battery current and power limits are enforced by
+   (2 t_start)`` from the battery, the first term booked as ``engine_start_loss``, the second
+   as engine kinetic energy where the engine is decoupled, else as start loss too), then
+   ignites (the engine data's ``start_fuel_g``); where the engine is decoupled from the wheels
+   (series genset, power split) its speed is a state following the operating point's speed
+   with ``tau_w`` from idle, the inertia power ``J_e w dw/dt`` being supplied through the
+   generator (booked on the bus and as engine kinetic energy). A fuel cut stops the series
+   genset's engine by its generator (state ``stopping``): unfuelled, braked to rest at the
+   constant deceleration that stops it in ``engine_stop_time_s`` (slower where the battery
+   cannot take the energy), its rotational energy returned to the bus less the engine's own
+   closed-throttle drag ``|T_ct(w)| w`` (booked as ``engine_stop_loss``); a start asked
+   meanwhile waits until the engine is at rest. The power split's unfuelled engine goes to
+   the speed the planetary gear gives it within the step: its rotational energy is
+   dissipated (``engine_stop_loss``). (A geared engine's rotational energy is not a state:
+   its cranking is a start loss in full.) Battery current and power limits are enforced by
    reducing the delivered wheel torque (bisection) where the requested torque cannot be
    given; a manual gearbox opens the clutch for ``shift_time_s`` at every gear change (no
    traction, engine idling) and idles the engine at standstill.
@@ -70,8 +79,9 @@ DP in the loop: 0.2 s (conventional) to 0.6 s per run instead of 1.8-5.3 s
 (``benchmarks/forward_speed.py``).
 
 Energy books of a run (J): fuel + battery stored energy = wheel work + friction brakes + aux
-+ component losses + battery losses + engine start losses + engine kinetic-energy change
-(+ the DC machine's magnetic-energy change with ``dc_inductance``);
++ component losses + battery losses + engine start and stop losses + engine kinetic-energy
+change (exactly ``J_e w^2 / 2`` of the decoupled engine's last speed; + the DC machine's
+magnetic-energy change with ``dc_inductance``);
 the wheel work equals the vehicle's kinetic-energy change plus the road-load work up to the
 integration error (checked by :meth:`ForwardRun.energy`).
 """
@@ -104,6 +114,9 @@ class ForwardSettings:
     feedforward : use the cycle's feed-forward (True) or PI alone.
     engine_time_constant_s : engine power response [s].
     engine_start_time_s : cranking time from off to ignition [s].
+    engine_stop_time_s : time in which the generator brakes the series genset's engine to rest
+        after its fuel is cut, returning its kinetic energy to the bus [s]; 0: the engine stops
+        within the step and its kinetic energy is dissipated.
     engine_speed_time_constant_s : speed response of a decoupled engine [s].
     shift_time_s : clutch-open time of a manual gear change [s].
     brake_deceleration_mps2 : deceleration of full braking (pedal -1) [m/s^2].
@@ -122,6 +135,7 @@ class ForwardSettings:
     feedforward: bool = True
     engine_time_constant_s: float = 0.2
     engine_start_time_s: float = 0.3
+    engine_stop_time_s: float = 0.3
     engine_speed_time_constant_s: float = 0.3
     shift_time_s: float = 0.4
     brake_deceleration_mps2: float = 8.0
@@ -203,7 +217,7 @@ class ForwardRun:
 
     def energy(self) -> dict:
         """Energy books [J] and two checks: ``relative_residual`` (fuel + battery stored =
-        wheel + brakes + aux + losses + start losses + engine kinetic energy) and
+        wheel + brakes + aux + losses + start and stop losses + engine kinetic energy) and
         ``wheel_residual`` (wheel work - vehicle kinetic-energy change - road-load work,
         relative to the positive wheel work: the integration error)."""
         return dict(self.books)
@@ -262,7 +276,14 @@ class ForwardModel:
         e = vehicle.engine
         w_idle = float(e.idle_speed_rad_s)
         t_start = max(self.s.engine_start_time_s, 1e-9)
-        self.crank_power_W = abs(float(e.closed_throttle_torque(w_idle))) * w_idle / 2 + e.inertia_kgm2 * w_idle ** 2 / (2 * t_start)
+        crank_kinetic_W = e.inertia_kgm2 * w_idle ** 2 / (2 * t_start)
+        self.crank_power_W = abs(float(e.closed_throttle_torque(w_idle))) * w_idle / 2 + crank_kinetic_W
+        # a decoupled engine's rotational energy is a state of the books (returned or dissipated
+        # at its stop); a geared engine's spin-up is dissipated when it stops, a start loss
+        self.crank_kinetic_W = crank_kinetic_W if self.decoupled else 0.0
+        # the series genset is braked to rest by its generator (the power split's engine
+        # speed is set by the planetary gear: it stops within the step)
+        self.braked_stop = self.pt.kind == "series" and self.s.engine_stop_time_s > 0
         self._dc = None
         if self.s.dc_inductance:
             m = getattr(self.pt, "motor", None)
@@ -432,6 +453,8 @@ class ForwardModel:
                 count["redecisions"] += 1
                 eng.stop_if_off(controls)
                 out = self._attempt(step, controls, eng, soc_i, h, start_W)
+            if not out.ok and eng.state == "stopping":  # the battery cannot take all the engine's spin
+                out = self._limit_stop(step, controls, eng, soc_i, h, start_W)
             if not out.ok and eng.power > 0 and int(out.op.infeasible) & Infeasible.ENGINE_TORQUE:
                 # the engine cannot give its power at this speed: it gives its full load ...
                 out = self._full_load(step, controls, eng, soc_i, h, start_W, out)
@@ -456,6 +479,12 @@ class ForwardModel:
                         violations.append(f"t = {t:.1f} s: battery limit with the DC machine's current lag")
             op, b = out.op, out.battery
             eng.w = out.w_engine
+            if eng.state == "off" and eng.kinetic_J != 0.0:  # stopped within the step: its spin is dissipated
+                books["engine_kinetic_J"] -= eng.kinetic_J
+                books["engine_stop_loss_J"] += eng.kinetic_J
+                eng.kinetic_J = 0.0
+            crank_kin_W = self.crank_kinetic_W if start_W > 0 else 0.0
+            eng.kinetic_J += (out.inertia_W + crank_kin_W) * h
             soc_next = b[2] if np.isfinite(b[2]) else soc_i
             soc[i + 1] = soc_next
             fr = float(op.fuel_rate_g_s)
@@ -463,7 +492,8 @@ class ForwardModel:
             for key, jkey in op_books:
                 books[jkey] += float(getattr(op, key)) * h
             for key, val in (("battery_stored_power_J", b[5]), ("battery_loss_J", b[3]), ("battery_coulombic_loss_J", b[6]),
-                             ("engine_start_loss_J", start_W), ("engine_kinetic_J", out.inertia_W),
+                             ("engine_start_loss_J", start_W - crank_kin_W),
+                             ("engine_kinetic_J", out.inertia_W + crank_kin_W), ("engine_stop_loss_J", out.drag_W),
                              ("motor_magnetic_J", out.magnetic_W)):
                 books[key] += (val if np.isfinite(val) else 0.0) * h
             # vehicle: m_eq dv/dt = T / r - road load (at the step's mean speed)
@@ -510,10 +540,20 @@ class ForwardModel:
         for name in ("engine_power_W", "genset_power_W"):
             if name in names:
                 ctrl[name] = eng.power
-        w_new, inertia_W = 0.0, 0.0
-        if self.decoupled and eng.state == "on" and eng.power > 0:
+        w_new, inertia_W, drag_W = 0.0, 0.0, 0.0
+        if eng.state == "stopping":  # unfuelled, braked to rest by the generator at a constant rate
+            op = self._static(step, ctrl)
+            e = self.vehicle.engine
+            w_new = max(eng.w - eng.release * eng.w_stop * h / max(self.s.engine_stop_time_s, h), 0.0)
+            w_mean = 0.5 * (eng.w + w_new)
+            kinetic_W = e.inertia_kgm2 * 0.5 * (w_new ** 2 - eng.w ** 2) / h  # < 0: released
+            drag_W = max(min(abs(float(e.closed_throttle_torque(w_mean))) * w_mean, -kinetic_W), 0.0)  # its friction
+            inertia_W = kinetic_W
+            op = _replace(op, engine_speed_rad_s=w_new, generator_speed_rad_s=w_new)
+        elif self.decoupled and eng.state == "on" and eng.power > 0:
             w_star, p_mech = self._target_speed(eng.power)
-            w_new = max(_lag(max(eng.w, self._w_idle), w_star, h, self.s.engine_speed_time_constant_s), self._w_min)
+            w_prev = eng.w if eng.w > 0 else self._w_idle  # (ignited at once from rest: at idle at once)
+            w_new = max(_lag(w_prev, w_star, h, self.s.engine_speed_time_constant_s), self._w_min)
             if pt.kind == "power_split":
                 op = self._evaluate(step, {"engine_power_W": eng.power, "engine_speed_rad_s": w_new})
             else:  # the genset command is electrical: the engine keeps that point's mechanical power
@@ -527,9 +567,9 @@ class ForwardModel:
                 # cranking: spun up to idle by the cranking power; off: where the planetary puts it
                 w_new = self._w_idle if eng.state == "cranking" else float(op.engine_speed_rad_s)
         if self.decoupled and eng.state == "on":  # the generator holds the speed: it supplies the inertia power
-            e = self.vehicle.engine
-            inertia_W = e.inertia_kgm2 * 0.5 * (w_new ** 2 - max(eng.w, self._w_idle) ** 2) / h
-        bus = float(op.bus_power_W) + start_W + inertia_W
+            e = self.vehicle.engine  # (from the step's start: idle after cranking, rest where ignited at once)
+            inertia_W = e.inertia_kgm2 * 0.5 * (w_new ** 2 - eng.w ** 2) / h
+        bus = float(op.bus_power_W) + start_W + inertia_W + drag_W
         if b is None:
             batt = (0.0, 0.0, float("nan"), 0.0, bus, bus, 0.0, False, False, False)
         elif self._battery is not None:  # compiled Battery.step_scalar (the same floats)
@@ -538,7 +578,7 @@ class ForwardModel:
             batt = b.step_scalar(soc, bus, h)
         ok = int(op.infeasible) == 0 and not (batt[7] or batt[8] or batt[9])
         return _Outcome(op=op, battery=batt, bus_W=bus, ok=ok, w_engine=w_new, inertia_W=inertia_W,
-                        torque=step.t_wheel)
+                        torque=step.t_wheel, drag_W=drag_W)
 
     def _evaluate(self, step, ctrl):
         """``Powertrain.evaluate`` at the step: the compiled scalar path
@@ -560,6 +600,21 @@ class ForwardModel:
             if key[0] == 0.0:  # only standstill points repeat exactly; keep the memo small
                 self._memo[key] = op
         return op
+
+    def _limit_stop(self, step, controls, eng, soc, h, start_W) -> "_Outcome":
+        """A braked stop the battery cannot take at the full rate: the largest fraction of
+        the step's deceleration that keeps the battery within its limits (bisection); the
+        engine then takes longer to stop."""
+        lo, hi, best = 0.0, 1.0, None
+        for _ in range(10):
+            eng.release = 0.5 * (lo + hi)
+            out = self._attempt(step, controls, eng, soc, h, start_W)
+            if out.ok:
+                lo, best = eng.release, out
+            else:
+                hi = eng.release
+        eng.release = lo
+        return best if best is not None else self._attempt(step, controls, eng, soc, h, start_W)
 
     def _limit_engine(self, step, controls, eng, soc, h, start_W) -> "_Outcome":
         """Largest engine power between 0 and its actual power that makes the step feasible
@@ -670,7 +725,7 @@ class ForwardModel:
             batt = b.step_scalar(soc, bus, h)
         ok = int(op.infeasible) == 0 and not (batt[7] or batt[8] or batt[9])
         return _Outcome(op=op, battery=batt, bus_W=bus, ok=ok, w_engine=out.w_engine, inertia_W=out.inertia_W,
-                        torque=delivered, magnetic_W=mag_W), i1
+                        torque=delivered, magnetic_W=mag_W, drag_W=out.drag_W), i1
 
 
 def _replace(op, **values):
@@ -767,6 +822,7 @@ class _Outcome:
     inertia_W: float
     torque: float
     magnetic_W: float = 0.0
+    drag_W: float = 0.0  # the engine's friction while the generator brakes it to rest
 
 
 class _Engine:
@@ -774,6 +830,9 @@ class _Engine:
 
     def __init__(self, model: ForwardModel, state: str):
         self.m, self.state, self.power, self.crank_left, self.w, self.command = model, state, 0.0, 0.0, 0.0, 0.0
+        # braked stop: speed at the fuel cut [rad/s], fraction of the step's braking the battery takes
+        self.w_stop, self.release = 0.0, 1.0
+        self.kinetic_J = 0.0  # rotational energy booked into a decoupled engine since it was last at rest [J]
 
     def advance(self, controls, h, v, count, books) -> float:
         """One step with the strategy's command; returns the cranking power drawn [W]."""
@@ -782,8 +841,13 @@ class _Engine:
             return 0.0
         cmd = float(controls.get("engine_power_W", controls.get("genset_power_W", 0.0)))
         self.command = cmd if np.isfinite(cmd) else 0.0
+        self.release = 1.0
+        if self.state == "stopping":
+            if self.w > 0:  # still braking; a start waits until the engine is at rest
+                return 0.0
+            self.state = "off"
         if not self.command > 0:
-            self.state, self.power, self.crank_left = "off", 0.0, 0.0
+            self._cut()
             return 0.0
         start_W = 0.0
         if self.state == "off":
@@ -814,10 +878,22 @@ class _Engine:
         books["start_fuel_J"] += e.start_fuel_g * e.lhv_J_per_g
 
     def stop_if_off(self, controls):
-        """A re-decision may stop the engine at once (a start waits for the next step)."""
+        """A re-decision may cut the engine's fuel at once (a start waits for the next step)."""
         cmd = float(controls.get("engine_power_W", controls.get("genset_power_W", 0.0)))
         if not cmd > 0:
-            self.state, self.power, self.command = "off", 0.0, 0.0
+            self.command = 0.0
+            if self.state != "stopping":
+                self._cut()
+
+    def _cut(self):
+        """Fuel cut: a running series genset is braked to rest by its generator (state
+        ``stopping``, at the constant deceleration that stops it in ``engine_stop_time_s``,
+        slower where the battery cannot take the energy); any other engine is off at once."""
+        if self.state == "on" and self.m.braked_stop and self.w > 0:
+            self.state, self.w_stop = "stopping", self.w
+        else:
+            self.state = "off"
+        self.power, self.crank_left = 0.0, 0.0
 
 
 OP_BOOKS = ("fuel_power_W", "wheel_power_W", "friction_brake_power_W", "aux_power_W", "engine_loss_W", "motor_loss_W",
@@ -825,7 +901,7 @@ OP_BOOKS = ("fuel_power_W", "wheel_power_W", "friction_brake_power_W", "aux_powe
 BOOK_KEYS = ("fuel_power_J", "battery_stored_power_J", "wheel_power_J", "friction_brake_power_J", "aux_power_J",
              "engine_loss_J", "motor_loss_J", "generator_loss_J", "transmission_loss_J", "clutch_loss_J",
              "battery_loss_J", "battery_coulombic_loss_J", "engine_start_loss_J", "engine_kinetic_J", "start_fuel_J",
-             "motor_magnetic_J")
+             "motor_magnetic_J", "engine_stop_loss_J")
 OUT_BOOKS = ("wheel_power_J", "friction_brake_power_J", "aux_power_J", "engine_loss_J", "motor_loss_J",
              "generator_loss_J", "transmission_loss_J", "clutch_loss_J", "battery_loss_J", "battery_coulombic_loss_J",
-             "engine_start_loss_J", "engine_kinetic_J", "start_fuel_J", "motor_magnetic_J")
+             "engine_start_loss_J", "engine_kinetic_J", "start_fuel_J", "motor_magnetic_J", "engine_stop_loss_J")

@@ -298,7 +298,7 @@ def test_series_hev_agreement_and_what_cranking_costs():
     """The series HEV cranks its genset from rest (0.3 s, energy from the battery), which the
     backward model does not see. Without cranking the forward run agrees with the backward one
     like the other vehicles; with it, the verdict fails on fuel alone (ECE, 3 starts: about
-    +4.9 % against +2.1 %), the SOC still agreeing, the extra fuel positive."""
+    +4.0 % against +2.0 %), the SOC still agreeing, the extra fuel positive."""
     without = ems.validate(DP, problem("series_hev"), engine_start_time_s=0.0)
     assert without.passed, without.reasons
     assert without.run.books["engine_start_loss_J"] == 0.0
@@ -309,12 +309,128 @@ def test_series_hev_agreement_and_what_cranking_costs():
     assert with_crank.fuel_g > without.fuel_g
 
 
+@pytest.mark.parametrize("name", [n for n in VEHICLES if vehicle(n).topology in ("series", "power_split")])
+def test_books_hold_the_engines_actual_rotational_energy(name):
+    """A decoupled engine's rotational energy is a state of the books: spun up by the cranking
+    and the generator, returned by the braked stop (series) or dissipated at the fuel cut
+    (power split, ``engine_stop_loss_J``). At the end of the run the books hold exactly
+    ``J w^2 / 2`` of the engine's last speed (0 at rest)."""
+    run = dp_on_ece(name).run
+    state, w = run.data["engine_state"][-1], run.data["engine_speed [rad/s]"][-1]
+    expected = 0.5 * vehicle(name).engine.inertia_kgm2 * w ** 2 if state in ("on", "stopping") else 0.0
+    assert run.books["engine_kinetic_J"] == pytest.approx(expected, rel=1e-9, abs=1e-6)
+    assert run.books["engine_stop_loss_J"] > 0.0
+
+
+def test_rule_based_controllers_are_judged_at_equal_battery_energy():
+    """The thermostat steers to no final SOC: its hysteresis decides where the battery ends,
+    so the verdict compares the fuel at equal battery energy. Insight on ECE: the forward run
+    ends 0.005 higher, its raw fuel is +5.7 % off (9 starts on 8.5 g), at equal battery energy
+    -1.9 %: it passes. The same controller with a sluggish engine (3 s lag instead of 0.2 s)
+    gives less charge per engine-on time and is +6.9 % off at equal energy: it fails, and
+    says so. The strategies that steer to the final SOC are judged on fuel and SOC as run
+    (``test_series_hev_agreement_and_what_cranking_costs``)."""
+    assert ems.Thermostat.targets_final_soc is False and ems.RuleBased.targets_final_soc is False
+    assert ems.DynamicProgramming.targets_final_soc and ems.ECMS.targets_final_soc
+    p = problem("insight")
+    ok = ems.validate(ems.Thermostat(), p)
+    assert not ok.targets_final_soc and ok.summary()["fuel_judged"] == "at equal battery energy"
+    assert abs(ok.fuel_error) > FUEL_TOL and abs(ok.soc_corrected_fuel_error) < FUEL_TOL
+    assert ok.passed, ok.reasons
+    slow = ems.validate(ems.Thermostat(), p, engine_time_constant_s=3.0)
+    assert slow.soc_corrected_fuel_error > FUEL_TOL
+    assert not slow.passed and [r.split(" at ")[0] for r in slow.reasons] == ["fuel"], slow.reasons
+    assert "equal battery energy" in slow.reasons[0]
+
+
+# -- the series genset's braked stop -------------------------------------------------------
+
+def genset_run(off_s=(6.0, 12.0), power_W=20e3, **settings):
+    """Series HEV cruising at 15 m/s for 12 s; the genset gives ``power_W`` except in
+    ``off_s = (t0, t1)`` (decisions every step)."""
+    veh = vehicle("series_hev")
+    cyc = cycles.Cycle(name="cruise", time_s=np.array([0.0, 12.0]), speed_mps=np.array([15.0, 15.0]))
+    t0, t1 = off_s
+    policy = lambda t, state, demand: {"genset_power_W": 0.0 if t0 - 1e-9 <= t < t1 - 1e-9 else power_W}
+    fm = ForwardModel(veh, cyc, ForwardSettings(decision_interval_s=0.1, **settings))
+    return fm.simulate(policy, soc_init=0.6)
+
+
+def stop_drag_J(engine, w, h):
+    """Friction energy of a braked stop through the speeds ``w`` (at the fuel cut, then at the
+    end of each step): ``|T_ct(w_mean)| w_mean h`` per step, at most the step's release."""
+    w0, w1 = w[:-1], w[1:]
+    wm = 0.5 * (w0 + w1)
+    release = 0.5 * engine.inertia_kgm2 * (w0 ** 2 - w1 ** 2)
+    return float(np.sum(np.minimum(np.abs(engine.closed_throttle_torque(wm)) * wm * h, release)))
+
+
+def test_series_genset_is_braked_to_rest_returning_its_rotational_energy():
+    """Fuel cut at 6 s: the generator brakes the engine to rest in ``engine_stop_time_s`` =
+    0.3 s at a constant deceleration (three steps, unfuelled), the battery receives
+    ``J w0^2 / 2`` less the engine's friction over the stop. Against the same run stopped at
+    once (``engine_stop_time_s = 0``: the spin dissipated): the bus powers differ by exactly
+    that energy, the vehicle and everything before the cut are identical."""
+    braked, at_once = genset_run(), genset_run(engine_stop_time_s=0.0)
+    e, h = vehicle("series_hev").engine, braked.settings.dt_s
+    d, t = braked.data, braked.time_s
+    k_cut = int(np.searchsorted(t, 6.0 - 1e-9))
+    assert list(d["engine_state"][k_cut - 1:k_cut + 4]) == ["on", "stopping", "stopping", "stopping", "off"]
+    w0 = d["engine_speed [rad/s]"][k_cut - 1]
+    assert w0 > 150.0
+    w = d["engine_speed [rad/s]"][k_cut:k_cut + 3]
+    assert np.allclose(w, w0 * np.array([2 / 3, 1 / 3, 0.0]), rtol=1e-12, atol=1e-9)
+    assert np.all(d["fuel_rate [g/s]"][k_cut:] == 0.0)
+    assert np.array_equal(braked.speed_mps, at_once.speed_mps)
+    pre = slice(0, k_cut)
+    assert np.array_equal(d["battery_discharge_power [W]"][pre], at_once.data["battery_discharge_power [W]"][pre])
+    kinetic0 = 0.5 * e.inertia_kgm2 * w0 ** 2
+    drag = stop_drag_J(e, np.concatenate([[w0], w]), h)
+    assert 0.1 * kinetic0 < drag < 0.5 * kinetic0  # closed-throttle drag 20-40 N m
+    returned = -np.sum(d["battery_discharge_power [W]"] - at_once.data["battery_discharge_power [W]"]) * h
+    assert returned == pytest.approx(kinetic0 - drag, rel=1e-9)
+    assert braked.books["engine_stop_loss_J"] == pytest.approx(drag, rel=1e-9)
+    assert at_once.books["engine_stop_loss_J"] == pytest.approx(kinetic0, rel=1e-9)
+    for run in (braked, at_once):
+        assert abs(run.books["engine_kinetic_J"]) < 1e-6
+        assert abs(run.books["relative_residual"]) < 1e-12
+
+
+def test_braked_stop_the_battery_cannot_take_at_once_takes_longer():
+    """A stop asked within one step (0.1 s) would push ``J w0^2 / 2 / h`` (about 64 kW) into
+    the battery, far above its 80 A: the generator brakes as fast as the battery takes it
+    (the first step at the current limit), the stop takes more steps, no limit is violated,
+    the books close."""
+    run = genset_run(engine_stop_time_s=0.1)
+    veh = vehicle("series_hev")
+    stopping = run.data["engine_state"] == "stopping"
+    assert np.count_nonzero(stopping) > 1
+    first = int(np.flatnonzero(stopping)[0])
+    assert run.data["battery_current [A]"][first] == pytest.approx(-veh.battery.max_charge_current_A, rel=2e-3)
+    assert run.infeasible_steps == 0
+    assert np.min(run.data["battery_current [A]"]) >= -veh.battery.max_charge_current_A * (1 + 1e-9)
+    assert np.all(np.diff(run.data["engine_speed [rad/s]"][stopping]) < 0)
+    assert abs(run.books["engine_kinetic_J"]) < 1e-6 and abs(run.books["relative_residual"]) < 1e-12
+
+
+def test_a_start_asked_while_the_genset_stops_waits_for_rest():
+    """Fuel cut at 6.0 s, the engine asked again from 6.1 s: it first comes to rest (0.3 s),
+    then cranks (0.3 s, ignition in its last step) and runs."""
+    run = genset_run(off_s=(6.0, 6.1))
+    t, st = run.time_s, run.data["engine_state"]
+    k = int(np.searchsorted(t, 6.0 - 1e-9))
+    assert list(st[k:k + 7]) == ["stopping"] * 3 + ["cranking"] * 2 + ["on"] * 2
+    assert run.data["engine_speed [rad/s]"][k + 2] == 0.0
+    assert run.engine_starts == 2
+
+
 # -- settings ----------------------------------------------------------------------------
 
 @pytest.mark.parametrize("field, value", [("dt_s", -1.0), ("dt_s", 0.0), ("dt_s", float("nan")),
                                           ("decision_interval_s", 0.0), ("decision_horizon_s", -1.0),
                                           ("kp", -0.3), ("ki", float("inf")), ("engine_time_constant_s", -0.1),
-                                          ("engine_start_time_s", -1.0), ("shift_time_s", float("nan")),
+                                          ("engine_start_time_s", -1.0), ("engine_stop_time_s", -0.1),
+                                          ("shift_time_s", float("nan")),
                                           ("brake_deceleration_mps2", 0.0)])
 def test_bad_settings_raise_value_error_naming_the_setting(field, value):
     with pytest.raises(ValueError, match=field):
