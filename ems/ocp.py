@@ -756,7 +756,8 @@ class Transcription:
         u[k] = self.ptf.repair(self.problem, self.name, self.ptf.control(sol.x), self.u_dp[k])
         controls = OptimalControl.exact_controls(self.problem, self.ptf.pt, self.name, u)
         if self.ptf.speed is not None:  # the fits' engine speeds (PowertrainFit.engine_speed)
-            controls["engine_speed_rad_s"][k] = self.ptf.engine_speed(u[k])
+            w = controls["engine_speed_rad_s"]  # (an interval the repair turned off keeps its unfuelled speed)
+            w[k] = np.where(u[k] > 0, self.ptf.engine_speed(u[k]), w[k])
         return controls, evaluate_trajectory(self.problem.vehicle, self.problem.demand, controls, self.problem.soc_init)
 
 

@@ -26,15 +26,18 @@ causally. At every time step ``h`` (default 0.1 s):
    ignites (the engine data's ``start_fuel_g``); where the engine is decoupled from the wheels
    (series genset, power split) its speed is a state following the operating point's speed
    with ``tau_w`` from idle, the inertia power ``J_e w dw/dt`` being supplied through the
-   generator (booked on the bus and as engine kinetic energy). A fuel cut stops the series
-   genset's engine by its generator (state ``stopping``): unfuelled, braked to rest at the
-   constant deceleration that stops it in ``engine_stop_time_s`` (slower where the battery
-   cannot take the energy), its rotational energy returned to the bus less the engine's own
-   closed-throttle drag ``|T_ct(w)| w`` (booked as ``engine_stop_loss``); a start asked
-   meanwhile waits until the engine is at rest. The power split's unfuelled engine goes to
-   the speed the planetary gear gives it within the step: its rotational energy is
-   dissipated (``engine_stop_loss``). (A geared engine's rotational energy is not a state:
-   its cranking is a start loss in full.) Battery current and power limits are enforced by
+   generator (booked on the bus and as engine kinetic energy). A fuel cut stops a decoupled
+   engine by its generator (state ``stopping``): unfuelled, braked at the constant
+   deceleration that stops it in ``engine_stop_time_s`` (slower where the battery cannot take
+   the energy) to rest, or in the power split to the speed the planetary gear gives the
+   unfuelled engine (0 at low vehicle speed, MG1's speed limit above), its rotational energy
+   returned to the bus less the engine's closed-throttle drag ``|T_ct(w)| w`` (the series
+   genset: booked as ``engine_stop_loss``; the power split: MG1 holds the engine at each
+   step's speed against its drag, an engine loss of the operating point). A start asked
+   meanwhile waits until the stop has ended. The rotational energy an unfuelled power-split
+   engine keeps at high vehicle speed is dissipated when it is off (``engine_stop_loss``: its
+   speed is not a state while off); a geared engine's rotational energy is not a state at all
+   (its cranking is a start loss in full). Battery current and power limits are enforced by
    reducing the delivered wheel torque (bisection) where the requested torque cannot be
    given; a manual gearbox opens the clutch for ``shift_time_s`` at every gear change (no
    traction, engine idling) and idles the engine at standstill.
@@ -114,9 +117,9 @@ class ForwardSettings:
     feedforward : use the cycle's feed-forward (True) or PI alone.
     engine_time_constant_s : engine power response [s].
     engine_start_time_s : cranking time from off to ignition [s].
-    engine_stop_time_s : time in which the generator brakes the series genset's engine to rest
-        after its fuel is cut, returning its kinetic energy to the bus [s]; 0: the engine stops
-        within the step and its kinetic energy is dissipated.
+    engine_stop_time_s : time in which the generator brakes a decoupled engine (series genset,
+        power split) to rest after its fuel is cut, returning its kinetic energy to the bus [s];
+        0: the engine stops within the step and its kinetic energy is dissipated.
     engine_speed_time_constant_s : speed response of a decoupled engine [s].
     shift_time_s : clutch-open time of a manual gear change [s].
     brake_deceleration_mps2 : deceleration of full braking (pedal -1) [m/s^2].
@@ -281,9 +284,8 @@ class ForwardModel:
         # a decoupled engine's rotational energy is a state of the books (returned or dissipated
         # at its stop); a geared engine's spin-up is dissipated when it stops, a start loss
         self.crank_kinetic_W = crank_kinetic_W if self.decoupled else 0.0
-        # the series genset is braked to rest by its generator (the power split's engine
-        # speed is set by the planetary gear: it stops within the step)
-        self.braked_stop = self.pt.kind == "series" and self.s.engine_stop_time_s > 0
+        # a decoupled engine is braked to rest (or to the power split's unfuelled speed) by its generator
+        self.braked_stop = self.decoupled and self.s.engine_stop_time_s > 0
         self._dc = None
         if self.s.dc_inductance:
             m = getattr(self.pt, "motor", None)
@@ -478,7 +480,7 @@ class ForwardModel:
                     if len(violations) < 20:
                         violations.append(f"t = {t:.1f} s: battery limit with the DC machine's current lag")
             op, b = out.op, out.battery
-            eng.w = out.w_engine
+            eng.w, eng.at_rest = out.w_engine, out.at_rest
             if eng.state == "off" and eng.kinetic_J != 0.0:  # stopped within the step: its spin is dissipated
                 books["engine_kinetic_J"] -= eng.kinetic_J
                 books["engine_stop_loss_J"] += eng.kinetic_J
@@ -541,15 +543,20 @@ class ForwardModel:
             if name in names:
                 ctrl[name] = eng.power
         w_new, inertia_W, drag_W = 0.0, 0.0, 0.0
-        if eng.state == "stopping":  # unfuelled, braked to rest by the generator at a constant rate
-            op = self._static(step, ctrl)
-            e = self.vehicle.engine
-            w_new = max(eng.w - eng.release * eng.w_stop * h / max(self.s.engine_stop_time_s, h), 0.0)
-            w_mean = 0.5 * (eng.w + w_new)
-            kinetic_W = e.inertia_kgm2 * 0.5 * (w_new ** 2 - eng.w ** 2) / h  # < 0: released
-            drag_W = max(min(abs(float(e.closed_throttle_torque(w_mean))) * w_mean, -kinetic_W), 0.0)  # its friction
-            inertia_W = kinetic_W
-            op = _replace(op, engine_speed_rad_s=w_new, generator_speed_rad_s=w_new)
+        at_rest = False
+        if eng.state == "stopping":  # unfuelled, braked by the generator at a constant rate
+            op = self._static(step, ctrl)  # unfuelled: the speed it comes to (rest; the power split's w_spin)
+            e, w_off = self.vehicle.engine, float(op.engine_speed_rad_s)
+            w_new = max(eng.w - eng.release * eng.w_stop * h / max(self.s.engine_stop_time_s, h), w_off)
+            at_rest = w_new <= w_off
+            inertia_W = e.inertia_kgm2 * 0.5 * (w_new ** 2 - eng.w ** 2) / h  # < 0: released
+            if pt.kind == "power_split":  # MG1 holds it at w_new: its drag is in the operating point
+                if not at_rest:
+                    op = self._evaluate(step, {"engine_power_W": 0.0, "engine_speed_rad_s": w_new})
+            else:  # the genset's own friction brakes it too
+                w_mean = 0.5 * (eng.w + w_new)
+                drag_W = max(min(abs(float(e.closed_throttle_torque(w_mean))) * w_mean, -inertia_W), 0.0)
+                op = _replace(op, engine_speed_rad_s=w_new, generator_speed_rad_s=w_new)
         elif self.decoupled and eng.state == "on" and eng.power > 0:
             w_star, p_mech = self._target_speed(eng.power)
             w_prev = eng.w if eng.w > 0 else self._w_idle  # (ignited at once from rest: at idle at once)
@@ -578,7 +585,7 @@ class ForwardModel:
             batt = b.step_scalar(soc, bus, h)
         ok = int(op.infeasible) == 0 and not (batt[7] or batt[8] or batt[9])
         return _Outcome(op=op, battery=batt, bus_W=bus, ok=ok, w_engine=w_new, inertia_W=inertia_W,
-                        torque=step.t_wheel, drag_W=drag_W)
+                        torque=step.t_wheel, drag_W=drag_W, at_rest=at_rest)
 
     def _evaluate(self, step, ctrl):
         """``Powertrain.evaluate`` at the step: the compiled scalar path
@@ -725,7 +732,7 @@ class ForwardModel:
             batt = b.step_scalar(soc, bus, h)
         ok = int(op.infeasible) == 0 and not (batt[7] or batt[8] or batt[9])
         return _Outcome(op=op, battery=batt, bus_W=bus, ok=ok, w_engine=out.w_engine, inertia_W=out.inertia_W,
-                        torque=delivered, magnetic_W=mag_W, drag_W=out.drag_W), i1
+                        torque=delivered, magnetic_W=mag_W, drag_W=out.drag_W, at_rest=out.at_rest), i1
 
 
 def _replace(op, **values):
@@ -822,7 +829,8 @@ class _Outcome:
     inertia_W: float
     torque: float
     magnetic_W: float = 0.0
-    drag_W: float = 0.0  # the engine's friction while the generator brakes it to rest
+    drag_W: float = 0.0  # the series engine's friction while its generator brakes it
+    at_rest: bool = False  # a braked stop ends with this step
 
 
 class _Engine:
@@ -830,8 +838,9 @@ class _Engine:
 
     def __init__(self, model: ForwardModel, state: str):
         self.m, self.state, self.power, self.crank_left, self.w, self.command = model, state, 0.0, 0.0, 0.0, 0.0
-        # braked stop: speed at the fuel cut [rad/s], fraction of the step's braking the battery takes
-        self.w_stop, self.release = 0.0, 1.0
+        # braked stop: speed at the fuel cut [rad/s], fraction of the step's braking the battery
+        # takes, the stop's end reached
+        self.w_stop, self.release, self.at_rest = 0.0, 1.0, False
         self.kinetic_J = 0.0  # rotational energy booked into a decoupled engine since it was last at rest [J]
 
     def advance(self, controls, h, v, count, books) -> float:
@@ -843,7 +852,7 @@ class _Engine:
         self.command = cmd if np.isfinite(cmd) else 0.0
         self.release = 1.0
         if self.state == "stopping":
-            if self.w > 0:  # still braking; a start waits until the engine is at rest
+            if not self.at_rest:  # still braking; a start waits until the stop has ended
                 return 0.0
             self.state = "off"
         if not self.command > 0:
@@ -886,11 +895,12 @@ class _Engine:
                 self._cut()
 
     def _cut(self):
-        """Fuel cut: a running series genset is braked to rest by its generator (state
-        ``stopping``, at the constant deceleration that stops it in ``engine_stop_time_s``,
-        slower where the battery cannot take the energy); any other engine is off at once."""
+        """Fuel cut: a running decoupled engine is braked by its generator (state ``stopping``,
+        at the constant deceleration that stops it in ``engine_stop_time_s``, slower where the
+        battery cannot take the energy) to rest or, in the power split, to the speed the
+        planetary gear gives the unfuelled engine; any other engine is off at once."""
         if self.state == "on" and self.m.braked_stop and self.w > 0:
-            self.state, self.w_stop = "stopping", self.w
+            self.state, self.w_stop, self.at_rest = "stopping", self.w, False
         else:
             self.state = "off"
         self.power, self.crank_left = 0.0, 0.0

@@ -7,7 +7,9 @@ Controls
     rest and MG1 turning freely at ``w_s = -(Nr/Ns) w_r``, or, where that would overspeed
     MG1, the engine spun by MG1 without fuel at the lowest speed that keeps MG1 in range
     (dragging with its closed-throttle torque), as the Prius does at high speed.
-``engine_speed_rad_s`` (optional) : engine speed. Without it the engine runs at the speed
+``engine_speed_rad_s`` (optional) : engine speed; with ``engine_power_W = 0`` the unfuelled
+    engine held at that speed by MG1 against its closed-throttle drag (the forward model's
+    braked stop). Without it the engine runs at the speed
     of least fuel for its power among ``n_speed`` candidates in its speed range that keep
     MG1 and the engine within their limits (the optimal operating line where the planetary
     allows it); ties go to the least battery power. Precisely: the candidate of least
@@ -64,7 +66,8 @@ class PowerSplit(Powertrain):
         p = np.asarray(controls.get("engine_power_W", 0.0), dtype=float)
         if "engine_speed_rad_s" in controls:
             w_wheel, t_wheel = _wheel_arrays(step, np.ndim(p))
-            return self._evaluate_at(w_wheel, t_wheel, p, np.asarray(controls["engine_speed_rad_s"], dtype=float))
+            w = np.asarray(controls["engine_speed_rad_s"], dtype=float)
+            return self._evaluate_at(w_wheel, t_wheel, p, w, w_e_off=w)
         return self._least_fuel_operation(step, p)
 
     # -- the engine speed of least fuel --------------------------------------------------
@@ -168,10 +171,12 @@ class PowerSplit(Powertrain):
         pick = lambda a: np.take_along_axis(np.broadcast_to(a, op.infeasible.shape), best, axis=-1)[..., 0]
         return Operation(**{f.name: None if getattr(op, f.name) is None else pick(getattr(op, f.name)) for f in fields(Operation)})
 
-    def _evaluate_at(self, w_wheel, t_wheel, p_e, w_e_on, fuel_on=None):
+    def _evaluate_at(self, w_wheel, t_wheel, p_e, w_e_on, fuel_on=None, w_e_off=None):
         """Operation at wheel speed [rad/s] and torque [N m], engine power [W] and engine
         speed when fuelled [rad/s] (all broadcast together, point by point). ``fuel_on``:
-        the fuel rate ``F(w_e_on, p_e / w_e_on)`` [g/s] where the caller has it already."""
+        the fuel rate ``F(w_e_on, p_e / w_e_on)`` [g/s] where the caller has it already.
+        ``w_e_off``: the unfuelled engine's speed, held there by MG1 against its
+        closed-throttle drag (default: the least speed MG1's range allows, below)."""
         e, g, m, pg, fd = self.engine, self.generator, self.motor, self.planetary, self.final_drive
         w_wheel = np.asarray(w_wheel, dtype=float)
         t_wheel = np.asarray(t_wheel, dtype=float)
@@ -181,10 +186,11 @@ class PowerSplit(Powertrain):
         # fast enough to keep MG1 within its speed range at high vehicle speed
         ns, nr = pg.sun_teeth, pg.ring_teeth
         w_spin = np.maximum(0.0, (nr * w_r + ns * g.min_speed_rad_s) / (ns + nr))
-        spun = ~on & (w_spin > 0)
-        w_e = np.where(on, w_e_on, w_spin)
+        w_off = w_spin if w_e_off is None else np.asarray(w_e_off, dtype=float)
+        spun = ~on & (w_off > 0)
+        w_e = np.where(on, w_e_on, w_off)
         with np.errstate(divide="ignore", invalid="ignore"):
-            t_e = np.where(on, p_e / np.where(w_e > 0, w_e, np.nan), np.where(spun, e.closed_throttle_torque(w_spin), 0.0))
+            t_e = np.where(on, p_e / np.where(w_e > 0, w_e, np.nan), np.where(spun, e.closed_throttle_torque(w_off), 0.0))
         t_r_req = stage_input_torque(t_wheel, fd.ratio, fd.efficiency)
         t_sun, t_ring = pg.carrier_torque_split(t_e)
         t_g = -t_sun

@@ -543,8 +543,8 @@ def _series(P, I, w_wheel, t_wheel, p, w_e_in, t_e_in, explicit, out):
 
 
 @njit(cache=True)
-def _split_at(P, I, w_wheel, t_wheel, p_e, w_e_on, out):
-    """``PowerSplit._evaluate_at`` at one point."""
+def _split_at(P, I, w_wheel, t_wheel, p_e, w_e_on, w_e_off, out):
+    """``PowerSplit._evaluate_at`` at one point (``w_e_off`` NaN: the default unfuelled speed)."""
     sc = _seg(P, I, T_SC)
     esc = _seg(P, I, E_SC)
     gsc = _seg(P, I, G0)
@@ -554,12 +554,13 @@ def _split_at(P, I, w_wheel, t_wheel, p_e, w_e_on, out):
     w_r = w_wheel * fd_r
     w_spin0 = (nr * w_r + ns * gsc[1]) / (ns + nr)
     w_spin = w_spin0 if w_spin0 != w_spin0 else max(0.0, w_spin0)
-    spun = (not on) and (w_spin > 0)
-    w_e = w_e_on if on else w_spin
+    w_off = w_spin if w_e_off != w_e_off else w_e_off
+    spun = (not on) and (w_off > 0)
+    w_e = w_e_on if on else w_off
     if on:
         t_e = p_e / w_e if w_e > 0 else NAN
     else:
-        t_e = _engine_ct_torque(P, I, w_spin) if spun else 0.0
+        t_e = _engine_ct_torque(P, I, w_off) if spun else 0.0
     t_r_req = _stage_in(t_wheel, fd_r, fd_eta)
     t_sun = t_e * ns / (ns + nr)
     t_ring = t_e * nr / (ns + nr)
@@ -657,11 +658,11 @@ def _split_search(P, I, w_wheel, t_wheel, p_e, fuel, order, ok, out):
             w_g = ((ns + nr) * cand[k] - nr * w_r) / ns
             if (w_g > gsc[2] * (1 + 1e-9)) or (w_g < gsc[1] * (1 + 1e-9) - 1e-9):
                 continue  # MG1 out of its speed range: infeasible
-            _split_at(P, I, w_wheel, t_wheel, p_e, cand[k], out)
+            _split_at(P, I, w_wheel, t_wheel, p_e, cand[k], NAN, out)
             c = out[O_FUEL] + BUS_TIE_WEIGHT * out[O_BUS] if out[O_FLAGS] == 0 else INF
             if c < best or (c == best and k < kb):
                 best, kb = c, k
-    _split_at(P, I, w_wheel, t_wheel, p_e, cand[kb], out)
+    _split_at(P, I, w_wheel, t_wheel, p_e, cand[kb], NAN, out)
 
 
 @njit(cache=True)
@@ -670,10 +671,10 @@ def _split(P, I, w_wheel, t_wheel, p_e, w_e_on, explicit, out):
     candidate speed of least cost (module docstring)."""
     cand = _seg(P, I, T_A1)
     if explicit:
-        _split_at(P, I, w_wheel, t_wheel, p_e, w_e_on, out)
+        _split_at(P, I, w_wheel, t_wheel, p_e, w_e_on, w_e_on, out)
         return
     if not p_e > 0:  # unfuelled: the candidate does not matter, the first
-        _split_at(P, I, w_wheel, t_wheel, p_e, cand[0], out)
+        _split_at(P, I, w_wheel, t_wheel, p_e, cand[0], NAN, out)
         return
     n = cand.size
     fuel, order, ok = np.empty(n), np.empty(n, np.int64), np.empty(n, np.bool_)
@@ -698,7 +699,7 @@ def split_row(P, I, w_wheel, t_wheel, powers, fuel, order, ok, out):
         if powers[j] > 0:
             _split_search(P, I, w_wheel, t_wheel, powers[j], fuel[j], order[j], ok[j], out[j])
         else:
-            _split_at(P, I, w_wheel, t_wheel, powers[j], cand[0], out[j])
+            _split_at(P, I, w_wheel, t_wheel, powers[j], cand[0], NAN, out[j])
 
 
 @njit(cache=True)

@@ -312,14 +312,19 @@ def test_series_hev_agreement_and_what_cranking_costs():
 @pytest.mark.parametrize("name", [n for n in VEHICLES if vehicle(n).topology in ("series", "power_split")])
 def test_books_hold_the_engines_actual_rotational_energy(name):
     """A decoupled engine's rotational energy is a state of the books: spun up by the cranking
-    and the generator, returned by the braked stop (series) or dissipated at the fuel cut
-    (power split, ``engine_stop_loss_J``). At the end of the run the books hold exactly
-    ``J w^2 / 2`` of the engine's last speed (0 at rest)."""
+    and the generator, returned by the generator's braked stops. At the end of the run the
+    books hold exactly ``J w^2 / 2`` of the engine's last speed (0 at rest). What the stops
+    dissipate: the series genset's own friction; nothing in the Prius on the ECE (its stops
+    end at rest; MG1 holds the engine against its drag, an engine loss)."""
     run = dp_on_ece(name).run
     state, w = run.data["engine_state"][-1], run.data["engine_speed [rad/s]"][-1]
     expected = 0.5 * vehicle(name).engine.inertia_kgm2 * w ** 2 if state in ("on", "stopping") else 0.0
     assert run.books["engine_kinetic_J"] == pytest.approx(expected, rel=1e-9, abs=1e-6)
-    assert run.books["engine_stop_loss_J"] > 0.0
+    assert np.count_nonzero(run.data["engine_state"] == "stopping") >= 3
+    if vehicle(name).topology == "series":
+        assert run.books["engine_stop_loss_J"] > 0.0
+    else:
+        assert abs(run.books["engine_stop_loss_J"]) < 1e-6
 
 
 def test_rule_based_controllers_are_judged_at_equal_battery_energy():
@@ -394,6 +399,45 @@ def test_series_genset_is_braked_to_rest_returning_its_rotational_energy():
     for run in (braked, at_once):
         assert abs(run.books["engine_kinetic_J"]) < 1e-6
         assert abs(run.books["relative_residual"]) < 1e-12
+
+
+def test_prius_engine_is_braked_to_rest_by_mg1():
+    """The Prius cruising at 15 m/s, fuel cut at 6 s: MG1 brakes the unfuelled engine to rest
+    in 0.3 s (three steps at constant deceleration; the planetary speeds hold at every step,
+    MG1 holding the engine against its closed-throttle drag). Against the same run stopped at
+    once (the spin dissipated, ``engine_stop_loss_J = J w0^2 / 2``), the battery gets back
+    ``J w0^2 / 2`` less what holding the unfuelled engine at each step's speed costs on the
+    bus, the latter evaluated independently on the backward model (``Powertrain.evaluate``)."""
+    veh = vehicle("prius")
+    cyc = cycles.Cycle(name="cruise", time_s=np.array([0.0, 12.0]), speed_mps=np.array([15.0, 15.0]))
+    policy = lambda t, state, demand: {"engine_power_W": 0.0 if t >= 6.0 - 1e-9 else 20e3}
+    braked, at_once = (ForwardModel(veh, cyc, ForwardSettings(decision_interval_s=0.1, **kw)).simulate(policy, 0.6)
+                       for kw in ({}, {"engine_stop_time_s": 0.0}))
+    d, t, h = braked.data, braked.time_s, braked.settings.dt_s
+    k = int(np.searchsorted(t, 6.0 - 1e-9))
+    assert list(d["engine_state"][k - 1:k + 4]) == ["on", "stopping", "stopping", "stopping", "off"]
+    w0, w = d["engine_speed [rad/s]"][k - 1], d["engine_speed [rad/s]"][k:k + 3]
+    assert w0 > 150.0 and np.allclose(w, w0 * np.array([2 / 3, 1 / 3, 0.0]), rtol=1e-12, atol=1e-9)
+    assert np.all(d["fuel_rate [g/s]"][k:] == 0.0) and np.array_equal(braked.speed_mps, at_once.speed_mps)
+    pg, fd = veh.powertrain.planetary, veh.powertrain.final_drive
+    w_r = d["motor_speed [rad/s]"][k:k + 3]
+    assert np.allclose(d["generator_speed [rad/s]"][k:k + 3], pg.sun_speed(w, w_r), rtol=1e-12, atol=1e-9)
+    assert np.allclose(d["engine_torque [N m]"][k:k + 2], veh.engine.closed_throttle_torque(w[:2]), rtol=1e-12)
+    hold = 0.0  # bus power of holding the unfuelled engine at w, over the default unfuelled point
+    for i, w_i in zip(range(k, k + 2), w[:2]):
+        step = StepDemand(time_s=np.asarray(t[i]), dt_s=np.asarray(h), speed_mps=np.asarray(0.0),
+                          acceleration_mps2=np.asarray(0.0), wheel_speed_rad_s=np.asarray(w_r[i - k] / fd.ratio),
+                          wheel_torque_Nm=np.asarray(d["wheel_torque [N m]"][i]), gear=np.asarray(-1))
+        held = veh.powertrain.evaluate(step, {"engine_power_W": 0.0, "engine_speed_rad_s": w_i})
+        off = veh.powertrain.evaluate(step, {"engine_power_W": 0.0})
+        hold += float(held.bus_power_W - off.bus_power_W) * h
+    assert hold > 0.0
+    kinetic0 = 0.5 * veh.engine.inertia_kgm2 * w0 ** 2
+    returned = -np.sum(d["battery_discharge_power [W]"] - at_once.data["battery_discharge_power [W]"]) * h
+    assert returned == pytest.approx(kinetic0 - hold, rel=1e-9)
+    assert at_once.books["engine_stop_loss_J"] == pytest.approx(kinetic0, rel=1e-9)
+    assert abs(braked.books["engine_stop_loss_J"]) < 1e-6 and abs(braked.books["engine_kinetic_J"]) < 1e-6
+    assert abs(braked.books["relative_residual"]) < 1e-12
 
 
 def test_braked_stop_the_battery_cannot_take_at_once_takes_longer():
