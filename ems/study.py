@@ -244,7 +244,7 @@ def _row(run: Run, res, fwd, problem) -> dict:
         row.update({"forward_passed": fwd.passed, "forward_fuel [L/100km]": fwd.fuel_l_per_100km,
                     "forward_fuel_error [%]": 100 * f["fuel_error [-]"],
                     "forward_soc_corrected_fuel_error [%]": 100 * f["soc_corrected_fuel_error [-]"],
-                    "forward_soc_final [-]": f["soc_final_forward [-]"],
+                    "forward_fuel_judged": f["fuel_judged"], "forward_soc_final [-]": f["soc_final_forward [-]"],
                     "forward_soc_error [-]": f["soc_error [-]"], "speed_error_max [km/h]": f["speed_error_max [km/h]"],
                     "time_outside_band [s]": f["time_outside_band [s]"],
                     "forward_time [s]": fwd.computation_time_s - res.computation_time_s,
@@ -343,10 +343,12 @@ def report_matrix(study: Study, df: pd.DataFrame, out, elapsed_s: float) -> Path
              + (f" to {study.problem['soc_final']}" if "soc_final" in study.problem else " (charge-sustaining)")
              + ". Fuel from the exact backward model; SOC-corrected fuel by the energy method (ems.soc_correction)."
              + (" Every run also driven in closed loop on the forward model (ems.validate): speed within 2 km/h of "
-                "the +-1 s band, fuel within 3 %, final SOC within 0.01 of the backward run." if study.validate else ""))
+                "the +-1 s band, fuel within 3 % and final SOC within 0.01 of the backward run (the rule-based "
+                "strategies, which steer to no final SOC: fuel within 3 % at equal battery energy)." if study.validate else ""))
     main_cols = [c for c in ("vehicle", "cycle", "strategy", "status", "fuel [L/100km]", "CO2 [g/km]", "soc_final [-]",
                              "fuel_soc_corrected [L/100km]", "engine_starts [-]", "forward_passed",
-                             "forward_fuel_error [%]", "forward_soc_error [-]", "speed_error_max [km/h]",
+                             "forward_fuel_error [%]", "forward_soc_corrected_fuel_error [%]", "forward_soc_error [-]",
+                             "speed_error_max [km/h]",
                              "computation_time [s]") if c in df]
     rep.heading("Results")
     rep.table(df[main_cols], caption="every run (results.csv has every column)", float_format="{:.4g}")

@@ -26,7 +26,8 @@ causally. At every time step ``h`` (default 0.1 s):
    ignites (the engine data's ``start_fuel_g``); where the engine is decoupled from the wheels
    (series genset, power split) its speed is a state following the operating point's speed
    with ``tau_w`` from idle, the inertia power ``J_e w dw/dt`` being supplied through the
-   generator (booked on the bus and as engine kinetic energy). A fuel cut stops a decoupled
+   generator (booked on the bus and as engine kinetic energy; a falling speed falls at most as
+   fast as the battery takes the energy returned). A fuel cut stops a decoupled
    engine by its generator (state ``stopping``): unfuelled, braked at the constant
    deceleration that stops it in ``engine_stop_time_s`` (slower where the battery cannot take
    the energy) to rest, or in the power split to the speed the planetary gear gives the
@@ -455,8 +456,8 @@ class ForwardModel:
                 count["redecisions"] += 1
                 eng.stop_if_off(controls)
                 out = self._attempt(step, controls, eng, soc_i, h, start_W)
-            if not out.ok and eng.state == "stopping":  # the battery cannot take all the engine's spin
-                out = self._limit_stop(step, controls, eng, soc_i, h, start_W)
+            if not out.ok and (eng.state == "stopping" or out.inertia_W < 0):
+                out = self._limit_spin_down(step, controls, eng, soc_i, h, start_W)  # the battery cannot take it
             if not out.ok and eng.power > 0 and int(out.op.infeasible) & Infeasible.ENGINE_TORQUE:
                 # the engine cannot give its power at this speed: it gives its full load ...
                 out = self._full_load(step, controls, eng, soc_i, h, start_W, out)
@@ -561,6 +562,8 @@ class ForwardModel:
             w_star, p_mech = self._target_speed(eng.power)
             w_prev = eng.w if eng.w > 0 else self._w_idle  # (ignited at once from rest: at idle at once)
             w_new = max(_lag(w_prev, w_star, h, self.s.engine_speed_time_constant_s), self._w_min)
+            if w_new < w_prev:  # slowing down: as fast as the battery takes the returned energy
+                w_new = w_prev - eng.release * (w_prev - w_new)
             if pt.kind == "power_split":
                 op = self._evaluate(step, {"engine_power_W": eng.power, "engine_speed_rad_s": w_new})
             else:  # the genset command is electrical: the engine keeps that point's mechanical power
@@ -608,10 +611,11 @@ class ForwardModel:
                 self._memo[key] = op
         return op
 
-    def _limit_stop(self, step, controls, eng, soc, h, start_W) -> "_Outcome":
-        """A braked stop the battery cannot take at the full rate: the largest fraction of
-        the step's deceleration that keeps the battery within its limits (bisection); the
-        engine then takes longer to stop."""
+    def _limit_spin_down(self, step, controls, eng, soc, h, start_W) -> "_Outcome":
+        """A decoupled engine slowing down (a braked stop, or its speed state falling towards
+        a lower power's speed) faster than the battery can take the rotational energy the
+        generator returns: the largest fraction of the step's speed decrease that keeps the
+        battery within its limits (bisection); the engine then slows down later."""
         lo, hi, best = 0.0, 1.0, None
         for _ in range(10):
             eng.release = 0.5 * (lo + hi)
@@ -838,8 +842,8 @@ class _Engine:
 
     def __init__(self, model: ForwardModel, state: str):
         self.m, self.state, self.power, self.crank_left, self.w, self.command = model, state, 0.0, 0.0, 0.0, 0.0
-        # braked stop: speed at the fuel cut [rad/s], fraction of the step's braking the battery
-        # takes, the stop's end reached
+        # braked stop: speed at the fuel cut [rad/s]; fraction of the step's speed decrease the
+        # battery takes (stop or spin-down, :meth:`ForwardModel._limit_spin_down`); the stop's end reached
         self.w_stop, self.release, self.at_rest = 0.0, 1.0, False
         self.kinetic_J = 0.0  # rotational energy booked into a decoupled engine since it was last at rest [J]
 

@@ -17,8 +17,11 @@
 #   limits (the delivered torque is reduced where they bind), integrated at 0.1 s.
 #
 # The **verdict** passes when the speed stays within the regulatory band (+-2 km/h of the
-# trace within +-1 s), the fuel is within 3 % and the final SOC within 0.01 of what the
-# backward model predicted, and no limit is violated. Where it fails, `reasons` says why.
+# trace within +-1 s), no limit is violated and the backward prediction holds: for a
+# strategy that steers to the final SOC (DP, ECMS) the fuel within 3 % and the final SOC
+# within 0.01 of it; for a rule-based controller (thermostat, rules), whose final SOC is
+# wherever its hysteresis leaves the battery, the fuel within 3 % at equal battery energy.
+# Where it fails, `reasons` says why.
 #
 # We use the Prius on one urban ECE-15 segment (195 s) to keep it quick.
 

@@ -457,6 +457,29 @@ def test_braked_stop_the_battery_cannot_take_at_once_takes_longer():
     assert abs(run.books["engine_kinetic_J"]) < 1e-6 and abs(run.books["relative_residual"]) < 1e-12
 
 
+def test_genset_slows_down_as_fast_as_the_battery_takes_its_rotational_energy():
+    """Genset power cut from 25.7 kW to 8 kW at 6 s: its speed falls from about 400 rad/s
+    towards the 8 kW point with the 0.3 s speed lag, the generator returning the rotational
+    energy. Already charging at -63 A, the battery cannot take that at the lag's pace: the
+    speed falls as fast as the 80 A allow (three steps at the limit), later freely; no step
+    violates a limit (without the limiting, two steps overcharge the battery)."""
+    veh = vehicle("series_hev")
+    cyc = cycles.Cycle(name="cruise", time_s=np.array([0.0, 12.0]), speed_mps=np.array([15.0, 15.0]))
+    policy = lambda t, state, demand: {"genset_power_W": 25.7e3 if t < 6.0 - 1e-9 else 8e3}
+    run = ForwardModel(veh, cyc, ForwardSettings(decision_interval_s=0.1)).simulate(policy, 0.6)
+    d, t = run.data, run.time_s
+    k = int(np.searchsorted(t, 6.0 - 1e-9))
+    i_max = veh.battery.max_charge_current_A
+    assert run.infeasible_steps == 0 and np.min(d["battery_current [A]"]) >= -i_max * (1 + 1e-9)
+    assert np.allclose(d["battery_current [A]"][k:k + 3], -i_max, rtol=2e-3)
+    w = d["engine_speed [rad/s]"][k - 1:k + 30]
+    assert w[0] > 390.0 and np.all(np.diff(w) < 0)
+    lag = 1.0 - np.exp(-0.1 / 0.3)  # the free lag's fraction per step of the way to the target
+    w_star = w[-1]  # (close to the target after 3 s)
+    assert w[0] - w[1] < 0.9 * lag * (w[0] - w_star)
+    assert abs(run.books["relative_residual"]) < 1e-12
+
+
 def test_a_start_asked_while_the_genset_stops_waits_for_rest():
     """Fuel cut at 6.0 s, the engine asked again from 6.1 s: it first comes to rest (0.3 s),
     then cranks (0.3 s, ignition in its last step) and runs."""
