@@ -148,7 +148,7 @@ class _ModePolicy(_Policy):
         x, (pa, fa, pb, fb, bracket) = _crossing(power, bus, infeasible)
         # one secant step on the exact model inside the bracket
         p1 = np.where(np.isfinite(x), x, self.p_max)
-        op = self.pt.evaluate(steps, {self.control_name: p1.copy()})
+        op = self.evaluate(steps, {self.control_name: p1.copy()})
         f1 = np.asarray(op.bus_power_W, dtype=float)
         good = bracket & (np.asarray(op.infeasible) == 0) & (pb > pa)
         lo_p, lo_f = np.where(f1 > 0, p1, pa), np.where(f1 > 0, f1, fa)

@@ -257,22 +257,23 @@ class _Policy(abc.ABC):
         ctrl_cols = {k: [np.broadcast_to(np.asarray(v, dtype=float), (n, m))] for k, v in self.grid_controls().items()}
         for j, (label, ctrl) in enumerate(specials.items()):
             ctrl = {k: np.broadcast_to(np.asarray(v, dtype=float), (n,)) for k, v in ctrl.items()}
-            op = pt.evaluate(steps, {k: np.array(v) for k, v in ctrl.items()})
+            op = self.evaluate(steps, {k: np.array(v) for k, v in ctrl.items()})
             cols[label] = m + j
             p_cols.append(np.broadcast_to(self.column_power(ctrl, op), (n,))[:, None])
-            b_cols.append(np.asarray(op.bus_power_W, dtype=float)[:, None])
-            f_cols.append(np.asarray(op.infeasible)[:, None])
+            b_cols.append(np.broadcast_to(np.asarray(op.bus_power_W, dtype=float), (n,))[:, None])
+            f_cols.append(np.broadcast_to(np.asarray(op.infeasible), (n,)).astype(np.int64)[:, None])
             for k in ctrl_cols:
                 ctrl_cols[k].append(ctrl[k][:, None])
         return _Candidates(power=np.hstack(p_cols), bus_W=np.hstack(b_cols), infeasible=np.hstack(f_cols),
                            controls={k: np.hstack(v) for k, v in ctrl_cols.items()}, n_grid=m, columns=cols,
                            extra=extra)
 
-    def _compiled_row(self, steps):
-        """The grid at one step by :meth:`models.topologies.scalar.ScalarPowertrain.row` (the
-        same floats as ``Powertrain.evaluate``, without its array overhead: the forward
-        model calls the policy once a second), or None where it does not apply (several
-        steps, another control, a component the kernels do not know)."""
+    def _scalar(self, steps):
+        """The compiled one-point powertrain (:class:`models.topologies.scalar.ScalarPowertrain`,
+        the same floats as ``Powertrain.evaluate`` without its array overhead: the forward
+        model calls the policy once a second) and the step's ``(wheel speed, wheel torque,
+        gear)``, or None where it does not apply (several steps, another control, a
+        component the kernels do not know)."""
         if np.size(steps.time_s) != 1:
             return None
         if self._row is False:
@@ -283,8 +284,22 @@ class _Policy(abc.ABC):
         if self._row is None:
             return None
         g = np.ravel(np.asarray(steps.gear))
-        return self._row.row(float(np.ravel(steps.wheel_speed_rad_s)[0]), float(np.ravel(steps.wheel_torque_Nm)[0]),
-                             int(g[0]) if g.size else -1, np.ascontiguousarray(self.grid, dtype=float))
+        return self._row, (float(np.ravel(steps.wheel_speed_rad_s)[0]), float(np.ravel(steps.wheel_torque_Nm)[0]),
+                           int(g[0]) if g.size else -1)
+
+    def _compiled_row(self, steps):
+        """The grid at one step by :meth:`~models.topologies.scalar.ScalarPowertrain.row`, or
+        None (:meth:`_scalar`)."""
+        sc = self._scalar(steps)
+        return None if sc is None else sc[0].row(*sc[1], np.ascontiguousarray(self.grid, dtype=float))
+
+    def evaluate(self, steps, controls):
+        """``Powertrain.evaluate(steps, controls)``; at one step with the engine / genset power
+        alone by :meth:`~models.topologies.scalar.ScalarPowertrain.point` (:meth:`_scalar`)."""
+        sc = self._scalar(steps) if set(controls) == {self.control_name} else None
+        if sc is None:
+            return self.pt.evaluate(steps, controls)
+        return sc[0].point(*sc[1], {self.control_name: float(np.ravel(controls[self.control_name])[0])})
 
     def fast(self) -> _Candidates:
         """Candidates over the problem's cycle (built once, on the problem's cached table)."""
