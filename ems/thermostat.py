@@ -135,7 +135,7 @@ class _Candidates:
     the battery terminal power [W] (> 0 discharging) and the powertrain flags. The first
     ``n_grid`` columns are the control grid (column 0: engine off); ``columns`` names the
     strategy's own columns; ``controls`` holds each control's value per candidate; ``extra``
-    per-step figures of the strategy (e.g. the engine-alone power).
+    per-step figures of the strategy (e.g. the engine-alone power); ``steps`` the steps.
     """
 
     power: np.ndarray
@@ -145,6 +145,11 @@ class _Candidates:
     n_grid: int
     columns: dict
     extra: dict
+    steps: StepDemand | None = None
+
+    def step(self, i) -> StepDemand:
+        """Step ``i`` as a run of one step."""
+        return StepDemand(**{f.name: np.asarray(getattr(self.steps, f.name))[i:i + 1] for f in fields(StepDemand)})
 
 
 def _as_steps(demand) -> StepDemand:
@@ -266,7 +271,7 @@ class _Policy(abc.ABC):
                 ctrl_cols[k].append(ctrl[k][:, None])
         return _Candidates(power=np.hstack(p_cols), bus_W=np.hstack(b_cols), infeasible=np.hstack(f_cols),
                            controls={k: np.hstack(v) for k, v in ctrl_cols.items()}, n_grid=m, columns=cols,
-                           extra=extra)
+                           extra=extra, steps=steps)
 
     def _scalar(self, steps):
         """The compiled one-point powertrain (:class:`models.topologies.scalar.ScalarPowertrain`,
@@ -348,7 +353,11 @@ class _Policy(abc.ABC):
             bus = float(np.interp(p_des, row_p[:g], row_b[:g]))
             j = int(np.clip(np.searchsorted(row_p[:g], p_des), 1, g - 1))
             one_ok, one_next = self._battery(soc, bus, dt)
-            if (row_f[j - 1] | row_f[j]) == 0 and bool(one_ok):
+            # the point itself within the limits too: between two operating-line points on full
+            # load the interpolated speed can ask a little more than the full-load torque
+            if (row_f[j - 1] | row_f[j]) == 0 and bool(one_ok) and (
+                    c.steps is None or int(np.ravel(self.evaluate(c.step(i), {self.control_name: np.array([p_des])})
+                                                    .infeasible)[0]) == 0):
                 return {self.control_name: float(p_des)}, float(one_next), mode, mode
             target = float(p_des)
         if ok.any():

@@ -257,6 +257,21 @@ def test_series_power_follower_band():
     assert abs(res.soc_final - 0.6) < 0.06
 
 
+def test_series_follower_power_between_full_load_line_points_stays_feasible():
+    """On the HWFET the follower asks, at one interval, a genset power between two operating-line
+    points on the engine's full load, where the interpolated speed needs 0.02 N m more than
+    the full-load torque (full-load power is convex in speed); both grid neighbours are
+    feasible. The follower checks the point itself: the plan stays within every limit, the
+    step takes the nearest feasible power instead (mode "limited")."""
+    res = RuleBased().solve(problem("series_hev", "HWFET"))
+    assert res.success and res.trajectory.feasible
+    limited = res.columns["mode_rule"] == "limited"
+    assert np.count_nonzero(limited) == 1
+    op = res.trajectory.operation
+    w, t = np.asarray(op.engine_speed_rad_s)[limited], np.asarray(op.engine_torque_Nm)[limited]
+    assert np.all(t <= models.load_vehicle("series_hev").engine.max_torque(w) + 1e-12)
+
+
 def test_engine_alone_power_interpolates_first_crossing():
     p = np.array([0.0, 10.0, 20.0, 30.0])
     bus = np.array([[8.0, 3.0, -2.0, -7.0], [-1.0, -5.0, -9.0, -12.0], [9.0, 8.0, 7.0, 6.0], [9.0, 4.0, 6.0, -4.0]])
