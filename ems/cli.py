@@ -87,6 +87,8 @@ def _run(args) -> int:
         rows += [("forward verdict", "passed" if fwd.passed else "failed: " + "; ".join(fwd.reasons) + fwd.deficit)]
         if fwd.run is not None:
             rows += [("forward fuel [L/100km]", f"{fwd.fuel_l_per_100km:.3f} ({100 * fwd.fuel_error:+.1f} %)"),
+                     ("at equal battery energy", f"{100 * fwd.soc_corrected_fuel_error:+.1f} %"
+                      + ("" if fwd.targets_final_soc else " (judged: a rule-based controller steers to no final SOC)")),
                      ("forward SOC end [-]", f"{fwd.soc_final:.4f}"),
                      ("speed error max [km/h]", f"{fwd.speed_error_max_kmh:.2f}")]
     width = max(len(k) for k, _ in rows)

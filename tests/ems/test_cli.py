@@ -70,3 +70,4 @@ def test_run_with_validation(capsys):
     assert main(["run", "--vehicle", "prius", "--cycle", "ECE", "--strategy", "thermostat", "--validate"]) == 0
     text = capsys.readouterr().out
     assert "forward verdict" in text and "passed" in text
+    assert "at equal battery energy" in text and "(judged: a rule-based controller" in text
