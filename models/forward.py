@@ -624,7 +624,7 @@ class ForwardModel:
                 lo, best = eng.release, out
             else:
                 hi = eng.release
-        eng.release = lo
+        eng.release = lo  # (0 where nothing helps: no returned energy adds to the battery's trouble)
         return best if best is not None else self._attempt(step, controls, eng, soc, h, start_W)
 
     def _limit_engine(self, step, controls, eng, soc, h, start_W) -> "_Outcome":
