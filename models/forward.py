@@ -624,8 +624,11 @@ class ForwardModel:
                 lo, best = eng.release, out
             else:
                 hi = eng.release
-        eng.release = lo  # (0 where nothing helps: no returned energy adds to the battery's trouble)
-        return best if best is not None else self._attempt(step, controls, eng, soc, h, start_W)
+        if best is None:  # no fraction helps (the battery's trouble is not the returned energy, or it
+            eng.release = 1.0  # lacks energy): slow down at the full rate, so that a stop always ends
+            return self._attempt(step, controls, eng, soc, h, start_W)
+        eng.release = lo
+        return best
 
     def _limit_engine(self, step, controls, eng, soc, h, start_W) -> "_Outcome":
         """Largest engine power between 0 and its actual power that makes the step feasible

@@ -440,6 +440,27 @@ def test_prius_engine_is_braked_to_rest_by_mg1():
     assert abs(braked.books["relative_residual"]) < 1e-12
 
 
+def test_a_braked_stop_ends_while_the_battery_is_at_its_discharge_limit():
+    """The Prius accelerating (20 -> 32 m/s in 12 s, more than the battery alone can drive) with
+    its fuel cut at 6.0 s and asked back at 6.1 s (0.05 s steps): the driver's torque is cut
+    to what the battery gives, and the stop still ends within its 0.3 s (regression: where
+    no braking rate made the step feasible, the engine was held at its speed, and the stop
+    never ended while the battery stayed at its limit: the Prius's thermostat fell 4 km/h
+    behind the WLTC 3b at 0.05 s)."""
+    veh = vehicle("prius")
+    cyc = cycles.Cycle(name="ramp", time_s=np.array([0.0, 12.0]), speed_mps=np.array([20.0, 32.0]))
+    policy = lambda t, state, demand: {"engine_power_W": 0.0 if 6.0 - 1e-9 <= t < 6.1 - 1e-9 else 25e3}
+    run = ForwardModel(veh, cyc, ForwardSettings(dt_s=0.05, decision_interval_s=0.1)).simulate(policy, 0.6)
+    t, st = run.time_s, run.data["engine_state"]
+    k = int(np.searchsorted(t, 6.0 - 1e-9))
+    stopping = int(np.argmax(st[k:] != "stopping"))
+    assert 1 <= stopping <= 6 and st[k + stopping] == "cranking"
+    assert np.all(np.diff(run.data["engine_speed [rad/s]"][k - 1:k + stopping]) < 0)
+    assert run.data["engine_state"][int(np.searchsorted(t, 6.6))] == "on"
+    assert run.infeasible_steps == 0
+    assert np.max(run.data["battery_current [A]"]) <= veh.battery.max_discharge_current_A * (1 + 1e-9)
+
+
 def test_braked_stop_the_battery_cannot_take_at_once_takes_longer():
     """A stop asked within one step (0.1 s) would push ``J w0^2 / 2 / h`` (about 64 kW) into
     the battery, far above its 80 A: the generator brakes as fast as the battery takes it
