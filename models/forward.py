@@ -118,9 +118,9 @@ class ForwardSettings:
     feedforward : use the cycle's feed-forward (True) or PI alone.
     engine_time_constant_s : engine power response [s].
     engine_start_time_s : cranking time from off to ignition [s].
-    engine_stop_time_s : time in which the generator brakes a decoupled engine (series genset,
-        power split) to rest after its fuel is cut, returning its kinetic energy to the bus [s];
-        0: the engine stops within the step and its kinetic energy is dissipated.
+    engine_stop_time_s : time in which the generator brakes a decoupled engine after its fuel
+        is cut, to rest (series genset) or to its unfuelled speed (power split), returning its
+        kinetic energy to the bus [s]; 0: it stops within the step, its kinetic energy dissipated.
     engine_speed_time_constant_s : speed response of a decoupled engine [s].
     shift_time_s : clutch-open time of a manual gear change [s].
     brake_deceleration_mps2 : deceleration of full braking (pedal -1) [m/s^2].
