@@ -97,7 +97,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from models.jit import njit
 
 from .base import Plan, Strategy, check_setting
 from .errors import SettingsError

@@ -22,7 +22,9 @@ Switching on from 0 costs ``start_penalty``; switching off is allowed only from 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import prange
+
+from models.jit import njit
 
 BIG = 1e200
 BIG_LIMIT = 1e100

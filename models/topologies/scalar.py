@@ -35,7 +35,7 @@ from collections import namedtuple
 from dataclasses import fields
 
 import numpy as np
-from numba import njit
+from ..jit import njit
 
 from .base import Operation
 

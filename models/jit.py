@@ -1,0 +1,134 @@
+"""Compiled kernels: numba's ``njit`` with its on-disk cache in a per-user directory.
+
+Every compiled function of the toolbox is decorated with :func:`njit` from this module (a
+thin wrapper of :func:`numba.njit` that turns caching on). The compiled machine code is
+cached on disk so that only the first run after an install (or after a change of the
+source) compiles, and that cache lives **outside the installed package**:
+
+* ``EMS_CACHE_DIR`` (environment variable), if set;
+* else the per-user cache directory: ``$XDG_CACHE_HOME/hev-ems`` or ``~/.cache/hev-ems``
+  (Linux and other Unix), ``~/Library/Caches/hev-ems`` (macOS),
+  ``%LOCALAPPDATA%\\hev-ems\\Cache`` (Windows);
+* where that directory cannot be written, a folder ``hev-ems-<user>`` in the temporary
+  directory (with a warning).
+
+Why not numba's default: numba writes its cache next to the source, into
+``site-packages/{models,ems}/**/__pycache__``. A later ``pip install -e .`` into the same
+environment removes only the files pip recorded; the leftover folders then become empty
+namespace packages that shadow the real code. ``NUMBA_CACHE_DIR`` is not used either: it
+would move the cache of every other numba user in the process too.
+
+Invalidation: numba checks only the source file that defines a cached function, but a
+kernel inlines functions from other modules of the toolbox. Here the source stamp of every
+kernel is the hash of all Python sources of the ``cycles``, ``models`` and ``ems``
+packages together, so that any change of the toolbox recompiles what depends on it.
+``python -m models.jit`` prints the cache directory; deleting it is always safe.
+"""
+from __future__ import annotations
+
+import functools
+import getpass
+import hashlib
+import os
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+
+import numba
+from numba.core import caching
+
+ENV_VAR = "EMS_CACHE_DIR"
+_PACKAGES = ("cycles", "models", "ems")
+_ROOT = Path(__file__).resolve().parent.parent  # the folder that holds the packages
+
+
+def _default_cache_dir() -> Path:
+    if sys.platform == "win32":
+        base = os.environ.get("LOCALAPPDATA") or str(Path.home() / "AppData" / "Local")
+        return Path(base) / "hev-ems" / "Cache"
+    if sys.platform == "darwin":
+        return Path.home() / "Library" / "Caches" / "hev-ems"
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "hev-ems"
+
+
+@functools.lru_cache(maxsize=None)
+def cache_dir() -> Path:
+    """The directory of the compiled-kernel cache (module docstring), created if needed."""
+    given = os.environ.get(ENV_VAR)
+    path = Path(given).expanduser() if given else _default_cache_dir()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=path).close()
+        return path
+    except OSError as exc:
+        fallback = Path(tempfile.gettempdir()) / f"hev-ems-{getpass.getuser()}"
+        warnings.warn(f"compiled-kernel cache directory {path} is not writable ({exc}); using {fallback} "
+                      f"(set {ENV_VAR} to choose another)", RuntimeWarning, stacklevel=2)
+        fallback.mkdir(parents=True, exist_ok=True)
+        return fallback
+
+
+@functools.lru_cache(maxsize=None)
+def source_stamp() -> str:
+    """SHA-256 of every ``.py`` file of the toolbox's packages (path and content)."""
+    h = hashlib.sha256()
+    for pkg in _PACKAGES:
+        for f in sorted((_ROOT / pkg).rglob("*.py")):
+            h.update(str(f.relative_to(_ROOT)).encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def _is_toolbox_file(py_file: str) -> bool:
+    try:
+        rel = Path(py_file).resolve().relative_to(_ROOT)
+    except ValueError:
+        return False
+    return rel.parts[0] in _PACKAGES
+
+
+class ToolboxCacheLocator(caching._CacheLocator):
+    """Numba cache locator for the toolbox's own functions (module docstring); functions
+    of any other file are left to numba's locators."""
+
+    def __init__(self, py_func, py_file):
+        self._lineno = py_func.__code__.co_firstlineno
+        self._path = str(cache_dir() / self.get_suitable_cache_subpath(py_file))
+
+    def get_cache_path(self):
+        return self._path
+
+    def get_source_stamp(self):
+        return source_stamp()
+
+    def get_disambiguator(self):
+        return str(self._lineno)
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        if not _is_toolbox_file(py_file):
+            return None
+        self = cls(py_func, py_file)
+        self.ensure_cache_path()
+        return self
+
+
+def _install_locator():
+    impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl  # renamed in numba 0.61
+    classes = impl._locator_classes
+    if ToolboxCacheLocator not in classes:
+        classes.insert(0, ToolboxCacheLocator)
+
+
+_install_locator()
+
+
+def njit(*args, **kwargs):
+    """:func:`numba.njit` with ``cache=True`` (cache location: module docstring)."""
+    kwargs.setdefault("cache", True)
+    return numba.njit(*args, **kwargs)
+
+
+if __name__ == "__main__":
+    print(cache_dir())

@@ -1,0 +1,81 @@
+"""The compiled-kernel cache lives in a per-user directory, never inside the package
+(:mod:`models.jit`): a second ``pip install`` into the same environment must find no
+leftover folders that shadow the code."""
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+import models
+from models import jit
+
+PACKAGES = [Path(models.__file__).resolve().parent.parent / p for p in ("cycles", "models", "ems")]
+
+SCRIPT = textwrap.dedent("""
+    import numpy as np
+    from models.topologies import scalar
+    from models.jit import njit
+
+    print(scalar.interp(0.5, np.array([0.0, 1.0]), np.array([0.0, 2.0])))
+
+    @njit
+    def user_kernel(x):  # a function outside the toolbox: numba's own locators
+        return 2 * x
+
+    print(user_kernel(3))
+""")
+
+
+def _cache_files(root: Path):
+    return sorted(p for p in root.rglob("*") if p.suffix in (".nbi", ".nbc"))
+
+
+def test_kernels_cache_in_the_given_directory_not_in_the_package(tmp_path):
+    cache = tmp_path / "cache"
+    user = tmp_path / "user"
+    user.mkdir()
+    (user / "script.py").write_text(SCRIPT)
+    before = {p: _cache_files(p) for p in PACKAGES}
+    env = dict(os.environ, EMS_CACHE_DIR=str(cache))
+    out = subprocess.run([sys.executable, "script.py"], cwd=user, env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["1.0", "6"]
+    # the toolbox's kernel went to EMS_CACHE_DIR, the user's function next to its own file
+    assert any(p.parent.name.startswith("topologies_") for p in _cache_files(cache))
+    assert all("user" not in p.parent.name for p in _cache_files(cache))
+    assert _cache_files(user / "__pycache__")
+    assert {p: _cache_files(p) for p in PACKAGES} == before
+    # a second process loads the cached kernel (no new index entry)
+    index = {p: p.stat().st_mtime_ns for p in _cache_files(cache) if p.suffix == ".nbi"}
+    subprocess.run([sys.executable, "script.py"], cwd=user, env=env, capture_output=True, text=True, check=True)
+    assert {p: p.stat().st_mtime_ns for p in _cache_files(cache) if p.suffix == ".nbi"} == index
+
+
+def test_default_cache_directory_is_per_user(monkeypatch, tmp_path):
+    monkeypatch.delenv(jit.ENV_VAR, raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    if sys.platform.startswith("linux"):
+        assert jit._default_cache_dir() == tmp_path / "hev-ems"
+    assert not jit._default_cache_dir().resolve().is_relative_to(PACKAGES[1].parent)
+
+
+def test_unwritable_cache_directory_falls_back_with_a_warning(monkeypatch, tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a directory")
+    monkeypatch.setenv(jit.ENV_VAR, str(blocker / "cache"))
+    jit.cache_dir.cache_clear()
+    try:
+        with pytest.warns(RuntimeWarning, match=r"a_file/cache is not writable.*EMS_CACHE_DIR"):
+            path = jit.cache_dir()
+        assert path.is_dir() and path != blocker / "cache"
+    finally:
+        jit.cache_dir.cache_clear()
+
+
+def test_source_stamp_covers_every_module_of_the_toolbox():
+    """A kernel inlines functions of other files: its cache must depend on all of them."""
+    files = [f for p in PACKAGES for f in p.rglob("*.py")]
+    assert len(files) > 30
+    assert len(jit.source_stamp()) == 64
