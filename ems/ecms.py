@@ -98,6 +98,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from models.jit import njit
+from models.physics.battery import current_limits, dt_per_capacity, rint_current, soc_change, soc_limits
+from models.physics.point import O_BUS, O_FLAGS, O_FUEL, O_ON
 
 from .base import Plan, Strategy, check_setting
 from .errors import SettingsError
@@ -133,12 +135,6 @@ class EcmsModel:
     soc_penalty: float
     stored: bool
     start_fuel_g: float
-    capacity_As: float
-    coulombic_efficiency: float
-    max_discharge_current_A: float
-    max_charge_current_A: float
-    soc_min: float
-    soc_max: float
 
     @classmethod
     def of(cls, problem, soc_penalty: float = 1.0, battery_power: str = "stored",
@@ -149,11 +145,7 @@ class EcmsModel:
         return cls(battery=b, lhv_J_per_g=float(problem.vehicle.engine.lhv_J_per_g),
                    soc_target=float(problem.target_soc), soc_half_window=0.5 * (b.soc_max - b.soc_min),
                    soc_penalty=float(soc_penalty), stored=battery_power == "stored",
-                   start_fuel_g=float(problem.vehicle.engine.start_fuel_g) * float(start_fuel),
-                   capacity_As=3600.0 * b.capacity_Ah, coulombic_efficiency=float(b.coulombic_efficiency),
-                   max_discharge_current_A=float(b.max_discharge_current_A),
-                   max_charge_current_A=float(b.max_charge_current_A), soc_min=float(b.soc_min),
-                   soc_max=float(b.soc_max))
+                   start_fuel_g=float(problem.vehicle.engine.start_fuel_g) * float(start_fuel))
 
     def penalty(self, soc):
         """SOC penalty factor ``p(SOC)`` [-] (module docstring)."""
@@ -179,12 +171,11 @@ class Decision:
 
 
 @njit(cache=True)
-def _decide_kernel(fuel, bus, infeasible, engine_on, soc, was_on, start_g, v, r, w, dt, cap, eta_c, i_dis, i_chg,
-                   soc_min, soc_max, half_window, stored):
+def _decide_kernel(fuel, bus, infeasible, engine_on, soc, was_on, start_g, v, r, w, dt, battery, half_window, stored):
     """The ECMS minimum for each SOC lane ``l`` over the controls ``j`` (module docstring).
 
-    The battery arithmetic is :meth:`models.Battery.step` operation by operation (no fast
-    math), with ``V_oc = v[l]`` and ``R = r[l, 0]`` (discharging) or ``r[l, 1]`` (charging);
+    The battery arithmetic is that of :mod:`models.physics.battery` (``battery``: the record),
+    with ``V_oc = v[l]`` and ``R = r[l, 0]`` (discharging) or ``r[l, 1]`` (charging);
     a control that runs the engine costs ``start_g`` more in a lane whose engine was off.
     """
     n_l = soc.size
@@ -194,10 +185,12 @@ def _decide_kernel(fuel, bus, infeasible, engine_on, soc, was_on, start_g, v, r,
     cost = np.zeros(n_l)
     pbat = np.zeros(n_l)
     nxt = np.zeros(n_l)
-    i_hi = i_dis * (1 + 1e-9)
-    i_lo = -i_chg * (1 + 1e-9)
-    lo = soc_min - 1e-12
-    hi = soc_max + 1e-12
+    i_lo, i_hi = current_limits(battery)
+    lo, hi = soc_limits(battery)
+    eta_c = battery.coulombic_efficiency
+    kk = dt_per_capacity(battery, dt)
+    i_dis, i_chg = battery.max_discharge_current, battery.max_charge_current
+    soc_min, soc_max = battery.soc_min, battery.soc_max
     for lane in range(n_l):
         x, vl, wl = soc[lane], v[lane], w[lane]
         start = 0.0 if was_on[lane] else start_g
@@ -207,17 +200,13 @@ def _decide_kernel(fuel, bus, infeasible, engine_on, soc, was_on, start_g, v, r,
             if infeasible[j] != 0:
                 continue
             p = bus[j]
-            rl = r[lane, 0] if p > 0 else r[lane, 1]
-            disc = vl * vl - 4.0 * rl * p
-            if disc < 0:
+            cur, deliverable = rint_current(vl, r[lane, 0] if p > 0 else r[lane, 1], p)
+            if not deliverable or cur > i_hi or cur < i_lo:
                 continue
-            cur = 2.0 * p / (vl + np.sqrt(disc))
-            if cur > i_hi or cur < i_lo:
-                continue
-            eff = eta_c if cur < 0 else 1.0
-            xn = x - eff * cur * dt / cap
+            xn = x + soc_change(cur, eta_c, kk)
             if xn < lo or xn > hi:
                 continue
+            eff = eta_c if cur < 0 else 1.0
             pb = eff * vl * cur if stored else vl * cur
             c = fuel[j] + wl * pb
             if engine_on[j]:
@@ -232,17 +221,13 @@ def _decide_kernel(fuel, bus, infeasible, engine_on, soc, was_on, start_g, v, r,
         best_v = np.inf
         for j in range(n_u):
             p = bus[j]
-            rl = r[lane, 0] if p > 0 else r[lane, 1]
-            disc = vl * vl - 4.0 * rl * p
+            cur, deliverable = rint_current(vl, r[lane, 0] if p > 0 else r[lane, 1], p)
             viol = 1000.0 if infeasible[j] != 0 else 0.0
-            if disc < 0:
-                cur = 2.0 * p / vl  # at the edge of the deliverable power (reported only)
+            if not deliverable:  # at the edge of the deliverable power (reported only)
                 viol += 100.0
-            else:
-                cur = 2.0 * p / (vl + np.sqrt(disc))
             eff = eta_c if cur < 0 else 1.0
-            xn = x - eff * cur * dt / cap
-            if disc >= 0:
+            xn = x + soc_change(cur, eta_c, kk)
+            if deliverable:
                 viol += (max(cur - i_dis, 0.0) / i_dis + max(-i_chg - cur, 0.0) / i_chg
                          + (max(soc_min - xn, 0.0) + max(xn - soc_max, 0.0)) / half_window)
             pb = eff * vl * cur if stored else vl * cur
@@ -311,9 +296,7 @@ def decide(m: EcmsModel, fuel_g, bus_power_W, infeasible, soc, dt_s: float, s, e
     was = _arr(np.broadcast_to(np.asarray(was_on, dtype=np.bool_), x.shape), np.bool_)
     idx, ok, cost, pb, nxt = _decide_kernel(
         _arr(fuel_g, float), _arr(bus_power_W, float), _arr(infeasible, np.int64), on, x, was, m.start_fuel_g, v,
-        r, w, float(dt_s), m.capacity_As,
-        m.coulombic_efficiency, m.max_discharge_current_A, m.max_charge_current_A, m.soc_min, m.soc_max,
-        m.soc_half_window, m.stored)
+        r, w, float(dt_s), b.record, m.soc_half_window, m.stored)
     if scalar:
         return Decision(int(idx[0]), bool(ok[0]), float(cost[0]), float(pb[0]), float(nxt[0]), float(pen[0]))
     return Decision(idx, ok, cost, pb, nxt, pen)
@@ -340,8 +323,8 @@ class EcmsPolicy:
     clears the state; a new policy starts reset.
 
     Calling the policy evaluates the powertrain at the given demand over the control grid
-    (``powertrain.evaluate(demand, {name: grid})``, through the compiled row of
-    :class:`models.topologies.scalar.ScalarPowertrain` where it applies: the same floats)
+    (``powertrain.evaluate(demand, {name: grid})``, by :meth:`Powertrain.row` where the grid
+    is the engine or genset power alone)
     and then :func:`decide` at the measured SOC; :func:`run_table` feeds it the precomputed table rows instead. The last decision
     is in ``last``, the last ``s`` in ``last_s``, the last reference in ``last_reference``.
 
@@ -365,7 +348,7 @@ class EcmsPolicy:
         self.soc_ref = float(model.soc_target if soc_ref is None else soc_ref)
         self.regen = None if regen is None else tuple(np.asarray(a, dtype=float) for a in regen)
         self.trajectory = None if soc_trajectory is None else tuple(np.asarray(a, dtype=float) for a in soc_trajectory)
-        self._fast = False  # the compiled evaluation: built at the first call
+        self._powers = False  # the grid's powers for Powertrain.row: found at the first call
         self.reset()
 
     def reset(self) -> None:
@@ -411,36 +394,25 @@ class EcmsPolicy:
         self.last = decide(self.model, fuel_g, bus_power_W, infeasible, soc, dt_s, s, engine_on, was_on)
         return self.last
 
-    def _compiled_evaluation(self):
-        """The compiled row of the control grid at one step
-        (:meth:`models.topologies.scalar.ScalarPowertrain.row`: the same floats as
-        ``powertrain.evaluate(demand, grid)``), or None where it does not apply (a grid of
-        other controls than the engine / genset power, a component the kernels do not
-        know; then :meth:`__call__` evaluates through :meth:`Powertrain.evaluate`). Built
-        at the first call (the backward runs of :func:`run_table` never need it)."""
-        from models.topologies.scalar import ScalarPowertrain
-
-        sp = ScalarPowertrain(self.powertrain)
-        if not sp.supported or sp.power_name is None or tuple(self.grid) != (sp.power_name,):
+    def _power_grid(self):
+        """The grid's engine (genset) powers where the grid is that control alone (then
+        :meth:`__call__` evaluates it by :meth:`Powertrain.row`), else None."""
+        name = self.powertrain.power_control
+        if name is None or tuple(self.grid) != (name,):
             return None
-        powers = np.ascontiguousarray(self.grid[sp.power_name], dtype=float).ravel()
-        if powers.shape != self.grid[sp.power_name].shape:
-            return None
-        return sp, powers
+        powers = np.ascontiguousarray(self.grid[name], dtype=float).ravel()
+        return powers if powers.shape == self.grid[name].shape else None
 
     def _evaluate(self, demand):
         """Fuel [g] over the interval, bus power [W], infeasibility mask and engine on of every
         control of the grid at ``demand`` (compiled row, or ``powertrain.evaluate``)."""
-        if self._fast is False:
-            self._fast = self._compiled_evaluation()
+        if self._powers is False:
+            self._powers = self._power_grid()
         dt = float(demand.dt_s)
-        if self._fast is not None and np.size(demand.wheel_speed_rad_s) == 1 and np.size(demand.wheel_torque_Nm) == 1:
-            from models.topologies import scalar
-
-            sp, powers = self._fast
-            rows = sp.row(float(demand.wheel_speed_rad_s), float(demand.wheel_torque_Nm), int(demand.gear), powers)
-            return (rows[:, scalar.O_FUEL] * dt, rows[:, scalar.O_BUS], rows[:, scalar.O_FLAGS].astype(np.int64),
-                    rows[:, scalar.O_ON] > 0)
+        if self._powers is not None and np.size(demand.wheel_speed_rad_s) == 1 and np.size(demand.wheel_torque_Nm) == 1:
+            rows = self.powertrain.row(float(demand.wheel_speed_rad_s), float(demand.wheel_torque_Nm), int(demand.gear),
+                                       self._powers)
+            return rows[:, O_FUEL] * dt, rows[:, O_BUS], rows[:, O_FLAGS].astype(np.int64), rows[:, O_ON] > 0
         op = self.powertrain.evaluate(demand, self.grid)
         n_u = next(iter(self.grid.values())).size
         fuel = np.broadcast_to(op.fuel_rate_g_s, (n_u,)) * dt
@@ -692,7 +664,7 @@ def plant_gain(problem, table, model: EcmsModel, s0: float, spread: float = 0.25
     dt = table.dt_s[:, None]
     st = b.step(soc, table.bus_power_W, dt)
     ok = (table.infeasible == 0) & ~st.current_infeasible & ~st.soc_infeasible
-    pb = np.where(ok, st.chemical_power_W * np.where(st.current_A < 0, model.coulombic_efficiency, 1.0)
+    pb = np.where(ok, st.chemical_power_W * np.where(st.current_A < 0, model.battery.coulombic_efficiency, 1.0)
                   if model.stored else st.chemical_power_W, 0.0)
     rate = np.where(ok, (st.soc_next - soc) / dt, 0.0)
     ss = s0 * np.linspace(1 - spread, 1 + spread, points)

@@ -113,6 +113,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from models.components.engine import RPM
+from models.physics.point import O_BUS, O_FLAGS
 from models.topologies.base import StepDemand
 
 from .errors import SettingsError
@@ -201,7 +202,6 @@ class _Policy(abc.ABC):
         self.message = ""
         self._fast = None
         self._times = None
-        self._row = False  # the compiled row of the grid at one step: built at the first forward call
         self.setup()
 
     # -- to override ---------------------------------------------------------------------
@@ -246,9 +246,7 @@ class _Policy(abc.ABC):
         if table is not None:
             bus, inf = np.asarray(table.bus_power_W), np.asarray(table.infeasible)
         elif rows is not None:
-            from models.topologies import scalar
-
-            bus, inf = rows[None, :, scalar.O_BUS], rows[None, :, scalar.O_FLAGS].astype(np.int64)
+            bus, inf = rows[None, :, O_BUS], rows[None, :, O_FLAGS].astype(np.int64)
         else:
             s2 = StepDemand(**{f.name: np.asarray(getattr(steps, f.name))[:, None] for f in fields(StepDemand)})
             op = pt.evaluate(s2, {self.control_name: grid[None, :]})
@@ -273,38 +271,29 @@ class _Policy(abc.ABC):
                            controls={k: np.hstack(v) for k, v in ctrl_cols.items()}, n_grid=m, columns=cols,
                            extra=extra, steps=steps)
 
-    def _scalar(self, steps):
-        """The compiled one-point powertrain (:class:`models.topologies.scalar.ScalarPowertrain`,
-        the same floats as ``Powertrain.evaluate`` without its array overhead: the forward
-        model calls the policy once a second) and the step's ``(wheel speed, wheel torque,
-        gear)``, or None where it does not apply (several steps, another control, a
-        component the kernels do not know)."""
-        if np.size(steps.time_s) != 1:
-            return None
-        if self._row is False:
-            from models.topologies.scalar import ScalarPowertrain
-
-            sp = ScalarPowertrain(self.pt)
-            self._row = sp if sp.supported and sp.power_name == self.control_name else None
-        if self._row is None:
+    def _one_step(self, steps):
+        """The step's ``(wheel speed, wheel torque, gear)`` where ``steps`` is one step and the
+        grid is the powertrain's engine or genset power (then :meth:`Powertrain.point` and
+        :meth:`Powertrain.row` evaluate it without the array overhead: the forward model calls
+        the policy once a second), else None."""
+        if np.size(steps.time_s) != 1 or self.pt.power_control != self.control_name:
             return None
         g = np.ravel(np.asarray(steps.gear))
-        return self._row, (float(np.ravel(steps.wheel_speed_rad_s)[0]), float(np.ravel(steps.wheel_torque_Nm)[0]),
-                           int(g[0]) if g.size else -1)
+        return (float(np.ravel(steps.wheel_speed_rad_s)[0]), float(np.ravel(steps.wheel_torque_Nm)[0]),
+                int(g[0]) if g.size else -1)
 
     def _compiled_row(self, steps):
-        """The grid at one step by :meth:`~models.topologies.scalar.ScalarPowertrain.row`, or
-        None (:meth:`_scalar`)."""
-        sc = self._scalar(steps)
-        return None if sc is None else sc[0].row(*sc[1], np.ascontiguousarray(self.grid, dtype=float))
+        """The grid at one step by :meth:`Powertrain.row`, or None (:meth:`_one_step`)."""
+        at = self._one_step(steps)
+        return None if at is None else self.pt.row(*at, np.ascontiguousarray(self.grid, dtype=float))
 
     def evaluate(self, steps, controls):
         """``Powertrain.evaluate(steps, controls)``; at one step with the engine / genset power
-        alone by :meth:`~models.topologies.scalar.ScalarPowertrain.point` (:meth:`_scalar`)."""
-        sc = self._scalar(steps) if set(controls) == {self.control_name} else None
-        if sc is None:
+        alone by :meth:`Powertrain.point` (:meth:`_one_step`)."""
+        at = self._one_step(steps) if set(controls) == {self.control_name} else None
+        if at is None:
             return self.pt.evaluate(steps, controls)
-        return sc[0].point(*sc[1], {self.control_name: float(np.ravel(controls[self.control_name])[0])})
+        return self.pt.point(*at, {self.control_name: float(np.ravel(controls[self.control_name])[0])})
 
     def fast(self) -> _Candidates:
         """Candidates over the problem's cycle (built once, on the problem's cached table)."""

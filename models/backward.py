@@ -10,7 +10,8 @@ from dataclasses import dataclass, fields
 import numpy as np
 import pandas as pd
 
-from .topologies.base import Infeasible, Operation, balance_residual, reasons
+from .physics import battery
+from .topologies.base import Operation, balance_residual, reasons
 
 COLUMNS = {
     "time [s]": None, "speed [m/s]": None, "fuel_rate [g/s]": "fuel_rate_g_s", "engine_on [-]": "engine_on",
@@ -121,22 +122,15 @@ def evaluate_trajectory(vehicle, cycle_or_demand, controls: dict | None = None, 
         flags = np.asarray(s.infeasible)
     else:
         soc = np.empty(n + 1)
-        soc[0] = soc_init
-        parts = {k: np.empty(n) for k in _BATTERY_FIELDS}
-        flags = np.asarray(op.infeasible).astype(np.int64, copy=True)
-        bus = np.asarray(op.bus_power_W, dtype=float)
         names = ("battery_current_A", "battery_voltage_V", "soc_next", "battery_loss_W", "battery_chemical_power_W",
                  "battery_stored_power_W", "battery_coulombic_loss_W")
-        bits = (Infeasible.BATTERY_POWER.value, Infeasible.BATTERY_CURRENT.value, Infeasible.SOC_WINDOW.value)
-        for k in range(n):  # the battery carries the state: one step after the other
-            out = pt.battery.step_scalar(soc[k], bus[k], dt[k])
-            parts["soc"][k] = soc[k]
-            for name, value in zip(names, out[:7]):
-                parts[name][k] = value
-            soc[k + 1] = out[2]
-            for bad, bit in zip(out[7:], bits):
-                if bad:
-                    flags[k] |= bit
+        parts = {k: np.empty(n) for k in names}
+        battery_flags = np.zeros(n, dtype=np.int64)
+        bus = np.ascontiguousarray(op.bus_power_W, dtype=float)
+        battery.trajectory(pt.battery.record, float(soc_init), bus, np.ascontiguousarray(dt), soc,
+                           *(parts[k] for k in names), battery_flags)
+        parts["soc"] = soc[:-1].copy()
+        flags = np.asarray(op.infeasible).astype(np.int64) | battery_flags
     values = {f.name: getattr(op, f.name) for f in fields(Operation)}
     values.update(parts)
     values["infeasible"] = flags

@@ -63,24 +63,12 @@ The powertrain's operating points at each step come from the same component equa
 the backward model (:meth:`models.topologies.Powertrain.evaluate` at the measured speed and
 the delivered wheel torque), so planetary kinematics, machine limits and losses are the same.
 
-Speed (issue 4: a full NEDC with the strategy in the loop in about a second). The equations
-above are evaluated unchanged; what is fast is how: at every step the powertrain is evaluated
-at one scalar operating point, which through the broadcast numpy code of ``evaluate`` costs
-0.3-0.8 ms of interpreter and array overhead per call. By default (``compiled=True``) the
-loop calls the compiled scalar kernels of :mod:`models.topologies.scalar` instead (line-by-line
-ports of each topology's ``_evaluate``, of the map interpolation and of ``np.interp``, the
-same floating-point operations in the same order: the same floats, bit for bit; the battery
-step likewise, :func:`~models.topologies.scalar.battery_point`), the driver and vehicle
-arithmetic runs on plain floats, the lag factors ``exp(-h / tau)`` are computed once, and
-the strategy's :class:`~models.topologies.base.StepDemand` is built only at its decisions.
-The DP policy (:class:`ems.dp.hev.DPPolicy`) evaluates its control grid at the actual demand
-through the same kernels (:meth:`~models.topologies.scalar.ScalarPowertrain.row`, the power
-split's candidate fuel table kept for the fixed grid). ``compiled=False`` (or a component the
-kernels do not know) evaluates through :meth:`models.topologies.Powertrain.evaluate`, with
-standstill points remembered; ``tests/models/test_forward_speed_equivalence.py`` checks that
-both paths give identical points, grids, battery steps and whole closed-loop runs. NEDC,
-DP in the loop: 0.2 s (conventional) to 0.6 s per run instead of 1.8-5.3 s
-(``benchmarks/forward_speed.py``).
+Speed: at every step the powertrain is evaluated at one operating point by the compiled
+kernels of :mod:`models.physics` (:meth:`~models.topologies.Powertrain.point`, the battery
+by :meth:`~models.Battery.step_point`), the driver and vehicle arithmetic runs on plain
+floats, the lag factors ``exp(-h / tau)`` are computed once, and the strategy's
+:class:`~models.topologies.base.StepDemand` is built only at its decisions.
+``benchmarks/forward_speed.py`` measures it.
 
 Energy books of a run (J): fuel + battery stored energy = wheel work + friction brakes + aux
 + component losses + battery losses + engine start and stop losses + engine kinetic-energy
@@ -99,8 +87,8 @@ import numpy as np
 import pandas as pd
 
 from .components.electric_machine import DCMachine
+from .physics.battery import BatteryPoint
 from .topologies.base import Infeasible, StepDemand, reasons
-from .topologies.scalar import ScalarPowertrain, battery_point, table_battery
 
 
 @dataclass(frozen=True)
@@ -248,13 +236,9 @@ class ForwardModel:
     vehicle : models.Vehicle
     cycle : cycles.Cycle
     settings : ForwardSettings, optional
-    compiled : bool, optional
-        Evaluate the powertrain's operating points with the compiled scalar kernels
-        (:class:`models.topologies.scalar.ScalarPowertrain`, the same floats; default) or
-        with :meth:`models.topologies.Powertrain.evaluate` (the reference).
     """
 
-    def __init__(self, vehicle, cycle, settings: ForwardSettings | None = None, compiled: bool = True):
+    def __init__(self, vehicle, cycle, settings: ForwardSettings | None = None):
         self.vehicle, self.cycle = vehicle, cycle
         self.s = settings or ForwardSettings()
         self.pt = vehicle.powertrain
@@ -268,10 +252,6 @@ class ForwardModel:
         self.no_clutch = self.pt.kind == "parallel" and not bool(self.vehicle.drivetrain.get("engine_clutch", True))
         self._fmax_v, self._fmax = self._max_force_table()
         self._ool = vehicle.engine.optimal_operating_line(300, 300) if self.pt.kind == "power_split" else None
-        self._memo = {}
-        scalar = ScalarPowertrain(self.pt) if compiled else None
-        self._scalar = scalar if scalar is not None and scalar.supported else None
-        self._battery = table_battery(vehicle.battery) if compiled else None
         self._w_idle = float(vehicle.engine.idle_speed_rad_s)
         self._w_min = float(vehicle.engine.min_speed_rad_s)
         f = self.ch
@@ -469,8 +449,7 @@ class ForwardModel:
             if not out.ok:
                 count["bad"] += 1
                 if len(violations) < 20:
-                    why = reasons(int(out.op.infeasible)) + [n for n, f in zip(("battery_power", "battery_current",
-                                                                                 "soc_window"), out.battery[7:]) if f]
+                    why = reasons(int(out.op.infeasible) | out.battery.flags)
                     violations.append(f"t = {t:.1f} s: {', '.join(why)}")
             if self._dc is not None:
                 data["motor_current [A]"][i] = i_arm
@@ -488,13 +467,14 @@ class ForwardModel:
                 eng.kinetic_J = 0.0
             crank_kin_W = self.crank_kinetic_W if start_W > 0 else 0.0
             eng.kinetic_J += (out.inertia_W + crank_kin_W) * h
-            soc_next = b[2] if np.isfinite(b[2]) else soc_i
+            soc_next = b.soc_next if np.isfinite(b.soc_next) else soc_i
             soc[i + 1] = soc_next
             fr = float(op.fuel_rate_g_s)
             count["fuel"] += fr * h
             for key, jkey in op_books:
                 books[jkey] += float(getattr(op, key)) * h
-            for key, val in (("battery_stored_power_J", b[5]), ("battery_loss_J", b[3]), ("battery_coulombic_loss_J", b[6]),
+            for key, val in (("battery_stored_power_J", b.stored_power), ("battery_loss_J", b.loss),
+                             ("battery_coulombic_loss_J", b.coulombic_loss),
                              ("engine_start_loss_J", start_W - crank_kin_W),
                              ("engine_kinetic_J", out.inertia_W + crank_kin_W), ("engine_stop_loss_J", out.drag_W),
                              ("motor_magnetic_J", out.magnetic_W)):
@@ -513,7 +493,7 @@ class ForwardModel:
             row = (t, v, vr, u, t_req, t_wheel, float(op.engine_on), eng.state, eng.command,
                    float(op.engine_speed_rad_s), float(op.engine_torque_Nm), float(op.motor_speed_rad_s),
                    float(op.motor_torque_Nm), float(op.generator_speed_rad_s), float(op.generator_torque_Nm), out.bus_W,
-                   b[0], soc_i, fr, float(op.gear), float(op.friction_brake_power_W))
+                   b.current, soc_i, fr, float(op.gear), float(op.friction_brake_power_W))
             for c, x in zip(col, row):
                 c[i] = x
             soc_i = float(soc_next)
@@ -557,7 +537,7 @@ class ForwardModel:
             else:  # the genset's own friction brakes it too
                 w_mean = 0.5 * (eng.w + w_new)
                 drag_W = max(min(abs(float(e.closed_throttle_torque(w_mean))) * w_mean, -inertia_W), 0.0)
-                op = _replace(op, engine_speed_rad_s=w_new, generator_speed_rad_s=w_new)
+                op = op._replace(engine_speed_rad_s=w_new, generator_speed_rad_s=w_new)
         elif self.decoupled and eng.state == "on" and eng.power > 0:
             w_star, p_mech = self._target_speed(eng.power)
             w_prev = eng.w if eng.w > 0 else self._w_idle  # (ignited at once from rest: at idle at once)
@@ -580,36 +560,24 @@ class ForwardModel:
             e = self.vehicle.engine  # (from the step's start: idle after cranking, rest where ignited at once)
             inertia_W = e.inertia_kgm2 * 0.5 * (w_new ** 2 - eng.w ** 2) / h
         bus = float(op.bus_power_W) + start_W + inertia_W + drag_W
-        if b is None:
-            batt = (0.0, 0.0, float("nan"), 0.0, bus, bus, 0.0, False, False, False)
-        elif self._battery is not None:  # compiled Battery.step_scalar (the same floats)
-            batt = battery_point(soc, bus, h, *self._battery)
-        else:
-            batt = b.step_scalar(soc, bus, h)
-        ok = int(op.infeasible) == 0 and not (batt[7] or batt[8] or batt[9])
+        batt = self._battery_step(soc, bus, h)
+        ok = int(op.infeasible) == 0 and batt.flags == 0
         return _Outcome(op=op, battery=batt, bus_W=bus, ok=ok, w_engine=w_new, inertia_W=inertia_W,
                         torque=step.t_wheel, drag_W=drag_W, at_rest=at_rest)
 
     def _evaluate(self, step, ctrl):
-        """``Powertrain.evaluate`` at the step: the compiled scalar path
-        (:class:`models.topologies.scalar.ScalarPowertrain`) or the reference."""
-        if self._scalar is not None:
-            return self._scalar.point(step.w_wheel, step.t_wheel, step.gear, ctrl)
-        return self.pt.evaluate(step.demand(), ctrl)
+        """The powertrain's operating point at the step (:meth:`Powertrain.point`)."""
+        return self.pt.point(step.w_wheel, step.t_wheel, step.gear, ctrl)
 
-    def _static(self, step, ctrl):
-        """:meth:`_evaluate` at the step; on the reference path remembered for an exactly
-        repeated step (a car at rest repeats the same standstill point for many steps)."""
-        if self._scalar is not None:
-            return self._scalar.point(step.w_wheel, step.t_wheel, step.gear, ctrl)
-        key = (step.v_eval, step.t_wheel, int(step.gear), float(step.h),
-               tuple(sorted((k, float(v)) for k, v in ctrl.items())))
-        op = self._memo.get(key)
-        if op is None:
-            op = self.pt.evaluate(step.demand(), ctrl)
-            if key[0] == 0.0:  # only standstill points repeat exactly; keep the memo small
-                self._memo[key] = op
-        return op
+    _static = _evaluate
+
+    def _battery_step(self, soc, bus, h) -> BatteryPoint:
+        """The battery's step with ``bus`` [W] on its terminals for ``h`` [s] (without a
+        battery: the bus power is the chemical and stored power, no SOC)."""
+        if self.vehicle.battery is None:
+            nan = float("nan")
+            return BatteryPoint(0.0, 0.0, nan, nan, 0.0, bus, bus, 0.0, 0)
+        return self.vehicle.battery.step_point(soc, bus, h)
 
     def _limit_spin_down(self, step, controls, eng, soc, h, start_W) -> "_Outcome":
         """A decoupled engine slowing down (a braked stop, or its speed state falling towards
@@ -728,28 +696,14 @@ class ForwardModel:
         t_req, w_wh = step.t_wheel, step.w_wheel
         delivered = t_req if (t_req < 0 and t_w_motor > t_req) else t_w_motor
         bus = out.bus_W - float(op.motor_electric_power_W) + p_el
-        op = _replace(op, motor_torque_Nm=t_act, motor_electric_power_W=p_el,
+        op = op._replace(motor_torque_Nm=t_act, motor_electric_power_W=p_el,
                       bus_power_W=float(op.bus_power_W) - float(op.motor_electric_power_W) + p_el, motor_loss_W=loss_W,
                       transmission_loss_W=t_act * w_m - t_w_motor * w_wh, wheel_power_W=delivered * w_wh,
                       friction_brake_power_W=(t_w_motor - delivered) * w_wh)
-        b = self.vehicle.battery
-        if self._battery is not None:
-            batt = battery_point(soc, bus, h, *self._battery)
-        else:
-            batt = b.step_scalar(soc, bus, h)
-        ok = int(op.infeasible) == 0 and not (batt[7] or batt[8] or batt[9])
+        batt = self._battery_step(soc, bus, h)
+        ok = int(op.infeasible) == 0 and batt.flags == 0
         return _Outcome(op=op, battery=batt, bus_W=bus, ok=ok, w_engine=out.w_engine, inertia_W=out.inertia_W,
                         torque=delivered, magnetic_W=mag_W, drag_W=out.drag_W, at_rest=out.at_rest), i1
-
-
-def _replace(op, **values):
-    """``op`` with some fields replaced (a compiled :class:`PointOperation` or a reference
-    :class:`~models.topologies.base.Operation` of 0-d arrays)."""
-    if hasattr(op, "_replace"):
-        return op._replace(**values)
-    from dataclasses import replace
-
-    return replace(op, **{k: np.asarray(v, dtype=float) for k, v in values.items()})
 
 
 def _exp_phase(a, b, tau, T):

@@ -37,6 +37,8 @@ from ..errors import SettingsError
 from ..registry import register
 from ..base import Plan, Strategy, check_setting
 from . import core
+from models.physics.battery import soc_next_row
+from models.physics.point import O_BUS, O_FLAGS, O_FUEL, O_ON
 
 
 @dataclass
@@ -198,24 +200,17 @@ class DPPolicy:
         self.pt = problem.vehicle.powertrain
         self.times = np.asarray(problem.demand.steps.time_s)
         self.grid = {k: np.asarray(v) for k, v in tabs.table.controls.items()}
-        self._fast = self._compiled_evaluation()
+        self._powers = self._power_grid()
         self.reset()
 
-    def _compiled_evaluation(self):
-        """The compiled evaluation of the control grid at one step
-        (:class:`models.topologies.scalar.ScalarPowertrain` and the battery row: the same
-        floats as ``pt.evaluate(demand, grid, soc=...)``), or None where it does not apply
-        (then the policy evaluates through :meth:`Powertrain.evaluate`)."""
-        from models.topologies.scalar import ScalarPowertrain, table_battery
-
-        sp = ScalarPowertrain(self.pt)
-        batt = table_battery(self.problem.vehicle.battery)
-        if not sp.supported or batt is None or tuple(self.grid) != (sp.power_name,):
+    def _power_grid(self):
+        """The grid's engine (genset) powers where the grid is that control alone (then the
+        policy evaluates it by :meth:`Powertrain.row`), else None."""
+        name = self.pt.power_control
+        if name is None or tuple(self.grid) != (name,) or self.problem.vehicle.battery is None:
             return None
-        powers = np.ascontiguousarray(self.grid[sp.power_name], dtype=float).ravel()
-        if powers.shape != self.grid[sp.power_name].shape:
-            return None
-        return sp, powers, batt
+        powers = np.ascontiguousarray(self.grid[name], dtype=float).ravel()
+        return powers if powers.shape == self.grid[name].shape else None
 
     def reset(self):
         self.mode = 0
@@ -223,20 +218,17 @@ class DPPolicy:
     def _evaluate(self, state, demand):
         """Fuel [g] over the decision interval, next SOC, feasibility, engine on and bus power of
         every control of the grid at the measured SOC and the actual demand."""
-        if self._fast is None:
+        if self._powers is None:
             op = self.pt.evaluate(demand, self.grid, soc=state["soc"])
             return (np.asarray(op.fuel_rate_g_s * demand.dt_s, float), np.asarray(op.soc_next, float),
                     np.asarray(op.infeasible == 0), op.engine_on, op.bus_power_W)
-        from models.topologies import scalar
-
-        sp, powers, batt = self._fast
-        dt = float(demand.dt_s)
-        rows = sp.row(float(demand.wheel_speed_rad_s), float(demand.wheel_torque_Nm), int(demand.gear), powers)
-        bus = rows[:, scalar.O_BUS]
+        powers, dt = self._powers, float(demand.dt_s)
+        rows = self.pt.row(float(demand.wheel_speed_rad_s), float(demand.wheel_torque_Nm), int(demand.gear), powers)
+        bus = np.ascontiguousarray(rows[:, O_BUS])
         soc_next, flags = np.empty(powers.size), np.empty(powers.size, dtype=np.int64)
-        scalar.battery_row(float(state["soc"]), bus, dt, *batt, soc_next, flags)
-        feasible = (rows[:, scalar.O_FLAGS] == 0) & (flags == 0)
-        return rows[:, scalar.O_FUEL] * dt, soc_next, feasible, rows[:, scalar.O_ON] > 0, bus
+        soc_next_row(self.problem.vehicle.battery.record, float(state["soc"]), bus, dt, soc_next, flags)
+        feasible = (rows[:, O_FLAGS] == 0) & (flags == 0)
+        return rows[:, O_FUEL] * dt, soc_next, feasible, rows[:, O_ON] > 0, bus
 
     def __call__(self, t, state, demand):
         k = int(np.clip(np.searchsorted(self.times, t + 1e-9, side="right") - 1, 0, self.times.size - 1))
@@ -251,36 +243,27 @@ class DPPolicy:
 
 
 # -- backward passes -------------------------------------------------------------------
-def _battery_args(b):
-    return dict(cap_factor=1.0 / (3600.0 * b.capacity_Ah), eta_c=float(b.coulombic_efficiency),
-                i_dis_max=b.max_discharge_current_A * (1 + 1e-9), i_chg_max=b.max_charge_current_A * (1 + 1e-9),
-                soc_min=float(b.soc_min), soc_max=float(b.soc_max))
-
-
 class _BoundaryModel:
     """Model over the table's controls at one scalar SOC, through the compiled battery row,
     with the compiled ``extreme`` move (for the boundary-line root search)."""
 
     def __init__(self, problem, table, feasible):
-        b = problem.vehicle.battery
+        self.battery = problem.vehicle.battery.record
         self.table, self.feasible = table, feasible
-        self.btab = tuple(np.ascontiguousarray(a, dtype=float) for a in b.soc_tables())
-        ba = _battery_args(b)
-        self.bargs = (ba["cap_factor"], ba["eta_c"], ba["i_dis_max"], ba["i_chg_max"], ba["soc_min"], ba["soc_max"])
 
     def __call__(self, x, U, k):
         from .kernels import battery_row
 
         t = self.table
-        xn = battery_row(float(x), t.bus_power_W[k], self.feasible[k], *self.btab, float(t.dt_s[k]), *self.bargs)
+        xn = battery_row(self.battery, float(x), t.bus_power_W[k], self.feasible[k], float(t.dt_s[k]))
         return xn, t.fuel_g[k], np.isnan(xn)
 
     def extreme(self, x, k, sense):
         from .kernels import extreme_move
 
         t = self.table
-        return extreme_move(x, float(sense), t.bus_power_W[k], t.fuel_g[k], self.feasible[k], *self.btab,
-                            float(t.dt_s[k]), *self.bargs)
+        return extreme_move(x, float(sense), t.bus_power_W[k], t.fuel_g[k], self.feasible[k], self.battery,
+                            float(t.dt_s[k]))
 
     def boundary_state(self, target, k, sense, grid):
         """Compiled :func:`ems.dp.core._boundary_state` (same algorithm, same results)."""
@@ -288,7 +271,7 @@ class _BoundaryModel:
 
         t = self.table
         return boundary_state(float(target), float(sense), float(grid[0]), float(grid[-1]), t.bus_power_W[k],
-                              t.fuel_g[k], self.feasible[k], *self.btab, float(t.dt_s[k]), *self.bargs)
+                              t.fuel_g[k], self.feasible[k], self.battery, float(t.dt_s[k]))
 
 
 def _boundary_model_numpy(problem, table):
@@ -315,7 +298,6 @@ def _backward_numba(problem, table, grid, n_on, pen, boundary) -> DPTables:
     b = problem.vehicle.battery
     n, n_x = problem.n_steps, grid.size
     n_m = 1 + n_on if n_on else 1
-    ba = _battery_args(b)
     feasible = np.ascontiguousarray(table.infeasible == 0)
     power = np.ascontiguousarray(table.bus_power_W)
     fuel = np.ascontiguousarray(table.fuel_g)
@@ -355,8 +337,7 @@ def _backward_numba(problem, table, grid, n_on, pen, boundary) -> DPTables:
             i_first, i_last = 0, n_x - 1
         np.copyto(J_next, BIG, where=~np.isfinite(J_next))
         cells += stage(J_out, J_next, grid, ocv, rd, rc, power[k], fuel[k], feasible[k], on[k], float(table.dt_s[k]),
-                       ba["cap_factor"], ba["eta_c"], ba["i_dis_max"], ba["i_chg_max"], ba["soc_min"], ba["soc_max"],
-                       float(max(l1, -1e300)), float(min(h1, 1e300)), x0, inv_dx, max(n_on, 1), float(pen),
+                       b.record, float(max(l1, -1e300)), float(min(h1, 1e300)), x0, inv_dx, max(n_on, 1), float(pen),
                        i_first, i_last, n_blocks)
         J[k] = np.where(J_out >= BIG_LIMIT, np.inf, J_out)
     return DPTables(table=table, soc_grid=grid, cost_to_go=J, boundary=bnd, n_on=n_on, start_penalty_g=pen,
@@ -484,8 +465,6 @@ def _compiled_lookahead(problem, tabs: DPTables):
     from .kernels import BIG_LIMIT, point_costs
 
     b, table = problem.vehicle.battery, tabs.table
-    ba = _battery_args(b)
-    btab = tuple(np.ascontiguousarray(a, dtype=float) for a in b.soc_tables())
     feasible = np.ascontiguousarray(table.infeasible == 0)
     grid = tabs.soc_grid
     x0, inv_dx = float(grid[0]), float((grid.size - 1) / (grid[-1] - grid[0]))
@@ -495,10 +474,9 @@ def _compiled_lookahead(problem, tabs: DPTables):
     def costs(k, mode, soc):
         lo = float(max(bnd.lo[k + 1], -1e300)) if bnd is not None else -1e300
         hi = float(min(bnd.hi[k + 1], 1e300)) if bnd is not None else 1e300
-        c, xn = point_costs(float(soc), *btab, int(mode), table.bus_power_W[k], table.fuel_g[k], feasible[k],
-                            table.engine_on[k], tabs.extended[k + 1], float(table.dt_s[k]), ba["cap_factor"],
-                            ba["eta_c"], ba["i_dis_max"], ba["i_chg_max"], ba["soc_min"], ba["soc_max"], lo, hi, x0,
-                            inv_dx, n_on, float(tabs.start_penalty_g))
+        c, xn = point_costs(float(soc), b.record, int(mode), table.bus_power_W[k], table.fuel_g[k], feasible[k],
+                            table.engine_on[k], tabs.extended[k + 1], float(table.dt_s[k]), lo, hi, x0, inv_dx, n_on,
+                            float(tabs.start_penalty_g))
         return np.where(c >= BIG_LIMIT, np.inf, c), xn
 
     return costs

@@ -2,13 +2,12 @@
 
 One backward stage for all SOC grid points (in parallel) and all controls:
 
-    I     = 2 P / (V_oc + sqrt(V_oc^2 - 4 R P))             (Rint current, R by the sign of P)
-    SOC'  = SOC - eta(I) I dt / (3600 Q)                    (eta = eta_c when charging, else 1)
+    SOC'  = SOC + dSOC(SOC, P_jk)          (the battery step of models.physics.battery)
     J_k(SOC, m) = min_j [ fuel_kj + start(m, j) + J_{k+1}(SOC', m'(m, j)) ]
 
-exactly the equations of :meth:`models.Battery.step` (``V_oc``, ``R`` at the SOC at the
-start of the step), with the same limits: powertrain infeasibility of the (step, control)
-pair, ``V_oc^2 < 4 R P``, the current limits, the SOC window and the boundary lines.
+with the battery's Rint current and SOC change (``V_oc``, ``R`` at the SOC at the start of
+the step) and its limits, plus the powertrain infeasibility of the (step, control) pair and
+the boundary lines.
 ``J_{k+1}`` is interpolated linearly on the uniform SOC grid from values already extended
 with the boundary lines (:func:`ems.dp.core.extend_with_boundary`); infinities are carried
 as ``BIG`` so that the loop stays free of inf/NaN arithmetic (any positive weight on a
@@ -25,6 +24,7 @@ import numpy as np
 from numba import prange
 
 from models.jit import njit
+from models.physics.battery import current_limits, dt_per_capacity, rint_current, soc_change, soc_limits, step
 
 BIG = 1e200
 BIG_LIMIT = 1e100
@@ -44,12 +44,13 @@ def _next_mode(m, on, n_on):
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
-def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_on, dt, cap_factor, eta_c,
-          i_dis_max, i_chg_max, soc_min, soc_max, lo, hi, x0, inv_dx, n_on, start_penalty, i_first, i_last, n_blocks):
+def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_on, dt, battery, lo, hi, x0, inv_dx,
+          n_on, start_penalty, i_first, i_last, n_blocks):
     """One backward stage: fill ``J_out[m, i]`` from ``J_next[m, i]`` (both ``BIG`` where
     infeasible). ``power``, ``fuel``, ``feasible``, ``engine_on`` are the control table's
-    row of this step; ``cap_factor = 1 / (3600 Q)``; ``lo``/``hi`` the boundary lines at the
-    next sample (or -/+inf); current limits already include the battery's 1e-9 tolerance.
+    row of this step; ``battery`` the battery's record (:class:`models.physics.battery.RintRecord`),
+    ``ocv``, ``r_dis``, ``r_chg`` its tables at the grid's SOC values; ``lo``/``hi`` the
+    boundary lines at the next sample (or -/+inf).
     Only grid points ``i_first..i_last`` are evaluated (the others are ``BIG``: outside the
     boundary lines of this sample nothing reaches the final window).
 
@@ -60,10 +61,13 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
     n_m, n_x = J_out.shape
     n_x1 = J_next.shape[1]
     tol = 1e-12
-    lo_lim = max(soc_min, lo) - tol
-    hi_lim = min(soc_max, hi) + tol
+    s_lo, s_hi = soc_limits(battery)
+    lo_lim = max(s_lo, lo - tol)
+    hi_lim = min(s_hi, hi + tol)
+    i_lo, i_hi = current_limits(battery)
+    eta_c = battery.coulombic_efficiency
+    kk = dt_per_capacity(battery, dt)
     t_max = n_x1 - 1 - 1e-9
-    kk = dt * cap_factor
     # the feasible controls of this step, packed
     n_u = 0
     for j in range(power.size):
@@ -88,19 +92,15 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
         for i in range(i_first + blk * bs, min(i_last + 1, i_first + (blk + 1) * bs)):
             x = soc[i]
             v = ocv[i]
-            vv = v * v
-            rd4 = 4.0 * r_dis[i]
-            rc4 = 4.0 * r_chg[i]
+            rd = r_dis[i]
+            rc = r_chg[i]
             for q in range(n_u):
                 p = p_c[q]
-                r4 = rd4 if p > 0 else rc4
-                disc = vv - r4 * p
-                cur = 2.0 * p / (v + np.sqrt(max(disc, 0.0)))
-                eff = eta_c if cur < 0 else 1.0
-                xn = x - eff * cur * kk
+                cur, deliverable = rint_current(v, rd if p > 0 else rc, p)
+                xn = x + soc_change(cur, eta_c, kk)
                 t = (xn - x0) * inv_dx
                 tt[q] = min(max(t, 0.0), t_max)
-                bad = (disc < 0.0) | (cur > i_dis_max) | (cur < -i_chg_max) | (xn < lo_lim) | (xn > hi_lim)
+                bad = (not deliverable) | (cur > i_hi) | (cur < i_lo) | (xn < lo_lim) | (xn > hi_lim)
                 pen[q] = BIG if bad else 0.0
             if n_m == 1:
                 b0 = BIG
@@ -131,62 +131,27 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
     return n_eval * n_u * n_m
 
 
-@njit(cache=True, fastmath=FASTMATH)
-def _interp_table(x, xs, ys):
-    """``np.interp(x, xs, ys)`` for a scalar (clamped at the ends)."""
-    n = xs.size
-    if x <= xs[0]:
-        return ys[0]
-    if x >= xs[n - 1]:
-        return ys[n - 1]
-    lo, hi = 0, n - 1
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if xs[mid] <= x:
-            lo = mid
-        else:
-            hi = mid
-    return ys[lo] + (ys[hi] - ys[lo]) * (x - xs[lo]) / (xs[hi] - xs[lo])
-
-
 @njit(cache=True)
-def battery_row(x, power, feasible, tab_soc, tab_ocv, tab_rd, tab_rc, dt, cap_factor, eta_c, i_dis_max, i_chg_max,
-                soc_min, soc_max):
-    """Next SOC for every control at one exact SOC ``x`` (NaN where infeasible): the
-    battery step of :meth:`models.Battery.step` with its limits, for the boundary lines."""
-    n_u = power.size
-    out = np.full(n_u, np.nan)
-    v = _interp_table(x, tab_soc, tab_ocv)
-    rd = _interp_table(x, tab_soc, tab_rd)
-    rc = _interp_table(x, tab_soc, tab_rc)
-    for j in range(n_u):
-        if not feasible[j]:
-            continue
-        p = power[j]
-        r = rd if p > 0 else rc
-        disc = v * v - 4.0 * r * p
-        if disc < 0.0:
-            continue
-        cur = 2.0 * p / (v + np.sqrt(disc))
-        if cur > i_dis_max or cur < -i_chg_max:
-            continue
-        eff = eta_c if cur < 0 else 1.0
-        xn = x - eff * cur * dt * cap_factor
-        if xn < soc_min - 1e-12 or xn > soc_max + 1e-12:
-            continue
-        out[j] = xn
+def battery_row(battery, x, power, feasible, dt):
+    """Next SOC for every control at one exact SOC ``x`` (NaN where infeasible): the battery
+    step (:func:`models.physics.battery.step`) with its limits, for the boundary lines."""
+    out = np.full(power.size, np.nan)
+    for j in range(power.size):
+        if feasible[j]:
+            s = step(battery, x, power[j], dt)
+            if s.flags == 0:
+                out[j] = s.soc_next
     return out
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def point_costs(x, tab_soc, tab_ocv, tab_rd, tab_rc, mode, power, fuel, feasible, engine_on, J_next, dt, cap_factor,
-                eta_c, i_dis_max, i_chg_max, soc_min, soc_max, lo, hi, x0, inv_dx, n_on, start_penalty):
+def point_costs(x, battery, mode, power, fuel, feasible, engine_on, J_next, dt, lo, hi, x0, inv_dx, n_on,
+                start_penalty):
     """Look-ahead cost of every control at one exact SOC ``x`` in engine mode ``mode``
-    (battery tables as in :func:`battery_row`): the cell of :func:`stage` for one state,
+    (``battery``: its record): the cell of :func:`stage` for one state,
     every control's value instead of the minimum (``BIG`` where infeasible), and every
     control's next SOC (:func:`battery_row`). Used by the forward pass."""
-    x_next = battery_row(x, power, feasible, tab_soc, tab_ocv, tab_rd, tab_rc, dt, cap_factor, eta_c, i_dis_max,
-                         i_chg_max, soc_min, soc_max)
+    x_next = battery_row(battery, x, power, feasible, dt)
     n_m = J_next.shape[0]
     n_x1 = J_next.shape[1]
     tol = 1e-12
@@ -210,13 +175,11 @@ def point_costs(x, tab_soc, tab_ocv, tab_rd, tab_rc, mode, power, fuel, feasible
 
 
 @njit(cache=True)
-def extreme_move(x, sense, power, fuel, feasible, tab_soc, tab_ocv, tab_rd, tab_rc, dt, cap_factor, eta_c,
-                 i_dis_max, i_chg_max, soc_min, soc_max):
+def extreme_move(x, sense, power, fuel, feasible, battery, dt):
     """The feasible control that raises (``sense`` +1) or lowers (-1) the SOC most from the
     exact SOC ``x``: ``(next SOC, fuel, column)``, or ``(nan, nan, -1)`` when none is feasible
     (for the boundary-line root search)."""
-    xn = battery_row(x, power, feasible, tab_soc, tab_ocv, tab_rd, tab_rc, dt, cap_factor, eta_c, i_dis_max,
-                     i_chg_max, soc_min, soc_max)
+    xn = battery_row(battery, x, power, feasible, dt)
     best, jb = np.nan, -1
     for j in range(xn.size):
         v = xn[j]
@@ -228,14 +191,12 @@ def extreme_move(x, sense, power, fuel, feasible, tab_soc, tab_ocv, tab_rd, tab_
 
 
 @njit(cache=True)
-def boundary_state(target, sense, grid_lo, grid_hi, power, fuel, feasible, tab_soc, tab_ocv, tab_rd, tab_rc, dt,
-                   cap_factor, eta_c, i_dis_max, i_chg_max, soc_min, soc_max):
+def boundary_state(target, sense, grid_lo, grid_hi, power, fuel, feasible, battery, dt):
     """Compiled :func:`ems.dp.core._boundary_state` for the HEV step: the SOC whose extreme
     move reaches ``target`` (secant from ``x = target`` with slope 1, then a search
     bracketed by the grid's edges). Returns ``(x, fuel, column)``; ``x = -inf * sense``:
     inactive, ``nan``: unreachable."""
-    args = (power, fuel, feasible, tab_soc, tab_ocv, tab_rd, tab_rc, dt, cap_factor, eta_c, i_dis_max, i_chg_max,
-            soc_min, soc_max)
+    args = (power, fuel, feasible, battery, dt)
     tol = 1e-13 * (1.0 + abs(target)) + 1e-13 * (grid_hi - grid_lo)
     x0 = min(max(target, grid_lo), grid_hi)
     xn, c0, j0 = extreme_move(x0, sense, *args)

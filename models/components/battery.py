@@ -31,13 +31,16 @@ Data: ADVISOR ``ESS_NIMH6`` (Panasonic NiMH module, 6 cells, 7.2 V, 6.0 Ah, NREL
 from __future__ import annotations
 
 import abc
-import math
+import functools
 
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import VehicleDataError
+from ..physics import battery as physics
+from ..physics.limits import BATTERY_CURRENT, BATTERY_POWER, SOC_WINDOW
+from ..physics.vector import apply
 
 
 @dataclass(frozen=True)
@@ -73,9 +76,10 @@ class BatteryStep:
 class Battery(abc.ABC):
     """Interface of every battery model (see the module docstring for the equations).
 
-    Subclasses provide ``ocv(soc)``, ``resistance(soc, discharging)`` and the attributes
+    Subclasses provide :meth:`soc_tables` (pack-level tables over SOC) and the attributes
     ``capacity_Ah``, ``coulombic_efficiency``, ``max_discharge_current_A``,
-    ``max_charge_current_A``, ``soc_min``, ``soc_max``.
+    ``max_charge_current_A``, ``soc_min``, ``soc_max``; every method evaluates the compiled
+    functions of :mod:`models.physics.battery` on :attr:`record`.
     """
 
     name: str
@@ -87,13 +91,27 @@ class Battery(abc.ABC):
     soc_max: float
 
     @abc.abstractmethod
+    def soc_tables(self):
+        """Pack-level piecewise-linear tables ``(soc, ocv_V, r_discharge_ohm, r_charge_ohm)``."""
+
+    @functools.cached_property
+    def record(self) -> physics.RintRecord:
+        """The battery's parameters for the compiled functions."""
+        f = lambda a: np.ascontiguousarray(a, dtype=float)
+        soc, v, rd, rc = (f(a) for a in self.soc_tables())
+        return physics.RintRecord(soc=soc, ocv=v, r_discharge=rd, r_charge=rc, capacity_Ah=float(self.capacity_Ah),
+                                  coulombic_efficiency=float(self.coulombic_efficiency),
+                                  max_discharge_current=float(self.max_discharge_current_A),
+                                  max_charge_current=float(self.max_charge_current_A),
+                                  soc_min=float(self.soc_min), soc_max=float(self.soc_max))
+
     def ocv(self, soc) -> np.ndarray:
         """Open-circuit voltage [V] at state of charge ``soc`` [-]."""
-        ...
+        return apply(physics.ocv_loop, self.record, soc)
 
-    @abc.abstractmethod
     def resistance(self, soc, discharging) -> np.ndarray:
         """Internal resistance [ohm]; ``discharging`` selects the discharge or charge table."""
+        return apply(physics.resistance_loop, self.record, soc, discharging)
 
     def _check(self):
         for f in ("capacity_Ah", "max_discharge_current_A", "max_charge_current_A"):
@@ -118,70 +136,32 @@ class Battery(abc.ABC):
     def current(self, soc, power_W) -> tuple[np.ndarray, np.ndarray]:
         """Discharge current [A] for terminal power ``power_W`` [W] and a mask of
         powers beyond what the battery can deliver (there the current is NaN)."""
-        soc, p = np.broadcast_arrays(np.asarray(soc, dtype=float), np.asarray(power_W, dtype=float))
-        v = self.ocv(soc)
-        r = self.resistance(soc, p > 0)
-        disc = v * v - 4.0 * r * p
-        bad = disc < 0
-        root = np.sqrt(np.where(bad, 0.0, disc))
-        i = 2.0 * p / (v + root)
-        return np.where(bad, np.nan, i), bad
+        return apply(physics.current_loop, self.record, soc, power_W, out_dtypes=(float, bool))
 
     def step(self, soc, power_W, dt_s) -> BatteryStep:
         """Apply terminal power ``power_W`` [W] (> 0 discharging) for ``dt_s`` [s]."""
-        soc = np.asarray(soc, dtype=float)
-        i, bad_p = self.current(soc, power_W)
-        soc = np.broadcast_to(soc, i.shape)
-        v = self.ocv(soc)
-        r = self.resistance(soc, i > 0)
-        eff = np.where(i < 0, self.coulombic_efficiency, 1.0)
-        soc_next = soc - eff * i * dt_s / (3600.0 * self.capacity_Ah)
-        bad_i = (i > self.max_discharge_current_A * (1 + 1e-9)) | (i < -self.max_charge_current_A * (1 + 1e-9))
-        bad_soc = (soc_next < self.soc_min - 1e-12) | (soc_next > self.soc_max + 1e-12)
-        return BatteryStep(current_A=i, voltage_V=v - r * i, ocv_V=v, soc_next=soc_next, loss_W=r * i * i,
-                           chemical_power_W=v * i, stored_power_W=eff * v * i, coulombic_loss_W=(eff - 1.0) * v * i,
-                           power_infeasible=bad_p, current_infeasible=bad_i,
-                           soc_infeasible=bad_soc | bad_p)
+        (i, u, v, soc_next, loss, chem, stored, coul, flags) = apply(
+            physics.step_loop, self.record, soc, power_W, dt_s, out_dtypes=(float,) * 8 + (np.int64,))
+        flags = np.asarray(flags)
+        return BatteryStep(current_A=np.asarray(i), voltage_V=np.asarray(u), ocv_V=np.asarray(v),
+                           soc_next=np.asarray(soc_next), loss_W=np.asarray(loss), chemical_power_W=np.asarray(chem),
+                           stored_power_W=np.asarray(stored), coulombic_loss_W=np.asarray(coul),
+                           power_infeasible=(flags & BATTERY_POWER) != 0,
+                           current_infeasible=(flags & BATTERY_CURRENT) != 0,
+                           soc_infeasible=(flags & SOC_WINDOW) != 0)
 
-    def step_scalar(self, soc: float, power_W: float, dt_s: float) -> tuple:
-        """:meth:`step` for one SOC and one power, in plain floats (the sequential loop of a
-        trajectory): ``(current_A, voltage_V, soc_next, loss_W, chemical_power_W,
-        stored_power_W, coulombic_loss_W, power_infeasible, current_infeasible,
-        soc_infeasible)``, the same equations and limits as :meth:`step`."""
-        soc, p = float(soc), float(power_W)
-        v = float(self.ocv(soc))
-        r = float(self.resistance(soc, p > 0))
-        disc = v * v - 4.0 * r * p
-        if disc < 0:
-            nan = float("nan")
-            return nan, nan, nan, nan, nan, nan, nan, True, False, True
-        i = 2.0 * p / (v + math.sqrt(disc))
-        r = float(self.resistance(soc, i > 0))
-        eff = self.coulombic_efficiency if i < 0 else 1.0
-        soc_next = soc - eff * i * dt_s / (3600.0 * self.capacity_Ah)
-        bad_i = i > self.max_discharge_current_A * (1 + 1e-9) or i < -self.max_charge_current_A * (1 + 1e-9)
-        bad_soc = soc_next < self.soc_min - 1e-12 or soc_next > self.soc_max + 1e-12
-        return (i, v - r * i, soc_next, r * i * i, v * i, eff * v * i, (eff - 1.0) * v * i, False, bad_i, bad_soc)
-
-    def soc_tables(self):
-        """Pack-level piecewise-linear tables ``(soc, ocv_V, r_discharge_ohm, r_charge_ohm)``
-        that reproduce :meth:`ocv` and :meth:`resistance` exactly with ``np.interp``, for
-        compiled kernels; None when the model is not such a table."""
-        return None
+    def step_point(self, soc: float, power_W: float, dt_s: float) -> physics.BatteryPoint:
+        """:meth:`step` for one SOC and one power in plain floats (a
+        :class:`models.physics.battery.BatteryPoint`)."""
+        return physics.step(self.record, float(soc), float(power_W), float(dt_s))
 
     def max_discharge_power(self, soc) -> np.ndarray:
         """Largest terminal power [W] within the current limit and ``V_oc^2 / 4R``."""
-        v = self.ocv(soc)
-        r = self.resistance(soc, True)
-        i = np.minimum(self.max_discharge_current_A, v / (2 * r))
-        return (v - r * i) * i
+        return apply(physics.max_discharge_power_loop, self.record, soc)
 
     def max_charge_power(self, soc) -> np.ndarray:
         """Largest charging terminal power as a negative number [W] (current limit)."""
-        v = self.ocv(soc)
-        r = self.resistance(soc, False)
-        i = -self.max_charge_current_A
-        return (v - r * i) * i
+        return apply(physics.max_charge_power_loop, self.record, soc)
 
 
 @dataclass(frozen=True)
@@ -228,15 +208,9 @@ class TableBattery(Battery):
                 raise VehicleDataError(f"battery {self.name}: {f} must be positive with one value per SOC breakpoint")
         self._check()
 
-    def ocv(self, soc) -> np.ndarray:
-        return np.interp(soc, self.soc, self.ocv_V)
-
     def soc_tables(self):
         return self.soc, self.ocv_V, self.r_discharge_ohm, self.r_charge_ohm
 
-    def resistance(self, soc, discharging) -> np.ndarray:
-        return np.where(discharging, np.interp(soc, self.soc, self.r_discharge_ohm),
-                        np.interp(soc, self.soc, self.r_charge_ohm))
 
 
 @dataclass(frozen=True)
@@ -295,14 +269,6 @@ class ModulePack(Battery):
     @property
     def mass_kg(self) -> float:
         return self.module.mass_kg * self.n_series * self.n_parallel
-
-    def ocv(self, soc) -> np.ndarray:
-        return np.interp(soc, self.module.soc, self.module.ocv_V * self.n_series)
-
-    def resistance(self, soc, discharging) -> np.ndarray:
-        m = self.module
-        s = self.n_series / self.n_parallel
-        return np.where(discharging, np.interp(soc, m.soc, m.r_discharge_ohm * s), np.interp(soc, m.soc, m.r_charge_ohm * s))
 
     def soc_tables(self):
         t = self.as_table()

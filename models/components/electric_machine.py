@@ -32,40 +32,48 @@ import numpy as np
 
 from ..errors import VehicleDataError
 from ..maps import Map2D
+from ..physics import machine as physics
+from ..physics.vector import apply
 
 
 class ElectricMachine(abc.ABC):
-    """Interface shared by all machine models (see the module docstring)."""
+    """Interface shared by all machine models (see the module docstring).
+
+    A model provides :attr:`record`, its parameters as a record of a type registered with
+    :func:`models.physics.machine.register_machine` (with the compiled ``loss``,
+    ``max_torque`` and ``min_torque`` of that model); every method here and every kernel
+    evaluates those functions.
+    """
 
     name: str
     inertia_kgm2: float
     max_speed_rad_s: float
     min_speed_rad_s: float
 
+    @property
     @abc.abstractmethod
+    def record(self):
+        """The model's parameter record (class docstring)."""
+
     def loss(self, speed_rad_s, torque_Nm) -> np.ndarray:
         """Power lost in machine and inverter [W] (>= 0)."""
-        ...
+        return apply(physics.loss_loop, self.record, speed_rad_s, torque_Nm)
 
     def electric_power(self, speed_rad_s, torque_Nm) -> np.ndarray:
         """DC-bus power [W]: > 0 drawn (motoring), < 0 delivered (generating)."""
-        return np.asarray(torque_Nm) * np.asarray(speed_rad_s) + self.loss(speed_rad_s, torque_Nm)
+        return apply(physics.electric_power_loop, self.record, speed_rad_s, torque_Nm)
 
-    @abc.abstractmethod
     def max_torque(self, speed_rad_s) -> np.ndarray:
         """Largest motoring torque [N m] (>= 0) at speed [rad/s]."""
+        return apply(physics.max_torque_loop, self.record, speed_rad_s)
 
-    @abc.abstractmethod
     def min_torque(self, speed_rad_s) -> np.ndarray:
         """Largest generating torque as a negative number [N m] at speed [rad/s]."""
+        return apply(physics.min_torque_loop, self.record, speed_rad_s)
 
     def limit_violations(self, speed_rad_s, torque_Nm) -> tuple[np.ndarray, np.ndarray]:
         """Boolean masks (speed outside range, torque outside the limit curves)."""
-        w = np.asarray(speed_rad_s)
-        t = np.asarray(torque_Nm)
-        bad_speed = (w > self.max_speed_rad_s * (1 + 1e-9)) | (w < self.min_speed_rad_s * (1 + 1e-9) - 1e-9)
-        bad_torque = (t > self.max_torque(w) + 1e-6) | (t < self.min_torque(w) - 1e-6)
-        return bad_speed, bad_torque
+        return apply(physics.violations_loop, self.record, speed_rad_s, torque_Nm, out_dtypes=(bool, bool))
 
 
 @dataclass(frozen=True)
@@ -97,6 +105,7 @@ class MapMachine(ElectricMachine):
     max_speed_rad_s: float | None = None
     source: str = ""
     loss_map: Map2D = field(init=False, repr=False, compare=False)
+    _record: physics.MapMachineRecord = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         m = self.efficiency_map
@@ -114,17 +123,19 @@ class MapMachine(ElectricMachine):
             nb = [j for j in (i - 1, i + 1) if 0 <= j < m.x.size]
             loss[i] = np.mean([loss[j] for j in nb], axis=0)
         object.__setattr__(self, "loss_map", Map2D(m.x, m.y, loss))
+        object.__setattr__(self, "_record", self._make_record())
 
-    def loss(self, speed_rad_s, torque_Nm) -> np.ndarray:
-        return self.loss_map(speed_rad_s, torque_Nm)
+    @property
+    def record(self) -> physics.MapMachineRecord:
+        return self._record
 
-    def max_torque(self, speed_rad_s) -> np.ndarray:
-        return np.interp(np.abs(speed_rad_s) if self.curve_speed_rad_s[0] >= 0 else speed_rad_s,
-                         self.curve_speed_rad_s, self.max_motor_torque_Nm)
-
-    def min_torque(self, speed_rad_s) -> np.ndarray:
-        return np.interp(np.abs(speed_rad_s) if self.curve_speed_rad_s[0] >= 0 else speed_rad_s,
-                         self.curve_speed_rad_s, self.max_generator_torque_Nm)
+    def _make_record(self) -> physics.MapMachineRecord:
+        f = lambda a: np.ascontiguousarray(a, dtype=float)
+        return physics.MapMachineRecord(
+            loss_map=self.loss_map.record, curve_speed=f(self.curve_speed_rad_s),
+            max_motor_torque=f(self.max_motor_torque_Nm), max_generator_torque=f(self.max_generator_torque_Nm),
+            abs_speed=bool(self.curve_speed_rad_s[0] >= 0), min_speed=float(self.min_speed_rad_s),
+            max_speed=float(self.max_speed_rad_s))
 
     @property
     def max_power_W(self) -> float:
@@ -198,14 +209,8 @@ class DCMachine(ElectricMachine):
         """Terminal voltage ``U = R i + k w`` [V] (steady state)."""
         return self.resistance_ohm * self.current(torque_Nm) + self.k_Vs_per_rad * np.asarray(speed_rad_s)
 
-    def loss(self, speed_rad_s, torque_Nm) -> np.ndarray:
-        i = self.current(torque_Nm)
-        return self.resistance_ohm * i * i + 0.0 * np.asarray(speed_rad_s)
-
-    def max_torque(self, speed_rad_s) -> np.ndarray:
-        w = np.abs(np.asarray(speed_rad_s, dtype=float))
-        i_volt = (self.max_voltage_V - self.k_Vs_per_rad * w) / self.resistance_ohm
-        return self.k_Vs_per_rad * np.clip(np.minimum(self.max_current_A, i_volt), 0.0, None)
-
-    def min_torque(self, speed_rad_s) -> np.ndarray:
-        return -self.k_Vs_per_rad * self.max_current_A + 0.0 * np.asarray(speed_rad_s, dtype=float)
+    @property
+    def record(self) -> physics.DCMachineRecord:
+        return physics.DCMachineRecord(k=float(self.k_Vs_per_rad), resistance=float(self.resistance_ohm),
+                                       max_current=float(self.max_current_A), max_voltage=float(self.max_voltage_V),
+                                       min_speed=float(self.min_speed_rad_s), max_speed=float(self.max_speed_rad_s))

@@ -31,6 +31,8 @@ import numpy as np
 
 from ..errors import VehicleDataError
 from ..maps import Map2D
+from ..physics import engine as physics
+from ..physics.vector import apply
 
 RPM = np.pi / 30.0  # rad/s per rpm
 
@@ -75,6 +77,7 @@ class Engine:
     fuel_density_g_per_L: float = 749.0
     source: str = ""
     _ext_map: Map2D = field(init=False, repr=False, compare=False)
+    record: physics.EngineRecord = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         for f in ("idle_speed_rad_s", "min_speed_rad_s", "max_speed_rad_s", "lhv_J_per_g", "fuel_density_g_per_L"):
@@ -104,15 +107,21 @@ class Engine:
             y = np.concatenate([extra_t, y])
             z = np.concatenate([extra, z], axis=1)
         object.__setattr__(self, "_ext_map", Map2D(m.x, y, z))
+        f = lambda a: np.ascontiguousarray(a, dtype=float)
+        object.__setattr__(self, "record", physics.EngineRecord(
+            fuel_map=self._ext_map.record, curve_speed=f(self.curve_speed_rad_s), max_torque=f(self.max_torque_Nm),
+            ct_torque=f(self.closed_throttle_torque_Nm), idle=float(self.idle_speed_rad_s),
+            min_speed=float(self.min_speed_rad_s), max_speed=float(self.max_speed_rad_s),
+            cutoff_speed=float(self.fuel_cutoff_speed_rad_s), lhv=float(self.lhv_J_per_g)))
 
     # -- limits ------------------------------------------------------------------------
     def max_torque(self, speed_rad_s) -> np.ndarray:
         """Full-load torque [N m] at speed [rad/s] (linear in the curve, clamped)."""
-        return np.interp(speed_rad_s, self.curve_speed_rad_s, self.max_torque_Nm)
+        return apply(physics.max_torque_loop, self.record, speed_rad_s)
 
     def closed_throttle_torque(self, speed_rad_s) -> np.ndarray:
         """Drag torque of the unfuelled engine [N m] (<= 0) at speed [rad/s]."""
-        return np.interp(speed_rad_s, self.curve_speed_rad_s, self.closed_throttle_torque_Nm)
+        return apply(physics.closed_throttle_torque_loop, self.record, speed_rad_s)
 
     @property
     def max_power_W(self) -> float:
@@ -127,7 +136,7 @@ class Engine:
         Torques below the first map column follow the Willans line (clipped at 0 g/s).
         The caller checks the torque limits (see :meth:`limit_violations`).
         """
-        return np.maximum(self._ext_map(speed_rad_s, torque_Nm), 0.0)
+        return apply(physics.fuel_rate_loop, self.record, speed_rad_s, torque_Nm)
 
     def idle_fuel_rate(self, torque_Nm=0.0) -> np.ndarray:
         """Fuel rate at idle speed [g/s] while giving ``torque_Nm`` to auxiliaries."""
@@ -147,11 +156,7 @@ class Engine:
 
     def limit_violations(self, speed_rad_s, torque_Nm) -> tuple[np.ndarray, np.ndarray]:
         """Boolean masks (speed outside range, torque above full load) for fuelled operation."""
-        w = np.asarray(speed_rad_s)
-        t = np.asarray(torque_Nm)
-        bad_speed = (w < self.min_speed_rad_s * (1 - 1e-9)) | (w > self.max_speed_rad_s * (1 + 1e-9))
-        bad_torque = t > self.max_torque(w) + 1e-9
-        return bad_speed, bad_torque
+        return apply(physics.violations_loop, self.record, speed_rad_s, torque_Nm, out_dtypes=(bool, bool))
 
     def optimal_operating_line(self, n_power: int = 200, n_speed: int = 200):
         """Least-fuel operating point for each brake power.

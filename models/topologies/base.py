@@ -19,29 +19,15 @@ Energy balance of one interval (every term in W; checked by :func:`balance_resid
 from __future__ import annotations
 
 import abc
-
-import enum
+from collections import namedtuple
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
 from ..errors import CycleInfeasibleError
-
-
-class Infeasible(enum.IntFlag):
-    """Reasons why a control is infeasible (bits of :attr:`Operation.infeasible`)."""
-
-    ENGINE_TORQUE = 1
-    ENGINE_SPEED = 2
-    MOTOR_TORQUE = 4
-    MOTOR_SPEED = 8
-    GENERATOR_TORQUE = 16
-    GENERATOR_SPEED = 32
-    BATTERY_POWER = 64
-    BATTERY_CURRENT = 128
-    SOC_WINDOW = 256
-    CONTROL_RANGE = 512
-    DRIVELINE_OPEN = 1024
+from ..physics import evaluate as kernels
+from ..physics.limits import BATTERY_CURRENT, BATTERY_POWER, SOC_WINDOW, Infeasible
+from ..physics.point import N_OUT, POINT_FIELDS
 
 
 def reasons(mask) -> list[str]:
@@ -190,35 +176,34 @@ def balance_residual(op: Operation) -> np.ndarray:
             - op.clutch_loss_W - bloss)
 
 
-def regen_limit(machine, speed_rad_s, max_regen_power_W) -> np.ndarray:
-    """Most negative torque [N m] a machine may brake with: its generating limit and, at
-    speed, the regenerative power limit ``-P_regen,max / w``."""
-    w = np.asarray(speed_rad_s, dtype=float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.maximum(machine.min_torque(w), np.where(w > 0, -max_regen_power_W / w, 0.0))
+#: One operating point in plain floats: the fields of :class:`Operation` before the battery
+#: step (``engine_on`` 0/1, ``gear`` and ``infeasible`` whole numbers as floats).
+PointOperation = namedtuple("PointOperation", POINT_FIELDS)
 
 
-def regen_clamp(torque_Nm, limit_Nm):
-    """Split a braking torque ask into what a machine takes and what the friction brakes take.
-
-    Returns ``(machine_torque, brake_torque)``: for asks below ``limit_Nm`` (< 0) the machine
-    takes ``limit_Nm`` and the brakes the rest (``brake_torque`` <= 0); otherwise the machine
-    takes the whole ask.
-    """
-    t = np.asarray(torque_Nm, dtype=float)
-    machine = np.where(t < limit_Nm, limit_Nm, t)
-    return machine, t - machine
+def operation_from_rows(rows, shape) -> Operation:
+    """An :class:`Operation` of ``shape`` from kernel rows (``prod(shape) x N_OUT``)."""
+    cols = {name: rows[:, k].reshape(shape) for k, name in enumerate(POINT_FIELDS)}
+    cols["engine_on"] = cols["engine_on"] > 0
+    cols["gear"] = cols["gear"].astype(np.int64)
+    cols["infeasible"] = cols["infeasible"].astype(np.int64)
+    return Operation(**cols)
 
 
 class Powertrain(abc.ABC):
     """Base class of the topologies (see the module docstring).
 
-    Subclasses set ``kind`` and ``control_names``, implement :meth:`_evaluate` and
-    :meth:`control_grid`, and may override :meth:`_gears` (the gear prescribed per step).
+    Subclasses set ``kind`` and ``control_names``, build :attr:`record` (their parameters
+    for the compiled operating point, a record type registered with
+    :func:`models.physics.evaluate.register_topology`), map a control mapping onto the
+    kernel's arguments (:meth:`_point_args`), implement :meth:`control_grid`, and may
+    override :meth:`_gears` (the gear prescribed per step).
     """
 
     kind: str = ""
     control_names: tuple = ()
+    #: the continuous control (engine or genset power [W]), None where there is none
+    power_control: str | None = None
 
     def __init__(self, vehicle):
         self.vehicle = vehicle
@@ -289,9 +274,41 @@ class Powertrain(abc.ABC):
             return op
         return self.step_battery(op, soc, step.dt_s)
 
+    @property
     @abc.abstractmethod
+    def record(self):
+        """The parameters of the compiled operating point (class docstring)."""
+
+    @abc.abstractmethod
+    def _point_args(self, step, controls) -> tuple:
+        """``(mode, w_wheel, t_wheel, a, b, gear)`` of the compiled operating point
+        (:mod:`models.physics.evaluate`) for a control mapping, as broadcastable arrays."""
+
     def _evaluate(self, step, controls) -> Operation:
-        ...
+        mode, *args = self._point_args(step, controls)
+        w, t, a, b, gear = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in args))
+        flat = lambda x: np.ascontiguousarray(x).reshape(-1)
+        rows = np.empty((w.size, N_OUT))
+        kernels.points(self.record, int(mode), flat(w), flat(t), flat(a), flat(b), flat(gear).astype(np.int64), rows)
+        return operation_from_rows(rows, w.shape)
+
+    def point(self, w_wheel: float, t_wheel: float, gear: int, controls) -> PointOperation:
+        """The operating point at one wheel speed [rad/s], wheel torque [N m] and gear, in
+        plain floats (what :meth:`evaluate` gives for scalar inputs; the forward model's
+        step)."""
+        step = _PointStep(w_wheel, t_wheel, gear)
+        mode, w, t, a, b, g = self._point_args(step, controls)
+        out = np.empty(N_OUT)
+        kernels.point_into(self.record, int(mode), float(w), float(t), float(a), float(b), int(g), out)
+        return PointOperation._make(out.tolist())
+
+    def row(self, w_wheel: float, t_wheel: float, gear: int, powers) -> np.ndarray:
+        """The default operating point (no optional control) at each engine or genset power
+        of ``powers`` (1-D) at one step: kernel rows ``len(powers) x N_OUT``."""
+        powers = np.ascontiguousarray(powers, dtype=float)
+        out = np.empty((powers.size, N_OUT))
+        kernels.row(self.record, float(w_wheel), float(t_wheel), int(gear), powers, out)
+        return out
 
     def step_battery(self, op: Operation, soc, dt_s) -> Operation:
         """Add the battery step to an operation (terminal power ``op.bus_power_W``)."""
@@ -305,9 +322,9 @@ class Powertrain(abc.ABC):
         b = self.battery.step(soc, op.bus_power_W, dt_s)
         shape = b.current_A.shape
         flags = (np.broadcast_to(op.infeasible, shape)
-                 | np.where(b.power_infeasible, Infeasible.BATTERY_POWER.value, 0)
-                 | np.where(b.current_infeasible, Infeasible.BATTERY_CURRENT.value, 0)
-                 | np.where(b.soc_infeasible, Infeasible.SOC_WINDOW.value, 0))
+                 | np.where(b.power_infeasible, BATTERY_POWER, 0)
+                 | np.where(b.current_infeasible, BATTERY_CURRENT, 0)
+                 | np.where(b.soc_infeasible, SOC_WINDOW, 0))
         bc = {f.name: np.broadcast_to(getattr(op, f.name), shape) for f in fields(Operation) if getattr(op, f.name) is not None}
         bc.update(soc=np.broadcast_to(np.asarray(soc, dtype=float), shape), soc_next=b.soc_next,
                   battery_current_A=b.current_A, battery_voltage_V=b.voltage_V, battery_loss_W=b.loss_W,
@@ -360,3 +377,12 @@ class Powertrain(abc.ABC):
             f"{float(steps.acceleration_mps2[k]):.2f} m/s^2), the powertrain delivers at most {avail / 1e3:.1f} kW there"
             + (f"; {bad.size - 1} more interval(s) fail" if bad.size > 1 else ""),
             time_s=float(steps.time_s[k]), power_asked_W=asked, power_available_W=avail)
+
+
+@dataclass(frozen=True)
+class _PointStep:
+    """The step fields :meth:`Powertrain._point_args` reads, at one point."""
+
+    wheel_speed_rad_s: float
+    wheel_torque_Nm: float
+    gear: int

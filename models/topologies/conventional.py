@@ -20,10 +20,13 @@ Controls: ``gear`` (optional; int, 1..n).
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
-from ..components.transmission import stage_input_torque, stage_output_torque
-from .base import Infeasible, Powertrain, make_operation
+from ..components.transmission import stage_input_torque
+from ..physics.conventional import ConventionalRecord
+from .base import Powertrain
 
 
 def schedule_gears(cycle_gear, wheel_torque_Nm, speed_mps) -> np.ndarray:
@@ -93,67 +96,12 @@ class Conventional(Powertrain):
     def control_grid(self, n: int = 21) -> dict:
         return {}
 
-    def _evaluate(self, step, controls):
-        e, gb, fd = self.engine, self.gearbox, self.final_drive
-        gear = np.asarray(controls.get("gear", step.gear))
-        gear = np.where(gear < 0, 0, gear)
-        w_wheel = np.asarray(step.wheel_speed_rad_s, dtype=float)
-        t_wheel = np.asarray(step.wheel_torque_Nm, dtype=float)
-        shape = np.broadcast_shapes(gear.shape, w_wheel.shape)
-        gear = np.broadcast_to(gear, shape)
-        w_wheel = np.broadcast_to(w_wheel, shape)
-        t_wheel = np.broadcast_to(t_wheel, shape)
+    @functools.cached_property
+    def record(self) -> ConventionalRecord:
+        gb, fd = self.gearbox, self.final_drive
+        return ConventionalRecord(engine=self.engine.record, gear_ratios=np.ascontiguousarray(gb.ratios, dtype=float),
+                                  n_gears=int(gb.n_gears), fd_ratio=float(fd.ratio), fd_eta=float(fd.efficiency),
+                                  gb_eta=float(gb.efficiency), aux=float(self.aux_mech_W))
 
-        bad_gear = (gear < 0) | (gear > gb.n_gears)
-        g_safe = np.clip(gear, 0, gb.n_gears)
-        ratio = np.concatenate([[np.nan], gb.ratios])[g_safe]
-        engaged = (g_safe > 0) & (w_wheel > 0)
-        r = np.where(engaged, ratio, 1.0)
-        w_fd_in = w_wheel * fd.ratio
-        t_fd_in = stage_input_torque(t_wheel, fd.ratio, fd.efficiency)
-        w_gb = w_fd_in * r
-        t_gb = stage_input_torque(t_fd_in, r, gb.efficiency)
-
-        driving = t_gb > 0
-        below_idle = w_gb < e.idle_speed_rad_s
-        open_clutch = ~engaged | (below_idle & ~driving)
-        slip = engaged & below_idle & driving
-        w_e = np.where(open_clutch | slip, e.idle_speed_rad_s, w_gb)
-        t_gb = np.where(open_clutch, 0.0, t_gb)
-
-        t_aux = self.aux_mech_W / w_e
-        t_e_req = t_gb + t_aux
-        t_ct = e.closed_throttle_torque(w_e)
-        dragged = t_e_req < t_ct
-        t_e = np.where(dragged, t_ct, t_e_req)
-        fuel = e.fuel_rate(w_e, t_e)
-        cut = dragged & (w_e >= e.fuel_cutoff_speed_rad_s)
-        fuel = np.where(cut, 0.0, fuel)
-
-        # torque actually delivered into the gearbox input, and back to the wheel
-        t_gb_eff = t_e - t_aux
-        t_fd_eff = stage_output_torque(t_gb_eff, r, gb.efficiency)
-        t_wheel_eff = fd.output_torque(t_fd_eff)
-        t_wheel_eff = np.where(open_clutch, 0.0, t_wheel_eff)
-        brake_torque = t_wheel - t_wheel_eff  # <= 0 when the brakes work
-        p_wheel = t_wheel * w_wheel
-        p_brake = -brake_torque * w_wheel
-
-        p_gb_in = np.where(open_clutch, 0.0, t_gb_eff * w_gb)
-        p_fd_in = np.where(open_clutch, 0.0, t_fd_eff * w_fd_in)
-        p_wheel_drv = t_wheel_eff * w_wheel
-        p_clutch = np.where(slip, t_gb_eff * (w_e - w_gb), 0.0)
-        p_e = t_e * w_e
-        p_fuel = fuel * e.lhv_J_per_g
-
-        bad_speed, bad_torque = e.limit_violations(w_e, t_e)
-        flags = (np.where(bad_torque, Infeasible.ENGINE_TORQUE, 0) | np.where(bad_speed, Infeasible.ENGINE_SPEED, 0)
-                 | np.where(bad_gear, Infeasible.CONTROL_RANGE, 0)
-                 | np.where((t_wheel > 1e-9) & (w_wheel > 0) & ~engaged, Infeasible.DRIVELINE_OPEN, 0)
-                 | np.where(brake_torque > 1e-6 * (1 + np.abs(t_wheel)), Infeasible.ENGINE_TORQUE, 0))
-        return make_operation(
-            shape, fuel_rate_g_s=fuel, engine_on=np.ones(shape, dtype=bool), engine_speed_rad_s=w_e,
-            engine_torque_Nm=t_e, bus_power_W=0.0, gear=np.where(engaged, g_safe, 0), ratio=np.where(engaged, ratio, np.nan),
-            wheel_power_W=p_wheel, friction_brake_power_W=p_brake, engine_loss_W=p_fuel - p_e,
-            transmission_loss_W=(p_gb_in - p_fd_in) + (p_fd_in - p_wheel_drv), clutch_loss_W=p_clutch,
-            aux_power_W=self.aux_mech_W + 0.0 * p_e, fuel_power_W=p_fuel, infeasible=flags.astype(np.int64))
+    def _point_args(self, step, controls):
+        return 0, step.wheel_speed_rad_s, step.wheel_torque_Nm, 0.0, 0.0, controls.get("gear", step.gear)

@@ -19,17 +19,21 @@ Bus: ``P_bus = P_el,m(w_m, T_m) - P_gen + P_aux``.
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ..components.engine import optimal_line
-from ..components.transmission import stage_input_torque
-from .base import Infeasible, Powertrain, make_operation, regen_clamp, regen_limit
+from ..physics.series import SeriesRecord, genset_torque_loop
+from ..physics.vector import apply
+from .base import Powertrain
 
 
 class Series(Powertrain):
     """Genset + traction motor."""
 
     kind = "series"
+    power_control = "genset_power_W"
     control_names = ("genset_power_W", "engine_speed_rad_s", "engine_torque_Nm")
 
     def __init__(self, vehicle):
@@ -60,9 +64,7 @@ class Series(Powertrain):
         p_max = float(np.max(self.genset_output(speeds, t_max)))
 
         def point(w, p):
-            t = p / w
-            for _ in range(6):  # P_out = T w - loss(w, -T): fixed point on T
-                t = (p + g.loss(w, -t)) / w
+            t = apply(genset_torque_loop, g.record, w, p, p / w)  # P_out = T w - loss(w, -T)
             ok = (t <= e.max_torque(w) + 1e-9) & (-t >= g.min_torque(w) - 1e-9)
             return t, e.fuel_rate(w, t), ok
 
@@ -76,62 +78,21 @@ class Series(Powertrain):
     def control_grid(self, n: int = 21) -> dict:
         return {"genset_power_W": np.linspace(0.0, self.max_genset_power_W, n)}
 
-    def _evaluate(self, step, controls):
-        e, g, m, red = self.engine, self.generator, self.motor, self.reduction
-        w_wheel = np.asarray(step.wheel_speed_rad_s, dtype=float)
-        t_wheel = np.asarray(step.wheel_torque_Nm, dtype=float)
-        flags = 0
+    @functools.cached_property
+    def record(self) -> SeriesRecord:
+        pl, wl, tl, _ = self._line
+        ok = np.isfinite(wl)
+        f = lambda a: np.ascontiguousarray(a, dtype=float)
+        red = self.reduction
+        return SeriesRecord(engine=self.engine.record, motor=self.motor.record, generator=self.generator.record,
+                            red_ratio=float(red.ratio), red_eta=float(red.efficiency),
+                            max_regen=float(self.max_regen_power_W), aux=float(self.aux_elec_W), line_power=f(pl[ok]),
+                            line_speed=f(wl[ok]), line_torque=f(tl[ok]), line_max_power=float(pl[ok][-1]))
+
+    def _point_args(self, step, controls):
+        w, t = step.wheel_speed_rad_s, step.wheel_torque_Nm
         if "engine_speed_rad_s" in controls or "engine_torque_Nm" in controls:
             if not ("engine_speed_rad_s" in controls and "engine_torque_Nm" in controls):
                 raise KeyError("series powertrain: give engine_speed_rad_s and engine_torque_Nm together")
-            w_e = np.asarray(controls["engine_speed_rad_s"], dtype=float)
-            t_e = np.asarray(controls["engine_torque_Nm"], dtype=float)
-            on = (w_e > 0) & (t_e > 0)
-            w_e = np.where(on, w_e, 0.0)
-            t_e = np.where(on, t_e, 0.0)
-        else:
-            p = np.asarray(controls.get("genset_power_W", 0.0), dtype=float)
-            pl, wl, tl, _ = self._line
-            ok = np.isfinite(wl)
-            on = p > 0
-            flags = np.where((p < 0) | (p > pl[ok][-1] * (1 + 1e-9)), Infeasible.CONTROL_RANGE.value, 0)
-            w_e = np.where(on, np.interp(p, pl[ok], wl[ok]), 0.0)
-            # torque that gives exactly p at that speed (fixed point, as on the line)
-            t_e = np.where(on, np.interp(p, pl[ok], tl[ok]), 0.0)
-            ws = np.where(on, w_e, 1.0)
-            for _ in range(6):
-                t_e = np.where(on, (p + g.loss(ws, -t_e)) / ws, 0.0)
-        fuel = np.where(on, e.fuel_rate(w_e, t_e), 0.0)
-        p_gen = np.where(on, self.genset_output(w_e, t_e), 0.0)
-
-        w_m = w_wheel * red.ratio
-        t_m_req = stage_input_torque(t_wheel, red.ratio, red.efficiency)
-        lim = regen_limit(m, w_m, self.max_regen_power_W)
-        t_m, _ = regen_clamp(t_m_req, lim)
-        t_m = np.where(w_m > 0, t_m, np.where(t_m_req > 0, t_m_req, 0.0))
-        p_m = m.electric_power(w_m, t_m)
-        p_bus = p_m - p_gen + self.aux_elec_W
-
-        t_wh_eff = red.output_torque(t_m)
-        p_wheel = t_wheel * w_wheel
-        p_brake = (t_wh_eff - t_wheel) * w_wheel
-        p_fuel = fuel * e.lhv_J_per_g
-        p_e = t_e * w_e
-
-        shape = np.broadcast_shapes(np.shape(p_bus), np.shape(fuel))
-        bad_es, bad_et = e.limit_violations(w_e, t_e)
-        bad_gs, bad_gt = g.limit_violations(w_e, -t_e)
-        bad_ms, bad_mt = m.limit_violations(w_m, t_m)
-        flags = (np.asarray(flags) | np.where(on & bad_es, Infeasible.ENGINE_SPEED.value, 0)
-                 | np.where(on & bad_et, Infeasible.ENGINE_TORQUE.value, 0)
-                 | np.where(on & bad_gs, Infeasible.GENERATOR_SPEED.value, 0)
-                 | np.where(on & bad_gt, Infeasible.GENERATOR_TORQUE.value, 0)
-                 | np.where(bad_ms, Infeasible.MOTOR_SPEED.value, 0) | np.where(bad_mt, Infeasible.MOTOR_TORQUE.value, 0))
-        return make_operation(
-            shape, fuel_rate_g_s=fuel, engine_on=on, engine_speed_rad_s=w_e, engine_torque_Nm=t_e,
-            motor_speed_rad_s=w_m, motor_torque_Nm=t_m, motor_electric_power_W=p_m,
-            generator_speed_rad_s=w_e, generator_torque_Nm=-t_e, generator_electric_power_W=-p_gen,
-            bus_power_W=p_bus, ratio=red.ratio, wheel_power_W=p_wheel, friction_brake_power_W=p_brake,
-            engine_loss_W=p_fuel - p_e, motor_loss_W=p_m - t_m * w_m, generator_loss_W=p_e - p_gen,
-            transmission_loss_W=t_m * w_m - t_wh_eff * w_wheel, aux_power_W=self.aux_elec_W + 0.0 * p_e,
-            fuel_power_W=p_fuel, infeasible=np.broadcast_to(flags, shape).astype(np.int64))
+            return 1, w, t, controls["engine_speed_rad_s"], controls["engine_torque_Nm"], 0
+        return 0, w, t, controls.get("genset_power_W", 0.0), 0.0, 0

@@ -1,0 +1,179 @@
+"""The traction battery's internal-resistance ("Rint") step, written once.
+
+Sign convention: terminal power ``P`` and current ``I`` > 0 discharging.
+
+    I = 2 P / (V_oc + sqrt(V_oc^2 - 4 R P))      (the physical root; R by the sign of P)
+    V_oc^2 < 4 R P: the battery cannot deliver P (BATTERY_POWER and SOC_WINDOW set)
+    SOC' = SOC - eta I dt / (3600 Q)             (eta = eta_c while charging, else 1)
+    U = V_oc - R I (R by the sign of I), loss R I^2, chemical power V_oc I,
+    stored power eta V_oc I, coulombic loss (eta - 1) V_oc I
+
+``V_oc`` and ``R`` are taken at the SOC at the start of the step, linear in the pack
+tables over SOC (:meth:`models.Battery.soc_tables`). Limits: ``-I_chg (1 + RTOL) <= I <=
+I_dis (1 + RTOL)``, ``SOC_min - SOC_ATOL <= SOC' <= SOC_max + SOC_ATOL``.
+"""
+from collections import namedtuple
+
+import numpy as np
+
+from ..jit import njit
+from .limits import BATTERY_CURRENT, BATTERY_POWER, RTOL, SOC_ATOL, SOC_WINDOW
+from .tables import interp
+
+#: pack tables over SOC (soc, ocv [V], r_discharge, r_charge [ohm]), capacity [Ah],
+#: coulombic efficiency [-], current limits [A] (> 0), SOC window [-]
+RintRecord = namedtuple("RintRecord", "soc ocv r_discharge r_charge capacity_Ah coulombic_efficiency "
+                                      "max_discharge_current max_charge_current soc_min soc_max")
+
+#: one battery step (:func:`step`); ``flags``: the battery's infeasibility bits
+BatteryPoint = namedtuple("BatteryPoint", "current voltage ocv soc_next loss chemical_power stored_power "
+                                          "coulombic_loss flags")
+
+
+@njit(inline="always")
+def rint_current(v, r, p):
+    """``(I, deliverable)``: the Rint current [A] for terminal power ``p`` [W] at open-circuit
+    voltage ``v`` [V] and resistance ``r`` [ohm]; where ``V_oc^2 < 4 R P`` the power cannot be
+    delivered (``deliverable`` False, ``I`` then that of ``sqrt(0)``)."""
+    disc = v * v - 4.0 * r * p
+    return 2.0 * p / (v + np.sqrt(max(disc, 0.0))), disc >= 0.0
+
+
+@njit(inline="always")
+def soc_change(i, eta_c, dt_per_capacity):
+    """SOC change over a step of the current ``i`` [A]; ``dt_per_capacity = dt / (3600 Q)``
+    [1/A] (coulombic efficiency ``eta_c`` on charge)."""
+    eff = eta_c if i < 0 else 1.0
+    return -eff * i * dt_per_capacity
+
+
+@njit
+def dt_per_capacity(b, dt):
+    """``dt / (3600 Q)`` [1/A] of battery ``b`` for a step of ``dt`` [s]."""
+    return dt / (3600.0 * b.capacity_Ah)
+
+
+@njit
+def current_limits(b):
+    """``(lowest, highest)`` admissible current [A] (tolerance included)."""
+    return -b.max_charge_current * (1 + RTOL), b.max_discharge_current * (1 + RTOL)
+
+
+@njit
+def soc_limits(b):
+    """``(lowest, highest)`` admissible next SOC [-] (tolerance included)."""
+    return b.soc_min - SOC_ATOL, b.soc_max + SOC_ATOL
+
+
+@njit
+def ocv(b, soc):
+    """Open-circuit voltage [V] at ``soc``."""
+    return interp(soc, b.soc, b.ocv)
+
+
+@njit
+def resistance(b, soc, discharging):
+    """Internal resistance [ohm] at ``soc`` (discharge or charge table)."""
+    return interp(soc, b.soc, b.r_discharge) if discharging else interp(soc, b.soc, b.r_charge)
+
+
+@njit
+def step(b, soc, p, dt):
+    """The battery step (module docstring) as a :class:`BatteryPoint`."""
+    v = ocv(b, soc)
+    i, deliverable = rint_current(v, resistance(b, soc, p > 0), p)
+    if not deliverable:
+        nan = np.nan
+        return BatteryPoint(nan, nan, v, nan, nan, nan, nan, nan, BATTERY_POWER | SOC_WINDOW)
+    r = resistance(b, soc, i > 0)
+    eff = b.coulombic_efficiency if i < 0 else 1.0
+    soc_next = soc + soc_change(i, b.coulombic_efficiency, dt_per_capacity(b, dt))
+    i_lo, i_hi = current_limits(b)
+    s_lo, s_hi = soc_limits(b)
+    flags = 0
+    if i > i_hi or i < i_lo:
+        flags |= BATTERY_CURRENT
+    if soc_next < s_lo or soc_next > s_hi:
+        flags |= SOC_WINDOW
+    return BatteryPoint(i, v - r * i, v, soc_next, r * i * i, v * i, eff * v * i, (eff - 1.0) * v * i, flags)
+
+
+@njit
+def step_loop(b, soc, p, dt, current, voltage, ocv_, soc_next, loss, chemical, stored, coulombic, flags):
+    """:func:`step` at every point of the flat arrays ``soc``, ``p``, ``dt``."""
+    for k in range(soc.size):
+        s = step(b, soc[k], p[k], dt[k])
+        current[k], voltage[k], ocv_[k], soc_next[k] = s.current, s.voltage, s.ocv, s.soc_next
+        loss[k], chemical[k], stored[k], coulombic[k], flags[k] = (s.loss, s.chemical_power, s.stored_power,
+                                                                    s.coulombic_loss, s.flags)
+
+
+@njit
+def soc_next_row(b, soc, power, dt, soc_next, flags):
+    """:func:`step` at one SOC for each terminal power of ``power``: next SOC and flags."""
+    for j in range(power.size):
+        s = step(b, soc, power[j], dt)
+        soc_next[j] = s.soc_next
+        flags[j] = s.flags
+
+
+@njit
+def max_discharge_power(b, soc):
+    """Largest terminal power [W] within the current limit and ``V_oc^2 / 4R``."""
+    v = ocv(b, soc)
+    r = resistance(b, soc, True)
+    i = min(b.max_discharge_current, v / (2 * r))
+    return (v - r * i) * i
+
+
+@njit
+def max_charge_power(b, soc):
+    """Largest charging terminal power as a negative number [W] (current limit)."""
+    v = ocv(b, soc)
+    r = resistance(b, soc, False)
+    i = -b.max_charge_current
+    return (v - r * i) * i
+
+
+@njit
+def current_loop(b, soc, p, current, undeliverable):
+    for k in range(soc.size):
+        i, ok = rint_current(ocv(b, soc[k]), resistance(b, soc[k], p[k] > 0), p[k])
+        current[k] = i if ok else np.nan
+        undeliverable[k] = not ok
+
+
+@njit
+def ocv_loop(b, soc, out):
+    for k in range(out.size):
+        out[k] = ocv(b, soc[k])
+
+
+@njit
+def resistance_loop(b, soc, discharging, out):
+    for k in range(out.size):
+        out[k] = resistance(b, soc[k], discharging[k] != 0)
+
+
+@njit
+def max_discharge_power_loop(b, soc, out):
+    for k in range(out.size):
+        out[k] = max_discharge_power(b, soc[k])
+
+
+@njit
+def max_charge_power_loop(b, soc, out):
+    for k in range(out.size):
+        out[k] = max_charge_power(b, soc[k])
+
+
+@njit
+def trajectory(b, soc0, power, dt, soc, current, voltage, soc_next, loss, chemical, stored, coulombic, flags):
+    """The battery carried through a sequence of steps from ``soc0``: ``soc[k]`` at the start
+    of step ``k`` (``soc`` has one entry more than ``power``), the other outputs per step."""
+    soc[0] = soc0
+    for k in range(power.size):
+        s = step(b, soc[k], power[k], dt[k])
+        current[k], voltage[k], soc_next[k], loss[k] = s.current, s.voltage, s.soc_next, s.loss
+        chemical[k], stored[k], coulombic[k], flags[k] = s.chemical_power, s.stored_power, s.coulombic_loss, s.flags
+        soc[k + 1] = s.soc_next

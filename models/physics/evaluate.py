@@ -1,0 +1,66 @@
+"""Every topology's operating point behind one function, and the compiled loops over it.
+
+A topology's record type is registered with its point function
+``point(rec, mode, w_wheel, t_wheel, a, b, gear, out)`` (:func:`register_topology`):
+``w_wheel`` [rad/s], ``t_wheel`` [N m] at the driven wheels, ``a`` the engine (or genset)
+power [W], ``b`` the explicit control of ``mode`` 1 (CVT ratio or gear, engine speed,
+engine torque), ``gear`` the step's gear; the point's fields go into ``out`` (``N_OUT``
+floats, :mod:`.point`). :func:`operating_point` dispatches on the record's type at
+compile time, so the loops here serve every registered topology.
+"""
+from numba.extending import overload
+
+from ..jit import njit
+from . import conventional, parallel, power_split, series
+
+_POINTS = {}
+
+
+def register_topology(record_class, point):
+    """Register the compiled point function of a topology's record type (module docstring)."""
+    _POINTS[record_class] = point
+
+
+def _point_of(rec):
+    cls = getattr(rec, "instance_class", None) or type(rec)
+    if cls not in _POINTS:
+        raise TypeError(f"no topology registered for record type {cls.__name__} "
+                        f"(models.physics.evaluate.register_topology)")
+    return _POINTS[cls]
+
+
+def operating_point(rec, mode, w_wheel, t_wheel, a, b, gear, out):
+    """The operating point of the topology of record ``rec`` into ``out`` (module docstring)."""
+    return _point_of(rec)(rec, mode, w_wheel, t_wheel, a, b, gear, out)
+
+
+@overload(operating_point)
+def _operating_point(rec, mode, w_wheel, t_wheel, a, b, gear, out):
+    fn = _point_of(rec)
+    return lambda rec, mode, w_wheel, t_wheel, a, b, gear, out: fn(rec, mode, w_wheel, t_wheel, a, b, gear, out)
+
+
+register_topology(conventional.ConventionalRecord, conventional.point)
+register_topology(parallel.ParallelRecord, parallel.point)
+register_topology(series.SeriesRecord, series.point)
+register_topology(power_split.PowerSplitRecord, power_split.point)
+
+
+@njit
+def points(rec, mode, w_wheel, t_wheel, a, b, gear, out):
+    """:func:`operating_point` at every point of the flat arrays into ``out[k]``."""
+    for k in range(w_wheel.size):
+        operating_point(rec, mode, w_wheel[k], t_wheel[k], a[k], b[k], gear[k], out[k])
+
+
+@njit
+def point_into(rec, mode, w_wheel, t_wheel, a, b, gear, out):
+    """:func:`operating_point` at one point (the forward model's step)."""
+    operating_point(rec, mode, w_wheel, t_wheel, a, b, gear, out)
+
+
+@njit
+def row(rec, w_wheel, t_wheel, gear, powers, out):
+    """The default operating point (mode 0) at each power of ``powers`` at one step."""
+    for j in range(powers.size):
+        operating_point(rec, 0, w_wheel, t_wheel, powers[j], 0.0, gear, out[j])

@@ -1,0 +1,12 @@
+"""The operating point as the kernels write it: one row of ``N_OUT`` floats per point, the
+fields of :class:`models.Operation` before the battery step, in this order (``engine_on``
+0/1, ``gear`` and ``infeasible`` whole numbers as floats). ``O_<NAME>`` is a field's column.
+"""
+POINT_FIELDS = ("fuel_rate_g_s", "engine_on", "engine_speed_rad_s", "engine_torque_Nm", "motor_speed_rad_s",
+                "motor_torque_Nm", "motor_electric_power_W", "generator_speed_rad_s", "generator_torque_Nm",
+                "generator_electric_power_W", "bus_power_W", "gear", "ratio", "wheel_power_W",
+                "friction_brake_power_W", "engine_loss_W", "motor_loss_W", "generator_loss_W",
+                "transmission_loss_W", "clutch_loss_W", "aux_power_W", "fuel_power_W", "infeasible")
+N_OUT = len(POINT_FIELDS)
+(O_FUEL, O_ON, O_WE, O_TE, O_WM, O_TM, O_PM, O_WG, O_TG, O_PG, O_BUS, O_GEAR, O_RATIO, O_WHEEL, O_BRAKE, O_ELOSS,
+ O_MLOSS, O_GLOSS, O_TLOSS, O_CLOSS, O_AUX, O_PFUEL, O_FLAGS) = range(N_OUT)

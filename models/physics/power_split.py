@@ -1,0 +1,191 @@
+"""Power-split hybrid's operating point (equations: :mod:`models.topologies.power_split`).
+
+The least-fuel engine speed (no engine speed given): among the candidate speeds, the one of
+least cost ``fuel + BUS_TIE_WEIGHT P_bus`` among the feasible ones (the first on equal
+cost), or the first candidate where none is feasible. The candidates are visited by
+increasing fuel (which depends on the engine power and speed alone) and the search stops
+once no further candidate can cost as little (its cost is at least
+``fuel + BUS_TIE_WEIGHT P_bus,floor``, ``P_bus,floor`` a bound below the bus power of any
+feasible point).
+"""
+from collections import namedtuple
+
+import numpy as np
+
+from ..jit import njit
+from . import engine as E
+from . import machine as M
+from .driveline import stage_in, stage_out
+from .limits import (BRAKE_RTOL, CONTROL_RANGE, ENGINE_SPEED, ENGINE_TORQUE, GENERATOR_SPEED, GENERATOR_TORQUE,
+                     MOTOR_SPEED, MOTOR_TORQUE)
+from .point import (O_AUX, O_BRAKE, O_BUS, O_ELOSS, O_FLAGS, O_FUEL, O_GEAR, O_GLOSS, O_MLOSS, O_ON, O_PFUEL, O_PG,
+                    O_PM, O_RATIO, O_TE, O_TG, O_TLOSS, O_TM, O_WE, O_WG, O_WHEEL, O_WM)
+
+#: [g/s per W]: candidate cost = fuel rate + BUS_TIE_WEIGHT * bus power
+BUS_TIE_WEIGHT = 1e-12
+#: relative margin for the rounding of the cost sums (far above 1 ulp)
+COST_ROUNDING = 1e-12
+
+#: engine, motor (MG2), generator (MG1) records; sun / ring teeth; final drive ratio and
+#: efficiency; max_regen [W]; aux electrical power [W]; bus_floor: no feasible point draws
+#: less from the bus [W]; speed_candidates: engine speeds of the least-fuel search [rad/s]
+PowerSplitRecord = namedtuple("PowerSplitRecord", "engine motor generator sun ring fd_ratio fd_eta max_regen aux "
+                                                  "bus_floor speed_candidates")
+
+
+@njit
+def sun_speed(ps, w_e, w_r):
+    """MG1 (sun) speed [rad/s] by Willis: ``((Ns + Nr) w_e - Nr w_r) / Ns``."""
+    return ((ps.sun + ps.ring) * w_e - ps.ring * w_r) / ps.sun
+
+
+@njit
+def operating_point(ps, w_wheel, t_wheel, p_e, w_e_on, w_e_off, out):
+    """The operating point at engine power ``p_e`` [W] and fuelled engine speed ``w_e_on``
+    into ``out``; ``w_e_off``: the unfuelled engine's speed (NaN: the default, at rest or
+    spun just fast enough to keep MG1 within its speed range)."""
+    e, m, g = ps.engine, ps.motor, ps.generator
+    ns, nr = ps.sun, ps.ring
+    on = p_e > 0
+    w_r = w_wheel * ps.fd_ratio
+    w_spin0 = (nr * w_r + ns * g.min_speed) / (ns + nr)
+    w_spin = w_spin0 if w_spin0 != w_spin0 else max(0.0, w_spin0)
+    w_off = w_spin if w_e_off != w_e_off else w_e_off
+    spun = (not on) and (w_off > 0)
+    w_e = w_e_on if on else w_off
+    if on:
+        t_e = p_e / w_e if w_e > 0 else np.nan
+    else:
+        t_e = E.closed_throttle_torque(e, w_off) if spun else 0.0
+    t_r_req = stage_in(t_wheel, ps.fd_ratio, ps.fd_eta)
+    t_sun = t_e * ns / (ns + nr)
+    t_ring = t_e * nr / (ns + nr)
+    t_g = -t_sun
+    w_g = sun_speed(ps, w_e, w_r)
+    t_m_req = t_r_req - t_ring
+    lim = M.regen_limit(m, w_r, ps.max_regen)
+    braking = (not on) and (t_m_req < 0)
+    t_m_cl = lim if t_m_req < lim else t_m_req
+    t_m = t_m_cl if braking else t_m_req
+    if (w_r <= 0) and (t_m < 0):
+        t_m = 0.0
+    fuel = E.fuel_rate(e, w_e, t_e) if on else 0.0
+    p_g = M.electric_power(g, w_g, t_g)
+    p_m = M.electric_power(m, w_r, t_m)
+    p_bus = p_g + p_m + ps.aux
+    t_r_eff = t_ring + t_m
+    t_wh_eff = stage_out(t_r_eff, ps.fd_ratio, ps.fd_eta)
+    p_wheel = t_wheel * w_wheel
+    p_brake = (t_wh_eff - t_wheel) * w_wheel
+    p_fuel = fuel * e.lhv
+    p_e_b = t_e * w_e
+    bad_es, bad_et = E.violations(e, w_e, t_e)
+    bad_gs, bad_gt = M.violations(g, w_g, t_g)
+    bad_ms, bad_mt = M.violations(m, w_r, t_m)
+    flags = 0
+    if p_e < 0:
+        flags |= CONTROL_RANGE
+    if (on and bad_es) or (spun and (w_e > e.max_speed)):
+        flags |= ENGINE_SPEED
+    if on and bad_et:
+        flags |= ENGINE_TORQUE
+    if bad_gs:
+        flags |= GENERATOR_SPEED
+    if bad_gt:
+        flags |= GENERATOR_TORQUE
+    if bad_ms:
+        flags |= MOTOR_SPEED
+    if bad_mt:
+        flags |= MOTOR_TORQUE
+    if p_brake < -BRAKE_RTOL * (1.0 + abs(p_wheel)):
+        flags |= MOTOR_TORQUE
+    out[:] = 0.0
+    out[O_FUEL], out[O_ON], out[O_WE], out[O_TE] = fuel, 1.0 if on else 0.0, w_e, t_e
+    out[O_WM], out[O_TM], out[O_PM] = w_r, t_m, p_m
+    out[O_WG], out[O_TG], out[O_PG], out[O_BUS] = w_g, t_g, p_g, p_bus
+    out[O_GEAR], out[O_RATIO] = -1.0, np.nan
+    out[O_WHEEL], out[O_BRAKE], out[O_ELOSS], out[O_MLOSS] = p_wheel, p_brake, p_fuel - p_e_b, p_m - t_m * w_r
+    out[O_GLOSS], out[O_TLOSS] = p_g - t_g * w_g, t_r_eff * w_r - t_wh_eff * w_wheel
+    out[O_AUX], out[O_PFUEL], out[O_FLAGS] = ps.aux + 0.0 * p_e, p_fuel, flags
+
+
+@njit
+def candidates(ps, p_e, fuel, order, ok):
+    """Per candidate speed at a fuelled power ``p_e``: the fuel rate ``F(w_k, p_e / w_k)``
+    into ``fuel``, the candidates by increasing fuel (stable) into ``order``, and into ``ok``
+    whether the engine's speed range and full load allow it."""
+    cand = ps.speed_candidates
+    n = cand.size
+    for k in range(n):
+        t_e = p_e / cand[k]
+        fuel[k] = E.fuel_rate(ps.engine, cand[k], t_e)
+        bad_s, bad_t = E.violations(ps.engine, cand[k], t_e)
+        ok[k] = not (bad_s or bad_t)
+        order[k] = k
+    for a in range(1, n):  # insertion sort by fuel (stable)
+        k = order[a]
+        b = a - 1
+        while b >= 0 and fuel[order[b]] > fuel[k]:
+            order[b + 1] = order[b]
+            b -= 1
+        order[b + 1] = k
+
+
+@njit
+def least_cost_point(ps, w_wheel, t_wheel, p_e, fuel, order, ok, out):
+    """The operating point at the least-cost candidate speed (module docstring) into
+    ``out``; ``fuel``, ``order``, ``ok`` from :func:`candidates` at the same power."""
+    cand = ps.speed_candidates
+    w_r = w_wheel * ps.fd_ratio
+    best, kb = np.inf, 0
+    if not M.speed_violated(ps.motor, w_r):  # else every candidate is infeasible (MG2 speed): the first
+        for a in range(cand.size):
+            k = order[a]
+            if best < np.inf and fuel[k] + BUS_TIE_WEIGHT * ps.bus_floor > best + COST_ROUNDING * (1.0 + abs(best)):
+                break  # this and every later candidate costs more than the best
+            if not ok[k]:
+                continue
+            if M.speed_violated(ps.generator, sun_speed(ps, cand[k], w_r)):
+                continue  # MG1 out of its speed range: infeasible
+            operating_point(ps, w_wheel, t_wheel, p_e, cand[k], np.nan, out)
+            c = out[O_FUEL] + BUS_TIE_WEIGHT * out[O_BUS] if out[O_FLAGS] == 0 else np.inf
+            if c < best or (c == best and k < kb):
+                best, kb = c, k
+    operating_point(ps, w_wheel, t_wheel, p_e, cand[kb], np.nan, out)
+
+
+@njit
+def point(ps, mode, w_wheel, t_wheel, a, b, gear, out):
+    """Generic operating point: engine power ``a``; ``mode`` 1: at engine speed ``b`` (also
+    the unfuelled engine's, held by MG1), else at the least-cost candidate speed."""
+    if mode == 1:
+        operating_point(ps, w_wheel, t_wheel, a, b, b, out)
+        return
+    cand = ps.speed_candidates
+    if not a > 0:  # unfuelled: the candidate does not matter, the first
+        operating_point(ps, w_wheel, t_wheel, a, cand[0], np.nan, out)
+        return
+    n = cand.size
+    fuel, order, ok = np.empty(n), np.empty(n, np.int64), np.empty(n, np.bool_)
+    candidates(ps, a, fuel, order, ok)
+    least_cost_point(ps, w_wheel, t_wheel, a, fuel, order, ok, out)
+
+
+@njit
+def candidate_tables(ps, powers, fuel, order, ok):
+    """:func:`candidates` for each power of a fixed grid (rows)."""
+    for j in range(powers.size):
+        if powers[j] > 0:
+            candidates(ps, powers[j], fuel[j], order[j], ok[j])
+
+
+@njit
+def row(ps, w_wheel, t_wheel, powers, fuel, order, ok, out):
+    """The default operating point at each power of ``powers`` at one step, with the
+    candidate tables of :func:`candidate_tables` for the same powers."""
+    cand = ps.speed_candidates
+    for j in range(powers.size):
+        if powers[j] > 0:
+            least_cost_point(ps, w_wheel, t_wheel, powers[j], fuel[j], order[j], ok[j], out[j])
+        else:
+            operating_point(ps, w_wheel, t_wheel, powers[j], cand[0], np.nan, out[j])
