@@ -202,6 +202,7 @@ class _Policy(abc.ABC):
         self.message = ""
         self._fast = None
         self._times = None
+        self.by_row = True  # one step's grid by Powertrain.row / point (False: Powertrain.evaluate)
         self.setup()
 
     # -- to override ---------------------------------------------------------------------
@@ -276,7 +277,7 @@ class _Policy(abc.ABC):
         grid is the powertrain's engine or genset power (then :meth:`Powertrain.point` and
         :meth:`Powertrain.row` evaluate it without the array overhead: the forward model calls
         the policy once a second), else None."""
-        if np.size(steps.time_s) != 1 or self.pt.power_control != self.control_name:
+        if not self.by_row or np.size(steps.time_s) != 1 or self.pt.power_control != self.control_name:
             return None
         g = np.ravel(np.asarray(steps.gear))
         return (float(np.ravel(steps.wheel_speed_rad_s)[0]), float(np.ravel(steps.wheel_torque_Nm)[0]),

@@ -1,8 +1,8 @@
-"""The ECMS policy's compiled grid evaluation gives the reference's decisions, bit for bit.
+"""The ECMS policy's grid by ``Powertrain.row`` gives the decisions of ``Powertrain.evaluate``, bit for bit.
 
-:class:`ems.ecms.EcmsPolicy` evaluates its control grid at the actual demand through the
-compiled row of :class:`models.topologies.scalar.ScalarPowertrain` where it applies (as the DP
-policy does); ``policy._fast = None`` forces the reference ``Powertrain.evaluate``. Checked:
+:class:`ems.ecms.EcmsPolicy` evaluates its control grid at the actual demand by
+:meth:`Powertrain.row` where the grid is the engine power alone (as the DP policy does);
+``policy._powers = None`` makes it evaluate through ``Powertrain.evaluate``. Checked:
 the rows fed to :func:`ems.ecms.decide` and the decisions on random demands of every hybrid,
 and whole closed-loop ECE runs (tuned ECMS and A-ECMS) with identical time series and books.
 """
@@ -34,7 +34,7 @@ def demand(w, tq, gear, dt=1.0):
 def policies(strategy, problem):
     fast = strategy.controller(problem)
     ref = copy.copy(fast)  # the same tuned policy (simulate resets its state) ...
-    ref._fast = None  # ... evaluating through Powertrain.evaluate (the reference)
+    ref._powers = None  # ... evaluating through Powertrain.evaluate
     return fast, ref
 
 
@@ -56,7 +56,7 @@ def test_rows_and_decisions_equal_the_reference(name):
         state = {"soc": soc, "engine_on": bool(rng.random() < 0.5), "speed_mps": w * 0.3, "time_s": 0.0}
         assert fast(0.0, state, d) == ref(0.0, state, d)
         assert fast.last.index == ref.last.index
-    assert fast._fast is not None  # the compiled path was taken
+    assert fast._powers is not None  # the row path was taken
 
 
 @pytest.mark.parametrize("strategy", [ems.ECMS(), ems.AdaptiveECMS()], ids=["ecms", "aecms"])

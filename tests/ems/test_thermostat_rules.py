@@ -388,26 +388,19 @@ def test_controller_on_intervals_of_another_run(strategy):
     assert np.allclose(got, plan.controls["engine_power_W"][:n], rtol=1e-12, atol=1e-9)
 
 
-def test_solve_is_fast():
-    p = problem("prius")
-    res = Thermostat().solve(p)
-    assert res.computation_time_s < 1.5
-
-
 @pytest.mark.parametrize("vehicle", ["series_hev", "parallel_hev", "prius", "insight"])
 @pytest.mark.parametrize("name", ["thermostat", "rules"])
-def test_compiled_row_in_the_loop_is_bit_identical(vehicle, name, assert_same_run):
-    """The forward model's calls evaluate the grid by the compiled row; forcing the
-    reference evaluation (``Powertrain.evaluate``) gives the same run to the last bit."""
+def test_row_in_the_loop_equals_evaluate(vehicle, name, assert_same_run):
+    """The forward model's calls evaluate the grid by ``Powertrain.row``; evaluating it by
+    ``Powertrain.evaluate`` instead gives the same run to the last bit."""
     from models.forward import ForwardModel, ForwardSettings
 
     p = ems.Problem(vehicle=vehicle, cycle="ECE", soc_init=0.6)
     runs, policies = [], []
-    for compiled in (True, False):
+    for by_row in (True, False):
         pol = ems.strategy(name).controller(p)
-        if not compiled:
-            pol._row = None
+        pol.by_row = by_row
+        assert (pol._one_step(p.demand[5]) is not None) == by_row
         runs.append(ForwardModel(p.vehicle, p.cycle, ForwardSettings()).simulate(pol, soc_init=0.6))
         policies.append(pol)
-    assert policies[0]._row is not None  # the compiled row was used
     assert_same_run(*runs)

@@ -1,13 +1,14 @@
-"""The fast paths of the backward model give what the straightforward algorithms give.
+"""The searches of the backward model give what the straightforward algorithms give
+(oracles written here, independently of :mod:`models.physics`).
 
-* :class:`models.maps.Map2D`: the bucket-table cell lookup equals ``searchsorted`` and the
-  interpolation equals the plain bilinear formula, bit for bit.
-* Power split without an engine speed: the least-fuel search
-  (:meth:`PowerSplit._least_fuel_operation`) equals evaluating all candidate speeds and
-  taking the least cost (:meth:`PowerSplit._evaluate_reference`), on every NEDC step, also
-  with a fuel map full of ties (where the bus-power term decides).
-* Parallel CVT without a ratio: the engine-off ratio search on the unfuelled points only
-  equals evaluating all nine ratios everywhere and keeping the first of least bus power.
+* :class:`models.maps.Map2D` (the compiled map) equals the plain bilinear formula with
+  ``searchsorted``, bit for bit.
+* Power split without an engine speed: the least-fuel search with its early stop equals
+  evaluating every candidate speed explicitly and taking the least cost
+  ``fuel + 1e-12 P_bus`` (the first on ties), on every NEDC step, also with a fuel map
+  full of ties (where the bus-power term decides).
+* Parallel CVT without a ratio: the engine-off ratio equals evaluating all nine ratios
+  explicitly and keeping the first of least feasible bus power.
 """
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ import pytest
 
 import cycles
 import models
-from models.maps import Map2D, _Axis
+from models.maps import Map2D
 from models.topologies.base import Operation, StepDemand
 
 N_CONTROLS = 11  # coarse grid: every NEDC step x 11 controls (x 25 speeds for the reference)
@@ -72,21 +73,6 @@ def hard_queries(a, rng):
     return np.concatenate([near, rng.uniform(a[0] - 1.0, a[-1] + 1.0, 100), [a[0] - 1e9, a[-1] + 1e9, -np.inf, np.inf, np.nan]])
 
 
-@pytest.mark.parametrize("axis", [np.array([0.0, 1.0]), np.array([-5.5, 0.0, 0.1, 0.3, 7.0, 1e3]),
-                                  np.array([104.72, 209.44, 314.16, 418.88]) * 1.0000001,
-                                  np.array([0.0, 1e-9, 1.0, 2.0])])  # too uneven for the table
-def test_axis_lookup_equals_searchsorted(axis):
-    q = hard_queries(axis, np.random.default_rng(0))
-    lookup = _Axis(axis)
-    assert (lookup.cell_of_bucket is None) == (axis[1] == 1e-9)
-    i, t = lookup.locate(q)
-    qc = np.clip(q, axis[0], axis[-1])
-    i_ref = np.clip(np.searchsorted(axis, qc, side="right") - 1, 0, axis.size - 2)
-    finite = ~np.isnan(q)
-    np.testing.assert_array_equal(i[finite], i_ref[finite])
-    np.testing.assert_array_equal(t, (qc - axis[i_ref]) / (axis[i_ref + 1] - axis[i_ref]))
-
-
 @pytest.mark.parametrize("name", ["prius", "insight", "series_hev"])
 def test_map2d_equals_plain_bilinear_on_shipped_maps(name):
     veh = models.load_vehicle(name)
@@ -112,10 +98,33 @@ def power_split_cases(pt, d):
             (d[700], np.float64(0.0))]                              # one step, engine off
 
 
+def power_split_reference(pt, step, p):
+    """Every candidate speed evaluated explicitly at every point of the default's output,
+    the least cost ``fuel + 1e-12 P_bus`` among the feasible ones (``argmin``: the first on
+    ties, the first where none is feasible); unfuelled points (no candidate matters) as
+    evaluated."""
+    default = pt.evaluate(step, {"engine_power_W": p})
+    _, w, t, pw, _, _ = pt._point_args(step, {"engine_power_W": p})  # the points' wheel speed, torque, power
+    w, t, pw = (np.ascontiguousarray(a, dtype=float).reshape(-1, 1) for a in np.broadcast_arrays(w, t, pw))
+    shape = default.fuel_rate_g_s.shape
+    n = w.shape[0]
+    flat = StepDemand(time_s=np.zeros((n, 1)), dt_s=np.ones((n, 1)), speed_mps=np.zeros((n, 1)),
+                      acceleration_mps2=np.zeros((n, 1)), wheel_speed_rad_s=w, wheel_torque_Nm=t,
+                      gear=np.zeros((n, 1), dtype=int))
+    pp = pw
+    op = pt.evaluate(flat, {"engine_power_W": pp, "engine_speed_rad_s": pt.speed_candidates})
+    cost = np.where(op.infeasible == 0, op.fuel_rate_g_s + 1e-12 * op.bus_power_W, np.inf)
+    best = np.argmin(cost, axis=-1)[:, None]
+    pick = lambda a: np.take_along_axis(np.broadcast_to(a, cost.shape), best, axis=-1)[:, 0].reshape(shape)
+    on = pp[:, 0].reshape(shape) > 0
+    return Operation(**{f.name: None if getattr(op, f.name) is None
+                        else np.where(on, pick(getattr(op, f.name)), getattr(default, f.name)) for f in fields(Operation)})
+
+
 def test_power_split_least_fuel_equals_all_candidates_on_nedc():
     pt, d = nedc("prius")
     for step, p in power_split_cases(pt, d):
-        assert_same_operation(pt.evaluate(step, {"engine_power_W": p}), pt._evaluate_reference(step, np.asarray(p)))
+        assert_same_operation(pt.evaluate(step, {"engine_power_W": p}), power_split_reference(pt, step, p))
 
 
 @pytest.mark.parametrize("flat_below", [0.6, 1.0])
@@ -126,15 +135,17 @@ def test_power_split_with_fuel_ties_lets_the_bus_power_decide(flat_below):
     pt = models.load_vehicle("prius").powertrain
     m = pt.engine.fuel_map
     pt.engine = replace(pt.engine, fuel_map=Map2D(m.x, m.y, np.maximum(m.z, np.quantile(m.z, flat_below))))
+    vars(pt).pop("record", None)  # the powertrain's record is built from its engine
     for step, p in power_split_cases(pt, d)[:2]:
-        assert_same_operation(pt.evaluate(step, {"engine_power_W": p}), pt._evaluate_reference(step, np.asarray(p)))
+        assert_same_operation(pt.evaluate(step, {"engine_power_W": p}), power_split_reference(pt, step, p))
 
 
 def test_power_split_bus_floor_bounds_every_feasible_candidate():
     pt, d = nedc("prius")
     s = column(d.steps)
     p = np.asarray(pt.control_grid(N_CONTROLS)["engine_power_W"])
-    op = pt._evaluate_at(s.wheel_speed_rad_s[..., None], s.wheel_torque_Nm[..., None], p[None, :, None], pt.speed_candidates)
+    s3 = StepDemand(**{f.name: np.asarray(getattr(s, f.name))[..., None] for f in fields(StepDemand)})
+    op = pt.evaluate(s3, {"engine_power_W": p[None, :, None], "engine_speed_rad_s": pt.speed_candidates})
     ok = op.infeasible == 0
     assert ok.any() and np.min(op.bus_power_W[ok]) > pt._bus_floor_W
 
@@ -151,7 +162,7 @@ def parallel_reference(pt, step, p):
     r_on = np.where(np.isfinite(r_on), r_on, tx.ratio_max)  # the line ratio; the largest at standstill
     best, best_score = None, None
     for rc in np.linspace(tx.ratio_min, tx.ratio_max, 9):
-        op = pt._evaluate_at(w, t, p, np.where(p <= 0, rc, r_on))
+        op = pt.evaluate(step, {"engine_power_W": p, "cvt_ratio": np.where(p <= 0, rc, r_on)})
         score = np.where(op.infeasible == 0, op.bus_power_W, np.inf)
         if best is None:
             best, best_score = op, score

@@ -564,19 +564,8 @@ def assert_physical(run, veh, speed_tol_kmh=2.0):
     assert abs(run.books["relative_residual"]) < 1e-9
 
 
-def compiled_and_reference(veh, cyc, make_policy):
-    runs = []
-    for compiled in (True, False):
-        policy = make_policy()
-        if not compiled and hasattr(policy, "_fast"):
-            policy._fast = None
-        runs.append(ForwardModel(veh, cyc, compiled=compiled).simulate(policy, 0.6))
-    fast, ref = runs
-    for k in ref.data:
-        if k != "engine_state":
-            assert np.array_equal(fast.data[k], ref.data[k], equal_nan=True), k
-    assert np.array_equal(fast.soc, ref.soc) and fast.books == ref.books
-    return fast
+def simulate(veh, cyc, make_policy):
+    return ForwardModel(veh, cyc).simulate(make_policy(), 0.6)
 
 
 def test_insight_upshift_on_the_hwfet_under_dp_stays_physical():
@@ -588,7 +577,7 @@ def test_insight_upshift_on_the_hwfet_under_dp_stays_physical():
     the motor assists up to the battery's 80 A: within 2 km/h, the SOC in the window."""
     veh, cyc = vehicle("insight"), hwfet_slice()
     p = ems.Problem(vehicle=veh, cycle=cyc, soc_init=0.6)
-    run = compiled_and_reference(veh, cyc, lambda: DP.controller(p))
+    run = simulate(veh, cyc, lambda: DP.controller(p))
     assert_physical(run, veh)
     gear, t = run.data["gear [-]"], run.time_s
     assert gear[np.searchsorted(t, 19.9)] == 2 and gear[np.searchsorted(t, 20.5)] == 3
@@ -602,5 +591,5 @@ def test_a_held_engine_power_above_full_load_gives_the_full_load(power_W):
     """A strategy holding more engine power than the engine has at its speed: the engine gives
     its full-load torque (never more), the rest of the powertrain and the driver what they can."""
     veh, cyc = vehicle("insight"), hwfet_slice()
-    run = compiled_and_reference(veh, cyc, lambda: (lambda t, state, demand: {"engine_power_W": power_W}))
+    run = simulate(veh, cyc, lambda: (lambda t, state, demand: {"engine_power_W": power_W}))
     assert_physical(run, veh)

@@ -4,7 +4,7 @@ The thesis DC machine (k 0.85, R 0.5, L 0.05 H) as the series HEV's traction mot
 (``models.load_vehicle("series_hev", overrides={"motor.type": "dc", ...})``): the exact
 current step against the analytic first-order response (and against a fine numerical
 integration where the voltage saturates), the current's step-by-step response inside the
-closed loop, the books with the magnetic energy, compiled = reference, the limit of a fast
+closed loop, the books with the magnetic energy, the limit of a fast
 controller, and the option off leaving the model as it was.
 """
 from __future__ import annotations
@@ -32,10 +32,10 @@ def battery_only(t, state, demand):
 
 
 @lru_cache(maxsize=None)
-def run(dc=True, wc=30.0, compiled=True):
+def run(dc=True, wc=30.0):
     cyc = cycles.load("ECE")
     s = ForwardSettings(dc_inductance=dc, dc_current_bandwidth_rad_s=wc)
-    return ForwardModel(dc_vehicle(), cyc, s, compiled=compiled).simulate(battery_only, 0.6)
+    return ForwardModel(dc_vehicle(), cyc, s).simulate(battery_only, 0.6)
 
 
 def rk4(i0, i_ref, w, h, wc, u_max, n=20000):
@@ -126,14 +126,6 @@ def test_books_close_with_the_magnetic_energy():
     assert np.max(0.5 * L * i ** 2) > 10.0
     assert abs(b["wheel_residual"]) < 1e-3
     assert r.infeasible_steps == 0 and np.max(np.abs(r.speed_error_kmh())) < 2.5
-
-
-def test_compiled_equals_reference_with_the_option():
-    fast, ref = run(compiled=True), run(compiled=False)
-    for k in ref.data:
-        if k != "engine_state":
-            assert np.array_equal(fast.data[k], ref.data[k], equal_nan=True), k
-    assert fast.books == ref.books
 
 
 def test_a_fast_controller_approaches_the_quasi_static_machine():

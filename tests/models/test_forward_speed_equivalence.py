@@ -1,15 +1,14 @@
-"""The compiled fast paths of the forward model give what the reference paths give, bit for bit.
+"""The one-point paths of the forward model give what the array paths give, bit for bit.
 
-* :class:`models.topologies.scalar.ScalarPowertrain.point` equals
-  :meth:`Powertrain.evaluate` at one scalar step, on random operating points of every shipped
-  vehicle (standstill, traction, braking; engine on and off; the explicit controls the
-  forward model uses: series engine point, power-split engine speed, CVT ratio, gear).
-* :meth:`ScalarPowertrain.row` (the DP policy's grid at one step) equals ``evaluate`` of the
-  control grid, and :func:`battery_row` / :func:`battery_point` equal ``Battery.step`` /
-  ``Battery.step_scalar``.
-* The whole closed loop: ``ForwardModel(..., compiled=True)`` and ``compiled=False`` give the
-  same time series, books and counts on the ECE with the DP policy (whose compiled grid
-  evaluation is then also exercised) for every vehicle.
+* :meth:`Powertrain.point` equals :meth:`Powertrain.evaluate` at one scalar step, on random
+  operating points of every shipped vehicle (standstill, traction, braking; engine on and
+  off; the explicit controls the forward model uses: series engine point, power-split engine
+  speed, CVT ratio, gear).
+* :meth:`Powertrain.row` (the DP policy's grid at one step) equals ``evaluate`` of the
+  control grid, and :meth:`Battery.step_point` and the battery row equal ``Battery.step``.
+* The whole closed loop: the DP policy's grid by ``Powertrain.row`` and by
+  ``Powertrain.evaluate`` give the same time series, books and counts on the ECE for every
+  vehicle.
 """
 from __future__ import annotations
 
@@ -21,8 +20,9 @@ import pytest
 import ems
 import models
 from models.forward import ForwardModel
+from models.physics.battery import soc_next_row
+from models.physics.point import O_BUS, POINT_FIELDS
 from models.topologies.base import StepDemand
-from models.topologies.scalar import (POINT_FIELDS, ScalarPowertrain, battery_point, battery_row, table_battery)
 
 VEHICLES = models.vehicle_names()
 
@@ -67,8 +67,6 @@ def random_controls(pt, rng):
 def test_point_equals_evaluate(name):
     veh = vehicle(name)
     pt = veh.powertrain
-    sp = ScalarPowertrain(pt)
-    assert sp.supported
     rng = np.random.default_rng(7)
     manual = pt.kind == "conventional" or (pt.kind == "parallel" and not pt.is_cvt)
     for _ in range(1500):
@@ -78,7 +76,7 @@ def test_point_equals_evaluate(name):
         gear = int(rng.integers(-1, 7)) if manual else -1
         ctrl = random_controls(pt, rng)
         ref = pt.evaluate(step(w, tq, gear), ctrl)
-        fast = sp.point(w, tq, gear, ctrl)
+        fast = pt.point(w, tq, gear, ctrl)
         for f in POINT_FIELDS:
             assert same(getattr(fast, f), getattr(ref, f)), (f, w, tq, gear, ctrl)
 
@@ -87,11 +85,8 @@ def test_point_equals_evaluate(name):
 def test_row_and_battery_equal_evaluate(name):
     veh = vehicle(name)
     pt, b = veh.powertrain, veh.battery
-    sp = ScalarPowertrain(pt)
-    key = sp.power_name
+    key = pt.power_control
     powers = np.ascontiguousarray(pt.control_grid(41)[key], dtype=float)
-    batt = table_battery(b)
-    assert batt is not None
     rng = np.random.default_rng(3)
     manual = pt.kind == "parallel" and not pt.is_cvt
     for _ in range(60):
@@ -100,15 +95,18 @@ def test_row_and_battery_equal_evaluate(name):
         gear = int(rng.integers(0, 6)) if manual else -1
         soc = float(rng.uniform(b.soc_min - 0.02, b.soc_max + 0.02))
         ref = pt.evaluate(step(w, tq, gear, dt=1.0), {key: powers}, soc=soc)
-        rows = sp.row(w, tq, gear, powers)
+        rows = pt.row(w, tq, gear, powers)
         for i, f in enumerate(POINT_FIELDS[:-1]):
             assert same(rows[:, i], np.broadcast_to(getattr(ref, f), powers.shape)), f
         soc_next, flags = np.empty(powers.size), np.empty(powers.size, dtype=np.int64)
-        battery_row(soc, rows[:, 10], 1.0, *batt, soc_next, flags)
+        soc_next_row(b.record, soc, np.ascontiguousarray(rows[:, O_BUS]), 1.0, soc_next, flags)
         assert same(soc_next, ref.soc_next)
         assert np.array_equal(rows[:, -1].astype(np.int64) | flags, ref.infeasible)
-        for p in rows[::7, 10]:
-            assert same(battery_point(soc, p, 0.1, *batt), b.step_scalar(soc, p, 0.1))
+        for p in rows[::7, O_BUS]:
+            one, arr = b.step_point(soc, p, 0.1), b.step(soc, p, 0.1)
+            for f, g in (("current", "current_A"), ("voltage", "voltage_V"), ("soc_next", "soc_next"),
+                         ("loss", "loss_W"), ("stored_power", "stored_power_W")):
+                assert same(getattr(one, f), getattr(arr, g)), f
 
 
 class SharedDP(ems.DynamicProgramming):
@@ -124,15 +122,15 @@ class SharedDP(ems.DynamicProgramming):
 
 
 @pytest.mark.parametrize("name", VEHICLES)
-def test_closed_loop_compiled_equals_reference(name, assert_same_run):
-    """The whole ECE in closed loop with the DP policy: the compiled forward model (and the
-    policy's compiled grid) against the reference evaluation, bit for bit."""
+def test_closed_loop_row_equals_evaluate(name, assert_same_run):
+    """The whole ECE in closed loop with the DP policy: its grid by ``Powertrain.row`` against
+    ``Powertrain.evaluate``, bit for bit."""
     problem = ems.Problem(vehicle=name, cycle="ECE", soc_init=0.6)
     dp = SharedDP()
     runs = []
-    for compiled in (True, False):
+    for by_row in (True, False):
         policy = dp.controller(problem)
-        if not compiled and hasattr(policy, "_fast"):
-            policy._fast = None  # the DP policy's reference grid evaluation
-        runs.append(ForwardModel(problem.vehicle, problem.cycle, compiled=compiled).simulate(policy, 0.6))
+        if not by_row and hasattr(policy, "_powers"):
+            policy._powers = None  # the DP policy's grid through Powertrain.evaluate
+        runs.append(ForwardModel(problem.vehicle, problem.cycle).simulate(policy, 0.6))
     assert_same_run(*runs)

@@ -16,10 +16,10 @@ PACKAGES = [Path(models.__file__).resolve().parent.parent / p for p in ("cycles"
 
 SCRIPT = textwrap.dedent("""
     import numpy as np
-    from models.topologies import scalar
+    from models.physics import tables
     from models.jit import njit
 
-    print(scalar.interp(0.5, np.array([0.0, 1.0]), np.array([0.0, 2.0])))
+    print(tables.interp(0.5, np.array([0.0, 1.0]), np.array([0.0, 2.0])))
 
     @njit
     def user_kernel(x):  # a function outside the toolbox: numba's own locators
@@ -43,7 +43,7 @@ def test_kernels_cache_in_the_given_directory_not_in_the_package(tmp_path):
     out = subprocess.run([sys.executable, "script.py"], cwd=user, env=env, capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["1.0", "6"]
     # the toolbox's kernel went to EMS_CACHE_DIR, the user's function next to its own file
-    assert any(p.parent.name.startswith("topologies_") for p in _cache_files(cache))
+    assert any(p.parent.name.startswith("physics_") for p in _cache_files(cache))
     assert all("user" not in p.parent.name for p in _cache_files(cache))
     assert _cache_files(user / "__pycache__")
     assert {p: _cache_files(p) for p in PACKAGES} == before

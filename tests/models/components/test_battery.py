@@ -171,17 +171,22 @@ def test_invalid_module_pack(build, match):
         build()
 
 
-def test_step_scalar_equals_step():
-    """The float fast path of trajectories gives exactly what the array step gives."""
+def test_step_point_equals_step():
+    """The one-point step of trajectories and the forward model gives exactly what the array step gives."""
     import models
+    from models.physics.limits import BATTERY_CURRENT, BATTERY_POWER, SOC_WINDOW
 
     b = models.load_vehicle("prius").battery
     rng = np.random.default_rng(3)
-    fields = ("current_A", "voltage_V", "soc_next", "loss_W", "chemical_power_W", "stored_power_W",
-              "coulombic_loss_W", "power_infeasible", "current_infeasible", "soc_infeasible")
+    pairs = (("current", "current_A"), ("voltage", "voltage_V"), ("soc_next", "soc_next"), ("loss", "loss_W"),
+             ("chemical_power", "chemical_power_W"), ("stored_power", "stored_power_W"),
+             ("coulombic_loss", "coulombic_loss_W"))
     for soc, p in zip(rng.uniform(0.35, 0.85, 300), rng.uniform(-40e3, 80e3, 300)):
         arr = b.step(soc, p, 1.0)
-        sc = b.step_scalar(soc, p, 1.0)
-        for f, v in zip(fields, sc):
-            a = np.asarray(getattr(arr, f)).item()
+        one = b.step_point(soc, p, 1.0)
+        for f, g in pairs:
+            a, v = np.asarray(getattr(arr, g)).item(), getattr(one, f)
             assert (a == v) or (np.isnan(a) and np.isnan(v)), (f, soc, p, a, v)
+        assert bool(one.flags & BATTERY_POWER) == bool(arr.power_infeasible)
+        assert bool(one.flags & BATTERY_CURRENT) == bool(arr.current_infeasible)
+        assert bool(one.flags & SOC_WINDOW) == bool(arr.soc_infeasible)
