@@ -347,7 +347,7 @@ class PowertrainFit:
         x = np.linspace(0.0, 1.0, 2 * m - 1)
         u = self.control(x[None, :])
         self.speed = None
-        if pt.kind == "power_split":
+        if pt.speed_candidates is not None:
             # the engine speed: the powertrain's least-fuel candidate at the knots, linear in the
             # control between them (the candidates' switching makes the fuel a saw-tooth in u,
             # whose concave teeth between knots the interpolants would cut below)
@@ -524,11 +524,7 @@ class OptimalControl(Strategy):
         the chosen speeds are passed to the exact model as the control
         ``engine_speed_rad_s``, so the exact evaluation reproduces them."""
         pt = problem.vehicle.powertrain
-        if pt.kind == "power_split":
-            from models.topologies.power_split import PowerSplit
-
-            return PowerSplit(problem.vehicle, n_speed=self._settings["speed_candidates"])
-        return pt
+        return pt.with_speed_candidates(self._settings["speed_candidates"])
 
     @staticmethod
     def exact_controls(problem, pt, name, u) -> dict:

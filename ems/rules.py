@@ -90,7 +90,7 @@ import numpy as np
 from .errors import SettingsError
 from .registry import register
 from .base import check_setting
-from .thermostat import DEFAULT_SOC_INSET, _check_control_points, _check_soc_pair, _Policy, _RuleStrategy, _soc_band
+from .rule_based import DEFAULT_SOC_INSET, RulePolicy, RuleStrategy, check_control_points, check_soc_pair, soc_band
 
 
 def engine_alone_power(power, bus, infeasible, target_W: float = 0.0) -> np.ndarray:
@@ -128,13 +128,13 @@ def _crossing(power, bus, infeasible, target_W=0.0):
     return np.where(has, x, np.inf), (pa, fa, pb, fb, has & has_prev)
 
 
-class _ModePolicy(_Policy):
+class _ModePolicy(RulePolicy):
     """Parallel and power split: the thesis's mode rules."""
 
     def setup(self):
         s, e, b = self.s, self.engine, self.battery
         width = b.soc_max - b.soc_min
-        self.soc_charge_on, self.soc_charge_off = _soc_band(
+        self.soc_charge_on, self.soc_charge_off = soc_band(
             b, "soc_charge_on", s["soc_charge_on"], "soc_charge_off", s["soc_charge_off"],
             b.soc_min + DEFAULT_SOC_INSET * width, b.soc_min + 0.5 * width)
         self.p_max = float(e.max_power_W)
@@ -193,7 +193,7 @@ class _ModePolicy(_Policy):
                 "soc_charge_on [-]": self.soc_charge_on, "soc_charge_off [-]": self.soc_charge_off}
 
 
-class _FollowerPolicy(_Policy):
+class _FollowerPolicy(RulePolicy):
     """Series HEV: genset power follower with SOC correction."""
 
     def setup(self):
@@ -241,7 +241,7 @@ class _FollowerPolicy(_Policy):
 
 
 @register
-class RuleBased(_RuleStrategy):
+class RuleBased(RuleStrategy):
     """Rule-based mode logic per topology (see the module docstring for the rules).
 
     Parameters
@@ -280,10 +280,10 @@ class RuleBased(_RuleStrategy):
                 "soc_target": None, "soc_gain_W": None, "control_points": 21}
 
     def _policy(self, problem):
-        kind = problem.vehicle.powertrain.kind
-        if kind == "conventional":
+        pt = problem.vehicle.powertrain
+        if pt.power_control is None:
             return None
-        return (_FollowerPolicy if kind == "series" else _ModePolicy)(problem, self._settings)
+        return (_ModePolicy if pt.engine_drives_wheels else _FollowerPolicy)(problem, self._settings)
 
     def _check_settings(self, s):
         for name in ("electric_speed_kmh", "electric_power_fraction", "assist_power_fraction",
@@ -306,10 +306,10 @@ class RuleBased(_RuleStrategy):
         if s["follow_off_fraction"] > s["follow_min_fraction"]:
             raise SettingsError(f"setting follow_off_fraction = {s['follow_off_fraction']!r} must not exceed "
                                 f"follow_min_fraction = {s['follow_min_fraction']!r}")
-        _check_soc_pair(s, "soc_charge_on", "soc_charge_off")
+        check_soc_pair(s, "soc_charge_on", "soc_charge_off")
         check_setting(s, "soc_target", 0.0, 1.0)
         check_setting(s, "soc_gain_W", 0.0)
-        _check_control_points(s)
+        check_control_points(s)
 
 
 __all__ = ["RuleBased", "engine_alone_power"]

@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 
 from .physics import battery
+from .physics.vector import flat
 from .topologies.base import Operation, balance_residual, reasons
 
 COLUMNS = {
@@ -126,8 +127,7 @@ def evaluate_trajectory(vehicle, cycle_or_demand, controls: dict | None = None, 
                  "battery_stored_power_W", "battery_coulombic_loss_W")
         parts = {k: np.empty(n) for k in names}
         battery_flags = np.zeros(n, dtype=np.int64)
-        bus = np.ascontiguousarray(op.bus_power_W, dtype=float)
-        battery.trajectory(pt.battery.record, float(soc_init), bus, np.ascontiguousarray(dt), soc,
+        battery.trajectory(pt.battery.record, float(soc_init), flat(op.bus_power_W), flat(dt), soc,
                            *(parts[k] for k in names), battery_flags)
         parts["soc"] = soc[:-1].copy()
         flags = np.asarray(op.infeasible).astype(np.int64) | battery_flags

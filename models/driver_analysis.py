@@ -125,9 +125,9 @@ def plant_parameters(vehicle, speed_mps: float = 15.0, max_force_N: float | None
         fm = _forward_model(vehicle, v0)
         veh, ch = fm.vehicle, fm.ch
         if max_force_N is None:
-            if v0 > float(fm._fmax_v[-1]):
+            if v0 > fm.max_force_speed_mps:
                 raise ValueError(f"speed_mps = {v0:g} is beyond the forward model's force table "
-                                 f"(up to {float(fm._fmax_v[-1]):.1f} m/s on cycle '{fm.cycle.name}')")
+                                 f"(up to {fm.max_force_speed_mps:.1f} m/s on cycle '{fm.cycle.name}')")
             max_force_N = fm.max_force(v0)
     else:
         from .vehicle import load_vehicle

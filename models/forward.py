@@ -247,11 +247,11 @@ class ForwardModel:
         self.r = float(self.ch.wheel_radius_m)
         self.backward_demand = self.pt.demand(cycle)
         self.control_names = tuple(self.pt.control_names)
-        self.decoupled = self.pt.kind in ("series", "power_split")
-        self.manual = self.pt.kind == "conventional" or (self.pt.kind == "parallel" and not self.pt.is_cvt)
-        self.no_clutch = self.pt.kind == "parallel" and not bool(self.vehicle.drivetrain.get("engine_clutch", True))
+        self.decoupled = self.pt.engine_decoupled
+        self.manual = self.pt.manual_gearbox
+        self.no_clutch = not self.pt.engine_clutch
         self._fmax_v, self._fmax = self._max_force_table()
-        self._ool = vehicle.engine.optimal_operating_line(300, 300) if self.pt.kind == "power_split" else None
+        self.max_force_speed_mps = float(self._fmax_v[-1])  # the force table's top speed
         self._w_idle = float(vehicle.engine.idle_speed_rad_s)
         self._w_min = float(vehicle.engine.min_speed_rad_s)
         f = self.ch
@@ -270,9 +270,9 @@ class ForwardModel:
         self._dc = None
         if self.s.dc_inductance:
             m = getattr(self.pt, "motor", None)
-            if self.pt.kind != "series" or not isinstance(m, DCMachine):
-                raise ValueError(f"dc_inductance: the traction machine of {vehicle.name} ({self.pt.kind}) is not the "
-                                 "DC machine of a series powertrain")
+            if self.pt.traction_stage is None or not isinstance(m, DCMachine):
+                raise ValueError(f"dc_inductance: the traction machine of {vehicle.name} ({self.pt.kind}) is not a "
+                                 "DC machine that alone drives the wheels (a series powertrain)")
             if not m.inductance_H > 0 or not self.s.dc_current_bandwidth_rad_s > m.resistance_ohm / m.inductance_H:
                 raise ValueError(f"dc_current_bandwidth_rad_s = {self.s.dc_current_bandwidth_rad_s} must be above the "
                                  f"electrical pole R / L = {m.resistance_ohm / max(m.inductance_H, 1e-300):g} rad/s "
@@ -294,7 +294,7 @@ class ForwardModel:
             step = StepDemand(time_s=np.zeros(n), dt_s=np.ones(n), speed_mps=np.maximum(v, 0.1),
                               acceleration_mps2=np.zeros(n), wheel_speed_rad_s=np.maximum(v, 0.1) / self.r,
                               wheel_torque_Nm=mid, gear=gear)
-            ok = self.pt._feasible_any(step, 21)
+            ok = self.pt.can_deliver(step, 21)
             lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
         return v, np.maximum(lo / self.r, 100.0)
 
@@ -306,7 +306,7 @@ class ForwardModel:
         step = StepDemand(time_s=np.zeros(v.size), dt_s=np.ones(v.size), speed_mps=np.maximum(v, 0.1),
                           acceleration_mps2=np.zeros(v.size), wheel_speed_rad_s=np.maximum(v, 0.1) / self.r,
                           wheel_torque_Nm=np.full(v.size, 0.3 * 9.81 * self.m_eq * self.r), gear=np.full(v.size, -1))
-        g = np.asarray(self.pt._gears(_NoSchedule(), step))
+        g = np.asarray(self.pt.gears(_NoSchedule(), step))
         return np.where(g > 0, g, 1)
 
     def _no_lugging(self, gear: int, v: float) -> int:
@@ -314,25 +314,13 @@ class ForwardModel:
         speed at the actual speed (a driver behind the cycle does not lug the engine)."""
         if gear <= 1 or v <= 0:
             return gear
-        gb = getattr(self.pt, "gearbox", None) or self.pt.transmission
+        ratios = self.pt.gear_ratios
         w_in = v / self.r * self.pt.final_drive.ratio
         w_min = float(self.vehicle.engine.min_speed_rad_s)
-        while gear > 1 and w_in * float(gb.ratios[gear - 1]) < w_min:
+        while gear > 1 and w_in * float(ratios[gear - 1]) < w_min:
             gear -= 1
         return gear
 
-    def _target_speed(self, power_W: float):
-        """Speed [rad/s] and mechanical power [W] the decoupled engine heads for at a power
-        command: the series genset's operating line (the command is its electrical output)
-        or the engine's optimal operating line (power split)."""
-        if self.pt.kind == "series":
-            pl, wl, tl, _ = self.pt._line
-            ok = np.isfinite(wl)
-            w = float(np.interp(power_W, pl[ok], wl[ok]))
-            return w, float(np.interp(power_W, pl[ok], tl[ok])) * w
-        p, w, _, _ = self._ool
-        ok = np.isfinite(w)
-        return float(np.interp(power_W, p[ok], w[ok])), power_W
 
     def max_force(self, v) -> float:
         return float(np.interp(v, self._fmax_v, self._fmax))
@@ -378,12 +366,12 @@ class ForwardModel:
         books = {k: 0.0 for k in BOOK_KEYS}
         op_books = [(key, key.replace("_W", "_J")) for key in OP_BOOKS]
         violations = []
-        if pt.kind == "conventional":  # key on: the engine starts before the cycle and idles
+        if pt.power_control is None:  # key on: the engine starts before the cycle and idles
             eng._ignite(count, books)
         road_work, pos_wheel, v0 = 0.0, 0.0, v
         fbrk = self.m_eq * s.brake_deceleration_mps2
         m_eq, r_w, kp, ki, ff = self.m_eq, self.r, s.kp, s.ki, s.feedforward
-        conventional, manual, horizon = pt.kind == "conventional", self.manual, s.decision_horizon_s
+        conventional, manual, horizon = pt.power_control is None, self.manual, s.decision_horizon_s
         i_arm = 0.0  # the DC machine's armature current [A] (dc_inductance)
         if self._dc is not None:
             data["motor_current [A]"] = np.zeros(n)  # at the step's start
@@ -517,7 +505,7 @@ class ForwardModel:
     def _attempt(self, step, controls, eng, soc, h, start_W) -> "_Outcome":
         """Operating point at the step's wheel torque with the engine's actual power (and, where
         decoupled, its speed state), then the battery step with everything on the bus."""
-        pt, b = self.pt, self.vehicle.battery
+        pt = self.pt
         names = self.control_names
         ctrl = {k: v for k, v in controls.items() if k in names and k not in ("engine_speed_rad_s", "engine_torque_Nm")}
         for name in ("engine_power_W", "genset_power_W"):
@@ -531,7 +519,7 @@ class ForwardModel:
             w_new = max(eng.w - eng.release * eng.w_stop * h / max(self.s.engine_stop_time_s, h), w_off)
             at_rest = w_new <= w_off
             inertia_W = e.inertia_kgm2 * 0.5 * (w_new ** 2 - eng.w ** 2) / h  # < 0: released
-            if pt.kind == "power_split":  # MG1 holds it at w_new: its drag is in the operating point
+            if pt.holds_unfuelled_engine:  # MG1 holds it at w_new: its drag is in the operating point
                 if not at_rest:
                     op = self._evaluate(step, {"engine_power_W": 0.0, "engine_speed_rad_s": w_new})
             else:  # the genset's own friction brakes it too
@@ -539,15 +527,12 @@ class ForwardModel:
                 drag_W = max(min(abs(float(e.closed_throttle_torque(w_mean))) * w_mean, -inertia_W), 0.0)
                 op = op._replace(engine_speed_rad_s=w_new, generator_speed_rad_s=w_new)
         elif self.decoupled and eng.state == "on" and eng.power > 0:
-            w_star, p_mech = self._target_speed(eng.power)
+            w_star, p_mech = pt.engine_target(eng.power)
             w_prev = eng.w if eng.w > 0 else self._w_idle  # (ignited at once from rest: at idle at once)
             w_new = max(_lag(w_prev, w_star, h, self.s.engine_speed_time_constant_s), self._w_min)
             if w_new < w_prev:  # slowing down: as fast as the battery takes the returned energy
                 w_new = w_prev - eng.release * (w_prev - w_new)
-            if pt.kind == "power_split":
-                op = self._evaluate(step, {"engine_power_W": eng.power, "engine_speed_rad_s": w_new})
-            else:  # the genset command is electrical: the engine keeps that point's mechanical power
-                op = self._evaluate(step, {"engine_speed_rad_s": w_new, "engine_torque_Nm": p_mech / w_new})
+            op = self._evaluate(step, pt.engine_point_controls(eng.power, w_new, p_mech))
             if int(op.infeasible) != 0:  # off the line's reach (planetary limits): the static operating point
                 op = self._static(step, ctrl)
                 w_new = float(op.engine_speed_rad_s)
@@ -692,7 +677,7 @@ class ForwardModel:
         t_act = k * i_mean
         loss_W, mag_W = R * si2 / h, 0.5 * L * (i1 * i1 - i0 * i0) / h
         p_el = loss_W + k * w_m * i_mean + mag_W
-        t_w_motor = float(self.pt.reduction.output_torque(t_act))
+        t_w_motor = float(self.pt.traction_stage.output_torque(t_act))
         t_req, w_wh = step.t_wheel, step.w_wheel
         delivered = t_req if (t_req < 0 and t_w_motor > t_req) else t_w_motor
         bus = out.bus_W - float(op.motor_electric_power_W) + p_el
@@ -807,7 +792,7 @@ class _Engine:
     def advance(self, controls, h, v, count, books) -> float:
         """One step with the strategy's command; returns the cranking power drawn [W]."""
         m, s = self.m, self.m.s
-        if m.pt.kind == "conventional":
+        if m.pt.power_control is None:
             return 0.0
         cmd = float(controls.get("engine_power_W", controls.get("genset_power_W", 0.0)))
         self.command = cmd if np.isfinite(cmd) else 0.0

@@ -22,6 +22,11 @@ Invalidation: numba checks only the source file that defines a cached function, 
 kernel inlines functions from other modules of the toolbox. Here the source stamp of every
 kernel is the hash of all Python sources of the ``cycles``, ``models`` and ``ems``
 packages together, so that any change of the toolbox recompiles what depends on it.
+
+User components: a kernel compiled for a record type defined outside the toolbox (a user's
+machine model, :func:`models.physics.machine.register_machine`) is not written to the
+cache (the cache index would then name a class that another process may not be able to
+import); it compiles in each process. A cache entry that cannot be read is a cache miss.
 ``python -m models.jit`` prints the cache directory; deleting it is always safe.
 """
 from __future__ import annotations
@@ -124,10 +129,54 @@ def _install_locator():
 _install_locator()
 
 
+def _foreign(t) -> bool:
+    """Does the numba type ``t`` hold a named-tuple record class from outside the toolbox?"""
+    cls = getattr(t, "instance_class", None)
+    if cls is not None and str(getattr(cls, "__module__", "")).split(".")[0] not in _PACKAGES:
+        return True
+    inner = getattr(t, "types", None)
+    if isinstance(inner, tuple):
+        return any(_foreign(x) for x in inner)
+    dtype = getattr(t, "dtype", None)
+    return dtype is not None and dtype is not t and _foreign(dtype)
+
+
+class _ToolboxFunctionCache(caching.FunctionCache):
+    """numba's function cache, without entries for foreign record types and with unreadable
+    entries as misses (module docstring)."""
+
+    def save_overload(self, sig, data):
+        if any(_foreign(t) for t in sig):
+            return
+        try:
+            super().save_overload(sig, data)
+        except Exception:  # an index this process cannot read: start it anew
+            try:
+                os.remove(self._cache_file._index_path)
+                super().save_overload(sig, data)
+            except Exception:
+                pass
+
+    def load_overload(self, sig, target_context):
+        try:
+            return super().load_overload(sig, target_context)
+        except Exception:
+            return None
+
+
 def njit(*args, **kwargs):
-    """:func:`numba.njit` with ``cache=True`` (cache location: module docstring)."""
+    """:func:`numba.njit` with ``cache=True`` (cache location and rules: module docstring)."""
     kwargs.setdefault("cache", True)
-    return numba.njit(*args, **kwargs)
+
+    def wrap(func):
+        dispatcher = numba.njit(**kwargs)(func)
+        if isinstance(getattr(dispatcher, "_cache", None), caching.FunctionCache):
+            dispatcher._cache = _ToolboxFunctionCache(dispatcher.py_func)
+        return dispatcher
+
+    if args and callable(args[0]):
+        return wrap(args[0])
+    return wrap
 
 
 if __name__ == "__main__":

@@ -40,7 +40,7 @@ import numpy as np
 from ..errors import VehicleDataError
 from ..physics import battery as physics
 from ..physics.limits import BATTERY_CURRENT, BATTERY_POWER, SOC_WINDOW
-from ..physics.vector import apply
+from ..physics.vector import apply, record_array
 
 
 @dataclass(frozen=True)
@@ -97,7 +97,7 @@ class Battery(abc.ABC):
     @functools.cached_property
     def record(self) -> physics.RintRecord:
         """The battery's parameters for the compiled functions."""
-        f = lambda a: np.ascontiguousarray(a, dtype=float)
+        f = record_array
         soc, v, rd, rc = (f(a) for a in self.soc_tables())
         return physics.RintRecord(soc=soc, ocv=v, r_discharge=rd, r_charge=rc, capacity_Ah=float(self.capacity_Ah),
                                   coulombic_efficiency=float(self.coulombic_efficiency),

@@ -33,7 +33,7 @@ import numpy as np
 from ..errors import VehicleDataError
 from ..maps import Map2D
 from ..physics import machine as physics
-from ..physics.vector import apply
+from ..physics.vector import apply, record_array
 
 
 class ElectricMachine(abc.ABC):
@@ -130,7 +130,7 @@ class MapMachine(ElectricMachine):
         return self._record
 
     def _make_record(self) -> physics.MapMachineRecord:
-        f = lambda a: np.ascontiguousarray(a, dtype=float)
+        f = record_array
         return physics.MapMachineRecord(
             loss_map=self.loss_map.record, curve_speed=f(self.curve_speed_rad_s),
             max_motor_torque=f(self.max_motor_torque_Nm), max_generator_torque=f(self.max_generator_torque_Nm),

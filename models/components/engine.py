@@ -32,7 +32,7 @@ import numpy as np
 from ..errors import VehicleDataError
 from ..maps import Map2D
 from ..physics import engine as physics
-from ..physics.vector import apply
+from ..physics.vector import apply, record_array
 
 RPM = np.pi / 30.0  # rad/s per rpm
 
@@ -107,7 +107,7 @@ class Engine:
             y = np.concatenate([extra_t, y])
             z = np.concatenate([extra, z], axis=1)
         object.__setattr__(self, "_ext_map", Map2D(m.x, y, z))
-        f = lambda a: np.ascontiguousarray(a, dtype=float)
+        f = record_array
         object.__setattr__(self, "record", physics.EngineRecord(
             fuel_map=self._ext_map.record, curve_speed=f(self.curve_speed_rad_s), max_torque=f(self.max_torque_Nm),
             ct_torque=f(self.closed_throttle_torque_Nm), idle=float(self.idle_speed_rad_s),

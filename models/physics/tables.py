@@ -12,6 +12,7 @@ from collections import namedtuple
 import numpy as np
 
 from ..jit import njit
+from .vector import record_array
 
 #: a 2-D map: breakpoints ``x`` (rows), ``y`` (columns), values ``z`` (len(x) x len(y))
 MapRecord = namedtuple("MapRecord", "x y z")
@@ -19,7 +20,7 @@ MapRecord = namedtuple("MapRecord", "x y z")
 
 def map_record(x, y, z) -> MapRecord:
     """A :class:`MapRecord` of contiguous float arrays."""
-    f = lambda a: np.ascontiguousarray(a, dtype=float)
+    f = record_array
     return MapRecord(f(x), f(y), f(z))
 
 

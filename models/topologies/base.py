@@ -28,6 +28,7 @@ from ..errors import CycleInfeasibleError
 from ..physics import evaluate as kernels
 from ..physics.limits import BATTERY_CURRENT, BATTERY_POWER, SOC_WINDOW, Infeasible
 from ..physics.point import N_OUT, POINT_FIELDS
+from ..physics.vector import flat
 
 
 def reasons(mask) -> list[str]:
@@ -202,8 +203,45 @@ class Powertrain(abc.ABC):
 
     kind: str = ""
     control_names: tuple = ()
-    #: the continuous control (engine or genset power [W]), None where there is none
+    #: the continuous control (engine or genset power [W]), None where there is none (the
+    #: engine then runs all the time, at the point the driveline gives it)
     power_control: str | None = None
+    #: the engine's speed is free of the wheels' (a decoupled engine: series, power split)
+    engine_decoupled: bool = False
+    #: a mechanical path from the engine to the wheels
+    engine_drives_wheels: bool = True
+    #: the unfuelled engine is held at a given speed by a machine (its drag in the operating point)
+    holds_unfuelled_engine: bool = False
+    #: the engine can be declutched from the driveline
+    engine_clutch: bool = True
+    #: the engine speeds the least-fuel search tries (None: no such search)
+    speed_candidates = None
+
+    @property
+    def manual_gearbox(self) -> bool:
+        """A gearbox with discrete gears the driver (or a shift rule) chooses."""
+        return False
+
+    @property
+    def traction_stage(self):
+        """The gear stage from the traction motor to the wheels where the motor alone drives
+        them (series), else None."""
+        return None
+
+    def engine_target(self, power_W: float) -> tuple[float, float]:
+        """Engine speed [rad/s] and mechanical power [W] a decoupled engine heads for at the
+        power command ``power_W`` (on its operating line)."""
+        raise NotImplementedError(f"{self.kind} powertrain: the engine is not decoupled")
+
+    def engine_point_controls(self, power_W: float, speed_rad_s: float, mechanical_W: float) -> dict:
+        """Controls that run a decoupled engine at ``speed_rad_s`` with the power command
+        ``power_W`` (mechanical power ``mechanical_W``)."""
+        raise NotImplementedError(f"{self.kind} powertrain: the engine is not decoupled")
+
+    def with_speed_candidates(self, n: int) -> "Powertrain":
+        """This powertrain with ``n`` candidate speeds in its least-fuel search (itself where
+        it has none)."""
+        return self
 
     def __init__(self, vehicle):
         self.vehicle = vehicle
@@ -238,14 +276,21 @@ class Powertrain(abc.ABC):
         steps = StepDemand(time_s=rl.time_s, dt_s=rl.dt_s, speed_mps=rl.speed_mps,
                            acceleration_mps2=rl.acceleration_mps2, wheel_speed_rad_s=rl.wheel_speed_rad_s,
                            wheel_torque_Nm=rl.wheel_torque_Nm, gear=np.full(rl.time_s.size, -1))
-        steps = replace(steps, gear=self._gears(cycle, steps))
+        steps = replace(steps, gear=self.gears(cycle, steps))
         demand = Demand(cycle_name=cycle.name, steps=steps, road_load=rl)
         if check:
             self.check_cycle(demand)
         return demand
 
-    def _gears(self, cycle, steps) -> np.ndarray:
+    def gears(self, cycle, steps) -> np.ndarray:
+        """The gear of each interval of ``steps`` (the cycle's schedule or the shift rule;
+        -1: no gear prescribed)."""
         return np.full(np.size(steps.time_s), -1)
+
+    @property
+    def gear_ratios(self) -> np.ndarray:
+        """The ratios of gears 1..n of a manual gearbox (empty without one)."""
+        return np.zeros(0)
 
     # -- evaluation --------------------------------------------------------------------
     def evaluate(self, step: StepDemand, controls=None, soc=None) -> Operation:
@@ -287,9 +332,8 @@ class Powertrain(abc.ABC):
     def _evaluate(self, step, controls) -> Operation:
         mode, *args = self._point_args(step, controls)
         w, t, a, b, gear = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in args))
-        flat = lambda x: np.ascontiguousarray(x).reshape(-1)
         rows = np.empty((w.size, N_OUT))
-        kernels.points(self.record, int(mode), flat(w), flat(t), flat(a), flat(b), flat(gear).astype(np.int64), rows)
+        kernels.points(self.record, int(mode), flat(w), flat(t), flat(a), flat(b), flat(gear, np.int64), rows)
         return operation_from_rows(rows, w.shape)
 
     def point(self, w_wheel: float, t_wheel: float, gear: int, controls) -> PointOperation:
@@ -305,7 +349,7 @@ class Powertrain(abc.ABC):
     def row(self, w_wheel: float, t_wheel: float, gear: int, powers) -> np.ndarray:
         """The default operating point (no optional control) at each engine or genset power
         of ``powers`` (1-D) at one step: kernel rows ``len(powers) x N_OUT``."""
-        powers = np.ascontiguousarray(powers, dtype=float)
+        powers = flat(powers)
         out = np.empty((powers.size, N_OUT))
         kernels.row(self.record, float(w_wheel), float(t_wheel), int(gear), powers, out)
         return out
@@ -337,7 +381,7 @@ class Powertrain(abc.ABC):
         """A default grid of ``n`` values per control (dict of broadcastable arrays)."""
 
     # -- can the vehicle follow the cycle? ---------------------------------------------
-    def _feasible_any(self, step: StepDemand, n: int) -> np.ndarray:
+    def can_deliver(self, step: StepDemand, n: int = 21) -> np.ndarray:
         """Per interval (first axis): is some control on the default grid feasible with the
         battery at its most powerful SOC (window and charge limits ignored)?"""
         grid = self.control_grid(n)
@@ -356,7 +400,7 @@ class Powertrain(abc.ABC):
         asks for more than the powertrain can give, naming the time, the power asked and
         the power available."""
         steps = demand.steps
-        ok = self._feasible_any(steps, n)
+        ok = self.can_deliver(steps, n)
         if np.all(ok):
             return
         bad = np.flatnonzero(~ok)
@@ -364,7 +408,7 @@ class Powertrain(abc.ABC):
         lo, hi = np.zeros(bad.size), np.ones(bad.size)
         for _ in range(25):
             mid = 0.5 * (lo + hi)
-            good = self._feasible_any(sub.scaled(mid), n)
+            good = self.can_deliver(sub.scaled(mid), n)
             lo = np.where(good, mid, lo)
             hi = np.where(good, hi, mid)
         k = int(bad[0])

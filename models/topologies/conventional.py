@@ -26,6 +26,7 @@ import numpy as np
 
 from ..components.transmission import stage_input_torque
 from ..physics.conventional import ConventionalRecord
+from ..physics.vector import record_array
 from .base import Powertrain
 
 
@@ -84,7 +85,13 @@ class Conventional(Powertrain):
         self.shift_speed_rad_s = d["shift_speed_rad_s"]
         self.aux_mech_W = vehicle.aux_mechanical_W
 
-    def _gears(self, cycle, steps):
+    manual_gearbox = True
+
+    @property
+    def gear_ratios(self) -> np.ndarray:
+        return np.asarray(self.gearbox.ratios, dtype=float)
+
+    def gears(self, cycle, steps):
         if cycle.gear is not None:
             return schedule_gears(cycle.gear, steps.wheel_torque_Nm, steps.speed_mps)
         return self.shift_rule(steps)
@@ -99,7 +106,7 @@ class Conventional(Powertrain):
     @functools.cached_property
     def record(self) -> ConventionalRecord:
         gb, fd = self.gearbox, self.final_drive
-        return ConventionalRecord(engine=self.engine.record, gear_ratios=np.ascontiguousarray(gb.ratios, dtype=float),
+        return ConventionalRecord(engine=self.engine.record, gear_ratios=record_array(gb.ratios),
                                   n_gears=int(gb.n_gears), fd_ratio=float(fd.ratio), fd_eta=float(fd.efficiency),
                                   gb_eta=float(gb.efficiency), aux=float(self.aux_mech_W))
 

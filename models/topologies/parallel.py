@@ -35,6 +35,7 @@ from ..components.transmission import CVT
 from ..physics.parallel import ParallelRecord
 from .base import Powertrain
 from .conventional import schedule_gears, shift_gears
+from ..physics.vector import record_array
 
 
 #: CVT ratios, spread over the range, tried for the least bus power with the engine off
@@ -63,7 +64,15 @@ class Parallel(Powertrain):
         e = self.engine
         self._ool = e.optimal_operating_line(n_power=300, n_speed=300)
 
-    def _gears(self, cycle, steps):
+    @property
+    def manual_gearbox(self) -> bool:
+        return not self.is_cvt
+
+    @property
+    def gear_ratios(self) -> np.ndarray:
+        return np.zeros(0) if self.is_cvt else np.asarray(self.transmission.ratios, dtype=float)
+
+    def gears(self, cycle, steps):
         if self.is_cvt:
             return np.full(np.size(steps.time_s), -1)
         if cycle.gear is not None:
@@ -85,7 +94,7 @@ class Parallel(Powertrain):
         tx, fd = self.transmission, self.final_drive
         p, w, _, _ = self._ool
         ok = np.isfinite(w)
-        f = lambda a: np.ascontiguousarray(a, dtype=float)
+        f = record_array
         cvt = self.is_cvt
         return ParallelRecord(
             engine=self.engine.record, motor=self.motor.record, is_cvt=cvt,

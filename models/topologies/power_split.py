@@ -35,6 +35,7 @@ import numpy as np
 from ..physics import power_split as physics
 from ..physics.point import N_OUT
 from ..physics.power_split import PowerSplitRecord
+from ..physics.vector import flat, record_array
 from .base import Powertrain
 
 
@@ -43,6 +44,8 @@ class PowerSplit(Powertrain):
 
     kind = "power_split"
     power_control = "engine_power_W"
+    engine_decoupled = True
+    holds_unfuelled_engine = True
     control_names = ("engine_power_W", "engine_speed_rad_s")
 
     def __init__(self, vehicle, n_speed: int = 25):
@@ -59,6 +62,24 @@ class PowerSplit(Powertrain):
         # no feasible operating point draws less than this from the bus [W]
         self._bus_floor_W = self.aux_elec_W - _shaft_power_bound_W(self.generator) - _shaft_power_bound_W(self.motor)
         self._tables = None  # least-fuel candidate tables of the last row's powers
+        self._n_speed = n_speed
+
+    def with_speed_candidates(self, n: int) -> "PowerSplit":
+        return self if n == self._n_speed else PowerSplit(self.vehicle, n_speed=n)
+
+    @functools.cached_property
+    def _ool(self):
+        p, w, _, _ = self.engine.optimal_operating_line(300, 300)
+        ok = np.isfinite(w)
+        return p[ok], w[ok]
+
+    def engine_target(self, power_W: float) -> tuple[float, float]:
+        """On the engine's optimal operating line (the command is its brake power)."""
+        p, w = self._ool
+        return float(np.interp(power_W, p, w)), power_W
+
+    def engine_point_controls(self, power_W: float, speed_rad_s: float, mechanical_W: float) -> dict:
+        return {"engine_power_W": power_W, "engine_speed_rad_s": speed_rad_s}
 
     def control_grid(self, n: int = 21) -> dict:
         return {"engine_power_W": np.linspace(0.0, self.engine.max_power_W, n)}
@@ -70,7 +91,7 @@ class PowerSplit(Powertrain):
                                 sun=float(pg.sun_teeth), ring=float(pg.ring_teeth), fd_ratio=float(fd.ratio),
                                 fd_eta=float(fd.efficiency), max_regen=float(self.max_regen_power_W),
                                 aux=float(self.aux_elec_W), bus_floor=float(self._bus_floor_W),
-                                speed_candidates=np.ascontiguousarray(self.speed_candidates, dtype=float))
+                                speed_candidates=record_array(self.speed_candidates))
 
     def _point_args(self, step, controls):
         p = np.asarray(controls.get("engine_power_W", 0.0), dtype=float)
@@ -88,7 +109,7 @@ class PowerSplit(Powertrain):
     def row(self, w_wheel: float, t_wheel: float, gear: int, powers) -> np.ndarray:
         """:meth:`Powertrain.row`, with the least-fuel candidate tables of the powers kept for
         the next call with the same array of powers (a strategy's fixed control grid)."""
-        powers = np.ascontiguousarray(powers, dtype=float)
+        powers = flat(powers)
         if self._tables is None or self._tables[0] is not powers:
             n_k = self.speed_candidates.size
             tabs = (np.zeros((powers.size, n_k)), np.zeros((powers.size, n_k), np.int64),

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..components.engine import optimal_line
 from ..physics.series import SeriesRecord, genset_torque_loop
-from ..physics.vector import apply
+from ..physics.vector import apply, record_array
 from .base import Powertrain
 
 
@@ -34,6 +34,8 @@ class Series(Powertrain):
 
     kind = "series"
     power_control = "genset_power_W"
+    engine_decoupled = True
+    engine_drives_wheels = False
     control_names = ("genset_power_W", "engine_speed_rad_s", "engine_torque_Nm")
 
     def __init__(self, vehicle):
@@ -71,6 +73,20 @@ class Series(Powertrain):
         return optimal_line(np.linspace(0.0, p_max, n_power), speeds, point)
 
     @property
+    def traction_stage(self):
+        return self.reduction
+
+    def engine_target(self, power_W: float) -> tuple[float, float]:
+        """On the genset operating line: the command is the genset's electrical output."""
+        r = self.record
+        w = float(np.interp(power_W, r.line_power, r.line_speed))
+        return w, float(np.interp(power_W, r.line_power, r.line_torque)) * w
+
+    def engine_point_controls(self, power_W: float, speed_rad_s: float, mechanical_W: float) -> dict:
+        """The genset command is electrical: the engine keeps its point's mechanical power."""
+        return {"engine_speed_rad_s": speed_rad_s, "engine_torque_Nm": mechanical_W / speed_rad_s}
+
+    @property
     def max_genset_power_W(self) -> float:
         p, w, _, _ = self._line
         return float(p[np.isfinite(w)][-1])
@@ -82,7 +98,7 @@ class Series(Powertrain):
     def record(self) -> SeriesRecord:
         pl, wl, tl, _ = self._line
         ok = np.isfinite(wl)
-        f = lambda a: np.ascontiguousarray(a, dtype=float)
+        f = record_array
         red = self.reduction
         return SeriesRecord(engine=self.engine.record, motor=self.motor.record, generator=self.generator.record,
                             red_ratio=float(red.ratio), red_eta=float(red.efficiency),
