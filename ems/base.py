@@ -39,6 +39,9 @@ class Plan:
     message: str = ""
     columns: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
+    #: ``policy()`` builds a fresh causal policy from the algorithm's own work (DP's
+    #: cost-to-go, the tuned ECMS factor, the OCP's plan): :meth:`ems.Result.controller`
+    policy: object = None
 
 
 class Strategy(abc.ABC):
@@ -109,7 +112,8 @@ class Strategy(abc.ABC):
                            + (f"; {plan.message}" if plan.message else ""))
         res = Result(strategy=self.name, settings=self.settings, success=False, status=status, message=message,
                      problem=problem, trajectory=traj, columns=plan.columns, info=dict(plan.info),
-                     computation_time_s=time.perf_counter() - t0)
+                     computation_time_s=time.perf_counter() - t0, policy_factory=plan.policy,
+                     targets_final_soc=self.targets_final_soc)
         if traj is not None and status == "ok":
             ok_soc = res.soc_target_met
             lo, hi = problem.final_window

@@ -834,7 +834,7 @@ def _no_battery_plan(problem, table) -> Plan:
     """Nothing to split (the conventional car): the single column of the table."""
     return Plan(controls={}, columns={"equivalence_factor [-]": np.full(problem.n_steps, np.nan),
                                       "equivalent_fuel_rate [g/s]": table.fuel_g[:, 0] / table.dt_s},
-                info={"equivalence_factor": float("nan"), "tuning_iterations": 0})
+                info={"equivalence_factor": float("nan"), "tuning_iterations": 0}, policy=lambda: _no_battery_policy)
 
 
 def _no_battery_policy(t, state, demand) -> dict:
@@ -918,12 +918,13 @@ class ECMS(Strategy):
         s, tun, table, model = self._tuned(problem)
         tuning_time = time.perf_counter() - t0
         run = tun.run if tun is not None else run_table(problem, table, EcmsPolicy(problem, model, table.controls, s))
+        policy = self._tracking_policy(problem, s, table, model, run)
         info = {"equivalence_factor": s, "tuning_iterations": 0 if tun is None else tun.rounds,
                 "tuning_runs": 0 if tun is None else tun.runs,
                 "tuning_converged": None if tun is None else tun.converged, "tuning_time_s": tuning_time,
                 "infeasible_steps": int(np.count_nonzero(~run.feasible))}
         return Plan(controls=_controls(table, run), message="" if tun is None else tun.message,
-                    columns=_columns(table, run), info=info)
+                    columns=_columns(table, run), info=info, policy=policy)
 
     def controller(self, problem):
         """The causal policy with the tuned (or given) ``s``, deciding on the measured SOC and
@@ -947,17 +948,23 @@ class ECMS(Strategy):
         if not problem.has_battery:
             return _no_battery_policy
         s, tun, table, model = self._tuned(problem)
+        run = None
+        if self._settings["tracking_time_constant_s"] is not None:
+            run = tun.run if tun is not None else run_table(problem, table, EcmsPolicy(problem, model, table.controls, s))
+        return self._tracking_policy(problem, s, table, model, run)()
+
+    def _tracking_policy(self, problem, s, table, model, run):
+        """A factory of the causal policy at factor ``s`` tracking the backward ``run``'s SOC
+        (:meth:`controller`), from a solve's own work."""
         tau = self._settings["tracking_time_constant_s"]
-        if tau is None:
-            return EcmsPolicy(problem, model, table.controls, s)
-        run = tun.run if tun is not None else run_table(problem, table, EcmsPolicy(problem, model, table.controls, s))
-        _, b = plant_gain(problem, table, model, s)
-        if not b > 0:
-            return EcmsPolicy(problem, model, table.controls, s)
+        b = plant_gain(problem, table, model, s)[1] if tau is not None else 0.0
+        if tau is None or not b > 0:
+            return lambda: EcmsPolicy(problem, model, table.controls, s)
         steps = problem.demand.steps
         t = np.append(np.asarray(steps.time_s, float), float(steps.time_s[-1] + steps.dt_s[-1]))
-        return EcmsPolicy(problem, model, table.controls, s, kp=1.0 / (b * tau), s_min=self._settings["equivalence_factor_min"],
-                          s_max=self._settings["equivalence_factor_max"], soc_trajectory=(t, run.soc))
+        st = self._settings
+        return lambda: EcmsPolicy(problem, model, table.controls, s, kp=1.0 / (b * tau), s_min=st["equivalence_factor_min"],
+                                  s_max=st["equivalence_factor_max"], soc_trajectory=(t, run.soc))
 
 
 @register
@@ -1041,6 +1048,7 @@ class AdaptiveECMS(Strategy):
         return float(s0) if s0 is not None else nominal_equivalence_factor(problem.vehicle)
 
     def _policy(self, problem):
+        """``(policy factory, table, PI design or None)``."""
         st = self._settings
         table = problem.table(st["control_points"])
         kp, ki, des = st["proportional_gain"], st["integral_gain"], None
@@ -1049,14 +1057,16 @@ class AdaptiveECMS(Strategy):
             kp = des.kp if kp is None else kp
             ki = des.ki if ki is None else ki
         regen = regen_soc(problem.vehicle, problem.target_soc) if st["kinetic_energy_reference"] else None
-        pol = EcmsPolicy(problem, _model(problem, st), table.controls, self._s0(problem), kp, ki,
-                         st["equivalence_factor_min"], st["equivalence_factor_max"], st["soc_reference"], regen)
-        return pol, table, des
+        model, s0 = _model(problem, st), self._s0(problem)
+        factory = lambda: EcmsPolicy(problem, model, table.controls, s0, kp, ki, st["equivalence_factor_min"],  # noqa: E731
+                                     st["equivalence_factor_max"], st["soc_reference"], regen)
+        return factory, table, des
 
     def _solve(self, problem):
         if not problem.has_battery:
             return _no_battery_plan(problem, problem.table(self._settings["control_points"]))
-        pol, table, des = self._policy(problem)
+        factory, table, des = self._policy(problem)
+        pol = factory()
         run = run_table(problem, table, pol)
         info = {"equivalence_factor": float(np.mean(run.s)), "initial_equivalence_factor": pol.s0,
                 "final_equivalence_factor": float(run.s[-1]), "proportional_gain": pol.kp, "integral_gain": pol.ki,
@@ -1066,11 +1076,11 @@ class AdaptiveECMS(Strategy):
                         plant_gain=des.plant_gain)
         columns = _columns(table, run)
         columns["soc_reference [-]"] = run.soc_reference
-        return Plan(controls=_controls(table, run), columns=columns, info=info)
+        return Plan(controls=_controls(table, run), columns=columns, info=info, policy=factory)
 
     def controller(self, problem):
         """The stateful causal policy (:class:`EcmsPolicy`: integrator inside, ``reset()``
         clears it)."""
         if not problem.has_battery:
             return _no_battery_policy
-        return self._policy(problem)[0]
+        return self._policy(problem)[0]()

@@ -112,6 +112,7 @@ import pandas as pd
 
 from .base import Plan, Strategy, check_setting
 from .errors import SettingsError
+from .ecms import ECMS
 from .registry import register
 
 #: Width of the blend between charge and discharge battery parameters [A].
@@ -576,7 +577,8 @@ class OptimalControl(Strategy):
     def _solve(self, problem) -> Plan:
         if not problem.has_battery:  # nothing to control: the conventional car
             table = problem.table(2)
-            return Plan(controls={k: v[np.zeros(problem.n_steps, int)] for k, v in table.controls.items()})
+            return Plan(controls={k: v[np.zeros(problem.n_steps, int)] for k, v in table.controls.items()},
+                        policy=lambda: ECMS().controller(problem))
         t0 = time.perf_counter()
         plan = self._dp(problem)
         if plan.controls is None:
@@ -618,19 +620,16 @@ class OptimalControl(Strategy):
                 "equivalence_factor": float(np.sum(good.equivalence_factor * steps.dt_s) / np.sum(steps.dt_s)),
                 "costate_final_g_per_soc": float(good.costate[-1])}
         msg = "" if good.status == "Solve_Succeeded" else f"IPOPT: {good.status}"
+        s_mean = info["equivalence_factor"]
         return Plan(controls=controls, message=msg, info=info,
-                    columns={"costate [g/SOC]": good.costate, "equivalence_factor [-]": good.equivalence_factor})
+                    columns={"costate [g/SOC]": good.costate, "equivalence_factor [-]": good.equivalence_factor},
+                    policy=lambda: ECMS(equivalence_factor=s_mean).controller(problem))
 
     def controller(self, problem):
         """A causal policy from the OCP: ECMS at the OCP's mean equivalence factor (the
         Pontryagin link, module docstring), tracking its own planned SOC trajectory
         (:meth:`ems.ECMS.controller`)."""
-        from .ecms import ECMS
-
-        if not problem.has_battery:
-            return ECMS().controller(problem)
-        s = self._solve(problem).info.get("equivalence_factor")
-        return ECMS(equivalence_factor=s).controller(problem)
+        return self.solve(problem).controller()
 
 
 @dataclass(frozen=True)

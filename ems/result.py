@@ -72,6 +72,10 @@ class Result:
     info : dict
         Strategy-specific figures (``grid_cells``, tuned equivalence factor, ...).
     computation_time_s : float
+    targets_final_soc : bool
+        Whether the strategy steers to the problem's final SOC window.
+
+    :meth:`controller` gives the strategy's causal policy from the solve's own work.
     """
 
     strategy: str
@@ -84,6 +88,15 @@ class Result:
     columns: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
     computation_time_s: float = 0.0
+    policy_factory: object = field(default=None, repr=False, compare=False)
+    targets_final_soc: bool = True
+
+    def controller(self):
+        """The strategy's causal policy ``u = policy(t, state, demand)`` built from this
+        solve's own work (no second solve), a fresh one per call."""
+        if self.policy_factory is None:
+            raise ValueError(f"the {self.strategy} result ({self.status}) carries no policy")
+        return self.policy_factory()
 
     # -- fuel -------------------------------------------------------------------------
     @property

@@ -333,8 +333,11 @@ class RuleStrategy(Strategy):
         if pol is None:
             n = problem.n_steps
             return Plan(controls={}, columns={"mode_rule": np.full(n, "engine", dtype=object)},
-                        info={"note": "conventional car: no battery and no controls, nothing to decide"})
-        return pol.run()
+                        info={"note": "conventional car: no battery and no controls, nothing to decide"},
+                        policy=ConventionalPolicy)
+        plan = pol.run()
+        plan.policy = lambda: self._policy(problem)  # a fresh rule state for each run
+        return plan
 
     def controller(self, problem):
         """Causal policy ``u = policy(t, state, demand)``: ``state["soc"]`` [-] is read;

@@ -40,6 +40,8 @@ import pandas as pd
 
 from models.forward import ForwardModel, ForwardRun, ForwardSettings
 
+from .result import Result
+
 SPEED_TOL_KMH = 2.0
 FUEL_TOL = 0.03
 SOC_TOL = 0.01
@@ -154,13 +156,17 @@ class ForwardResult:
         return f"ForwardResult({self.strategy!r}, {self.backward.problem.describe()}, {v})"
 
 
-def validate(strategy, problem, settings: ForwardSettings | None = None, **setting_overrides) -> ForwardResult:
-    """Validate ``strategy`` on ``problem`` in closed loop (see the module docstring).
+def validate(strategy, problem=None, settings: ForwardSettings | None = None, **setting_overrides) -> ForwardResult:
+    """Validate a strategy in closed loop (see the module docstring).
+
+    ``validate(result)`` runs the forward model on a solved :class:`ems.Result` with the
+    policy its solve built (no second solve); ``validate(strategy, problem)`` solves once
+    and does the same.
 
     Parameters
     ----------
-    strategy : ems.Strategy
-    problem : ems.Problem
+    strategy : ems.Strategy or ems.Result
+    problem : ems.Problem (with a strategy)
     settings : models.forward.ForwardSettings, optional
     **setting_overrides
         Fields of :class:`~models.forward.ForwardSettings` (e.g. ``dt_s=0.05``).
@@ -174,16 +180,23 @@ def validate(strategy, problem, settings: ForwardSettings | None = None, **setti
     """
     t0 = time.perf_counter()
     settings = replace(settings or ForwardSettings(), **setting_overrides)
-    targeted = bool(getattr(strategy, "targets_final_soc", True))
-    backward = strategy.solve(problem)
+    if isinstance(strategy, Result):
+        if problem is not None:
+            raise TypeError("validate(result) takes no problem: the result has its own")
+        backward = strategy
+    else:
+        if problem is None:
+            raise TypeError("validate(strategy, problem): give the problem to solve")
+        backward = strategy.solve(problem)
+    problem, targeted = backward.problem, bool(backward.targets_final_soc)
     if backward.status == "cycle_infeasible":
-        return ForwardResult(strategy=strategy.name, backward=backward, run=None, passed=False,
+        return ForwardResult(strategy=backward.strategy, backward=backward, run=None, passed=False,
                              reasons=("the vehicle cannot follow the cycle",), computation_time_s=time.perf_counter() - t0,
                              deficit=backward.message, targets_final_soc=targeted)
-    model = ForwardModel(problem.vehicle, problem.cycle, settings)
-    run = model.simulate(strategy.controller(problem), soc_init=problem.soc_init)
+    model = ForwardModel(problem.vehicle, problem.cycle, settings, demand=problem.demand)
+    run = model.simulate(backward.controller(), soc_init=problem.soc_init)
     reasons = []
-    res = ForwardResult(strategy=strategy.name, backward=backward, run=run, passed=True, reasons=(),
+    res = ForwardResult(strategy=backward.strategy, backward=backward, run=run, passed=True, reasons=(),
                         computation_time_s=0.0, targets_final_soc=targeted)
     band = res.time_outside_band_s
     if band > 0:
@@ -201,5 +214,5 @@ def validate(strategy, problem, settings: ForwardSettings | None = None, **setti
                        f"(first {'; '.join(run.violations[:3])})")
     if not backward.success:
         reasons.append(f"the backward solution failed ({backward.status}): {backward.message}")
-    return ForwardResult(strategy=strategy.name, backward=backward, run=run, passed=not reasons, reasons=tuple(reasons),
+    return ForwardResult(strategy=backward.strategy, backward=backward, run=run, passed=not reasons, reasons=tuple(reasons),
                          computation_time_s=time.perf_counter() - t0, targets_final_soc=targeted)

@@ -236,16 +236,19 @@ class ForwardModel:
     vehicle : models.Vehicle
     cycle : cycles.Cycle
     settings : ForwardSettings, optional
+    demand : models.topologies.Demand, optional
+        The backward model's demand of ``cycle`` on ``vehicle`` where the caller has it
+        (an :class:`ems.Problem`'s), else built here.
     """
 
-    def __init__(self, vehicle, cycle, settings: ForwardSettings | None = None):
+    def __init__(self, vehicle, cycle, settings: ForwardSettings | None = None, demand=None):
         self.vehicle, self.cycle = vehicle, cycle
         self.s = settings or ForwardSettings()
         self.pt = vehicle.powertrain
         self.ch = vehicle.chassis
         self.m_eq = float(self.ch.equivalent_mass_kg)
         self.r = float(self.ch.wheel_radius_m)
-        self.backward_demand = self.pt.demand(cycle)
+        self.backward_demand = self.pt.demand(cycle) if demand is None else demand
         self.control_names = tuple(self.pt.control_names)
         self.decoupled = self.pt.engine_decoupled
         self.manual = self.pt.manual_gearbox

@@ -170,25 +170,25 @@ class DynamicProgramming(Strategy):
         if problem.vehicle.battery is None:  # nothing to split: the single control column
             table = problem.table(s["control_points"])
             return Plan(controls={k: v[np.zeros(problem.n_steps, int)] for k, v in table.controls.items()},
-                        info={"grid_cells": int(problem.n_steps * table.n_controls)})
+                        info={"grid_cells": int(problem.n_steps * table.n_controls)}, policy=lambda: _no_control)
         tabs = self.backward(problem)
         j, soc, cost, msg = _forward(problem, tabs)
         info = {"grid_cells": int(tabs.cells),
                 "grid_cells_nominal": int(problem.n_steps * s["soc_points"] * tabs.n_modes * tabs.table.n_controls),
                 "soc_points": s["soc_points"], "control_points": s["control_points"],
                 "engine_modes": tabs.n_modes, "dp_cost [g]": cost}
+        policy = lambda: DPPolicy(problem, tabs)  # noqa: E731
         if j is None:
-            return Plan(None, status="no_solution", message=msg, info=info)
+            return Plan(None, status="no_solution", message=msg, info=info, policy=policy)
         controls = {k: np.asarray(v)[j] for k, v in tabs.table.controls.items()}
-        return Plan(controls=controls, message=msg, info=info)
+        return Plan(controls=controls, message=msg, info=info, policy=policy)
 
     def controller(self, problem):
         """Policy from the cost-to-go: at the measured SOC and the actual demand, evaluate
         every control on the exact model and take the best one-step look-ahead."""
         if problem.vehicle.battery is None:
-            return lambda t, state, demand: {}
-        tabs = self.backward(problem)
-        return DPPolicy(problem, tabs)
+            return _no_control
+        return DPPolicy(problem, self.backward(problem))
 
 
 class DPPolicy:
@@ -240,6 +240,11 @@ class DPPolicy:
         nxt, _ = self.tabs.next_mode(self.mode, np.asarray(engine_on))
         self.mode = max(0, int(nxt[j]))
         return {n: float(v[j]) for n, v in self.grid.items()}
+
+
+def _no_control(t, state, demand):
+    """The policy of a vehicle without a battery: nothing to decide."""
+    return {}
 
 
 # -- backward passes -------------------------------------------------------------------
