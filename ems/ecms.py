@@ -98,7 +98,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from models.jit import njit
-from models.physics.battery import current_limits, dt_per_capacity, rint_current, soc_change, soc_limits
+from models.physics.battery import (current_limits, dt_per_capacity, ocv, resistance, rint_current, soc_change,
+                                    soc_limits)
 from models.physics.point import O_BUS, O_FLAGS, O_FUEL, O_ON
 
 from .base import Plan, Strategy, check_setting
@@ -171,11 +172,11 @@ class Decision:
 
 
 @njit(cache=True)
-def _decide_kernel(fuel, bus, infeasible, engine_on, soc, was_on, start_g, v, r, w, dt, battery, half_window, stored):
+def _decide_kernel(fuel, bus, infeasible, engine_on, soc, was_on, start_g, w, dt, battery, half_window, stored):
     """The ECMS minimum for each SOC lane ``l`` over the controls ``j`` (module docstring).
 
     The battery arithmetic is that of :mod:`models.physics.battery` (``battery``: the record),
-    with ``V_oc = v[l]`` and ``R = r[l, 0]`` (discharging) or ``r[l, 1]`` (charging);
+    with ``V_oc`` and ``R`` (discharging or charging) at the lane's SOC;
     a control that runs the engine costs ``start_g`` more in a lane whose engine was off.
     """
     n_l = soc.size
@@ -192,7 +193,9 @@ def _decide_kernel(fuel, bus, infeasible, engine_on, soc, was_on, start_g, v, r,
     i_dis, i_chg = battery.max_discharge_current, battery.max_charge_current
     soc_min, soc_max = battery.soc_min, battery.soc_max
     for lane in range(n_l):
-        x, vl, wl = soc[lane], v[lane], w[lane]
+        x, wl = soc[lane], w[lane]
+        vl = ocv(battery, x)
+        r_dis, r_chg = resistance(battery, x, True), resistance(battery, x, False)
         start = 0.0 if was_on[lane] else start_g
         best_j = -1
         best = np.inf
@@ -200,7 +203,7 @@ def _decide_kernel(fuel, bus, infeasible, engine_on, soc, was_on, start_g, v, r,
             if infeasible[j] != 0:
                 continue
             p = bus[j]
-            cur, deliverable = rint_current(vl, r[lane, 0] if p > 0 else r[lane, 1], p)
+            cur, deliverable = rint_current(vl, r_dis if p > 0 else r_chg, p)
             if not deliverable or cur > i_hi or cur < i_lo:
                 continue
             xn = x + soc_change(cur, eta_c, kk)
@@ -221,7 +224,7 @@ def _decide_kernel(fuel, bus, infeasible, engine_on, soc, was_on, start_g, v, r,
         best_v = np.inf
         for j in range(n_u):
             p = bus[j]
-            cur, deliverable = rint_current(vl, r[lane, 0] if p > 0 else r[lane, 1], p)
+            cur, deliverable = rint_current(vl, r_dis if p > 0 else r_chg, p)
             viol = 1000.0 if infeasible[j] != 0 else 0.0
             if not deliverable:  # at the edge of the deliverable power (reported only)
                 viol += 100.0
@@ -241,7 +244,6 @@ def _decide_kernel(fuel, bus, infeasible, engine_on, soc, was_on, start_g, v, r,
     return idx, ok, cost, pbat, nxt
 
 
-_TRUE_FALSE = np.array([True, False])
 
 
 def _arr(a, dtype):
@@ -287,16 +289,14 @@ def decide(m: EcmsModel, fuel_g, bus_power_W, infeasible, soc, dt_s: float, s, e
     scalar = np.ndim(soc) == 0
     x = np.array([soc], dtype=float) if scalar else _arr(soc, float)
     b = m.battery
-    v = _arr(b.ocv(x), float)
-    r = _arr(b.resistance(x[:, None], _TRUE_FALSE), float)
     pen = m.penalty(x)
     w = _arr(np.broadcast_to(np.asarray(s, dtype=float) * pen * (dt_s / m.lhv_J_per_g), x.shape), float)
     n_u = np.shape(fuel_g)[0]
     on = np.zeros(n_u, np.bool_) if engine_on is None else _arr(engine_on, np.bool_)
     was = _arr(np.broadcast_to(np.asarray(was_on, dtype=np.bool_), x.shape), np.bool_)
     idx, ok, cost, pb, nxt = _decide_kernel(
-        _arr(fuel_g, float), _arr(bus_power_W, float), _arr(infeasible, np.int64), on, x, was, m.start_fuel_g, v,
-        r, w, float(dt_s), b.record, m.soc_half_window, m.stored)
+        _arr(fuel_g, float), _arr(bus_power_W, float), _arr(infeasible, np.int64), on, x, was, m.start_fuel_g,
+        w, float(dt_s), b.record, m.soc_half_window, m.stored)
     if scalar:
         return Decision(int(idx[0]), bool(ok[0]), float(cost[0]), float(pb[0]), float(nxt[0]), float(pen[0]))
     return Decision(idx, ok, cost, pb, nxt, pen)

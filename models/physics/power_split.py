@@ -189,3 +189,17 @@ def row(ps, w_wheel, t_wheel, powers, fuel, order, ok, out):
             least_cost_point(ps, w_wheel, t_wheel, powers[j], fuel[j], order[j], ok[j], out[j])
         else:
             operating_point(ps, w_wheel, t_wheel, powers[j], cand[0], np.nan, out[j])
+
+
+@njit
+def points_tabled(ps, w_wheel, t_wheel, power_index, powers, fuel, order, ok, out):
+    """The default operating point at every point of the flat arrays, the engine power of
+    point ``k`` being ``powers[power_index[k]]``, with the candidate tables of
+    :func:`candidate_tables` for ``powers`` (a grid evaluation has few distinct powers)."""
+    cand = ps.speed_candidates
+    for k in range(w_wheel.size):
+        j = power_index[k]
+        if powers[j] > 0:
+            least_cost_point(ps, w_wheel[k], t_wheel[k], powers[j], fuel[j], order[j], ok[j], out[k])
+        else:
+            operating_point(ps, w_wheel[k], t_wheel[k], powers[j], cand[0], np.nan, out[k])

@@ -25,10 +25,11 @@ def record_array(a) -> np.ndarray:
 def apply(loop, record, *arrays, out_dtypes=(float,)):
     """``loop(record, *flat_inputs, *flat_outputs)`` on ``arrays`` broadcast together;
     returns one output (or a tuple), a numpy scalar for scalar inputs."""
-    arrs = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in arrays))
-    shape = arrs[0].shape
-    ins = [flat(a) for a in arrs]
-    outs = [np.empty(ins[0].size, dtype=d) for d in out_dtypes]
+    arrs = [np.asarray(a, dtype=float) for a in arrays]
+    shape = arrs[0].shape if len(arrs) == 1 else np.broadcast_shapes(*(a.shape for a in arrs))
+    ins = [flat(a if a.shape == shape else np.broadcast_to(a, shape)) for a in arrs]
+    n = ins[0].size
+    outs = [np.empty(n, dtype=d) for d in out_dtypes]
     loop(record, *ins, *outs)
     res = tuple(o.reshape(shape)[()] for o in outs)
     return res[0] if len(res) == 1 else res

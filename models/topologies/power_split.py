@@ -36,7 +36,7 @@ from ..physics import power_split as physics
 from ..physics.point import N_OUT
 from ..physics.power_split import PowerSplitRecord
 from ..physics.vector import flat, record_array
-from .base import Powertrain
+from .base import Powertrain, operation_from_rows
 
 
 class PowerSplit(Powertrain):
@@ -106,16 +106,32 @@ class PowerSplit(Powertrain):
         drop = lambda a: a[..., 0] if np.ndim(a) == len(shape) else a
         return 0, drop(w_wheel), drop(t_wheel), p, 0.0, 0
 
+    def _evaluate(self, step, controls):
+        """:meth:`Powertrain._evaluate`; without an engine speed, the least-fuel candidate
+        tables are built once per distinct engine power of the grid."""
+        mode, w, t, p, _, _ = self._point_args(step, controls)
+        if mode == 1:
+            return super()._evaluate(step, controls)
+        w, t, p = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (w, t, p)))
+        powers, index = np.unique(flat(p), return_inverse=True)
+        tabs = self._candidate_tables(powers)
+        rows = np.empty((w.size, N_OUT))
+        physics.points_tabled(self.record, flat(w), flat(t), flat(index, np.int64), powers, *tabs, rows)
+        return operation_from_rows(rows, w.shape)
+
+    def _candidate_tables(self, powers):
+        n_k = self.speed_candidates.size
+        tabs = (np.zeros((powers.size, n_k)), np.zeros((powers.size, n_k), np.int64),
+                np.zeros((powers.size, n_k), np.bool_))
+        physics.candidate_tables(self.record, powers, *tabs)
+        return tabs
+
     def row(self, w_wheel: float, t_wheel: float, gear: int, powers) -> np.ndarray:
         """:meth:`Powertrain.row`, with the least-fuel candidate tables of the powers kept for
         the next call with the same array of powers (a strategy's fixed control grid)."""
         powers = flat(powers)
         if self._tables is None or self._tables[0] is not powers:
-            n_k = self.speed_candidates.size
-            tabs = (np.zeros((powers.size, n_k)), np.zeros((powers.size, n_k), np.int64),
-                    np.zeros((powers.size, n_k), np.bool_))
-            physics.candidate_tables(self.record, powers, *tabs)
-            self._tables = (powers,) + tabs
+            self._tables = (powers,) + self._candidate_tables(powers)
         out = np.empty((powers.size, N_OUT))
         physics.row(self.record, float(w_wheel), float(t_wheel), powers, *self._tables[1:], out)
         return out

@@ -180,3 +180,19 @@ def test_parallel_engine_off_ratio_equals_all_ratios_on_nedc():
     cases = [(column(d.steps), p[None, :]), (d[300], p), (d.steps, np.resize(p, d.n_steps)), (d[1000], np.float64(0.0))]
     for step, pw in cases:
         assert_same_operation(pt.evaluate(step, {"engine_power_W": pw}), parallel_reference(pt, step, pw))
+
+
+# -- 1-D interpolation -------------------------------------------------------------------
+
+@pytest.mark.parametrize("n", [1, 2, 7, 30])
+def test_compiled_interp_equals_numpy_interp(n):
+    """:func:`models.physics.tables.interp` (one point, compiled) against ``np.interp``, bit
+    for bit, at breakpoints, their neighbours, outside, inf and NaN."""
+    from models.physics.tables import interp
+
+    rng = np.random.default_rng(n)
+    xp = np.unique(rng.normal(size=n) * 100.0)
+    fp = rng.normal(size=xp.size) * 1e3
+    for x in hard_queries(xp, rng) if xp.size > 1 else [xp[0], xp[0] + 1.0, np.nan, -np.inf]:
+        a, b = np.interp(x, xp, fp), interp(float(x), xp, fp)
+        assert a == b or (np.isnan(a) and np.isnan(b)), (x, a, b)
