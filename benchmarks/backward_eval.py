@@ -30,17 +30,18 @@ def main(argv=None):
     p.add_argument("--soc", type=int, default=1001)
     a = p.parse_args(argv)
     cyc = cycles.load("NEDC")
-    print(f"{'vehicle':14s} {'powertrain [ms]':>15s} {'with battery [ms]':>17s} {'cells/s':>10s}  (k = 300, {a.controls} controls x {a.soc} SOC)")
+    print(f"{'vehicle':14s} {'powertrain [ms]':>15s} {'with battery [ms]':>17s} {'cells/s':>10s}  "
+          f"(k = 300, {a.controls} controls x {a.soc} SOC)")
     for name in models.vehicle_names():
         veh = models.load_vehicle(name)
         pt = veh.powertrain
         d = pt.demand(cyc)
         grid = {k: np.asarray(v) for k, v in pt.control_grid(a.controls).items()}
         step = d[300]
-        t_pt = best_of(lambda: pt.evaluate(step, grid))
+        t_pt = best_of(lambda pt=pt, step=step, grid=grid: pt.evaluate(step, grid))
         socs = np.linspace(0.45, 0.75, a.soc)
         g2 = {k: v[:, None] for k, v in grid.items()}
-        t_b = best_of(lambda: pt.evaluate(step, g2, soc=socs[None, :]), repeat=3)
+        t_b = best_of(lambda pt=pt, step=step, g2=g2, socs=socs: pt.evaluate(step, g2, soc=socs[None, :]), repeat=3)
         n = max(1, len(grid and next(iter(grid.values())))) * a.soc
         print(f"{name:14s} {t_pt * 1e3:15.3f} {t_b * 1e3:17.2f} {n / t_b:10.3g}")
 

@@ -79,8 +79,8 @@ def main(argv=None):
     if not a.skip_numpy:
         slow = ems.DynamicProgramming(backend="numpy", **kw)
         t_slow, tabs_np = best_of(lambda: slow.backward(p), 1)
-        same = np.allclose(np.nan_to_num(tabs.cost_to_go, posinf=1e300), np.nan_to_num(tabs_np.cost_to_go, posinf=1e300),
-                           rtol=1e-9, atol=1e-9)
+        same = np.allclose(np.nan_to_num(tabs.cost_to_go, posinf=1e300),
+                           np.nan_to_num(tabs_np.cost_to_go, posinf=1e300), rtol=1e-9, atol=1e-9)
         print(f"  numpy backward: {t_slow:.3f} s   {nominal / t_slow:.3e} cells/s   "
               f"ratio numba/numpy = {t_slow / t_fast:.1f}x   cost-to-go identical: {same}")
     print("whole solve (table cached per problem, forward pass, backward-model result):")
@@ -90,12 +90,13 @@ def main(argv=None):
             t0 = time.perf_counter()
             q.table(ems.DynamicProgramming.defaults["control_points"])
             t_tab = time.perf_counter() - t0
-            t_def, r = best_of(lambda: ems.DynamicProgramming().solve(q), a.repeat)
+            t_def, r = best_of(lambda q=q: ems.DynamicProgramming().solve(q), a.repeat)
             if not r.success:
                 print(f"  {veh:13s} {cyc:7s} {r.status}: {r.message[:90]}")
                 continue
             print(f"  {veh:13s} {cyc:7s} defaults (401 x 101, engine state): table {t_tab:.3f} s + solve {t_def:.3f} s "
-                  f"-> {r.fuel_l_per_100km:.3f} L/100km, SOC end {r.soc_final:.4f}, {r.summary()['grid_cells']:.2e} cells")
+                  f"-> {r.fuel_l_per_100km:.3f} L/100km, SOC end {r.soc_final:.4f}, "
+                  f"{r.summary()['grid_cells']:.2e} cells")
 
 
 if __name__ == "__main__":

@@ -56,8 +56,10 @@ def main(argv=None):
                 tail = f.deficit[:80] if f.deficit else "; ".join(f.reasons)[:110]
                 print(f"{c:7s} {v:13s} {s:10s} {'PASS' if f.passed else 'FAIL'}  "
                       f"v err {row['speed_error_max [km/h]']:5.2f} km/h  fuel {100 * row['fuel_error [-]']:+5.1f} %  "
-                      f"SOC {row['soc_error [-]']:+.4f}  at equal energy {100 * row['soc_corrected_fuel_error [-]']:+5.1f} %"
-                      f"{'*' if row['fuel_judged'] != 'as run' else ' '}  loop {row.get('loop_time [s]', float('nan')):5.2f} s "
+                      f"SOC {row['soc_error [-]']:+.4f}  "
+                      f"at equal energy {100 * row['soc_corrected_fuel_error [-]']:+5.1f} %"
+                      f"{'*' if row['fuel_judged'] != 'as run' else ' '}  "
+                      f"loop {row.get('loop_time [s]', float('nan')):5.2f} s "
                       f"(x1s {row.get('loop_time [s]', float('nan')) / 1.0:4.2f})  {tail}",
                       flush=True)
     df = pd.DataFrame(rows)

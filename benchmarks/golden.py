@@ -194,7 +194,8 @@ def diff(base: pd.DataFrame, new: pd.DataFrame, rtol: float = 1e-9, text: bool =
                     lines.append(f"    {col}: {vb!r} -> {vn!r}")
             elif not _same(vb, vn, rtol):
                 x, y = _num(vb), _num(vn)
-                rel = abs(x - y) / max(abs(x), abs(y), ABS_FLOOR) if not (math.isnan(x) or math.isnan(y)) else float("nan")
+                rel = (abs(x - y) / max(abs(x), abs(y), ABS_FLOOR) if not (math.isnan(x) or math.isnan(y))
+                       else float("nan"))
                 lines.append(f"    {col}: {x!r} -> {y!r}  (relative {rel:.3g})")
         if lines:
             bad += 1

@@ -36,7 +36,8 @@ def main(argv=None) -> int:
             t_dp = time.perf_counter() - t
             r = ems.strategy("ocp").solve(ems.Problem(vehicle=v, cycle=c, soc_init=0.6))
             i = r.info
-            print(f"{v:13s} {c:7s} {t_dp:7.2f} {r.computation_time_s:8.2f} {i['setup_time_s']:9.2f} {i['nlp_time_s']:8.2f} "
+            print(f"{v:13s} {c:7s} {t_dp:7.2f} {r.computation_time_s:8.2f} {i['setup_time_s']:9.2f} "
+                  f"{i['nlp_time_s']:8.2f} "
                   f"{i['ipopt_iterations']:5d} {i['nlp_solves']:6d} {i['free_intervals']:9d} {dp.fuel_g:11.2f} "
                   f"{r.fuel_g:12.2f} {r.fuel_g / dp.fuel_g:7.4f}  {i['ipopt_status']}")
     print("setup: the DP for the engine pattern, the fits (sampling the exact model on every engine-on interval) and "

@@ -55,14 +55,15 @@ def main(argv=None):
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--cycles", nargs="+", default=["NEDC", "WLTC3b"])
     a = p.parse_args(argv)
-    print(f"{'vehicle':14s} {'cycle':8s} {'steps':>6s} {'controls':>8s} {'time [s]':>9s} {'cpu [s]':>8s} {'pairs/s':>10s}")
+    print(f"{'vehicle':14s} {'cycle':8s} {'steps':>6s} {'controls':>8s} {'time [s]':>9s} {'cpu [s]':>8s} "
+          f"{'pairs/s':>10s}")
     for cname in a.cycles:
         cyc = cycles.load(cname)
         for name in models.vehicle_names():
             pt = models.load_vehicle(name).powertrain
             d = pt.demand(cyc)
             grid = row_grid(pt, a.controls)
-            t, cpu = best_of(lambda: pt.evaluate(column_steps(d), grid), a.repeat)
+            t, cpu = best_of(lambda pt=pt, d=d, grid=grid: pt.evaluate(column_steps(d), grid), a.repeat)
             n_u = next(iter(grid.values())).size if grid else 1
             print(f"{name:14s} {cname:8s} {d.n_steps:6d} {n_u:8d} {t:9.4f} {cpu:8.4f} {d.n_steps * n_u / t:10.3g}")
 

@@ -27,7 +27,7 @@ from __future__ import annotations
 import difflib
 import os
 import re
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 from .cycle import Cycle
@@ -89,7 +89,7 @@ def names() -> list[str]:
     return list(_SHIPPED)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _load_shipped(name: str) -> Cycle:
     c = read_csv(DATA_DIR / f"{name}.csv", name=name)
     return Cycle(name, c.time_s, c.speed_mps, grade=c.grade, gear=c.gear,

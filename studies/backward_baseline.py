@@ -33,7 +33,7 @@ import models  # noqa: E402
 from ems.report import HtmlReport  # noqa: E402
 from ems.report.figures import bsfc_map  # noqa: E402
 
-CO2_PER_FUEL = 3.17  # kg CO2 per kg gasoline (DESIGN.md)
+CO2_PER_FUEL = 3.17  # kg CO2 per kg gasoline (carbon mass fraction 0.865 x 44/12), as in ems.result
 DEFAULT_CYCLES = ("NEDC", "WLTC3b", "UDDS", "FTP75", "HWFET", "US06")
 
 
@@ -148,8 +148,9 @@ def main(argv=None) -> int:
            "Here the reference car follows the R83 gear schedule on the NEDC and a speed-based shift rule elsewhere.")
     r.table(fuel, caption="reference car fuel consumption and energy flows")
     op = trajs[args.cycles[0]].operation
-    r.figure(bsfc_map(veh.engine, {f"operating points ({args.cycles[0]})": (op.engine_speed_rad_s, op.engine_torque_Nm)},
-                      f"{veh.name}: BSFC [g/kWh] map and operating points"), "reference_bsfc", "engine operating points")
+    points = {f"operating points ({args.cycles[0]})": (op.engine_speed_rad_s, op.engine_torque_Nm)}
+    r.figure(bsfc_map(veh.engine, points, f"{veh.name}: BSFC [g/kWh] map and operating points"),
+             "reference_bsfc", "engine operating points")
     steps.update()
     steps.close()
 

@@ -55,7 +55,8 @@ def certify(vehicle: str, cycle: str, grids=GRIDS):
         rows.append({"vehicle": vehicle, "cycle": cycle, "method": label, "soc_points": None, "control_points": None,
                      "fuel [g]": r.fuel_g, "fuel [L/100km]": r.fuel_l_per_100km, "soc_final [-]": r.soc_final,
                      "computation_time [s]": r.computation_time_s, "ipopt_status": r.info.get("ipopt_status"),
-                     "nlp_fuel [g]": r.info.get("nlp_fuel_g"), "equivalence_factor [-]": r.info.get("equivalence_factor")})
+                     "nlp_fuel [g]": r.info.get("nlp_fuel_g"),
+                     "equivalence_factor [-]": r.info.get("equivalence_factor")})
     df = pd.DataFrame(rows)
     df["vs ocp [%]"] = 100 * (df["fuel [g]"] / ocp.fuel_g - 1)
     return df, ocp, ecms
@@ -115,7 +116,8 @@ def main(argv=None) -> int:
     rep.table(fit, caption="fit errors against the exact model (fits.csv)", float_format="{:.4g}")
     rep.text(f"Total run time {time.perf_counter() - t0:.1f} s.")
     path = rep.write(out)
-    cols = ["vehicle", "cycle", "method", "soc_points", "control_points", "fuel [g]", "vs ocp [%]", "computation_time [s]"]
+    cols = ["vehicle", "cycle", "method", "soc_points", "control_points", "fuel [g]", "vs ocp [%]",
+            "computation_time [s]"]
     print(conv[cols].to_string(index=False, float_format="%.3f"))
     print(f"report: {path}")
     return 0

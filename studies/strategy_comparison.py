@@ -1,7 +1,8 @@
 """Strategy comparison study: every shipped vehicle under every strategy on the backward model.
 
 For each vehicle, cycle and registered strategy (dynamic programming, ECMS, adaptive ECMS,
-thermostat, rules; the CasADi OCP with ``--strategies ... ocp``, see ``ocp_certification.py``), charge-sustaining from SOC 0.6: fuel (L/100 km, g CO2/km), final SOC,
+thermostat, rules; the CasADi OCP with ``--strategies ... ocp``, see ``ocp_certification.py``),
+charge-sustaining from SOC 0.6: fuel (L/100 km, g CO2/km), final SOC,
 SOC-corrected fuel (energy method, :mod:`ems.soc_correction`), engine starts, computation
 time, and the check that makes DP the reference: DP solved to the strategy's own final SOC
 (``dp_same_soc [L/100km]``) never uses more fuel. Also DP's grid convergence (fuel against
@@ -33,8 +34,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-import ems  # noqa: E402
 import cycles  # noqa: E402
+import ems  # noqa: E402
 from ems.report import HtmlReport  # noqa: E402
 from ems.study import load as load_study  # noqa: E402
 
@@ -120,12 +121,14 @@ def trajectories(out: Path, vehicle: str, cycle: str, strategies):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/strategies", help="output directory")
-    ap.add_argument("--study", default=str(STUDY_FILE), help="the study file with the vehicles, cycles and "
-                                                            "strategies (default: strategy_comparison.toml beside this script)")
+    ap.add_argument("--study", default=str(STUDY_FILE),
+                    help="the study file with the vehicles, cycles and strategies "
+                         "(default: strategy_comparison.toml beside this script)")
     ap.add_argument("--cycles", nargs="+", help="override the study file's cycles")
     ap.add_argument("--vehicles", nargs="+", help="override the study file's vehicles")
-    ap.add_argument("--strategies", nargs="+", help="override the study file's strategies by registry names "
-                                                    "(e.g. add ocp: 4-15 s per run, its own study is ocp_certification.py)")
+    ap.add_argument("--strategies", nargs="+",
+                    help="override the study file's strategies by registry names "
+                         "(e.g. add ocp: 4-15 s per run, its own study is ocp_certification.py)")
     ap.add_argument("--convergence", default="prius:NEDC", help="VEHICLE:CYCLE for the DP grid convergence table")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)

@@ -1,8 +1,23 @@
-"""Rebuild the component data files in ``models/data`` from ``../shared/data-raw/maps``.
+"""Rebuild the map files in ``models/data/maps`` from the raw ADVISOR data in a folder ``RAW``.
 
-The raw material is the ADVISOR 2002/2003 data already extracted to JSON/CSV with its
-provenance (``shared/data-raw/maps/PROVENANCE.md``). This script only changes layout and
-sign conventions; it never changes a number except where stated:
+The raw material is NREL ADVISOR 2002/2003 (``Copyright 2003-2010 Alliance for Sustainable
+Energy, LLC``), as kept in the public repository ``huckl3b3rry87/ADVISOR_555`` (commit
+``c99ec0850f04662c0aec9f9d52d8e279e9b60e17``): the numeric tables of its data files
+
+* ``data/fuel_converter/FC_PRIUS_JPN.m``, ``FC_SI95.m``, ``FC_INSIGHT.m``, ``FC_SI41_emis.m``,
+  ``FC_SI63_emis.m`` (engines),
+* ``data/motor/MC_PRIUS_JPN.m`` and ``data/generator/GC_PRIUS_JPN.m`` (the Prius MG2 and MG1),
+* ``data/energy_storage/ESS_NIMH6.m`` (the NiMH module),
+
+each extracted to ``RAW/<NAME>.json`` with every scale factor the .m file applies applied as
+written there (rpm -> rad/s, lb-ft -> N m, the x0.95 inverter factor of the machine
+efficiencies, g/kWh or ug/(W s) -> g/s). The script reads these JSON fields: engines
+``speed_rad_s``, ``torque_Nm``, ``fuel_g_s.data`` (rows = speed), ``max_torque_Nm.data``,
+``closed_throttle_torque_Nm.data``; machines ``speed_rad_s``, ``torque_Nm``,
+``efficiency.data``, ``max_torque_Nm.data`` and (MC only) ``max_gen_torque_Nm.data``;
+battery ``module.soc``, ``module.voc_V``, ``module.r_dis_ohm``, ``module.r_chg_ohm``.
+``models/data/PROVENANCE.md`` says what each shipped file holds. This script only changes
+layout and sign conventions; it never changes a number except where stated:
 
 * engine maps: fuel rate [g/s] over speed [rad/s] (rows) and torque [N m] (columns),
   copied as they are; the limit curves in a second file.
@@ -11,7 +26,7 @@ sign conventions; it never changes a number except where stated:
   *input* torque (> 0 generating), so its torque axis is negated and re-sorted.
 * battery: the NiMH module table (per module: OCV [V], discharge and charge resistance [ohm]).
 
-Run from the repository root: ``python tools/build_models_data.py [--raw DIR]``.
+Run from the repository root: ``python tools/build_models_data.py RAW [--out DIR]``.
 """
 from __future__ import annotations
 
@@ -47,8 +62,8 @@ def sha(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()[:12]
 
 
-def build(raw: Path) -> list[str]:
-    OUT.mkdir(parents=True, exist_ok=True)
+def build(raw: Path, out: Path = OUT) -> list[str]:
+    out.mkdir(parents=True, exist_ok=True)
     report = []
     for name in ENGINES:
         d = json.loads((raw / f"{name}.json").read_text())
@@ -56,9 +71,9 @@ def build(raw: Path) -> list[str]:
         T = np.array(d["torque_Nm"])
         fuel = np.array(d["fuel_g_s"]["data"], dtype=float)
         assert fuel.shape == (w.size, T.size), name
-        f1 = OUT / f"{name}_fuel.csv"
+        f1 = out / f"{name}_fuel.csv"
         write_wide(f1, "speed [rad/s]", "torque [N m]", w, T, fuel)
-        f2 = OUT / f"{name}_limits.csv"
+        f2 = out / f"{name}_limits.csv"
         write_table(f2, ["speed [rad/s]", "max_torque [N m]", "closed_throttle_torque [N m]"],
                     [w, d["max_torque_Nm"]["data"], d["closed_throttle_torque_Nm"]["data"]])
         report += [f"{f1.name} ({sha(f1)}) and {f2.name} ({sha(f2)}) from {name}.json"]
@@ -76,14 +91,14 @@ def build(raw: Path) -> list[str]:
             tmot, tgen = tmax, -tmax
         else:
             tmot, tgen = tmax, np.array(d["max_gen_torque_Nm"]["data"], dtype=float)
-        f1 = OUT / f"{name}_efficiency.csv"
+        f1 = out / f"{name}_efficiency.csv"
         write_wide(f1, "speed [rad/s]", "torque [N m]", w, T, eff)
-        f2 = OUT / f"{name}_limits.csv"
+        f2 = out / f"{name}_limits.csv"
         write_table(f2, ["speed [rad/s]", "max_motor_torque [N m]", "max_generator_torque [N m]"],
                     [w, tmot, tgen])
         report += [f"{f1.name} ({sha(f1)}) and {f2.name} ({sha(f2)}) from {name}.json"]
     d = json.loads((raw / "ESS_NIMH6.json").read_text())["module"]
-    f = OUT / "ESS_NIMH6_module.csv"
+    f = out / "ESS_NIMH6_module.csv"
     write_table(f, ["soc [-]", "ocv [V]", "r_discharge [ohm]", "r_charge [ohm]"],
                 [d["soc"], d["voc_V"], d["r_dis_ohm"], d["r_chg_ohm"]])
     report += [f"{f.name} ({sha(f)}) from ESS_NIMH6.json (module columns)"]
@@ -92,7 +107,9 @@ def build(raw: Path) -> list[str]:
 
 if __name__ == "__main__":
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--raw", type=Path, default=ROOT.parent / "shared" / "data-raw" / "maps")
+    p.add_argument("raw", type=Path, metavar="RAW",
+                   help="folder of the ADVISOR data extracted to JSON (see the module docstring)")
+    p.add_argument("--out", type=Path, default=OUT, help="output folder (default: models/data/maps)")
     args = p.parse_args()
-    for line in build(args.raw):
+    for line in build(args.raw, args.out):
         print(line)

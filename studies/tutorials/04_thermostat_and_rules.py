@@ -17,8 +17,8 @@
 #    (`ems.soc_correction`), and the honest alternative, DP solved to the same final SOC.
 
 # %%
-from matplotlib.patches import Patch
 import numpy as np
+from matplotlib.patches import Patch
 
 import ems
 from ems.report.lesson import plt, saver

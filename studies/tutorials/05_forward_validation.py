@@ -30,8 +30,8 @@ import numpy as np
 
 import ems
 from ems import soc_correction
-from ems.validate import FUEL_TOL, SOC_TOL, SPEED_TOL_KMH
 from ems.report.lesson import plt, saver
+from ems.validate import FUEL_TOL, SOC_TOL, SPEED_TOL_KMH
 
 save = saver("05_forward_validation")
 

@@ -38,7 +38,8 @@ def test_round_trip_shipped(tmp_path: Path) -> None:
 
 
 def test_units_conversion(tmp_path: Path) -> None:
-    p = put(tmp_path, "# a comment\n\n Time [ MIN ] , Speed[MPH], grade [%], GEAR\n0,0,1,0\n0.5,10,2,1\n# mid\n1,20,0,2\n",
+    p = put(tmp_path,
+            "# a comment\n\n Time [ MIN ] , Speed[MPH], grade [%], GEAR\n0,0,1,0\n0.5,10,2,1\n# mid\n1,20,0,2\n",
             bom=True)
     c = read_csv(p, name="u")
     np.testing.assert_allclose(c.time_s, [0, 30, 60])

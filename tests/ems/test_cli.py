@@ -2,7 +2,11 @@
 import subprocess
 import sys
 
+import pytest
+
 from ems.cli import main
+
+pytestmark = pytest.mark.slow  # command-line runs, some in subprocesses
 
 
 def test_cycles_listing(capsys):

@@ -13,6 +13,8 @@ import pytest
 import ems
 import models
 
+pytestmark = pytest.mark.slow  # every strategy on every vehicle, DP at fine grids, full cycles
+
 VEHICLES = models.vehicle_names()
 STRATEGIES = ems.strategy_names()
 CYCLE = "ECE"

@@ -133,7 +133,8 @@ def test_unreachable_window_is_named():
 def test_two_states_equal_brute_force():
     def cart(x, u, k):
         p, v = x
-        return (p + 0.5 * v, v + 0.5 * u["F"]), u["F"] ** 2 + 0.1 * W[k] * p, np.zeros(np.broadcast(p, u["F"]).shape, bool)
+        bad = np.zeros(np.broadcast(p, u["F"]).shape, bool)
+        return (p + 0.5 * v, v + 0.5 * u["F"]), u["F"] ** 2 + 0.1 * W[k] * p, bad
 
     F = np.array([-1.0, -0.5, 0.0, 0.5, 1.0])
     sol = solve(cart, (np.linspace(-0.5, 1.5, 17), np.linspace(-1.5, 1.5, 13)), {"F": F}, 4, (0.0, 0.0),

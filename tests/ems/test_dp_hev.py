@@ -8,6 +8,8 @@ import ems
 from ems.dp import core
 from ems.dp.hev import _boundary_model_numpy
 
+pytestmark = pytest.mark.slow  # DP solves at fine grids
+
 
 def short_cycle(n=6):
     """A few seconds of acceleration and cruise (1 s steps)."""
@@ -66,14 +68,18 @@ def _pick(model, x, u, k):
     """Model over the table columns ``u["j"]`` (brute force enumerates column indices)."""
     xn, cost, bad = model(np.asarray(x, float)[..., None], None, k)
     j = np.asarray(u["j"]).astype(int)
-    take = lambda a: np.take_along_axis(np.broadcast_to(a, xn.shape), j[..., None], axis=-1)[..., 0]
+
+    def take(a):
+        return np.take_along_axis(np.broadcast_to(a, xn.shape), j[..., None], axis=-1)[..., 0]
+
     return take(xn), take(cost), take(bad)
 
 
 def test_grid_convergence():
     """Fuel converges as the SOC grid is refined (NEDC's urban part, prius)."""
     p = ems.Problem(vehicle="prius", cycle="ECE", soc_init=0.6)
-    fuel = {n: ems.DynamicProgramming(soc_points=n, control_points=41).solve(p).fuel_g for n in (51, 101, 201, 401, 801)}
+    fuel = {n: ems.DynamicProgramming(soc_points=n, control_points=41).solve(p).fuel_g
+            for n in (51, 101, 201, 401, 801)}
     d = [abs(fuel[b] - fuel[a]) for a, b in ((51, 101), (101, 201), (201, 401), (401, 801))]
     assert d[-1] < 0.01 * fuel[801]
     assert d[-1] <= d[0] + 1e-9

@@ -5,8 +5,17 @@ import pytest
 
 import ems
 import models
-from ems.ecms import (ECMS, AdaptiveECMS, EcmsModel, EcmsPolicy, decide, design_pi, nominal_equivalence_factor,
-                      regen_soc, run_table)
+from ems.ecms import (
+    ECMS,
+    AdaptiveECMS,
+    EcmsModel,
+    EcmsPolicy,
+    decide,
+    design_pi,
+    nominal_equivalence_factor,
+    regen_soc,
+    run_table,
+)
 
 HYBRIDS = ["parallel_hev", "prius", "series_hev", "insight"]
 N_U = 41  # a coarse control grid keeps the file fast
@@ -24,6 +33,7 @@ def ece():
 
 # -- tuned ECMS ------------------------------------------------------------------------------
 @pytest.mark.parametrize("vehicle", HYBRIDS)
+@pytest.mark.slow
 def test_tuned_ecms_is_charge_sustaining_on_nedc(nedc, vehicle):
     res = ECMS(control_points=N_U).solve(nedc[vehicle])
     assert res.success and res.status == "ok", res.message
@@ -41,6 +51,7 @@ def test_tuned_ecms_is_charge_sustaining_on_nedc(nedc, vehicle):
     assert np.all(np.sign(ts["equivalent_fuel_rate [g/s]"] - ts["fuel_rate [g/s]"])[sel] == np.sign(pb)[sel])
 
 
+@pytest.mark.slow
 def test_default_problem_window_is_met(nedc):
     """With the default final window (+-0.001) the tuning aims inside it."""
     p = ems.Problem(vehicle="prius", cycle="NEDC", soc_init=0.6)
@@ -48,6 +59,7 @@ def test_default_problem_window_is_met(nedc):
     assert res.status == "ok" and abs(res.soc_final - 0.6) <= 0.001 + 1e-9
 
 
+@pytest.mark.slow
 def test_soc_end_rises_with_s(ece):
     p = ece["prius"]
     ends = [ECMS(equivalence_factor=s, control_points=N_U).solve(p).soc_final for s in (1.5, 2.2, 3.0, 4.0, 6.0)]
@@ -150,6 +162,7 @@ def test_ecms_controller_reproduces_solve(ece, vehicle, start_fuel):
         assert np.array_equal(u[n], plan.controls[n]), n
 
 
+@pytest.mark.slow
 def test_aecms_controller_reproduces_solve_and_resets(ece):
     p = ece["prius"]
     strat = AdaptiveECMS(control_points=21)
@@ -163,6 +176,7 @@ def test_aecms_controller_reproduces_solve_and_resets(ece):
     assert np.array_equal(ems.run_policy(p, pol)["engine_power_W"], plan.controls["engine_power_W"])
 
 
+@pytest.mark.slow
 def test_tuned_controller_uses_the_tuned_factor(ece):
     p = ece["prius"]
     strat = ECMS(control_points=21)
@@ -196,6 +210,7 @@ def test_tracking_gain_gives_the_stated_time_constant(ece):
 
 # -- adaptive ECMS ---------------------------------------------------------------------------------
 @pytest.mark.parametrize("vehicle", HYBRIDS)
+@pytest.mark.slow
 def test_aecms_ends_near_the_target_on_nedc_without_tuning(nedc, vehicle):
     res = AdaptiveECMS(control_points=N_U).solve(nedc[vehicle])
     assert res.success, res.message
@@ -209,6 +224,7 @@ def test_aecms_ends_near_the_target_on_nedc_without_tuning(nedc, vehicle):
     assert np.all(ref[v == 0] == 0.6) and np.all(ref[v > 20] < 0.6)
 
 
+@pytest.mark.slow
 def test_design_pi_gives_a_stable_well_damped_loop(nedc):
     d = design_pi(nedc["prius"], control_points=N_U)
     assert d.stable and d.kp > 0 and d.ki > 0 and d.plant_gain > 0 and d.power_gain_W > 0
@@ -224,6 +240,7 @@ def test_design_pi_gives_a_stable_well_damped_loop(nedc):
     assert slow.kp < d.kp and slow.ki < d.ki and slow.crossover_rad_s < d.crossover_rad_s
 
 
+@pytest.mark.slow
 def test_regen_reference_is_physical(nedc):
     for v in ("prius", "insight"):
         speed, gain = regen_soc(models.load_vehicle(v), 0.6)
@@ -273,6 +290,7 @@ def test_registry_names():
     assert isinstance(ems.strategy("aecms"), AdaptiveECMS)
 
 
+@pytest.mark.slow
 def test_deterministic_and_settings_untouched(ece):
     p = ece["parallel_hev"]
     kw = {"control_points": N_U, "soc_penalty": 1.0}
@@ -290,6 +308,7 @@ def test_deterministic_and_settings_untouched(ece):
 
 
 @pytest.mark.parametrize("vehicle", ["series_hev", "prius"])
+@pytest.mark.slow
 def test_tracking_holds_the_planned_soc_in_closed_loop(vehicle):
     """On the forward model (starts, lags, cranking energy the backward model does not see)
     the constant factor lets the SOC drift off the backward run within one ECE (measured

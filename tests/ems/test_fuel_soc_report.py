@@ -6,6 +6,8 @@ import pytest
 from ems.cli import main
 from ems.report import fuel_soc
 
+pytestmark = pytest.mark.slow  # DP sweeps over the SOC window
+
 
 def test_fuel_soc_report_end_to_end(tmp_path, capsys):
     assert main(["report", "fuel-soc", "--vehicle", "prius", "--cycle", "ECE", "--out", str(tmp_path), "--quiet"]) == 0
@@ -71,9 +73,10 @@ def test_energy_flows_close_and_split_the_wheel_work():
 
 
 def test_bsfc_map_draws_points_on_the_engine_map():
+    import matplotlib.pyplot as plt
+
     import ems
     from ems.report import figures
-    import matplotlib.pyplot as plt
 
     r = ems.DynamicProgramming().solve(ems.Problem(vehicle="parallel_hev", cycle="ECE", soc_init=0.6))
     w, tq = figures.engine_points(r)

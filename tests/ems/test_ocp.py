@@ -9,6 +9,8 @@ import ems
 from ems.errors import SettingsError
 from ems.ocp import ConvexCornerLinear, OptimalControl
 
+pytestmark = pytest.mark.slow  # CasADi/IPOPT solves
+
 
 @pytest.fixture(scope="module")
 def ece():

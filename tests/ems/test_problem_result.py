@@ -44,6 +44,7 @@ def dp_prius():
     return ems.DynamicProgramming(soc_points=201, control_points=51).solve(p)
 
 
+@pytest.mark.slow
 def test_kpis_against_hand_calculation(dp_prius):
     r = dp_prius
     op, dt = r.trajectory.operation, r.trajectory.dt_s
@@ -63,6 +64,7 @@ def test_kpis_against_hand_calculation(dp_prius):
     assert sum(shares.values()) == pytest.approx(1.0, abs=1e-9)  # the books close
 
 
+@pytest.mark.slow
 def test_timeseries_has_units_and_modes(dp_prius):
     df = dp_prius.timeseries
     assert len(df) == dp_prius.problem.n_steps
@@ -75,6 +77,7 @@ def test_timeseries_has_units_and_modes(dp_prius):
     assert df["fuel_cumulative [g]"].iloc[-1] == pytest.approx(dp_prius.trajectory.fuel_g)
 
 
+@pytest.mark.slow
 def test_energy_method_soc_correction(dp_prius):
     """Hand formula: m + dE / (eta LHV)."""
     p = ems.Problem(vehicle="prius", cycle="NEDC", soc_init=0.6, soc_final=0.5)
@@ -91,6 +94,7 @@ def test_energy_method_soc_correction(dp_prius):
         r.soc_corrected_fuel(1.5)
 
 
+@pytest.mark.slow
 def test_regression_soc_correction(dp_prius):
     """DP runs to several final SOCs lie on a line; its intercept is the CS fuel."""
     runs = [ems.DynamicProgramming(soc_points=201, control_points=51).solve(
@@ -112,6 +116,7 @@ def test_conventional_car_has_no_battery_terms():
     assert r.fuel_g == pytest.approx(direct.fuel_g)
 
 
+@pytest.mark.slow
 def test_stored_energy_is_what_the_soc_measures(dp_prius):
     """sum eta V_oc I dt = 3600 Q sum V_oc(SOC_k) (SOC_k - SOC_k+1), to rounding."""
     r = dp_prius
@@ -124,6 +129,7 @@ def test_stored_energy_is_what_the_soc_measures(dp_prius):
     assert e["battery_chemical_power_J"] == pytest.approx(e["battery_stored_power_J"] - e["battery_coulombic_loss_J"])
 
 
+@pytest.mark.slow
 def test_forward_result_soc_correction_by_hand():
     """The forward run's SOC-corrected fuel is fuel + dE / (eta LHV) with the backward run's
     efficiency; at zero battery energy it is the fuel itself."""

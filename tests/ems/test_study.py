@@ -29,8 +29,10 @@ def _file(tmp_path, text, name="s.toml"):
 
 
 @pytest.mark.parametrize("text, words", [
-    ('title = "t"\nvehicle = ["prius"]\n', ["unknown key 'vehicle'", "the top level", "did you mean 'vehicles'", "'cycles'"]),
-    ('vehicles = ["pruis"]\ncycles = ["ECE"]\n[[strategies]]\nname = "dp"\n', ["vehicle 'pruis'", "did you mean 'prius'", "insight"]),
+    ('title = "t"\nvehicle = ["prius"]\n',
+     ["unknown key 'vehicle'", "the top level", "did you mean 'vehicles'", "'cycles'"]),
+    ('vehicles = ["pruis"]\ncycles = ["ECE"]\n[[strategies]]\nname = "dp"\n',
+     ["vehicle 'pruis'", "did you mean 'prius'", "insight"]),
     ('vehicles = ["prius"]\ncycles = ["NEDD"]\n[[strategies]]\nname = "dp"\n', ["cycle 'NEDD'", "did you mean 'NEDC'"]),
     ('vehicles = ["prius"]\ncycles = ["ECE"]\n[[strategies]]\nname = "dpp"\n', ["strategy 'dpp'", "did you mean 'dp'"]),
     ('vehicles = ["prius"]\ncycles = ["ECE"]\n[[strategies]]\nname = "dp"\nsettings = {soc_point = 3}\n',
@@ -41,7 +43,8 @@ def _file(tmp_path, text, name="s.toml"):
      ["unknown key 'sweeps'", "[[strategies]] entry 1", "did you mean 'sweep'"]),
     ('vehicles = ["prius"]\ncycles = ["ECE"]\n[[strategies]]\nname = "dp"\nsweep = {soc_points = 201}\n',
      ["sweep soc_points = 201", "non-empty list"]),
-    ('vehicles = ["prius"]\ncycles = ["ECE"]\nvalidate = "yes"\n[[strategies]]\nname = "dp"\n', ["'validate'", "must be a bool"]),
+    ('vehicles = ["prius"]\ncycles = ["ECE"]\nvalidate = "yes"\n[[strategies]]\nname = "dp"\n',
+     ["'validate'", "must be a bool"]),
     ('vehicles = ["prius"]\ncycles = ["ECE"]\n[forward]\ndt = 0.1\n[[strategies]]\nname = "dp"\n',
      ["unknown key 'dt' in [forward]", "dt_s"]),
     ('vehicles = ["prius"]\ncycles = ["ECE"]\n', ["needs a non-empty 'strategies'"]),
@@ -85,6 +88,7 @@ def test_a_cycle_csv_relative_to_the_study_file(tmp_path):
     assert study.load(f).cycles == (str(tmp_path / "my_cycle.csv"),)
 
 
+@pytest.mark.slow
 def test_small_matrix_end_to_end(tmp_path, capsys):
     f = _file(tmp_path, SMALL)
     out = tmp_path / "out"
@@ -92,7 +96,8 @@ def test_small_matrix_end_to_end(tmp_path, capsys):
     assert "report:" in capsys.readouterr().out
     df = pd.read_csv(out / "results.csv")
     assert len(df) == 4 and set(df["strategy"]) == {"dp", "thermostat"}
-    assert {"forward_passed", "forward_fuel_error [%]", "speed_error_max [km/h]", "fuel_soc_corrected [L/100km]"} <= set(df)
+    assert {"forward_passed", "forward_fuel_error [%]", "speed_error_max [km/h]",
+            "fuel_soc_corrected [L/100km]"} <= set(df)
     # the study runs exactly what ems.Problem + strategy.solve give
     import ems
 

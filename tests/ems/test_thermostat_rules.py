@@ -56,6 +56,7 @@ def test_conventional_car_has_nothing_to_decide(strategy):
 # -- every vehicle on the NEDC ---------------------------------------------------------------
 @pytest.mark.parametrize("vehicle", VEHICLES)
 @pytest.mark.parametrize("strategy", STRATEGIES)
+@pytest.mark.slow
 def test_nedc_feasible_and_soc_in_window(strategy, vehicle):
     res = solved(strategy, vehicle)
     assert res.success, res.message
@@ -71,11 +72,13 @@ def test_nedc_feasible_and_soc_in_window(strategy, vehicle):
 # -- thermostat ------------------------------------------------------------------------------
 @pytest.mark.parametrize("vehicle, lo, hi", [("series_hev", 0.35, 0.65), ("insight", 0.35, 0.65),
                                              ("parallel_hev", 0.5, 0.7), ("prius", 0.5, 0.7)])
+@pytest.mark.slow
 def test_default_thresholds_inside_window(vehicle, lo, hi):
     res = solved("thermostat", vehicle)
     assert res.info["soc_on [-]"] == lo and res.info["soc_off [-]"] == hi
 
 
+@pytest.mark.slow
 def test_hysteresis_switches_only_beyond_thresholds():
     res = solved("thermostat", "series_hev", "NEDC", 0.36)  # starts just above soc_on = 0.35
     assert res.success
@@ -97,6 +100,7 @@ def test_hysteresis_switches_only_beyond_thresholds():
     assert np.array_equal(engine_on[plain], h[plain])
 
 
+@pytest.mark.slow
 def test_engine_runs_at_working_point_when_on():
     res = solved("thermostat", "series_hev", "NEDC", 0.36)
     on = res.columns["mode_rule"] == "on"
@@ -108,6 +112,7 @@ def test_engine_runs_at_working_point_when_on():
 
 
 @pytest.mark.parametrize("vehicle", ["parallel_hev", "prius", "insight"])
+@pytest.mark.slow
 def test_engine_off_on_braking_except_series(vehicle):
     res = solved("thermostat", vehicle)
     braking = np.asarray(res.trajectory.operation.wheel_power_W) < 0
@@ -159,6 +164,7 @@ def test_working_power_setting():
 # -- engine on forced where the battery alone cannot ----------------------------------------
 @pytest.mark.parametrize("vehicle", ["series_hev", "prius"])
 @pytest.mark.parametrize("strategy", STRATEGIES)
+@pytest.mark.slow
 def test_engine_forced_on_when_battery_cannot(strategy, vehicle):
     veh = models.load_vehicle(vehicle, overrides={"battery.max_discharge_current_A": 20.0})
     p = ems.Problem(vehicle=veh, cycle="ECE", soc_init=0.6)
@@ -222,6 +228,7 @@ def test_rule_modes_where_thresholds_say(vehicle):
     assert np.all(charge[req == "charge"]) and (req == "charge").sum() > 5
 
 
+@pytest.mark.slow
 def test_speed_threshold_changes_electric_share():
     p = problem("prius", "ECE", 0.65)
     shares = []
@@ -257,6 +264,7 @@ def test_series_power_follower_band():
     assert abs(res.soc_final - 0.6) < 0.06
 
 
+@pytest.mark.slow
 def test_series_follower_power_between_full_load_line_points_stays_feasible():
     """On the HWFET the follower asks, at one interval, a genset power between two operating-line
     points on the engine's full load, where the interpolated speed needs 0.02 N m more than
@@ -352,6 +360,7 @@ def test_deterministic(strategy):
 # -- the causal controller -------------------------------------------------------------------
 @pytest.mark.parametrize("vehicle", HYBRIDS)
 @pytest.mark.parametrize("strategy", STRATEGIES)
+@pytest.mark.slow
 def test_controller_reproduces_solve(strategy, vehicle):
     p = problem(vehicle, "ECE", 0.52)
     st = STRATEGIES[strategy]()
@@ -390,6 +399,7 @@ def test_controller_on_intervals_of_another_run(strategy):
 
 @pytest.mark.parametrize("vehicle", ["series_hev", "parallel_hev", "prius", "insight"])
 @pytest.mark.parametrize("name", ["thermostat", "rules"])
+@pytest.mark.slow
 def test_row_in_the_loop_equals_evaluate(vehicle, name, assert_same_run):
     """The forward model's calls evaluate the grid by ``Powertrain.row``; evaluating it by
     ``Powertrain.evaluate`` instead gives the same run to the last bit."""

@@ -7,7 +7,7 @@ load of the chassis on the cycle (``models.road_load``) rather than from the pow
 from __future__ import annotations
 
 import dataclasses
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -26,13 +26,14 @@ def rule(veh, d):
     if veh.topology == "conventional":
         return {}
     if veh.topology == "series":
-        return {"genset_power_W": np.where(pw > 3e3, np.clip(pw / 0.8 + 700.0, 0.0, 0.95 * veh.powertrain.max_genset_power_W), 0.0)}
+        top = 0.95 * veh.powertrain.max_genset_power_W
+        return {"genset_power_W": np.where(pw > 3e3, np.clip(pw / 0.8 + 700.0, 0.0, top), 0.0)}
     if veh.name == "insight":  # no engine clutch: fuelled whenever it drives
         return {"engine_power_W": np.where(pw > 0, np.clip(pw * 1.05 + 1000.0, 0.0, 40e3), 0.0)}
     return {"engine_power_W": np.where(pw > 5e3, np.clip(pw * 1.1, 0.0, 40e3), 0.0)}
 
 
-@lru_cache(maxsize=None)
+@cache
 def run(name, cycle):
     veh = models.load_vehicle(name)
     c = cycles.load(cycle)

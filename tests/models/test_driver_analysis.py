@@ -6,7 +6,7 @@ analysis takes from python-control is recomputed here with numpy / scipy from th
 """
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -22,12 +22,12 @@ V0 = 15.0
 KP, KI = 0.3, 0.1  # the thesis gains (ForwardSettings defaults)
 
 
-@lru_cache(maxsize=None)
+@cache
 def vehicle(name):
     return models.load_vehicle(name)
 
 
-@lru_cache(maxsize=None)
+@cache
 def analysis(name, kp=KP, ki=KI, lag_s=0.0):
     return driver_loop_analysis(vehicle(name), speed_mps=V0, kp=kp, ki=ki, lag_s=lag_s)
 
@@ -37,7 +37,8 @@ def hand_plant(name):
     veh = vehicle(name)
     ch = veh.chassis
     m = ch.mass_kg + ch.wheel_inertia_kgm2 / ch.wheel_radius_m ** 2
-    c = ch.air_density_kgpm3 * ch.drag_coefficient * ch.frontal_area_m2 * V0 + ch.mass_kg * 9.81 * ch.rolling_speed_coefficient_spm
+    c = (ch.air_density_kgpm3 * ch.drag_coefficient * ch.frontal_area_m2 * V0
+         + ch.mass_kg * 9.81 * ch.rolling_speed_coefficient_spm)
     cyc = cycles.Cycle(name="cruise", time_s=np.array([0.0, 10.0]), speed_mps=np.array([V0, V0]))
     fm = ForwardModel(veh, cyc)
     f = float(np.interp(V0, fm._fmax_v, fm._fmax))
@@ -45,6 +46,7 @@ def hand_plant(name):
 
 
 @pytest.mark.parametrize("name", VEHICLES)
+@pytest.mark.slow
 def test_plant_parameters_by_hand(name):
     a = analysis(name)
     m, c, f = hand_plant(name)
@@ -56,6 +58,7 @@ def test_plant_parameters_by_hand(name):
 
 
 @pytest.mark.parametrize("name", VEHICLES)
+@pytest.mark.slow
 def test_closed_loop_poles_are_the_roots_of_the_characteristic_polynomial(name):
     a = analysis(name)
     m, c, f = hand_plant(name)
@@ -73,6 +76,7 @@ def test_closed_loop_poles_are_the_roots_of_the_characteristic_polynomial(name):
 
 
 @pytest.mark.parametrize("name", VEHICLES)
+@pytest.mark.slow
 def test_bandwidth_step_response_and_ramp_error_by_hand(name):
     a = analysis(name)
     m, c, f = hand_plant(name)
@@ -98,6 +102,7 @@ def test_bandwidth_step_response_and_ramp_error_by_hand(name):
 
 @pytest.mark.parametrize("name", VEHICLES)
 @pytest.mark.parametrize("lag_s", [0.0, 0.2])
+@pytest.mark.slow
 def test_thesis_gains_give_a_stable_loop_with_margins(name, lag_s):
     a = analysis(name, lag_s=lag_s)
     assert a["stable"] and np.all(a["poles"].real < 0)
@@ -125,6 +130,7 @@ def test_lag_adds_a_pole_to_the_characteristic_polynomial():
 
 
 @pytest.mark.parametrize("name", VEHICLES)
+@pytest.mark.slow
 def test_pi_alone_leaves_the_band_on_a_cycle_ramp(name):
     """The docstring's claim: PI alone, a 1.04 m/s^2 ramp (the ECE's steepest) gives a peak
     error beyond 2 km/h although the steady-state ramp error is small."""
@@ -134,6 +140,7 @@ def test_pi_alone_leaves_the_band_on_a_cycle_ramp(name):
     assert a["ramp_error_ss_mps"] * 3.6 < 0.2
 
 
+@pytest.mark.slow
 def test_feedforward_keeps_the_reference_car_in_the_band_on_ece():
     """The same claim on the forward model (reference car: no strategy to run)."""
     out = {}
@@ -144,7 +151,8 @@ def test_feedforward_keeps_the_reference_car_in_the_band_on_ece():
 
 
 @pytest.mark.parametrize("name", VEHICLES)
-@pytest.mark.parametrize("wn, zeta", [(0.5, 0.7), (1.0, 0.7), (2.0, 0.5), (0.8, 1.0), (1.5, 1.3)])
+@pytest.mark.parametrize("wn, zeta", [(0.5, 0.7)] + [pytest.param(*p, marks=pytest.mark.slow)
+                                                    for p in [(1.0, 0.7), (2.0, 0.5), (0.8, 1.0), (1.5, 1.3)]])
 def test_tune_driver_places_the_poles(name, wn, zeta):
     f = analysis(name)["max_force_N"]
     kp, ki = tune_driver(vehicle(name), bandwidth_rad_s=wn, damping=zeta, speed_mps=V0, max_force_N=f)
@@ -159,6 +167,7 @@ def test_tune_driver_places_the_poles(name, wn, zeta):
         assert a["damping"] == pytest.approx(zeta, rel=1e-9)
 
 
+@pytest.mark.slow
 def test_tune_driver_with_the_forward_models_table_and_a_name():
     veh = vehicle("prius")
     fm = ForwardModel(veh, cycles.load("ECE"))

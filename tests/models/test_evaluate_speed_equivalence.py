@@ -13,7 +13,7 @@
 from __future__ import annotations
 
 from dataclasses import fields, replace
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -26,7 +26,7 @@ from models.topologies.base import Operation, StepDemand
 N_CONTROLS = 11  # coarse grid: every NEDC step x 11 controls (x 25 speeds for the reference)
 
 
-@lru_cache(maxsize=None)
+@cache
 def nedc(name):
     """(powertrain, NEDC demand) of a shipped vehicle."""
     pt = models.load_vehicle(name).powertrain
@@ -70,14 +70,16 @@ def bilinear_reference(m, xq, yq):
 def hard_queries(a, rng):
     """Breakpoints, their floating-point neighbours, random points, out of range, inf, NaN."""
     near = np.concatenate([a, np.nextafter(a, -np.inf), np.nextafter(a, np.inf)])
-    return np.concatenate([near, rng.uniform(a[0] - 1.0, a[-1] + 1.0, 100), [a[0] - 1e9, a[-1] + 1e9, -np.inf, np.inf, np.nan]])
+    far = [a[0] - 1e9, a[-1] + 1e9, -np.inf, np.inf, np.nan]
+    return np.concatenate([near, rng.uniform(a[0] - 1.0, a[-1] + 1.0, 100), far])
 
 
 @pytest.mark.parametrize("name", ["prius", "insight", "series_hev"])
 def test_map2d_equals_plain_bilinear_on_shipped_maps(name):
     veh = models.load_vehicle(name)
     rng = np.random.default_rng(1)
-    maps = [veh.engine._ext_map] + [c.loss_map for c in (veh.motor, getattr(veh, "generator", None)) if hasattr(c, "loss_map")]
+    maps = [veh.engine._ext_map] + [c.loss_map for c in (veh.motor, getattr(veh, "generator", None))
+                                    if hasattr(c, "loss_map")]
     for m in maps:
         xq, yq = hard_queries(m.x, rng), hard_queries(m.y, rng)
         X, Y = np.meshgrid(xq, yq, indexing="ij")
@@ -118,7 +120,8 @@ def power_split_reference(pt, step, p):
     pick = lambda a: np.take_along_axis(np.broadcast_to(a, cost.shape), best, axis=-1)[:, 0].reshape(shape)
     on = pp[:, 0].reshape(shape) > 0
     return Operation(**{f.name: None if getattr(op, f.name) is None
-                        else np.where(on, pick(getattr(op, f.name)), getattr(default, f.name)) for f in fields(Operation)})
+                        else np.where(on, pick(getattr(op, f.name)), getattr(default, f.name))
+                        for f in fields(Operation)})
 
 
 def test_power_split_least_fuel_equals_all_candidates_on_nedc():
@@ -155,7 +158,7 @@ def test_power_split_bus_floor_bounds_every_feasible_candidate():
 def parallel_reference(pt, step, p):
     """The engine-off ratio by evaluating all nine ratios at every point (fuelled points
     keep their line ratio); the first of least feasible bus power wins."""
-    w, t, tx = step.wheel_speed_rad_s, step.wheel_torque_Nm, pt.transmission
+    w, tx = step.wheel_speed_rad_s, pt.transmission
     w_out = np.asarray(w) * pt.final_drive.ratio
     with np.errstate(divide="ignore", invalid="ignore"):
         r_on = np.clip(pt.ool_speed(p) / np.where(w_out > 0, w_out, np.nan), tx.ratio_min, tx.ratio_max)
@@ -168,7 +171,8 @@ def parallel_reference(pt, step, p):
             best, best_score = op, score
             continue
         better = score < best_score
-        best = Operation(**{f.name: None if getattr(op, f.name) is None else np.where(better, getattr(op, f.name), getattr(best, f.name))
+        best = Operation(**{f.name: None if getattr(op, f.name) is None
+                            else np.where(better, getattr(op, f.name), getattr(best, f.name))
                             for f in fields(Operation)})
         best_score = np.where(better, score, best_score)
     return best

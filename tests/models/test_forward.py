@@ -7,7 +7,7 @@ settings' errors. Short cycles only (ECE, synthetic), the whole file in well und
 from __future__ import annotations
 
 import dataclasses
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -23,7 +23,7 @@ VEHICLES = models.vehicle_names()
 FUEL_TOL, SOC_TOL = 0.03, 0.01
 
 
-@lru_cache(maxsize=None)
+@cache
 def vehicle(name):
     return models.load_vehicle(name)
 
@@ -56,12 +56,12 @@ class SharedDP(ems.DynamicProgramming):
 DP = SharedDP()
 
 
-@lru_cache(maxsize=None)
+@cache
 def problem(name):
     return ems.Problem(vehicle=name, cycle="ECE", soc_init=0.6)
 
 
-@lru_cache(maxsize=None)
+@cache
 def dp_on_ece(name, dt_s=0.1):
     """``ems.validate(DP, Problem(name, "ECE", soc_init=0.6), dt_s=dt_s)``."""
     return ems.validate(DP, problem(name), dt_s=dt_s)
@@ -111,7 +111,7 @@ def midpoint_error_bound(name, dt_s, duration_s):
     return duration_s * dt_s ** 2 * float(np.max(np.abs(f2 * f ** 2 / 24 + f1 ** 2 * f / 6)))
 
 
-@lru_cache(maxsize=None)
+@cache
 def coast_error(name, dt_s, duration_s=60.0):
     run = coast(name, dt_s, duration_s)
     assert np.all(run.data["pedal [-]"] == 0.0) and np.all(run.data["wheel_torque [N m]"] == 0.0)
@@ -242,7 +242,8 @@ def test_planetary_torques_balance_at_every_step(prius_run):
     assert np.max(np.abs(p_c - (-t_g) * w_s - t_c * nr / (ns + nr) * w_r)) < 1e-9 * max(np.max(np.abs(p_c)), 1.0)
     turning = w_r > 1e-9
     w_wheel = w_r / fd.ratio
-    t_wheel_total = d["wheel_torque [N m]"] + np.where(turning, d["friction_brake_power [W]"] / np.where(turning, w_wheel, 1.0), 0.0)
+    t_brake = np.where(turning, d["friction_brake_power [W]"] / np.where(turning, w_wheel, 1.0), 0.0)
+    t_wheel_total = d["wheel_torque [N m]"] + t_brake
     t_ring = t_c * nr / (ns + nr) + t_m
     assert np.max(np.abs((fd.output_torque(t_ring) - t_wheel_total)[turning])) < 1e-9
     # and backwards: the ring torque the wheel torque asks (the powertrain's own stage rule)

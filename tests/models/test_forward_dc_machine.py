@@ -9,7 +9,7 @@ controller, and the option off leaving the model as it was.
 """
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -21,7 +21,7 @@ from models.forward import ForwardModel, ForwardSettings, dc_current_step
 K, R, L = 0.85, 0.5, 0.05
 
 
-@lru_cache(maxsize=None)
+@cache
 def dc_vehicle():
     # reduction 6 so that the 68 N m machine follows the ECE
     return models.load_vehicle("series_hev", overrides={"motor.type": "dc", "drivetrain.reduction_ratio": 6.0})
@@ -31,7 +31,7 @@ def battery_only(t, state, demand):
     return {"genset_power_W": 0.0}
 
 
-@lru_cache(maxsize=None)
+@cache
 def run(dc=True, wc=30.0):
     cyc = cycles.load("ECE")
     s = ForwardSettings(dc_inductance=dc, dc_current_bandwidth_rad_s=wc)

@@ -12,7 +12,7 @@
 """
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -27,7 +27,7 @@ from models.topologies.base import StepDemand
 VEHICLES = models.vehicle_names()
 
 
-@lru_cache(maxsize=None)
+@cache
 def vehicle(name):
     return models.load_vehicle(name)
 

@@ -26,7 +26,8 @@ for name in models.vehicle_names():
                                            for f in ("time_s", "dt_s", "speed_mps", "acceleration_mps2",
                                                      "wheel_speed_rad_s", "wheel_torque_Nm", "gear")})
     op = pt.evaluate(col, grid, soc=0.6 if veh.battery is not None else None)
-    res = ems.DynamicProgramming(soc_points=41, control_points=11).solve(ems.Problem(vehicle=name, cycle="ECE", soc_init=0.6))
+    problem = ems.Problem(vehicle=name, cycle="ECE", soc_init=0.6)
+    res = ems.DynamicProgramming(soc_points=41, control_points=11).solve(problem)
     out[name] = {"fuel_rate": np.nan_to_num(np.asarray(op.fuel_rate_g_s, float), nan=-1.0).ravel().tolist(),
                  "bus": np.nan_to_num(np.asarray(op.bus_power_W, float), nan=-1.0).ravel().tolist(),
                  "infeasible": np.asarray(op.infeasible).ravel().tolist(), "dp_fuel": res.fuel_g,

@@ -7,7 +7,7 @@ speed grid, bisection); the model's own intermediate results are not reused as r
 from __future__ import annotations
 
 import csv
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -21,12 +21,12 @@ MAPS = Path(models.__file__).resolve().parent / "data" / "maps"
 FUEL_DENSITY_G_PER_L = 749.0
 
 
-@lru_cache(maxsize=None)
+@cache
 def vehicle(name):
     return models.load_vehicle(name)
 
 
-@lru_cache(maxsize=None)
+@cache
 def demand(name, cycle="NEDC"):
     return vehicle(name).powertrain.demand(cycles.load(cycle))
 
@@ -72,7 +72,7 @@ def one(op, f):
 # Conventional: reference_car (110 kW SI engine, 5-speed manual, R83 gears on the NEDC)
 # =====================================================================================
 
-@lru_cache(maxsize=None)
+@cache
 def ref_nedc():
     return models.evaluate_trajectory(vehicle("reference_car"), demand("reference_car"))
 
@@ -335,7 +335,10 @@ def _genset_brute(veh, p):
     e, g = veh.engine, veh.generator
     w = np.linspace(max(e.min_speed_rad_s, g.min_speed_rad_s), min(e.max_speed_rad_s, g.max_speed_rad_s), 2001)
     t_hi = np.minimum(e.max_torque(w), -g.min_torque(w))
-    out = lambda t: -g.electric_power(w, -t)
+
+    def out(t):
+        return -g.electric_power(w, -t)
+
     reach = out(t_hi) >= p
     lo, hi = np.zeros_like(w), t_hi.copy()
     for _ in range(60):
@@ -422,7 +425,7 @@ def prius_rule(d):
     return np.where(pw > 5e3, np.clip(pw * 1.1, 0.0, 40e3), 0.0)
 
 
-@lru_cache(maxsize=None)
+@cache
 def prius_nedc():
     d = demand("prius")
     return models.evaluate_trajectory(vehicle("prius"), d, {"engine_power_W": prius_rule(d)})
@@ -589,6 +592,7 @@ def _any_feasible(veh, step, factor):
     return bool(np.any((op.infeasible == 0) & (op.bus_power_W <= pmax)))
 
 
+@pytest.mark.slow
 def test_prius_cannot_follow_a_sprint():
     veh = vehicle("prius")
     pt = veh.powertrain
@@ -601,10 +605,12 @@ def test_prius_cannot_follow_a_sprint():
     assert e.power_asked_W == pytest.approx(float(d.steps.wheel_power_W[k]), rel=1e-12)
     assert e.power_asked_W > e.power_available_W > 0
     # first interval: 0 -> 15 km/h in 1 s, mean speed 7.5 km/h; F = m_eq a + rolling + aero
-    f = (1368 + 3.3807 / 0.287 ** 2) * (150 / 3.6 / 10) + 1368 * 9.81 * 0.009 + 0.5 * 1.2 * 0.30 * 1.746 * (75 / 36) ** 2
+    f = ((1368 + 3.3807 / 0.287 ** 2) * (150 / 3.6 / 10) + 1368 * 9.81 * 0.009
+         + 0.5 * 1.2 * 0.30 * 1.746 * (75 / 36) ** 2)
     assert e.power_asked_W == pytest.approx(f * 75 / 36, rel=1e-9)
     msg = str(e)
-    assert "t = 0 s" in msg and f"{e.power_asked_W / 1e3:.1f} kW" in msg and f"{e.power_available_W / 1e3:.1f} kW" in msg
+    assert "t = 0 s" in msg and f"{e.power_asked_W / 1e3:.1f} kW" in msg
+    assert f"{e.power_available_W / 1e3:.1f} kW" in msg
     # independent check of the power available: a little below it some control works, above it none
     ratio = e.power_available_W / e.power_asked_W
     assert _any_feasible(veh, d[k], ratio * 0.995)
@@ -623,6 +629,7 @@ def test_reference_car_cannot_follow_a_sprint():
     assert "kW" in str(e) and f"t = {e.time_s:g} s" in str(e)
 
 
+@pytest.mark.slow
 def test_heavy_prius_cannot_follow_us06():
     veh = models.load_vehicle("prius", overrides={"chassis.mass_kg": 3000.0})
     d = veh.powertrain.demand(cycles.load("US06"))
@@ -636,6 +643,7 @@ def test_heavy_prius_cannot_follow_us06():
 
 
 @pytest.mark.parametrize("name", ["reference_car", "series_hev", "parallel_hev", "prius", "insight"])
+@pytest.mark.slow
 def test_every_vehicle_can_follow_the_nedc(name):
     veh = vehicle(name)
     veh.powertrain.check_cycle(demand(name))  # no exception

@@ -89,7 +89,8 @@ def test_strategies_book_the_users_losses(problem, strategy):
     w, t = np.asarray(op.motor_speed_rad_s), np.asarray(op.motor_torque_Nm)
     np.testing.assert_allclose(op.motor_loss_W, poly_loss_numpy(PolyMachine(), w, t), rtol=1e-9, atol=1e-9)
     assert np.all(np.abs(t) <= np.minimum(200.0, 30e3 / np.maximum(np.abs(w), 1e-300)) + 1e-6)
-    assert 0 <= res.fuel_g < 200 and (strategy == "thermostat" or res.fuel_g > 0)  # the thermostat may drive electrically
+    # the thermostat may drive electrically
+    assert 0 <= res.fuel_g < 200 and (strategy == "thermostat" or res.fuel_g > 0)
 
 
 def test_forward_model_runs_the_users_machine(problem):

@@ -1,7 +1,9 @@
 """The README's main job runs end to end and its report holds its figures and tables."""
 import pandas as pd
+import pytest
 
 
+@pytest.mark.slow  # a study: every vehicle on several cycles
 def test_baseline_study_writes_report(tmp_path, load_study):
     mod = load_study("backward_baseline")
     assert mod.main(["--out", str(tmp_path), "--cycles", "ECE", "--vehicles", "reference_car", "prius"]) == 0

@@ -3,10 +3,12 @@ import runpy
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 SCRIPT = Path(__file__).resolve().parents[2] / "studies" / "dp_custom_models.py"
 
 
+@pytest.mark.slow  # a study: DP on custom models
 def test_examples_run_and_beat_simple_policies(capsys):
     ns = runpy.run_path(str(SCRIPT), run_name="example")
     out = capsys.readouterr().out

@@ -1,5 +1,8 @@
 """The OCP certification study runs end to end on a short cycle."""
 import pandas as pd
+import pytest
+
+pytestmark = pytest.mark.slow  # a study: OCP and DP grid refinement
 
 
 def test_ocp_certification_writes_report(tmp_path, load_study):

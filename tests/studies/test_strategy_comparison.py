@@ -1,8 +1,11 @@
 """The strategy comparison study (the README's main job) runs end to end on a short cycle."""
 import numpy as np
 import pandas as pd
+import pytest
 
 import ems
+
+pytestmark = pytest.mark.slow  # a study: every strategy on every vehicle
 
 
 def test_strategy_study_writes_report(tmp_path, load_study):

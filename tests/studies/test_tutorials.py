@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # each tutorial runs whole cycles end to end
+
 ROOT = Path(__file__).resolve().parents[2]
 TUTORIALS = ROOT / "studies" / "tutorials"
 SCRIPTS = sorted(TUTORIALS.glob("*.py"))

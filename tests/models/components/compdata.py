@@ -1,7 +1,7 @@
 """Helpers for the component tests: components built from the shipped CSV files in ``models/data/maps``.
 
-Scalars that are not in the CSV files come from the ADVISOR data (see
-``shared/data-raw/maps/PROVENANCE.md``): LHV 42.6 kJ/g, Prius engine run between 1200 and
+Scalars that are not in the CSV files come from the same ADVISOR 2002/2003 data files (see
+``models/data/PROVENANCE.md``): LHV 42.6 kJ/g, Prius engine run between 1200 and
 4000 rpm (PTC_PRIUS_JPN), NiMH module 6.0 Ah with coulombic efficiency 0.905.
 """
 from __future__ import annotations
@@ -10,11 +10,12 @@ import csv
 from pathlib import Path
 
 import numpy as np
+
 import models.maps
-from models.maps import read_table_csv, read_wide_csv
 from models.components.battery import BatteryModule
 from models.components.electric_machine import MapMachine
 from models.components.engine import RPM, Engine
+from models.maps import read_table_csv, read_wide_csv
 
 MAPS = Path(models.maps.__file__).resolve().parent / "data" / "maps"
 

@@ -2,10 +2,9 @@
 from __future__ import annotations
 
 import pytest
+from compdata import build_engine, build_machine, build_module
 
 from models.components.battery import ModulePack
-
-from compdata import build_engine, build_machine, build_module
 
 
 @pytest.fixture(scope="session")

@@ -5,11 +5,10 @@ import dataclasses
 
 import numpy as np
 import pytest
+from compdata import build_module
 
 from models.components.battery import ModulePack, TableBattery
 from models.errors import VehicleDataError
-
-from compdata import build_module
 
 N = 40
 Q = 6.0

@@ -3,11 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from compdata import raw_wide
 
 from models.components.electric_machine import DCMachine, MapMachine
 from models.errors import VehicleDataError
-
-from compdata import raw_wide
 
 RPM = np.pi / 30.0
 

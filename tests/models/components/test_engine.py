@@ -5,12 +5,11 @@ import dataclasses
 
 import numpy as np
 import pytest
+from compdata import MAPS, build_engine, raw_wide
 from scipy.interpolate import RegularGridInterpolator
 
 from models.components.engine import RPM
 from models.errors import VehicleDataError
-
-from compdata import MAPS, build_engine, raw_wide
 from models.maps import read_table_csv
 
 LHV = 42600.0
@@ -104,6 +103,7 @@ def test_scaled_engine(prius_engine):
         prius_engine.scaled(0.0)
 
 
+@pytest.mark.slow
 def test_optimal_operating_line_against_brute_force(prius_engine, prius_raw):
     x, y, z = prius_raw
     ref = RegularGridInterpolator((x, y), z, method="linear")

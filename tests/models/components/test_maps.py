@@ -3,11 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from compdata import MAPS, raw_wide
 
 from models.errors import VehicleDataError
 from models.maps import Map2D, read_table_csv, read_wide_csv
-
-from compdata import MAPS, raw_wide
 
 
 @pytest.fixture

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from models.components.transmission import CVT, GearStage, Gearbox, PlanetaryGear, stage_input_torque
+from models.components.transmission import CVT, Gearbox, GearStage, PlanetaryGear, stage_input_torque
 from models.errors import VehicleDataError
 
 
