@@ -19,6 +19,7 @@ Energy balance of one interval (every term in W; checked by :func:`balance_resid
 from __future__ import annotations
 
 import abc
+import functools
 from collections import namedtuple
 from dataclasses import dataclass, fields, replace
 
@@ -197,7 +198,7 @@ class Powertrain(abc.ABC):
     Subclasses set ``kind`` and ``control_names``, build :attr:`record` (their parameters
     for the compiled operating point, a record type registered with
     :func:`models.physics.evaluate.register_topology`), map a control mapping onto the
-    kernel's arguments (:meth:`_point_args`), implement :meth:`control_grid`, and may
+    kernel's arguments (:meth:`_control_args`), implement :meth:`control_grid`, and may
     override :meth:`_gears` (the gear prescribed per step).
     """
 
@@ -325,9 +326,14 @@ class Powertrain(abc.ABC):
         """The parameters of the compiled operating point (class docstring)."""
 
     @abc.abstractmethod
+    def _control_args(self, controls, gear) -> tuple:
+        """``(mode, a, b, gear)`` of the compiled operating point (:mod:`models.physics.evaluate`)
+        for a control mapping and the step's gear (floats or broadcastable arrays)."""
+
     def _point_args(self, step, controls) -> tuple:
-        """``(mode, w_wheel, t_wheel, a, b, gear)`` of the compiled operating point
-        (:mod:`models.physics.evaluate`) for a control mapping, as broadcastable arrays."""
+        """``(mode, w_wheel, t_wheel, a, b, gear)`` for a step and a control mapping."""
+        mode, a, b, gear = self._control_args(controls, step.gear)
+        return mode, step.wheel_speed_rad_s, step.wheel_torque_Nm, a, b, gear
 
     def _evaluate(self, step, controls) -> Operation:
         mode, *args = self._point_args(step, controls)
@@ -340,11 +346,14 @@ class Powertrain(abc.ABC):
         """The operating point at one wheel speed [rad/s], wheel torque [N m] and gear, in
         plain floats (what :meth:`evaluate` gives for scalar inputs; the forward model's
         step)."""
-        step = _PointStep(w_wheel, t_wheel, gear)
-        mode, w, t, a, b, g = self._point_args(step, controls)
-        out = np.empty(N_OUT)
-        kernels.point_into(self.record, int(mode), float(w), float(t), float(a), float(b), int(g), out)
+        mode, a, b, g = self._control_args(controls, gear)
+        out = self._point_out
+        kernels.point_into(self.record, int(mode), float(w_wheel), float(t_wheel), float(a), float(b), int(g), out)
         return PointOperation._make(out.tolist())
+
+    @functools.cached_property
+    def _point_out(self) -> np.ndarray:
+        return np.empty(N_OUT)
 
     def row(self, w_wheel: float, t_wheel: float, gear: int, powers) -> np.ndarray:
         """The default operating point (no optional control) at each engine or genset power
@@ -421,12 +430,3 @@ class Powertrain(abc.ABC):
             f"{float(steps.acceleration_mps2[k]):.2f} m/s^2), the powertrain delivers at most {avail / 1e3:.1f} kW there"
             + (f"; {bad.size - 1} more interval(s) fail" if bad.size > 1 else ""),
             time_s=float(steps.time_s[k]), power_asked_W=asked, power_available_W=avail)
-
-
-@dataclass(frozen=True)
-class _PointStep:
-    """The step fields :meth:`Powertrain._point_args` reads, at one point."""
-
-    wheel_speed_rad_s: float
-    wheel_torque_Nm: float
-    gear: int

@@ -110,5 +110,5 @@ class Conventional(Powertrain):
                                   n_gears=int(gb.n_gears), fd_ratio=float(fd.ratio), fd_eta=float(fd.efficiency),
                                   gb_eta=float(gb.efficiency), aux=float(self.aux_mech_W))
 
-    def _point_args(self, step, controls):
-        return 0, step.wheel_speed_rad_s, step.wheel_torque_Nm, 0.0, 0.0, controls.get("gear", step.gear)
+    def _control_args(self, controls, gear):
+        return 0, 0.0, 0.0, controls.get("gear", gear)

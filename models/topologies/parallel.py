@@ -105,10 +105,9 @@ class Parallel(Powertrain):
             aux=float(self.aux_elec_W), ool_power=f(p[ok]), ool_speed=f(w[ok]),
             off_ratios=f(np.linspace(tx.ratio_min, tx.ratio_max, CVT_OFF_RATIOS) if cvt else [np.nan]))
 
-    def _point_args(self, step, controls):
-        w, t = step.wheel_speed_rad_s, step.wheel_torque_Nm
+    def _control_args(self, controls, gear):
         p = controls.get("engine_power_W", 0.0)
         for name in ("cvt_ratio", "gear"):
             if name in controls:
-                return 1, w, t, p, controls[name], 0
-        return 0, w, t, p, 0.0, step.gear
+                return 1, p, controls[name], 0
+        return 0, p, 0.0, gear

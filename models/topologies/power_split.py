@@ -93,7 +93,15 @@ class PowerSplit(Powertrain):
                                 aux=float(self.aux_elec_W), bus_floor=float(self._bus_floor_W),
                                 speed_candidates=record_array(self.speed_candidates))
 
+    def _control_args(self, controls, gear):
+        p = controls.get("engine_power_W", 0.0)
+        if "engine_speed_rad_s" in controls:
+            return 1, p, controls["engine_speed_rad_s"], 0
+        return 0, p, 0.0, 0
+
     def _point_args(self, step, controls):
+        """The step's wheel speed and torque with a trailing axis where the controls have more
+        axes than the step (:func:`_wheel_arrays`): the candidate-speed convention."""
         p = np.asarray(controls.get("engine_power_W", 0.0), dtype=float)
         if "engine_speed_rad_s" in controls:
             w_wheel, t_wheel = _wheel_arrays(step, np.ndim(p))
@@ -130,8 +138,8 @@ class PowerSplit(Powertrain):
         """:meth:`Powertrain.row`, with the least-fuel candidate tables of the powers kept for
         the next call with the same array of powers (a strategy's fixed control grid)."""
         powers = flat(powers)
-        if self._tables is None or self._tables[0] is not powers:
-            self._tables = (powers,) + self._candidate_tables(powers)
+        if self._tables is None or not (self._tables[0] is powers or np.array_equal(self._tables[0], powers)):
+            self._tables = (powers.copy(),) + self._candidate_tables(powers)
         out = np.empty((powers.size, N_OUT))
         physics.row(self.record, float(w_wheel), float(t_wheel), powers, *self._tables[1:], out)
         return out

@@ -105,10 +105,9 @@ class Series(Powertrain):
                             max_regen=float(self.max_regen_power_W), aux=float(self.aux_elec_W), line_power=f(pl[ok]),
                             line_speed=f(wl[ok]), line_torque=f(tl[ok]), line_max_power=float(pl[ok][-1]))
 
-    def _point_args(self, step, controls):
-        w, t = step.wheel_speed_rad_s, step.wheel_torque_Nm
+    def _control_args(self, controls, gear):
         if "engine_speed_rad_s" in controls or "engine_torque_Nm" in controls:
             if not ("engine_speed_rad_s" in controls and "engine_torque_Nm" in controls):
                 raise KeyError("series powertrain: give engine_speed_rad_s and engine_torque_Nm together")
-            return 1, w, t, controls["engine_speed_rad_s"], controls["engine_torque_Nm"], 0
-        return 0, w, t, controls.get("genset_power_W", 0.0), 0.0, 0
+            return 1, controls["engine_speed_rad_s"], controls["engine_torque_Nm"], 0
+        return 0, controls.get("genset_power_W", 0.0), 0.0, 0
