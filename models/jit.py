@@ -179,5 +179,15 @@ def njit(*args, **kwargs):
     return wrap
 
 
+def entry_point(dispatcher, *args):
+    """The compiled function of ``dispatcher`` for the types of ``args`` (compiled, or loaded
+    from the cache, now): calling it skips the dispatcher's type resolution, which for a
+    record (a named tuple of arrays) costs several microseconds per call. For the hot
+    one-point calls of the forward model; arguments must keep those types."""
+    sig = tuple(numba.typeof(a) for a in args)
+    dispatcher.compile(sig)
+    return dispatcher.overloads[sig].entry_point
+
+
 if __name__ == "__main__":
     print(cache_dir())

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import VehicleDataError
+from ..jit import entry_point
 from ..physics import battery as physics
 from ..physics.limits import BATTERY_CURRENT, BATTERY_POWER, SOC_WINDOW
 from ..physics.vector import apply, record_array
@@ -153,7 +154,11 @@ class Battery(abc.ABC):
     def step_point(self, soc: float, power_W: float, dt_s: float) -> physics.BatteryPoint:
         """:meth:`step` for one SOC and one power in plain floats (a
         :class:`models.physics.battery.BatteryPoint`)."""
-        return physics.step(self.record, float(soc), float(power_W), float(dt_s))
+        return self._step_kernel(self.record, float(soc), float(power_W), float(dt_s))
+
+    @functools.cached_property
+    def _step_kernel(self):
+        return entry_point(physics.step, self.record, 0.5, 0.0, 1.0)
 
     def max_discharge_power(self, soc) -> np.ndarray:
         """Largest terminal power [W] within the current limit and ``V_oc^2 / 4R``."""

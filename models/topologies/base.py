@@ -26,6 +26,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from ..errors import CycleInfeasibleError
+from ..jit import entry_point
 from ..physics import evaluate as kernels
 from ..physics.limits import BATTERY_CURRENT, BATTERY_POWER, SOC_WINDOW, Infeasible
 from ..physics.point import N_OUT, POINT_FIELDS
@@ -347,13 +348,15 @@ class Powertrain(abc.ABC):
         plain floats (what :meth:`evaluate` gives for scalar inputs; the forward model's
         step)."""
         mode, a, b, g = self._control_args(controls, gear)
-        out = self._point_out
-        kernels.point_into(self.record, int(mode), float(w_wheel), float(t_wheel), float(a), float(b), int(g), out)
+        kernel, out = self._point_kernel
+        kernel(self.record, int(mode), float(w_wheel), float(t_wheel), float(a), float(b), int(g), out)
         return PointOperation._make(out.tolist())
 
     @functools.cached_property
-    def _point_out(self) -> np.ndarray:
-        return np.empty(N_OUT)
+    def _point_kernel(self):
+        """(compiled one-point kernel for this record type, its output buffer)."""
+        out = np.empty(N_OUT)
+        return entry_point(kernels.point_into, self.record, 0, 0.0, 0.0, 0.0, 0.0, 0, out), out
 
     def row(self, w_wheel: float, t_wheel: float, gear: int, powers) -> np.ndarray:
         """The default operating point (no optional control) at each engine or genset power
