@@ -93,6 +93,7 @@ True
 """
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 
@@ -834,7 +835,12 @@ def _no_battery_plan(problem, table) -> Plan:
     """Nothing to split (the conventional car): the single column of the table."""
     return Plan(controls={}, columns={"equivalence_factor [-]": np.full(problem.n_steps, np.nan),
                                       "equivalent_fuel_rate [g/s]": table.fuel_g[:, 0] / table.dt_s},
-                info={"equivalence_factor": float("nan"), "tuning_iterations": 0}, policy=lambda: _no_battery_policy)
+                info={"equivalence_factor": float("nan"), "tuning_iterations": 0}, policy=functools.partial(_returns, _no_battery_policy))
+
+
+def _returns(value):
+    """``value`` (a picklable factory of a fixed policy: ``functools.partial(_returns, p)``)."""
+    return value
 
 
 def _no_battery_policy(t, state, demand) -> dict:
@@ -959,12 +965,13 @@ class ECMS(Strategy):
         tau = self._settings["tracking_time_constant_s"]
         b = plant_gain(problem, table, model, s)[1] if tau is not None else 0.0
         if tau is None or not b > 0:
-            return lambda: EcmsPolicy(problem, model, table.controls, s)
+            return functools.partial(EcmsPolicy, problem, model, table.controls, s)
         steps = problem.demand.steps
         t = np.append(np.asarray(steps.time_s, float), float(steps.time_s[-1] + steps.dt_s[-1]))
         st = self._settings
-        return lambda: EcmsPolicy(problem, model, table.controls, s, kp=1.0 / (b * tau), s_min=st["equivalence_factor_min"],
-                                  s_max=st["equivalence_factor_max"], soc_trajectory=(t, run.soc))
+        return functools.partial(EcmsPolicy, problem, model, table.controls, s, kp=1.0 / (b * tau),
+                                 s_min=st["equivalence_factor_min"], s_max=st["equivalence_factor_max"],
+                                 soc_trajectory=(t, run.soc))
 
 
 @register
@@ -1058,8 +1065,8 @@ class AdaptiveECMS(Strategy):
             ki = des.ki if ki is None else ki
         regen = regen_soc(problem.vehicle, problem.target_soc) if st["kinetic_energy_reference"] else None
         model, s0 = _model(problem, st), self._s0(problem)
-        factory = lambda: EcmsPolicy(problem, model, table.controls, s0, kp, ki, st["equivalence_factor_min"],  # noqa: E731
-                                     st["equivalence_factor_max"], st["soc_reference"], regen)
+        factory = functools.partial(EcmsPolicy, problem, model, table.controls, s0, kp, ki, st["equivalence_factor_min"],
+                                    st["equivalence_factor_max"], st["soc_reference"], regen)
         return factory, table, des
 
     def _solve(self, problem):

@@ -104,6 +104,7 @@ True
 """
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 
@@ -578,7 +579,7 @@ class OptimalControl(Strategy):
         if not problem.has_battery:  # nothing to control: the conventional car
             table = problem.table(2)
             return Plan(controls={k: v[np.zeros(problem.n_steps, int)] for k, v in table.controls.items()},
-                        policy=lambda: ECMS().controller(problem))
+                        policy=functools.partial(_ecms_policy, problem, None))
         t0 = time.perf_counter()
         plan = self._dp(problem)
         if plan.controls is None:
@@ -623,13 +624,18 @@ class OptimalControl(Strategy):
         s_mean = info["equivalence_factor"]
         return Plan(controls=controls, message=msg, info=info,
                     columns={"costate [g/SOC]": good.costate, "equivalence_factor [-]": good.equivalence_factor},
-                    policy=lambda: ECMS(equivalence_factor=s_mean).controller(problem))
+                    policy=functools.partial(_ecms_policy, problem, s_mean))
 
     def controller(self, problem):
         """A causal policy from the OCP: ECMS at the OCP's mean equivalence factor (the
         Pontryagin link, module docstring), tracking its own planned SOC trajectory
         (:meth:`ems.ECMS.controller`)."""
         return self.solve(problem).controller()
+
+
+def _ecms_policy(problem, equivalence_factor):
+    """The OCP's causal policy: ECMS at its mean equivalence factor (module docstring)."""
+    return ECMS(equivalence_factor=equivalence_factor).controller(problem)
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ backward model (``solve``) and in closed loop on the forward model (``controller
 from __future__ import annotations
 
 import abc
+import functools
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -336,7 +337,7 @@ class RuleStrategy(Strategy):
                         info={"note": "conventional car: no battery and no controls, nothing to decide"},
                         policy=ConventionalPolicy)
         plan = pol.run()
-        plan.policy = lambda: self._policy(problem)  # a fresh rule state for each run
+        plan.policy = functools.partial(self._policy, problem)  # a fresh rule state for each run
         return plan
 
     def controller(self, problem):

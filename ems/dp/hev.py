@@ -27,6 +27,7 @@ evaluates every pair).
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -170,14 +171,14 @@ class DynamicProgramming(Strategy):
         if problem.vehicle.battery is None:  # nothing to split: the single control column
             table = problem.table(s["control_points"])
             return Plan(controls={k: v[np.zeros(problem.n_steps, int)] for k, v in table.controls.items()},
-                        info={"grid_cells": int(problem.n_steps * table.n_controls)}, policy=lambda: _no_control)
+                        info={"grid_cells": int(problem.n_steps * table.n_controls)}, policy=functools.partial(_returns, _no_control))
         tabs = self.backward(problem)
         j, soc, cost, msg = _forward(problem, tabs)
         info = {"grid_cells": int(tabs.cells),
                 "grid_cells_nominal": int(problem.n_steps * s["soc_points"] * tabs.n_modes * tabs.table.n_controls),
                 "soc_points": s["soc_points"], "control_points": s["control_points"],
                 "engine_modes": tabs.n_modes, "dp_cost [g]": cost}
-        policy = lambda: DPPolicy(problem, tabs)  # noqa: E731
+        policy = functools.partial(DPPolicy, problem, tabs)
         if j is None:
             return Plan(None, status="no_solution", message=msg, info=info, policy=policy)
         controls = {k: np.asarray(v)[j] for k, v in tabs.table.controls.items()}
@@ -240,6 +241,11 @@ class DPPolicy:
         nxt, _ = self.tabs.next_mode(self.mode, np.asarray(engine_on))
         self.mode = max(0, int(nxt[j]))
         return {n: float(v[j]) for n, v in self.grid.items()}
+
+
+def _returns(value):
+    """``value`` (a picklable factory of a fixed policy: ``functools.partial(_returns, p)``)."""
+    return value
 
 
 def _no_control(t, state, demand):
