@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-CO2_PER_FUEL = 3.17  # g CO2 per g gasoline (DESIGN.md convention)
+CO2_PER_FUEL = 3.17  # g CO2 per g gasoline (carbon mass fraction 0.865 x 44/12)
 
 MODES = ("standstill", "electric", "engine", "assist", "charge", "regen", "brake")
 

@@ -1,8 +1,8 @@
 """Vehicles: loading the data files, overrides by dotted path, and the Vehicle object.
 
 A vehicle is one TOML file in ``models/data/vehicles`` (its provenance in a
-``[provenance]`` table of the file, one line per value, with the confidence mark of
-``shared/data-raw/vehicles/PARAMETERS.md``: H, M or L). It names component data sets in
+``[provenance]`` table of the file, one line per value, with a confidence mark H, M or L
+as ``models/data/PROVENANCE.md`` defines them). It names component data sets in
 ``models/data/components`` (engine and machine maps, battery modules) and gives the
 chassis, drivetrain, battery pack and auxiliary load.
 
