@@ -7,17 +7,17 @@ One interface for every strategy (see :mod:`ems.base`)::
     res = ems.DynamicProgramming().solve(problem)       # or ems.strategy("dp" | "ecms" | ...)
     res.fuel_l_per_100km, res.soc_final, res.timeseries, res.summary()
 """
-from .errors import ProblemError, SettingsError
-from .problem import Problem
-from .registry import strategy, strategy_class, strategy_names
-from .result import Result
+from . import soc_correction
 from .base import Plan, Strategy, run_policy
 from .dp import DynamicProgramming
 from .ecms import ECMS, AdaptiveECMS
-from .thermostat import Thermostat
-from .rules import RuleBased
+from .errors import ProblemError, SettingsError
 from .ocp import OptimalControl
-from . import soc_correction
+from .problem import Problem
+from .registry import strategy, strategy_class, strategy_names
+from .result import Result
+from .rules import RuleBased
+from .thermostat import Thermostat
 from .validate import ForwardResult, validate
 
 __version__ = "0.2.0"

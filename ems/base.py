@@ -71,7 +71,7 @@ class Strategy(abc.ABC):
         """The settings (a copy)."""
         return dict(self._settings)
 
-    def _check_settings(self, s: dict) -> None:
+    def _check_settings(self, s: dict) -> None:  # noqa: B027 (intentional optional hook)
         """Raise :class:`SettingsError` for impossible values (subclasses extend)."""
 
     def __repr__(self) -> str:

@@ -19,7 +19,8 @@ def _cycles(args) -> int:
         s = c.stats()
         rows.append((n, s["duration [s]"], s["distance [km]"], s["max speed [km/h]"], s["mean speed [km/h]"],
                      "yes" if c.gear is not None else ""))
-    print(f"{'cycle':8s} {'duration [s]':>12s} {'distance [km]':>13s} {'max [km/h]':>10s} {'mean [km/h]':>11s}  gear schedule")
+    print(f"{'cycle':8s} {'duration [s]':>12s} {'distance [km]':>13s} {'max [km/h]':>10s} "
+          f"{'mean [km/h]':>11s}  gear schedule")
     for r in rows:
         print(f"{r[0]:8s} {r[1]:12.0f} {r[2]:13.3f} {r[3]:10.1f} {r[4]:11.1f}  {r[5]}")
     return 0
@@ -28,12 +29,14 @@ def _cycles(args) -> int:
 def _vehicles(args) -> int:
     import models
 
-    print(f"{'vehicle':14s} {'topology':12s} {'mass [kg]':>9s} {'engine [kW]':>11s} {'motor [kW]':>10s} {'battery':>22s}  description")
+    print(f"{'vehicle':14s} {'topology':12s} {'mass [kg]':>9s} {'engine [kW]':>11s} {'motor [kW]':>10s} "
+          f"{'battery':>22s}  description")
     for n in models.vehicle_names():
         v = models.load_vehicle(n)
         motor = f"{v.motor.max_power_W / 1e3:.1f}" if v.motor is not None and hasattr(v.motor, "max_power_W") else "-"
         batt = f"{v.battery.nominal_voltage_V:.0f} V {v.battery.capacity_Ah:.1f} Ah" if v.battery is not None else "-"
-        print(f"{n:14s} {v.topology:12s} {v.chassis.mass_kg:9.0f} {v.engine.max_power_W / 1e3:11.1f} {motor:>10s} {batt:>22s}  {v.description[:60]}")
+        print(f"{n:14s} {v.topology:12s} {v.chassis.mass_kg:9.0f} {v.engine.max_power_W / 1e3:11.1f} {motor:>10s} "
+              f"{batt:>22s}  {v.description[:60]}")
     return 0
 
 
@@ -138,14 +141,17 @@ def _write_timeseries(df, path: str) -> None:
         try:
             df.to_parquet(out, index=False)
         except ImportError as e:
-            raise ValueError(f"--out {path}: writing parquet needs pyarrow ({e}); use a .csv name or pip install pyarrow") from None
+            raise ValueError(f"--out {path}: writing parquet needs pyarrow ({e}); "
+                             f"use a .csv name or pip install pyarrow") from None
     else:
-        raise ValueError(f"--out {path}: the time series is written as .csv or .parquet, not {out.suffix or 'no suffix'!r}")
+        raise ValueError(f"--out {path}: the time series is written as .csv or .parquet, "
+                         f"not {out.suffix or 'no suffix'!r}")
     print(f"time series: {out}")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="ems", description="HEV energy management toolbox: drive cycles, vehicles, backward model.")
+    p = argparse.ArgumentParser(prog="ems",
+                                description="HEV energy management toolbox: drive cycles, vehicles, backward model.")
     sub = p.add_subparsers(dest="command", required=True)
     sub.add_parser("cycles", help="list the shipped drive cycles with their statistics").set_defaults(func=_cycles)
     sub.add_parser("vehicles", help="list the shipped vehicles").set_defaults(func=_vehicles)
@@ -165,8 +171,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", help="write the time series to FILE.csv or FILE.parquet")
     r.set_defaults(func=_run)
     sy = sub.add_parser("study", help="run a declarative study file (vehicles x cycles x strategies x settings)",
-                        description="Runs a study TOML file (see ems.study; studies/*.toml) and writes DIR/report.html, "
-                                    "DIR/results.csv and the time series. Every key is checked first.")
+                        description="Runs a study TOML file (see ems.study; studies/*.toml) and writes "
+                                    "DIR/report.html, DIR/results.csv and the time series. "
+                                    "Every key is checked first.")
     sy.add_argument("file", help="the study file, e.g. studies/topology_comparison.toml")
     sy.add_argument("--out", help="output directory (default out/<file stem>)")
     sy.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -98,9 +98,17 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+
 from models.jit import njit
-from models.physics.battery import (current_limits, dt_per_capacity, ocv, resistance, rint_current, soc_change,
-                                    soc_limits)
+from models.physics.battery import (
+    current_limits,
+    dt_per_capacity,
+    ocv,
+    resistance,
+    rint_current,
+    soc_change,
+    soc_limits,
+)
 from models.physics.point import O_BUS, O_FLAGS, O_FUEL, O_ON
 
 from .base import Plan, Strategy, check_setting
@@ -140,7 +148,7 @@ class EcmsModel:
 
     @classmethod
     def of(cls, problem, soc_penalty: float = 1.0, battery_power: str = "stored",
-           start_fuel: bool = False) -> "EcmsModel":
+           start_fuel: bool = False) -> EcmsModel:
         b = problem.vehicle.battery
         if battery_power not in BATTERY_POWERS:
             raise ValueError(f"battery_power = {battery_power!r} must be one of {list(BATTERY_POWERS)}")
@@ -326,8 +334,9 @@ class EcmsPolicy:
     Calling the policy evaluates the powertrain at the given demand over the control grid
     (``powertrain.evaluate(demand, {name: grid})``, by :meth:`Powertrain.row` where the grid
     is the engine or genset power alone)
-    and then :func:`decide` at the measured SOC; :func:`run_table` feeds it the precomputed table rows instead. The last decision
-    is in ``last``, the last ``s`` in ``last_s``, the last reference in ``last_reference``.
+    and then :func:`decide` at the measured SOC; :func:`run_table` feeds it the precomputed
+    table rows instead. The last decision is in ``last``, the last ``s`` in ``last_s``, the
+    last reference in ``last_reference``.
 
     With zero gains ``s0`` may be an array of ``K`` values (lanes: the tuning runs several
     ``s`` side by side); the SOC is then an array of ``K`` values.
@@ -451,7 +460,7 @@ class BackwardRun:
     def soc_final(self):
         return self.soc[-1]
 
-    def lane(self, i: int) -> "BackwardRun":
+    def lane(self, i: int) -> BackwardRun:
         """Lane ``i`` of a lane run."""
         return BackwardRun(*(a[:, i] if a.ndim > 1 else a for a in
                              (self.index, self.soc, self.s, self.equivalent_fuel_g, self.penalty, self.feasible,
@@ -835,7 +844,8 @@ def _no_battery_plan(problem, table) -> Plan:
     """Nothing to split (the conventional car): the single column of the table."""
     return Plan(controls={}, columns={"equivalence_factor [-]": np.full(problem.n_steps, np.nan),
                                       "equivalent_fuel_rate [g/s]": table.fuel_g[:, 0] / table.dt_s},
-                info={"equivalence_factor": float("nan"), "tuning_iterations": 0}, policy=functools.partial(_returns, _no_battery_policy))
+                info={"equivalence_factor": float("nan"), "tuning_iterations": 0},
+                policy=functools.partial(_returns, _no_battery_policy))
 
 
 def _returns(value):
@@ -956,7 +966,8 @@ class ECMS(Strategy):
         s, tun, table, model = self._tuned(problem)
         run = None
         if self._settings["tracking_time_constant_s"] is not None:
-            run = tun.run if tun is not None else run_table(problem, table, EcmsPolicy(problem, model, table.controls, s))
+            run = tun.run if tun is not None else run_table(problem, table,
+                                                            EcmsPolicy(problem, model, table.controls, s))
         return self._tracking_policy(problem, s, table, model, run)()
 
     def _tracking_policy(self, problem, s, table, model, run):
@@ -1065,8 +1076,9 @@ class AdaptiveECMS(Strategy):
             ki = des.ki if ki is None else ki
         regen = regen_soc(problem.vehicle, problem.target_soc) if st["kinetic_energy_reference"] else None
         model, s0 = _model(problem, st), self._s0(problem)
-        factory = functools.partial(EcmsPolicy, problem, model, table.controls, s0, kp, ki, st["equivalence_factor_min"],
-                                    st["equivalence_factor_max"], st["soc_reference"], regen)
+        factory = functools.partial(EcmsPolicy, problem, model, table.controls, s0, kp, ki,
+                                    st["equivalence_factor_min"], st["equivalence_factor_max"],
+                                    st["soc_reference"], regen)
         return factory, table, des
 
     def _solve(self, problem):

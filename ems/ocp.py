@@ -112,8 +112,8 @@ import numpy as np
 import pandas as pd
 
 from .base import Plan, Strategy, check_setting
-from .errors import SettingsError
 from .ecms import ECMS
+from .errors import SettingsError
 from .registry import register
 
 #: Width of the blend between charge and discharge battery parameters [A].
@@ -170,7 +170,8 @@ class BatteryFit:
     def report(self) -> list[dict]:
         soc = np.linspace(self.lo, self.hi, 2001)
         rows = []
-        for q, exact, fit, unit in (("open-circuit voltage", self.battery.ocv(soc), _horner(self.c_ocv, self._z(soc)), "V"),
+        for q, exact, fit, unit in (("open-circuit voltage", self.battery.ocv(soc),
+                                     _horner(self.c_ocv, self._z(soc)), "V"),
                                     ("discharge resistance", self.battery.resistance(soc, True),
                                      _horner(self.c_rdis, self._z(soc)), "ohm"),
                                     ("charge resistance", self.battery.resistance(soc, False),
@@ -344,7 +345,8 @@ class PowertrainFit:
         h0 = (self.hi - self.lo) / (m - 1)
         a = np.clip(np.floor((ud - self.lo) / h0 + 1e-9), 0, m - 1)
         with np.errstate(divide="ignore", invalid="ignore"):
-            h = np.fmin(np.where(a > 0, (ud - self.lo) / a, np.inf), np.where(a < m - 1, (self.hi - ud) / (m - 1 - a), np.inf))
+            h = np.fmin(np.where(a > 0, (ud - self.lo) / a, np.inf),
+                        np.where(a < m - 1, (self.hi - ud) / (m - 1 - a), np.inf))
         self.lo, self.hi = ud - a * h, ud + (m - 1 - a) * h
         x = np.linspace(0.0, 1.0, 2 * m - 1)
         u = self.control(x[None, :])
@@ -517,7 +519,8 @@ class OptimalControl(Strategy):
         from .dp import DynamicProgramming
 
         st = self._settings
-        return DynamicProgramming(soc_points=st["dp_soc_points"], control_points=st["dp_control_points"])._solve(problem)
+        return DynamicProgramming(soc_points=st["dp_soc_points"],
+                                  control_points=st["dp_control_points"])._solve(problem)
 
     def powertrain(self, problem):
         """The powertrain the fits sample: the vehicle's, except that the power split picks
@@ -565,7 +568,7 @@ class OptimalControl(Strategy):
         return pd.DataFrame(bf.report() + ptf.report(problem.vehicle))
 
     # -- the NLP ----------------------------------------------------------------------
-    def transcription(self, problem, dp_controls: dict | None = None) -> "Transcription":
+    def transcription(self, problem, dp_controls: dict | None = None) -> Transcription:
         """The NLP of ``problem`` (DP run for the engine pattern unless its controls are
         given), ready to solve for any final-SOC window (:class:`Transcription`)."""
         bf, ptf, name, u_dp, traj = self.fits(problem, dp_controls)
@@ -616,7 +619,8 @@ class OptimalControl(Strategy):
         steps = problem.demand.steps
         info = {"nlp_fuel_g": good.fuel_g + _starts(exact.operation.engine_on) * engine.start_fuel_g,
                 "ipopt_status": good.status, "ipopt_iterations": iters, "nlp_solves": solves, "nlp_time_s": t_nlp,
-                "setup_time_s": t_setup, "dp_fuel_g": tr.traj.fuel_g + _starts(tr.traj.operation.engine_on) * engine.start_fuel_g,
+                "setup_time_s": t_setup,
+                "dp_fuel_g": tr.traj.fuel_g + _starts(tr.traj.operation.engine_on) * engine.start_fuel_g,
                 "free_intervals": int(tr.ptf.index.size),
                 "equivalence_factor": float(np.sum(good.equivalence_factor * steps.dt_s) / np.sum(steps.dt_s)),
                 "costate_final_g_per_soc": float(good.costate[-1])}

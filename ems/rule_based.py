@@ -106,7 +106,7 @@ class RulePolicy(abc.ABC):
         self.setup()
 
     # -- to override ---------------------------------------------------------------------
-    def setup(self):
+    def setup(self):  # noqa: B027 (intentional optional hook)
         """Resolve the vehicle-dependent settings (raise SettingsError where impossible)."""
 
     @abc.abstractmethod

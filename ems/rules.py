@@ -87,9 +87,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from .base import check_setting
 from .errors import SettingsError
 from .registry import register
-from .base import check_setting
 from .rule_based import DEFAULT_SOC_INSET, RulePolicy, RuleStrategy, check_control_points, check_soc_pair, soc_band
 
 

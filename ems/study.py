@@ -124,8 +124,8 @@ def _cycle(file: Path, name: str) -> str:
     if path.suffix == ".csv" and path.exists():
         cycles.load(path)  # a broken file raises CycleError naming line and column
         return str(path)
-    raise StudyError(f"study {file}: cycle {name!r} is neither a shipped cycle {cycles.names()}{_closest(name, cycles.names())} "
-                     f"nor an existing CSV file")
+    raise StudyError(f"study {file}: cycle {name!r} is neither a shipped cycle "
+                     f"{cycles.names()}{_closest(name, cycles.names())} nor an existing CSV file")
 
 
 def _strategies(file, entries) -> tuple:
@@ -145,7 +145,7 @@ def _strategies(file, entries) -> tuple:
         _check_name(file, f"{where}: strategy", name, registry.strategy_names())
         cls = registry.strategy_class(name)
         fixed, sweep = dict(e.get("settings", {})), dict(e.get("sweep", {}))
-        for k, v in list(fixed.items()) + list(sweep.items()):
+        for k, _v in list(fixed.items()) + list(sweep.items()):
             if k not in cls.defaults:
                 raise StudyError(f"study {file}: {where}: strategy {name!r} has no setting {k!r}; its settings are "
                                  f"{sorted(cls.defaults)}{_closest(k, cls.defaults)}")
@@ -163,7 +163,8 @@ def _strategies(file, entries) -> tuple:
             if keys:
                 label += " " + " ".join(f"{k}={v}" for k, v in zip(keys, combo))
             if label in labels:
-                raise StudyError(f"study {file}: {where}: the label {label!r} is used twice; give each entry its own label")
+                raise StudyError(f"study {file}: {where}: the label {label!r} is used twice; "
+                                 f"give each entry its own label")
             labels.add(label)
             out.append((label, name, settings))
     return tuple(out)
@@ -181,10 +182,11 @@ def load(path) -> Study:
     >>> [r.label for r in ems.study.load(f).runs()]
     ['dp', 'ecms equivalence_factor=2.4', 'ecms equivalence_factor=2.6']
     >>> _ = f.write_text('title = "t"\\nvehicle = ["prius"]\\n')
-    >>> ems.study.load(f)
+    >>> ems.study.load(f)  # doctest: +NORMALIZE_WHITESPACE
     Traceback (most recent call last):
     ...
-    ems.study.StudyError: study ...s.toml: unknown key 'vehicle' in the top level; allowed keys are [...] (did you mean 'vehicles'?)
+    ems.study.StudyError: study ...s.toml: unknown key 'vehicle' in the top level; allowed keys are [...]
+    (did you mean 'vehicles'?)
     """
     import models
 
@@ -220,13 +222,14 @@ def load(path) -> Study:
     allowed_fwd = [f.name for f in fields(ForwardSettings)]
     for k in fwd:
         if k not in allowed_fwd:
-            raise StudyError(f"study {file}: unknown key {k!r} in [forward]; allowed keys are {allowed_fwd}{_closest(k, allowed_fwd)}")
+            raise StudyError(f"study {file}: unknown key {k!r} in [forward]; "
+                             f"allowed keys are {allowed_fwd}{_closest(k, allowed_fwd)}")
     problem = {k: float(data[k]) for k in ("soc_init", "soc_final", "soc_tolerance") if k in data}
     problem.setdefault("soc_init", 0.6)
     return Study(path=file, title=title, kind=kind, description=data.get("description", ""),
                  vehicles=tuple(data["vehicles"]), cycles=cyc, strategies=_strategies(file, data["strategies"]),
-                 problem=problem, validate=bool(data.get("validate", False)), timeseries=bool(data.get("timeseries", True)),
-                 forward=fwd)
+                 problem=problem, validate=bool(data.get("validate", False)),
+                 timeseries=bool(data.get("timeseries", True)), forward=fwd)
 
 
 # -- running ---------------------------------------------------------------------------------
@@ -344,7 +347,8 @@ def report_matrix(study: Study, df: pd.DataFrame, out, elapsed_s: float) -> Path
              + ". Fuel from the exact backward model; SOC-corrected fuel by the energy method (ems.soc_correction)."
              + (" Every run also driven in closed loop on the forward model (ems.validate): speed within 2 km/h of "
                 "the +-1 s band, fuel within 3 % and final SOC within 0.01 of the backward run (the rule-based "
-                "strategies, which steer to no final SOC: fuel within 3 % at equal battery energy)." if study.validate else ""))
+                "strategies, which steer to no final SOC: fuel within 3 % at equal battery energy)."
+                if study.validate else ""))
     main_cols = [c for c in ("vehicle", "cycle", "strategy", "status", "fuel [L/100km]", "CO2 [g/km]", "soc_final [-]",
                              "fuel_soc_corrected [L/100km]", "engine_starts [-]", "forward_passed",
                              "forward_fuel_error [%]", "forward_soc_corrected_fuel_error [%]", "forward_soc_error [-]",

@@ -44,7 +44,7 @@ class ControlTable:
         return {n: np.asarray(v)[j] for n, v in self.controls.items()}
 
     @classmethod
-    def build(cls, problem, control_points: int) -> "ControlTable":
+    def build(cls, problem, control_points: int) -> ControlTable:
         """Evaluate the powertrain of ``problem.vehicle`` on its control grid of
         ``control_points`` values per control, for every step of ``problem.cycle``."""
         pt = problem.vehicle.powertrain

@@ -106,16 +106,15 @@ Examples
 """
 from __future__ import annotations
 
-
-
 import numpy as np
 
 from models.components.engine import RPM
 
+from .base import check_setting
 from .errors import SettingsError
 from .registry import register
-from .base import check_setting
-from .rule_based import (DEFAULT_SOC_INSET, RulePolicy, RuleStrategy, check_control_points, check_soc_pair, soc_band)
+from .rule_based import DEFAULT_SOC_INSET, RulePolicy, RuleStrategy, check_control_points, check_soc_pair, soc_band
+
 
 def best_efficiency_power(engine, n: int = 300) -> tuple:
     """Brake power [W] of the engine's highest efficiency on its optimal operating line,

@@ -191,7 +191,8 @@ def validate(strategy, problem=None, settings: ForwardSettings | None = None, **
     problem, targeted = backward.problem, bool(backward.targets_final_soc)
     if backward.status == "cycle_infeasible":
         return ForwardResult(strategy=backward.strategy, backward=backward, run=None, passed=False,
-                             reasons=("the vehicle cannot follow the cycle",), computation_time_s=time.perf_counter() - t0,
+                             reasons=("the vehicle cannot follow the cycle",),
+                             computation_time_s=time.perf_counter() - t0,
                              deficit=backward.message, targets_final_soc=targeted)
     model = ForwardModel(problem.vehicle, problem.cycle, settings, demand=problem.demand)
     run = model.simulate(backward.controller(), soc_init=problem.soc_init)
@@ -200,9 +201,11 @@ def validate(strategy, problem=None, settings: ForwardSettings | None = None, **
                         computation_time_s=0.0, targets_final_soc=targeted)
     band = res.time_outside_band_s
     if band > 0:
-        reasons.append(f"{band:.1f} s outside the +-{SPEED_TOL_KMH:g} km/h band (max error {res.speed_error_max_kmh:.2f} km/h)")
+        reasons.append(f"{band:.1f} s outside the +-{SPEED_TOL_KMH:g} km/h band "
+                       f"(max error {res.speed_error_max_kmh:.2f} km/h)")
     if backward.success and targeted and not abs(res.fuel_error) <= FUEL_TOL:
-        reasons.append(f"fuel {res.fuel_g:.1f} g is {100 * res.fuel_error:+.1f} % off the backward {backward.fuel_g:.1f} g")
+        reasons.append(f"fuel {res.fuel_g:.1f} g is {100 * res.fuel_error:+.1f} % off the backward "
+                       f"{backward.fuel_g:.1f} g")
     if backward.success and targeted and not abs(res.soc_error) <= SOC_TOL:
         reasons.append(f"final SOC {res.soc_final:.4f} vs backward {backward.soc_final:.4f}")
     if backward.success and not targeted and not abs(res.soc_corrected_fuel_error) <= FUEL_TOL:
@@ -214,5 +217,6 @@ def validate(strategy, problem=None, settings: ForwardSettings | None = None, **
                        f"(first {'; '.join(run.violations[:3])})")
     if not backward.success:
         reasons.append(f"the backward solution failed ({backward.status}): {backward.message}")
-    return ForwardResult(strategy=backward.strategy, backward=backward, run=run, passed=not reasons, reasons=tuple(reasons),
-                         computation_time_s=time.perf_counter() - t0, targets_final_soc=targeted)
+    return ForwardResult(strategy=backward.strategy, backward=backward, run=run, passed=not reasons,
+                         reasons=tuple(reasons), computation_time_s=time.perf_counter() - t0,
+                         targets_final_soc=targeted)

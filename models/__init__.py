@@ -23,5 +23,5 @@ from .topologies import Infeasible, Operation, reasons
 from .vehicle import Vehicle, load_vehicle, vehicle_names
 
 __all__ = ["Chassis", "RoadLoad", "road_load", "Engine", "ElectricMachine", "MapMachine", "DCMachine", "Battery",
-           "TableBattery", "ModulePack", "Vehicle", "load_vehicle", "vehicle_names", "evaluate_trajectory", "Trajectory",
-           "Operation", "Infeasible", "reasons", "ModelError", "VehicleDataError", "CycleInfeasibleError"]
+           "TableBattery", "ModulePack", "Vehicle", "load_vehicle", "vehicle_names", "evaluate_trajectory",
+           "Trajectory", "Operation", "Infeasible", "reasons", "ModelError", "VehicleDataError", "CycleInfeasibleError"]

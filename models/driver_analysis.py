@@ -86,7 +86,8 @@ def road_damping(chassis, speed_mps: float) -> float:
     ``rho c_d A |v + v_wind| + m g c_r1`` (see the module docstring)."""
     v = float(speed_mps)
     k = 0.5 * chassis.air_density_kgpm3 * chassis.drag_coefficient * chassis.frontal_area_m2
-    return 2.0 * k * abs(v + chassis.head_wind_mps) + chassis.mass_kg * chassis.gravity_mps2 * chassis.rolling_speed_coefficient_spm
+    return (2.0 * k * abs(v + chassis.head_wind_mps)
+            + chassis.mass_kg * chassis.gravity_mps2 * chassis.rolling_speed_coefficient_spm)
 
 
 def _forward_model(vehicle, speed_mps):
@@ -169,8 +170,9 @@ def driver_loop_analysis(vehicle, speed_mps: float = 15.0, kp: float = 0.3, ki: 
         only); ``bandwidth_rad_s`` (-3 dB of T); ``gain_margin`` (inf where the phase never
         reaches -180 deg), ``phase_margin_deg``, ``gain_crossover_rad_s``,
         ``phase_crossover_rad_s`` (``control.stability_margins``); ``sensitivity_peak``
-        ``sup |1 / (1 + L(jw))|`` (on a frequency grid; at least 1, its limit at high frequency); ``stable``; ``rise_time_s``,
-        ``settling_time_s`` (2 %), ``overshoot_pct`` (``control.step_info`` of T);
+        ``sup |1 / (1 + L(jw))|`` (on a frequency grid; at least 1, its limit at high
+        frequency); ``stable``; ``rise_time_s``, ``settling_time_s`` (2 %), ``overshoot_pct``
+        (``control.step_info`` of T);
         ``velocity_constant_per_s`` ``K_v = lim s L(s) = F Ki / c``,
         ``ramp_error_ss_mps`` ``a / K_v`` and ``ramp_error_peak_mps``,
         ``ramp_error_peak_time_s`` (PI alone, the ramp starting from a steady cruise); and the

@@ -81,7 +81,7 @@ from __future__ import annotations
 
 from bisect import bisect_right
 from dataclasses import dataclass, field, fields
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pandas as pd
@@ -142,7 +142,8 @@ class ForwardSettings:
             if not np.isfinite(v) or v < 0 or (f.name in ("dt_s", "decision_interval_s", "decision_horizon_s",
                                                           "brake_deceleration_mps2", "dc_current_bandwidth_rad_s")
                                                           and v <= 0):
-                raise ValueError(f"forward setting {f.name} = {v!r} must be a finite number > 0 (>= 0 for time constants and gains)")
+                raise ValueError(f"forward setting {f.name} = {v!r} must be a finite number > 0 "
+                                 f"(>= 0 for time constants and gains)")
         if self.decision_interval_s < self.dt_s - 1e-12:
             raise ValueError(f"decision_interval_s = {self.decision_interval_s} must be at least dt_s = {self.dt_s}")
 
@@ -215,7 +216,7 @@ class ForwardRun:
         return dict(self.books)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _decay(h, tau) -> float:
     """``exp(-h / tau)`` of a lag (computed once per step size and time constant)."""
     return float(np.exp(-h / tau))
@@ -505,7 +506,7 @@ class ForwardModel:
                           torque_limited_steps=count["limited"], infeasible_steps=count["bad"], violations=violations)
 
     # -- helpers -----------------------------------------------------------------------
-    def _attempt(self, step, controls, eng, soc, h, start_W) -> "_Outcome":
+    def _attempt(self, step, controls, eng, soc, h, start_W) -> _Outcome:
         """Operating point at the step's wheel torque with the engine's actual power (and, where
         decoupled, its speed state), then the battery step with everything on the bus."""
         pt = self.pt
@@ -567,7 +568,7 @@ class ForwardModel:
             return BatteryPoint(0.0, 0.0, nan, nan, 0.0, bus, bus, 0.0, 0)
         return self.vehicle.battery.step_point(soc, bus, h)
 
-    def _limit_spin_down(self, step, controls, eng, soc, h, start_W) -> "_Outcome":
+    def _limit_spin_down(self, step, controls, eng, soc, h, start_W) -> _Outcome:
         """A decoupled engine slowing down (a braked stop, or its speed state falling towards
         a lower power's speed) faster than the battery can take the rotational energy the
         generator returns: the largest fraction of the step's speed decrease that keeps the
@@ -586,7 +587,7 @@ class ForwardModel:
         eng.release = lo
         return best
 
-    def _limit_engine(self, step, controls, eng, soc, h, start_W) -> "_Outcome":
+    def _limit_engine(self, step, controls, eng, soc, h, start_W) -> _Outcome:
         """Largest engine power between 0 and its actual power that makes the step feasible
         (bisection; the engine's power is then that): the engine at its full-load torque, or
         a motor that cannot absorb a held engine power when the driver lifts off."""
@@ -605,7 +606,7 @@ class ForwardModel:
         eng.power = p0 * lo
         return best
 
-    def _limit_torque(self, step, controls, eng, soc, h, start_W) -> "_Outcome":
+    def _limit_torque(self, step, controls, eng, soc, h, start_W) -> _Outcome:
         """Largest wheel torque between 0 and the request that can be delivered (bisection).
         With the engine's power held (the strategy's, or its full load,
         :meth:`_full_load`) first; where no torque is feasible with it (a motor that cannot
@@ -634,7 +635,7 @@ class ForwardModel:
             best = self._limit_engine(step.with_torque(0.0), controls, eng, soc, h, start_W)
         return best
 
-    def _full_load(self, step, controls, eng, soc, h, start_W, out) -> "_Outcome":
+    def _full_load(self, step, controls, eng, soc, h, start_W, out) -> _Outcome:
         """The engine at most at its full-load torque at its speed: a held power the engine
         cannot give there (its speed dropped under it: an upshift, a driver behind the
         cycle) is cut to what it gives at full throttle, ``T_max(w_e) w_e``, where the
@@ -758,7 +759,7 @@ class _Step:
                           wheel_speed_rad_s=np.asarray(self.w_wheel), wheel_torque_Nm=np.asarray(self.t_wheel),
                           gear=np.asarray(self.gear))
 
-    def with_torque(self, t_wheel) -> "_Step":
+    def with_torque(self, t_wheel) -> _Step:
         return _Step(self.t, self.h, self.v_eval, self.a_est, self.w_wheel, t_wheel, self.gear)
 
 

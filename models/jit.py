@@ -57,7 +57,7 @@ def _default_cache_dir() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "hev-ems"
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def cache_dir() -> Path:
     """The directory of the compiled-kernel cache (module docstring), created if needed."""
     given = os.environ.get(ENV_VAR)
@@ -74,7 +74,7 @@ def cache_dir() -> Path:
         return fallback
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def source_stamp() -> str:
     """SHA-256 of every ``.py`` file of the toolbox's packages (path and content)."""
     h = hashlib.sha256()

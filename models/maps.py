@@ -82,7 +82,8 @@ def read_wide_csv(path: Path, row_unit: str, col_unit: str) -> Map2D:
     rows = list(csv.reader(Path(path).read_text().splitlines()))
     head = rows[0][0].split("\\")
     if len(head) != 2:
-        raise VehicleDataError(f"map file '{path}', line 1: first cell {rows[0][0]!r} must read 'row [unit] \\ column [unit]'")
+        raise VehicleDataError(f"map file '{path}', line 1: first cell {rows[0][0]!r} "
+                               f"must read 'row [unit] \\ column [unit]'")
     where = f"map file '{path}', line 1: "
     units = (_unit_of(head[0], where)[1], _unit_of(head[1], where)[1])
     if units != (row_unit, col_unit):

@@ -27,7 +27,7 @@ from .components.battery import BatteryModule, ModulePack, TableBattery
 from .components.chassis import Chassis
 from .components.electric_machine import DCMachine, MapMachine
 from .components.engine import RPM, Engine
-from .components.transmission import CVT, GearStage, Gearbox, PlanetaryGear
+from .components.transmission import CVT, Gearbox, GearStage, PlanetaryGear
 from .errors import VehicleDataError
 from .maps import read_table_csv, read_wide_csv
 
@@ -47,9 +47,10 @@ SCHEMA = {
               "inductance_H", "max_current_A", "max_voltage_V", "inertia_kgm2"},
     "battery": {"type", "module", "n_series", "n_parallel", "voltage_scale", "resistance_scale", "capacity_Ah",
                 "coulombic_efficiency", "max_discharge_current_A", "max_charge_current_A", "soc_min", "soc_max"},
-    "drivetrain": {"gear_ratios", "gearbox_efficiency", "final_drive_ratio", "final_drive_efficiency", "shift_speed_rpm",
-                   "cvt_ratio_min", "cvt_ratio_max", "cvt_efficiency", "engine_clutch", "motor_ratio",
-                   "max_regen_power_W", "reduction_ratio", "reduction_efficiency", "sun_teeth", "ring_teeth"},
+    "drivetrain": {"gear_ratios", "gearbox_efficiency", "final_drive_ratio", "final_drive_efficiency",
+                   "shift_speed_rpm", "cvt_ratio_min", "cvt_ratio_max", "cvt_efficiency", "engine_clutch",
+                   "motor_ratio", "max_regen_power_W", "reduction_ratio", "reduction_efficiency", "sun_teeth",
+                   "ring_teeth"},
     "auxiliary": {"mechanical_W", "electrical_W"},
     "provenance": None,  # free text per field
 }
@@ -85,7 +86,8 @@ def _apply_override(data: dict, path: str, value) -> None:
     if key not in allowed:
         near = difflib.get_close_matches(key, sorted(allowed), n=1)
         hint = f" (did you mean '{section + '.' if section else ''}{near[0]}'?)" if near else ""
-        raise VehicleDataError(f"override '{path}': '{section}' has no field '{key}'{hint}; fields are {sorted(allowed)}")
+        raise VehicleDataError(f"override '{path}': '{section}' has no field '{key}'{hint}; "
+                               f"fields are {sorted(allowed)}")
     target = data if not section else data.setdefault(section, {})
     target[key] = value
 
@@ -94,12 +96,14 @@ def _validate_schema(data: dict, source: str) -> None:
     for k, v in data.items():
         if isinstance(v, dict):
             if k not in SCHEMA:
-                raise VehicleDataError(f"{source}: unknown section [{k}]; sections are {sorted(s for s in SCHEMA if s)}")
+                raise VehicleDataError(f"{source}: unknown section [{k}]; "
+                                       f"sections are {sorted(s for s in SCHEMA if s)}")
             if SCHEMA[k] is None:
                 continue
             bad = set(v) - SCHEMA[k]
             if bad:
-                raise VehicleDataError(f"{source}: [{k}] has unknown field(s) {sorted(bad)}; allowed: {sorted(SCHEMA[k])}")
+                raise VehicleDataError(f"{source}: [{k}] has unknown field(s) {sorted(bad)}; "
+                                       f"allowed: {sorted(SCHEMA[k])}")
         elif k not in SCHEMA[""]:
             raise VehicleDataError(f"{source}: unknown top-level field '{k}'; allowed: {sorted(SCHEMA[''])}")
 
@@ -195,7 +199,8 @@ def build_battery(sec: dict):
     t = read_table_csv(MAPS / c["table"])
     limits = dict(max_discharge_current_A=_number(sec, "max_discharge_current_A", where, positive=True),
                   max_charge_current_A=_number(sec, "max_charge_current_A", where, positive=True),
-                  soc_min=_number(sec, "soc_min", where, default=0.0), soc_max=_number(sec, "soc_max", where, default=1.0))
+                  soc_min=_number(sec, "soc_min", where, default=0.0),
+                  soc_max=_number(sec, "soc_max", where, default=1.0))
     eta = _number(sec, "coulombic_efficiency", where, default=c["coulombic_efficiency"])
     if kind == "module_pack":
         module = BatteryModule(name=sec["module"], soc=t["soc [-]"], ocv_V=t["ocv [V]"],
@@ -317,7 +322,8 @@ def from_dict(data: dict, source: str = "vehicle data") -> Vehicle:
     ch = dict(data.get("chassis", {}))
     for k in ("mass_kg", "drag_coefficient", "frontal_area_m2", "rolling_coefficient", "wheel_radius_m"):
         _require(ch, k, "chassis")
-    chassis = Chassis(**{k: (float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v) for k, v in ch.items()})
+    chassis = Chassis(**{k: (float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v)
+                         for k, v in ch.items()})
     engine = build_engine(data.get("engine", {}))
     hybrid = topology != "conventional"
     motor = build_machine(data["motor"], "motor") if "motor" in data else None

@@ -356,7 +356,8 @@ def solve(model, x_grid, u_grids: dict, n_steps: int, x0, x_final=(-np.inf, np.i
     bnd = None
     if boundary == "line":
         bnd = Boundary(*(np.full(n_steps + 1, v) for v in (-np.inf, np.inf, np.nan, np.nan)))
-        bnd.lo[n_steps], bnd.hi[n_steps] = max(lo, grid[0]) if lo > grid[0] else -np.inf, min(hi, grid[-1]) if hi < grid[-1] else np.inf
+        bnd.lo[n_steps], bnd.hi[n_steps] = (max(lo, grid[0]) if lo > grid[0] else -np.inf,
+                                            min(hi, grid[-1]) if hi < grid[-1] else np.inf)
         bnd.cost_lo[n_steps] = bnd.cost_hi[n_steps] = 0.0
 
     def next_cost(x_next, k1):
@@ -375,7 +376,8 @@ def solve(model, x_grid, u_grids: dict, n_steps: int, x0, x_final=(-np.inf, np.i
         J[k] = np.min(total, axis=1)
         if boundary == "line":
             _boundary_step(model, U, k, grid, bnd, J[k + 1])
-    if boundary == "line" and not (np.isnan(bnd.lo[0]) or np.isnan(bnd.hi[0])) and not (bnd.lo[0] - 1e-12 <= x0 <= bnd.hi[0] + 1e-12):
+    if (boundary == "line" and not (np.isnan(bnd.lo[0]) or np.isnan(bnd.hi[0]))
+            and not (bnd.lo[0] - 1e-12 <= x0 <= bnd.hi[0] + 1e-12)):
         message = (f"the final window [{lo:g}, {hi:g}] cannot be reached from x0 = {x0:g}: "
                    f"the reachable initial states are [{bnd.lo[0]:.6g}, {bnd.hi[0]:.6g}]")
     # forward pass on the exact state

@@ -34,12 +34,13 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from ..errors import SettingsError
-from ..registry import register
-from ..base import Plan, Strategy, check_setting
-from . import core
 from models.physics.battery import soc_next_row
 from models.physics.point import O_BUS, O_FLAGS, O_FUEL, O_ON
+
+from ..base import Plan, Strategy, check_setting
+from ..errors import SettingsError
+from ..registry import register
+from . import core
 
 
 @dataclass
@@ -171,7 +172,8 @@ class DynamicProgramming(Strategy):
         if problem.vehicle.battery is None:  # nothing to split: the single control column
             table = problem.table(s["control_points"])
             return Plan(controls={k: v[np.zeros(problem.n_steps, int)] for k, v in table.controls.items()},
-                        info={"grid_cells": int(problem.n_steps * table.n_controls)}, policy=functools.partial(_returns, _no_control))
+                        info={"grid_cells": int(problem.n_steps * table.n_controls)},
+                        policy=functools.partial(_returns, _no_control))
         tabs = self.backward(problem)
         j, soc, cost, msg = _forward(problem, tabs)
         info = {"grid_cells": int(tabs.cells),
@@ -457,8 +459,8 @@ def _forward(problem, tabs: DPTables):
                           f"cannot bring the SOC back)" if dead.size else "")
                     reach = "; no initial SOC in the battery window reaches it over this cycle" + at
                 else:
-                    reach = (f"; the window is reachable only from an initial SOC in [{max(lo0, tabs.soc_grid[0]):.4f}, "
-                             f"{min(hi0, tabs.soc_grid[-1]):.4f}]")
+                    reach = (f"; the window is reachable only from an initial SOC in "
+                             f"[{max(lo0, tabs.soc_grid[0]):.4f}, {min(hi0, tabs.soc_grid[-1]):.4f}]")
             return None, soc, np.inf, (f"no feasible control at t = {float(problem.demand.steps.time_s[k]):g} s "
                                        f"(SOC {soc[k]:.4f}) that reaches the final SOC window [{lo:.4f}, {hi:.4f}]"
                                        f"{reach}")

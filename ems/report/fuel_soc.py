@@ -35,7 +35,8 @@ from ..registry import strategy
 from .html import HtmlReport
 
 
-def runs(vehicle, cycle, soc_init=0.6, soc_targets=None, factors=None, progress=None) -> tuple[pd.DataFrame, dict, dict]:
+def runs(vehicle, cycle, soc_init=0.6, soc_targets=None, factors=None,
+         progress=None) -> tuple[pd.DataFrame, dict, dict]:
     """Solve the sweeps; returns the table (one row per run), the fitted regression and the
     results by the table's ``label`` (``"dp soc_final=0.600"``, ``"ecms s=2.512"``, ``"rules"`` ...)."""
     base = Problem(vehicle=vehicle, cycle=cycle, soc_init=soc_init)

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import abc
 import functools
-
 from dataclasses import dataclass
 
 import numpy as np
@@ -120,9 +119,11 @@ class Battery(abc.ABC):
             if not np.isfinite(v) or v <= 0:
                 raise VehicleDataError(f"battery {self.name}: {f} = {v} must be > 0")
         if not 0 < self.coulombic_efficiency <= 1:
-            raise VehicleDataError(f"battery {self.name}: coulombic_efficiency = {self.coulombic_efficiency} must lie in (0, 1]")
+            raise VehicleDataError(f"battery {self.name}: coulombic_efficiency = {self.coulombic_efficiency} "
+                                   f"must lie in (0, 1]")
         if not 0 <= self.soc_min < self.soc_max <= 1:
-            raise VehicleDataError(f"battery {self.name}: SOC window [{self.soc_min}, {self.soc_max}] must satisfy 0 <= soc_min < soc_max <= 1")
+            raise VehicleDataError(f"battery {self.name}: SOC window [{self.soc_min}, {self.soc_max}] "
+                                   f"must satisfy 0 <= soc_min < soc_max <= 1")
 
     @property
     def nominal_voltage_V(self) -> float:

@@ -80,7 +80,8 @@ class Chassis:
 
     def __post_init__(self):
         positive = ("mass_kg", "frontal_area_m2", "wheel_radius_m", "air_density_kgpm3", "gravity_mps2")
-        non_negative = ("drag_coefficient", "rolling_coefficient", "wheel_inertia_kgm2", "rolling_speed_coefficient_spm")
+        non_negative = ("drag_coefficient", "rolling_coefficient", "wheel_inertia_kgm2",
+                        "rolling_speed_coefficient_spm")
         for f in positive + non_negative:
             v = getattr(self, f)
             if not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v):
@@ -94,7 +95,8 @@ class Chassis:
         if self.drag_coefficient > 2.0:
             raise VehicleDataError(f"chassis.drag_coefficient = {self.drag_coefficient} is beyond 2 (no road vehicle)")
         if self.rolling_coefficient > 0.1:
-            raise VehicleDataError(f"chassis.rolling_coefficient = {self.rolling_coefficient} is beyond 0.1 (not a road tyre)")
+            raise VehicleDataError(f"chassis.rolling_coefficient = {self.rolling_coefficient} "
+                                   f"is beyond 0.1 (not a road tyre)")
 
     @property
     def equivalent_mass_kg(self) -> float:
@@ -115,7 +117,8 @@ class Chassis:
         vr = v + self.head_wind_mps
         aero = 0.5 * self.air_density_kgpm3 * self.drag_coefficient * self.frontal_area_m2 * vr * np.abs(vr)
         aero = np.where(v > 0, aero, 0.0)
-        rolling = np.where(v > 0, self.mass_kg * g * np.cos(theta) * (self.rolling_coefficient + self.rolling_speed_coefficient_spm * v), 0.0)
+        rolling = np.where(v > 0, self.mass_kg * g * np.cos(theta)
+                           * (self.rolling_coefficient + self.rolling_speed_coefficient_spm * v), 0.0)
         grade_force = self.mass_kg * g * np.sin(theta)
         return inertia, aero, rolling, grade_force
 
@@ -202,7 +205,8 @@ def road_load(chassis: Chassis, cycle) -> RoadLoad:
     dt = np.diff(t)
     vm = 0.5 * (v[1:] + v[:-1])
     a = np.diff(v) / dt
-    grade = np.zeros_like(vm) if cycle.grade is None else 0.5 * (np.asarray(cycle.grade)[1:] + np.asarray(cycle.grade)[:-1])
+    grade = (np.zeros_like(vm) if cycle.grade is None
+             else 0.5 * (np.asarray(cycle.grade)[1:] + np.asarray(cycle.grade)[:-1]))
     inertia, aero, rolling, grade_force = chassis.forces(vm, a, grade)
     return RoadLoad(time_s=t[:-1], dt_s=dt, speed_mps=vm, acceleration_mps2=a, grade=grade, inertia_N=inertia,
                     aero_N=aero, rolling_N=rolling, grade_N=grade_force, wheel_radius_m=chassis.wheel_radius_m)

@@ -25,7 +25,6 @@ section 4.2.5 for the DC machine (k = 0.85 V s/rad, R = 0.5 ohm, L = 0.05 H).
 from __future__ import annotations
 
 import abc
-
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -143,7 +142,7 @@ class MapMachine(ElectricMachine):
         w = np.linspace(max(self.min_speed_rad_s, 0.0), self.max_speed_rad_s, 400)
         return float(np.max(w * self.max_torque(w)))
 
-    def scaled(self, factor: float, speed_factor: float = 1.0) -> "MapMachine":
+    def scaled(self, factor: float, speed_factor: float = 1.0) -> MapMachine:
         """The same machine design scaled (ADVISOR ``mc_trq_scale`` and ``mc_spd_scale``).
 
         Torques are multiplied by ``factor`` and speeds by ``speed_factor``; losses scale

@@ -91,8 +91,8 @@ class Engine:
         m = self.fuel_map
         if self.max_speed_rad_s > m.x[-1] * 1.0001 or self.min_speed_rad_s < m.x[0] * 0.9999:
             raise VehicleDataError(
-                f"engine {self.name}: speed range {self.min_speed_rad_s / RPM:.0f}-{self.max_speed_rad_s / RPM:.0f} rpm "
-                f"lies outside its map ({m.x[0] / RPM:.0f}-{m.x[-1] / RPM:.0f} rpm)")
+                f"engine {self.name}: speed range {self.min_speed_rad_s / RPM:.0f}-{self.max_speed_rad_s / RPM:.0f} "
+                f"rpm lies outside its map ({m.x[0] / RPM:.0f}-{m.x[-1] / RPM:.0f} rpm)")
         if self.start_fuel_g < 0:
             raise VehicleDataError(f"engine {self.name}: start_fuel_g = {self.start_fuel_g} must be >= 0")
         # Willans extension below the first torque column, down to the closed-throttle torque.
@@ -169,10 +169,11 @@ class Engine:
         """
         speeds = np.linspace(self.min_speed_rad_s, self.max_speed_rad_s, n_speed)
         power = np.linspace(0.0, self.max_power_W, n_power)
-        return optimal_line(power, speeds, lambda w, p: (p / w, self.fuel_rate(w, p / w), p / w <= self.max_torque(w) + 1e-9))
+        return optimal_line(power, speeds,
+                            lambda w, p: (p / w, self.fuel_rate(w, p / w), p / w <= self.max_torque(w) + 1e-9))
 
     # -- scaling -----------------------------------------------------------------------
-    def scaled(self, factor: float) -> "Engine":
+    def scaled(self, factor: float) -> Engine:
         """Return this engine scaled by ``factor`` in torque, fuel, displacement and inertia."""
         if not np.isfinite(factor) or factor <= 0:
             raise VehicleDataError(f"engine {self.name}: power_scale = {factor} must be > 0")

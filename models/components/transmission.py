@@ -114,7 +114,8 @@ class Gearbox:
         g = np.asarray(gear, dtype=int)
         bad = (g < 0) | (g > self.n_gears)
         if np.any(bad):
-            raise VehicleDataError(f"gearbox: gear {int(g[bad].flat[0])} does not exist (gears 1..{self.n_gears}, 0 = neutral)")
+            raise VehicleDataError(f"gearbox: gear {int(g[bad].flat[0])} does not exist "
+                                   f"(gears 1..{self.n_gears}, 0 = neutral)")
         table = np.concatenate([[np.nan], self.ratios])
         return table[g]
 
@@ -156,7 +157,8 @@ class PlanetaryGear:
 
     def __post_init__(self):
         if not 0 < self.sun_teeth < self.ring_teeth:
-            raise VehicleDataError(f"planetary gear: need 0 < sun_teeth ({self.sun_teeth}) < ring_teeth ({self.ring_teeth})")
+            raise VehicleDataError(f"planetary gear: need 0 < sun_teeth ({self.sun_teeth}) "
+                                   f"< ring_teeth ({self.ring_teeth})")
 
     @property
     def rho(self) -> float:

@@ -7,8 +7,23 @@ from ..jit import njit
 from . import engine as E
 from .driveline import stage_in, stage_out
 from .limits import BRAKE_RTOL, CONTROL_RANGE, DRIVELINE_OPEN, ENGINE_SPEED, ENGINE_TORQUE, TRACTION_ATOL
-from .point import (O_AUX, O_BRAKE, O_BUS, O_CLOSS, O_ELOSS, O_FLAGS, O_FUEL, O_GEAR, O_ON, O_PFUEL, O_RATIO, O_TE,
-                    O_TLOSS, O_WE, O_WHEEL)
+from .point import (
+    O_AUX,
+    O_BRAKE,
+    O_BUS,
+    O_CLOSS,
+    O_ELOSS,
+    O_FLAGS,
+    O_FUEL,
+    O_GEAR,
+    O_ON,
+    O_PFUEL,
+    O_RATIO,
+    O_TE,
+    O_TLOSS,
+    O_WE,
+    O_WHEEL,
+)
 
 #: engine: EngineRecord; gear_ratios (gears 1..n), n_gears; final drive and gearbox
 #: ratio / efficiency; aux: mechanical auxiliary power [W]

@@ -7,10 +7,38 @@ from ..jit import njit
 from . import engine as E
 from . import machine as M
 from .driveline import stage_in, stage_out
-from .limits import (BRAKE_RTOL, CONTROL_RANGE, DRIVELINE_OPEN, ENGINE_SPEED, ENGINE_TORQUE, MOTOR_SPEED,
-                     MOTOR_TORQUE, RTOL, TRACTION_ATOL)
-from .point import (O_AUX, O_BRAKE, O_BUS, O_CLOSS, O_ELOSS, O_FLAGS, O_FUEL, O_GEAR, O_MLOSS, O_ON, O_PFUEL, O_PM,
-                    O_RATIO, O_TE, O_TLOSS, O_TM, O_WE, O_WHEEL, O_WM)
+from .limits import (
+    BRAKE_RTOL,
+    CONTROL_RANGE,
+    DRIVELINE_OPEN,
+    ENGINE_SPEED,
+    ENGINE_TORQUE,
+    MOTOR_SPEED,
+    MOTOR_TORQUE,
+    RTOL,
+    TRACTION_ATOL,
+)
+from .point import (
+    O_AUX,
+    O_BRAKE,
+    O_BUS,
+    O_CLOSS,
+    O_ELOSS,
+    O_FLAGS,
+    O_FUEL,
+    O_GEAR,
+    O_MLOSS,
+    O_ON,
+    O_PFUEL,
+    O_PM,
+    O_RATIO,
+    O_TE,
+    O_TLOSS,
+    O_TM,
+    O_WE,
+    O_WHEEL,
+    O_WM,
+)
 from .tables import interp
 
 #: engine, motor records; is_cvt with ratio_min / ratio_max (CVT) or gear_ratios / n_gears

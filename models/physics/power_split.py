@@ -16,10 +16,40 @@ from ..jit import njit
 from . import engine as E
 from . import machine as M
 from .driveline import stage_in, stage_out
-from .limits import (BRAKE_RTOL, CONTROL_RANGE, ENGINE_SPEED, ENGINE_TORQUE, GENERATOR_SPEED, GENERATOR_TORQUE,
-                     MOTOR_SPEED, MOTOR_TORQUE)
-from .point import (O_AUX, O_BRAKE, O_BUS, O_ELOSS, O_FLAGS, O_FUEL, O_GEAR, O_GLOSS, O_MLOSS, O_ON, O_PFUEL, O_PG,
-                    O_PM, O_RATIO, O_TE, O_TG, O_TLOSS, O_TM, O_WE, O_WG, O_WHEEL, O_WM)
+from .limits import (
+    BRAKE_RTOL,
+    CONTROL_RANGE,
+    ENGINE_SPEED,
+    ENGINE_TORQUE,
+    GENERATOR_SPEED,
+    GENERATOR_TORQUE,
+    MOTOR_SPEED,
+    MOTOR_TORQUE,
+)
+from .point import (
+    O_AUX,
+    O_BRAKE,
+    O_BUS,
+    O_ELOSS,
+    O_FLAGS,
+    O_FUEL,
+    O_GEAR,
+    O_GLOSS,
+    O_MLOSS,
+    O_ON,
+    O_PFUEL,
+    O_PG,
+    O_PM,
+    O_RATIO,
+    O_TE,
+    O_TG,
+    O_TLOSS,
+    O_TM,
+    O_WE,
+    O_WG,
+    O_WHEEL,
+    O_WM,
+)
 
 #: [g/s per W]: candidate cost = fuel rate + BUS_TIE_WEIGHT * bus power
 BUS_TIE_WEIGHT = 1e-12

@@ -2,14 +2,44 @@
 from collections import namedtuple
 
 from ..jit import njit
-from .tables import interp
 from . import engine as E
 from . import machine as M
 from .driveline import stage_in, stage_out
-from .limits import (CONTROL_RANGE, ENGINE_SPEED, ENGINE_TORQUE, GENERATOR_SPEED, GENERATOR_TORQUE, MOTOR_SPEED,
-                     MOTOR_TORQUE, RTOL)
-from .point import (O_AUX, O_BRAKE, O_BUS, O_ELOSS, O_FLAGS, O_FUEL, O_GEAR, O_GLOSS, O_MLOSS, O_ON, O_PFUEL, O_PG,
-                    O_PM, O_RATIO, O_TE, O_TG, O_TLOSS, O_TM, O_WE, O_WG, O_WHEEL, O_WM)
+from .limits import (
+    CONTROL_RANGE,
+    ENGINE_SPEED,
+    ENGINE_TORQUE,
+    GENERATOR_SPEED,
+    GENERATOR_TORQUE,
+    MOTOR_SPEED,
+    MOTOR_TORQUE,
+    RTOL,
+)
+from .point import (
+    O_AUX,
+    O_BRAKE,
+    O_BUS,
+    O_ELOSS,
+    O_FLAGS,
+    O_FUEL,
+    O_GEAR,
+    O_GLOSS,
+    O_MLOSS,
+    O_ON,
+    O_PFUEL,
+    O_PG,
+    O_PM,
+    O_RATIO,
+    O_TE,
+    O_TG,
+    O_TLOSS,
+    O_TM,
+    O_WE,
+    O_WG,
+    O_WHEEL,
+    O_WM,
+)
+from .tables import interp
 
 #: engine, motor, generator records; reduction ratio and efficiency; max_regen [W]; aux
 #: electrical power [W]; the genset operating line (power [W] -> engine speed [rad/s],

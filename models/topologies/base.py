@@ -63,7 +63,7 @@ class StepDemand:
     def wheel_power_W(self) -> np.ndarray:
         return self.wheel_torque_Nm * self.wheel_speed_rad_s
 
-    def scaled(self, factor) -> "StepDemand":
+    def scaled(self, factor) -> StepDemand:
         """The same interval with the wheel torque multiplied by ``factor``."""
         return replace(self, wheel_torque_Nm=self.wheel_torque_Nm * factor)
 
@@ -240,7 +240,7 @@ class Powertrain(abc.ABC):
         ``power_W`` (mechanical power ``mechanical_W``)."""
         raise NotImplementedError(f"{self.kind} powertrain: the engine is not decoupled")
 
-    def with_speed_candidates(self, n: int) -> "Powertrain":
+    def with_speed_candidates(self, n: int) -> Powertrain:
         """This powertrain with ``n`` candidate speeds in its least-fuel search (itself where
         it has none)."""
         return self
@@ -315,7 +315,8 @@ class Powertrain(abc.ABC):
         controls = dict(controls or {})
         unknown = set(controls) - set(self.control_names)
         if unknown:
-            raise KeyError(f"{self.kind} powertrain has no control(s) {sorted(unknown)}; its controls are {list(self.control_names)}")
+            raise KeyError(f"{self.kind} powertrain has no control(s) {sorted(unknown)}; "
+                           f"its controls are {list(self.control_names)}")
         op = self._evaluate(step, controls)
         if soc is None:
             return op
@@ -381,7 +382,8 @@ class Powertrain(abc.ABC):
                  | np.where(b.power_infeasible, BATTERY_POWER, 0)
                  | np.where(b.current_infeasible, BATTERY_CURRENT, 0)
                  | np.where(b.soc_infeasible, SOC_WINDOW, 0))
-        bc = {f.name: np.broadcast_to(getattr(op, f.name), shape) for f in fields(Operation) if getattr(op, f.name) is not None}
+        bc = {f.name: np.broadcast_to(getattr(op, f.name), shape) for f in fields(Operation)
+              if getattr(op, f.name) is not None}
         bc.update(soc=np.broadcast_to(np.asarray(soc, dtype=float), shape), soc_next=b.soc_next,
                   battery_current_A=b.current_A, battery_voltage_V=b.voltage_V, battery_loss_W=b.loss_W,
                   battery_chemical_power_W=b.chemical_power_W, battery_stored_power_W=b.stored_power_W,
@@ -428,8 +430,10 @@ class Powertrain(abc.ABC):
         avail = float(lo[0] * asked)
         v_kmh = float(steps.speed_mps[k]) * 3.6
         raise CycleInfeasibleError(
-            f"vehicle '{self.vehicle.name}' cannot follow cycle '{demand.cycle_name}' at t = {float(steps.time_s[k]):g} s: "
+            f"vehicle '{self.vehicle.name}' cannot follow cycle '{demand.cycle_name}' "
+            f"at t = {float(steps.time_s[k]):g} s: "
             f"the cycle asks {asked / 1e3:.1f} kW at the wheels ({v_kmh:.1f} km/h, "
-            f"{float(steps.acceleration_mps2[k]):.2f} m/s^2), the powertrain delivers at most {avail / 1e3:.1f} kW there"
+            f"{float(steps.acceleration_mps2[k]):.2f} m/s^2), the powertrain delivers at most "
+            f"{avail / 1e3:.1f} kW there"
             + (f"; {bad.size - 1} more interval(s) fail" if bad.size > 1 else ""),
             time_s=float(steps.time_s[k]), power_asked_W=asked, power_available_W=avail)

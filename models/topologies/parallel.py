@@ -33,10 +33,9 @@ import numpy as np
 
 from ..components.transmission import CVT
 from ..physics.parallel import ParallelRecord
+from ..physics.vector import record_array
 from .base import Powertrain
 from .conventional import schedule_gears, shift_gears
-from ..physics.vector import record_array
-
 
 #: CVT ratios, spread over the range, tried for the least bus power with the engine off
 CVT_OFF_RATIOS = 9

@@ -64,7 +64,7 @@ class PowerSplit(Powertrain):
         self._tables = None  # least-fuel candidate tables of the last row's powers
         self._n_speed = n_speed
 
-    def with_speed_candidates(self, n: int) -> "PowerSplit":
+    def with_speed_candidates(self, n: int) -> PowerSplit:
         return self if n == self._n_speed else PowerSplit(self.vehicle, n_speed=n)
 
     @functools.cached_property
