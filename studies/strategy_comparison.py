@@ -38,6 +38,7 @@ import cycles  # noqa: E402
 import ems  # noqa: E402
 from ems.report import HtmlReport  # noqa: E402
 from ems.study import load as load_study  # noqa: E402
+from ems.warmup import warm_up  # noqa: E402
 
 STUDY_FILE = Path(__file__).with_suffix(".toml")
 SOC_INIT = 0.6
@@ -147,6 +148,7 @@ def main(argv=None) -> int:
     a.strategies = [label for label, _, _ in strategies]
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
+    t_warm = warm_up(a.vehicles, strategies, st.problem["soc_init"], progress=not a.quiet)
     t0 = time.perf_counter()
     df = run_matrix(a.vehicles, a.cycles, strategies, out, a.quiet, st.problem["soc_init"])
     df.to_csv(out / "results.csv", index=False)
@@ -176,7 +178,8 @@ def main(argv=None) -> int:
         plt.close(fig)
     rep.heading(f"DP grid convergence: {cv_vehicle} on {cv_cycle}")
     rep.table(conv, caption="fuel against SOC grid points (201 controls)", float_format="{:.5g}")
-    rep.text(f"Total run time {time.perf_counter() - t0:.1f} s.")
+    rep.text(f"Total run time {time.perf_counter() - t0:.1f} s, after {t_warm:.1f} s of compiling (or loading "
+             f"from the cache) the kernels, which the computation times above leave out.")
     path = rep.write(out)
     print(df[["vehicle", "cycle", "strategy", "status", "fuel [L/100km]", "soc_final [-]",
               "fuel_soc_corrected [L/100km]", "dp_same_soc [L/100km]"]].to_string(index=False,
