@@ -126,6 +126,17 @@ class Strategy(abc.ABC):
         return res
 
 
+def no_control(t, state, demand) -> dict:
+    """The causal policy of a vehicle without a battery: nothing to decide (no controls)."""
+    return {}
+
+
+def fixed_policy(policy):
+    """``policy`` itself: ``functools.partial(fixed_policy, p)`` is a picklable
+    :attr:`Plan.policy` factory of a policy without state."""
+    return policy
+
+
 def run_policy(problem: Problem, policy) -> dict:
     """Run a causal ``policy(t, state, demand)`` over the problem's cycle on the backward
     model (exact SOC carried from step to step); returns the per-step controls."""

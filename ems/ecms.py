@@ -111,7 +111,7 @@ from models.physics.battery import (
 )
 from models.physics.point import O_BUS, O_FLAGS, O_FUEL, O_ON
 
-from .base import Plan, Strategy, check_setting
+from .base import Plan, Strategy, check_setting, fixed_policy, no_control
 from .errors import SettingsError
 from .registry import register
 
@@ -845,16 +845,7 @@ def _no_battery_plan(problem, table) -> Plan:
     return Plan(controls={}, columns={"equivalence_factor [-]": np.full(problem.n_steps, np.nan),
                                       "equivalent_fuel_rate [g/s]": table.fuel_g[:, 0] / table.dt_s},
                 info={"equivalence_factor": float("nan"), "tuning_iterations": 0},
-                policy=functools.partial(_returns, _no_battery_policy))
-
-
-def _returns(value):
-    """``value`` (a picklable factory of a fixed policy: ``functools.partial(_returns, p)``)."""
-    return value
-
-
-def _no_battery_policy(t, state, demand) -> dict:
-    return {}
+                policy=functools.partial(fixed_policy, no_control))
 
 
 @register
@@ -962,7 +953,7 @@ class ECMS(Strategy):
         seconds-long swings of single accelerations (the A-ECMS discussion in
         :func:`design_pi`)."""
         if not problem.has_battery:
-            return _no_battery_policy
+            return no_control
         s, tun, table, model = self._tuned(problem)
         run = None
         if self._settings["tracking_time_constant_s"] is not None:
@@ -1101,5 +1092,5 @@ class AdaptiveECMS(Strategy):
         """The stateful causal policy (:class:`EcmsPolicy`: integrator inside, ``reset()``
         clears it)."""
         if not problem.has_battery:
-            return _no_battery_policy
+            return no_control
         return self._policy(problem)[0]()

@@ -37,7 +37,7 @@ import numpy as np
 from models.physics.battery import soc_next_row
 from models.physics.point import O_BUS, O_FLAGS, O_FUEL, O_ON
 
-from ..base import Plan, Strategy, check_setting
+from ..base import Plan, Strategy, check_setting, fixed_policy, no_control
 from ..errors import SettingsError
 from ..registry import register
 from . import core
@@ -173,7 +173,7 @@ class DynamicProgramming(Strategy):
             table = problem.table(s["control_points"])
             return Plan(controls={k: v[np.zeros(problem.n_steps, int)] for k, v in table.controls.items()},
                         info={"grid_cells": int(problem.n_steps * table.n_controls)},
-                        policy=functools.partial(_returns, _no_control))
+                        policy=functools.partial(fixed_policy, no_control))
         tabs = self.backward(problem)
         j, soc, cost, msg = _forward(problem, tabs)
         info = {"grid_cells": int(tabs.cells),
@@ -190,7 +190,7 @@ class DynamicProgramming(Strategy):
         """Policy from the cost-to-go: at the measured SOC and the actual demand, evaluate
         every control on the exact model and take the best one-step look-ahead."""
         if problem.vehicle.battery is None:
-            return _no_control
+            return no_control
         return DPPolicy(problem, self.backward(problem))
 
 
@@ -243,16 +243,6 @@ class DPPolicy:
         nxt, _ = self.tabs.next_mode(self.mode, np.asarray(engine_on))
         self.mode = max(0, int(nxt[j]))
         return {n: float(v[j]) for n, v in self.grid.items()}
-
-
-def _returns(value):
-    """``value`` (a picklable factory of a fixed policy: ``functools.partial(_returns, p)``)."""
-    return value
-
-
-def _no_control(t, state, demand):
-    """The policy of a vehicle without a battery: nothing to decide."""
-    return {}
 
 
 # -- backward passes -------------------------------------------------------------------

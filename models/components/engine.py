@@ -32,6 +32,7 @@ import numpy as np
 from ..errors import VehicleDataError
 from ..maps import Map2D
 from ..physics import engine as physics
+from ..physics.limits import ENGINE_TORQUE_ATOL
 from ..physics.vector import apply, record_array
 
 RPM = np.pi / 30.0  # rad/s per rpm
@@ -169,8 +170,11 @@ class Engine:
         """
         speeds = np.linspace(self.min_speed_rad_s, self.max_speed_rad_s, n_speed)
         power = np.linspace(0.0, self.max_power_W, n_power)
-        return optimal_line(power, speeds,
-                            lambda w, p: (p / w, self.fuel_rate(w, p / w), p / w <= self.max_torque(w) + 1e-9))
+        def point(w, p):
+            t = p / w
+            return t, self.fuel_rate(w, t), t <= self.max_torque(w) + ENGINE_TORQUE_ATOL
+
+        return optimal_line(power, speeds, point)
 
     # -- scaling -----------------------------------------------------------------------
     def scaled(self, factor: float) -> Engine:

@@ -232,13 +232,17 @@ class Powertrain(abc.ABC):
 
     def engine_target(self, power_W: float) -> tuple[float, float]:
         """Engine speed [rad/s] and mechanical power [W] a decoupled engine heads for at the
-        power command ``power_W`` (on its operating line)."""
-        raise NotImplementedError(f"{self.kind} powertrain: the engine is not decoupled")
+        power command ``power_W`` [W] (on its operating line). Only for a powertrain with
+        ``engine_decoupled``: elsewhere the wheels and the gear set the engine speed."""
+        raise TypeError(f"{self.kind} powertrain: its engine speed is set by the wheels and the gear, "
+                        "there is no engine speed to head for (engine_decoupled is False)")
 
     def engine_point_controls(self, power_W: float, speed_rad_s: float, mechanical_W: float) -> dict:
-        """Controls that run a decoupled engine at ``speed_rad_s`` with the power command
-        ``power_W`` (mechanical power ``mechanical_W``)."""
-        raise NotImplementedError(f"{self.kind} powertrain: the engine is not decoupled")
+        """Controls that run a decoupled engine at ``speed_rad_s`` [rad/s] with the power
+        command ``power_W`` [W] (mechanical power ``mechanical_W`` [W]). Only for a
+        powertrain with ``engine_decoupled``."""
+        raise TypeError(f"{self.kind} powertrain: its engine speed is set by the wheels and the gear, "
+                        "it cannot be given (engine_decoupled is False)")
 
     def with_speed_candidates(self, n: int) -> Powertrain:
         """This powertrain with ``n`` candidate speeds in its least-fuel search (itself where

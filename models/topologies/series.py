@@ -24,6 +24,7 @@ import functools
 import numpy as np
 
 from ..components.engine import optimal_line
+from ..physics.limits import ENGINE_TORQUE_ATOL
 from ..physics.series import SeriesRecord, genset_torque_loop
 from ..physics.vector import apply, record_array
 from .base import Powertrain
@@ -67,7 +68,7 @@ class Series(Powertrain):
 
         def point(w, p):
             t = apply(genset_torque_loop, g.record, w, p, p / w)  # P_out = T w - loss(w, -T)
-            ok = (t <= e.max_torque(w) + 1e-9) & (-t >= g.min_torque(w) - 1e-9)
+            ok = (t <= e.max_torque(w) + ENGINE_TORQUE_ATOL) & (-t >= g.min_torque(w) - ENGINE_TORQUE_ATOL)
             return t, e.fuel_rate(w, t), ok
 
         return optimal_line(np.linspace(0.0, p_max, n_power), speeds, point)

@@ -667,3 +667,34 @@ def test_regen_is_limited_to_what_the_battery_accepts():
             op = pt.evaluate(d[k], off, soc=0.6)
             assert float(np.min(op.bus_power_W)) >= -accept * (1 + 1e-9)
             assert np.all(op.infeasible == 0), models.reasons(int(np.max(op.infeasible)))
+
+
+@pytest.mark.parametrize("name", ["parallel_hev", "insight", "reference_car"])
+def test_engine_speed_methods_only_for_a_decoupled_engine(name):
+    pt = models.load_vehicle(name).powertrain
+    assert not pt.engine_decoupled
+    with pytest.raises(TypeError, match="engine speed is set by the wheels"):
+        pt.engine_target(20e3)
+    with pytest.raises(TypeError, match="engine speed is set by the wheels"):
+        pt.engine_point_controls(20e3, 300.0, 20e3)
+
+
+@pytest.mark.parametrize("name", ["series_hev", "prius"])
+def test_decoupled_engine_heads_for_its_operating_line(name):
+    """The target is on the line (series: the genset line, electrical command; Prius: the
+    engine's least-fuel line, brake-power command), and the controls run the engine there."""
+    veh = models.load_vehicle(name)
+    pt = veh.powertrain
+    w, p_mech = pt.engine_target(15e3)
+    if name == "prius":
+        assert p_mech == 15e3
+        p, wl, _, _ = veh.engine.optimal_operating_line(300, 300)
+        ok = np.isfinite(wl)
+        assert w == pytest.approx(np.interp(15e3, p[ok], wl[ok]), rel=1e-12)
+    else:  # the mechanical power gives the electrical 15 kW through the generator's loss
+        assert float(pt.genset_output(w, p_mech / w)) == pytest.approx(15e3, rel=1e-3)
+    ctrl = pt.engine_point_controls(15e3, w, p_mech)
+    d = pt.demand(cycles.load("ECE"))
+    op = pt.evaluate(d[60], ctrl)
+    assert float(op.engine_speed_rad_s) == pytest.approx(w, rel=1e-12)
+    assert float(op.engine_torque_Nm) * w == pytest.approx(p_mech, rel=1e-9)
