@@ -164,9 +164,19 @@ class _ToolboxFunctionCache(caching.FunctionCache):
             return None
 
 
-def njit(*args, **kwargs):
-    """:func:`numba.njit` with ``cache=True`` (cache location and rules: module docstring)."""
+def njit(*args, noalloc=False, **kwargs):
+    """:func:`numba.njit` with ``cache=True`` (cache location and rules: module docstring).
+
+    ``noalloc=True`` (or the decorator :func:`noalloc`): the function allocates no array
+    (it reads records and writes into arrays it is given), and is compiled without numba's
+    reference counting. With it, numba increments and decrements the count of every array
+    of a record (a named tuple of arrays) at each call, with atomic instructions: 3 to 7
+    times the cost of the physics itself in the operating-point loops. A function that
+    allocates says so (``noalloc=False``, the default, sets it explicitly: numba would
+    otherwise inherit the caller's setting).
+    """
     kwargs.setdefault("cache", True)
+    kwargs["_nrt"] = not noalloc
 
     def wrap(func):
         dispatcher = numba.njit(**kwargs)(func)
@@ -177,6 +187,11 @@ def njit(*args, **kwargs):
     if args and callable(args[0]):
         return wrap(args[0])
     return wrap
+
+
+def noalloc(func):
+    """``@noalloc``: :func:`njit` for a function that allocates no array (see there)."""
+    return njit(func, noalloc=True)
 
 
 def entry_point(dispatcher, *args):

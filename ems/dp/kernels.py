@@ -24,7 +24,15 @@ import numpy as np
 from numba import prange
 
 from models.jit import njit
-from models.physics.battery import current_limits, dt_per_capacity, rint_current, soc_change, soc_limits, step
+from models.physics.battery import (
+    at_soc,
+    current_limits,
+    dt_per_capacity,
+    rint_current,
+    soc_change,
+    soc_limits,
+    step_at,
+)
 
 BIG = 1e200
 BIG_LIMIT = 1e100
@@ -136,9 +144,10 @@ def battery_row(battery, x, power, feasible, dt):
     """Next SOC for every control at one exact SOC ``x`` (NaN where infeasible): the battery
     step (:func:`models.physics.battery.step`) with its limits, for the boundary lines."""
     out = np.full(power.size, np.nan)
+    v, r_dis, r_chg = at_soc(battery, x)
     for j in range(power.size):
         if feasible[j]:
-            s = step(battery, x, power[j], dt)
+            s = step_at(battery, x, v, r_dis, r_chg, power[j], dt)
             if s.flags == 0:
                 out[j] = s.soc_next
     return out

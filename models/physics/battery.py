@@ -12,25 +12,25 @@ Sign convention: terminal power ``P`` and current ``I`` > 0 discharging.
 tables over SOC (:meth:`models.Battery.soc_tables`). Limits: ``-I_chg (1 + RTOL) <= I <=
 I_dis (1 + RTOL)``, ``SOC_min - SOC_ATOL <= SOC' <= SOC_max + SOC_ATOL``.
 """
-from collections import namedtuple
 
 import numpy as np
 
-from ..jit import njit
+from ..jit import njit, noalloc
 from .limits import BATTERY_CURRENT, BATTERY_POWER, RTOL, SOC_ATOL, SOC_WINDOW
+from .record import record
 from .tables import interp
 
 #: pack tables over SOC (soc, ocv [V], r_discharge, r_charge [ohm]), capacity [Ah],
 #: coulombic efficiency [-], current limits [A] (> 0), SOC window [-]
-RintRecord = namedtuple("RintRecord", "soc ocv r_discharge r_charge capacity_Ah coulombic_efficiency "
+RintRecord = record("RintRecord", "soc ocv r_discharge r_charge capacity_Ah coulombic_efficiency "
                                       "max_discharge_current max_charge_current soc_min soc_max")
 
 #: one battery step (:func:`step`); ``flags``: the battery's infeasibility bits
-BatteryPoint = namedtuple("BatteryPoint", "current voltage ocv soc_next loss chemical_power stored_power "
+BatteryPoint = record("BatteryPoint", "current voltage ocv soc_next loss chemical_power stored_power "
                                           "coulombic_loss flags")
 
 
-@njit(inline="always")
+@njit(noalloc=True, inline="always")
 def rint_current(v, r, p):
     """``(I, deliverable)``: the Rint current [A] for terminal power ``p`` [W] at open-circuit
     voltage ``v`` [V] and resistance ``r`` [ohm]; where ``V_oc^2 < 4 R P`` the power cannot be
@@ -39,7 +39,7 @@ def rint_current(v, r, p):
     return 2.0 * p / (v + np.sqrt(max(disc, 0.0))), disc >= 0.0
 
 
-@njit(inline="always")
+@njit(noalloc=True, inline="always")
 def soc_change(i, eta_c, dt_per_capacity):
     """SOC change over a step of the current ``i`` [A]; ``dt_per_capacity = dt / (3600 Q)``
     [1/A] (coulombic efficiency ``eta_c`` on charge)."""
@@ -47,45 +47,52 @@ def soc_change(i, eta_c, dt_per_capacity):
     return -eff * i * dt_per_capacity
 
 
-@njit
+@noalloc
 def dt_per_capacity(b, dt):
     """``dt / (3600 Q)`` [1/A] of battery ``b`` for a step of ``dt`` [s]."""
     return dt / (3600.0 * b.capacity_Ah)
 
 
-@njit
+@noalloc
 def current_limits(b):
     """``(lowest, highest)`` admissible current [A] (tolerance included)."""
     return -b.max_charge_current * (1 + RTOL), b.max_discharge_current * (1 + RTOL)
 
 
-@njit
+@noalloc
 def soc_limits(b):
     """``(lowest, highest)`` admissible next SOC [-] (tolerance included)."""
     return b.soc_min - SOC_ATOL, b.soc_max + SOC_ATOL
 
 
-@njit
+@noalloc
 def ocv(b, soc):
     """Open-circuit voltage [V] at ``soc``."""
     return interp(soc, b.soc, b.ocv)
 
 
-@njit
+@noalloc
 def resistance(b, soc, discharging):
     """Internal resistance [ohm] at ``soc`` (discharge or charge table)."""
     return interp(soc, b.soc, b.r_discharge) if discharging else interp(soc, b.soc, b.r_charge)
 
 
-@njit
-def step(b, soc, p, dt):
-    """The battery step (module docstring) as a :class:`BatteryPoint`."""
-    v = ocv(b, soc)
-    i, deliverable = rint_current(v, resistance(b, soc, p > 0), p)
+@noalloc
+def at_soc(b, soc):
+    """``(V_oc, R_discharge, R_charge)`` at ``soc`` (a step's tables, looked up once for all
+    the powers tried at that SOC)."""
+    return ocv(b, soc), resistance(b, soc, True), resistance(b, soc, False)
+
+
+@noalloc
+def step_at(b, soc, v, r_dis, r_chg, p, dt):
+    """The battery step (module docstring) from ``soc`` with its tables ``v``, ``r_dis``,
+    ``r_chg`` (:func:`at_soc`) as a :class:`BatteryPoint`."""
+    i, deliverable = rint_current(v, r_dis if p > 0 else r_chg, p)
     if not deliverable:
         nan = np.nan
         return BatteryPoint(nan, nan, v, nan, nan, nan, nan, nan, BATTERY_POWER | SOC_WINDOW)
-    r = resistance(b, soc, i > 0)
+    r = r_dis if i > 0 else r_chg
     eff = b.coulombic_efficiency if i < 0 else 1.0
     soc_next = soc + soc_change(i, b.coulombic_efficiency, dt_per_capacity(b, dt))
     i_lo, i_hi = current_limits(b)
@@ -98,7 +105,14 @@ def step(b, soc, p, dt):
     return BatteryPoint(i, v - r * i, v, soc_next, r * i * i, v * i, eff * v * i, (eff - 1.0) * v * i, flags)
 
 
-@njit
+@noalloc
+def step(b, soc, p, dt):
+    """The battery step (module docstring) as a :class:`BatteryPoint`."""
+    v, r_dis, r_chg = at_soc(b, soc)
+    return step_at(b, soc, v, r_dis, r_chg, p, dt)
+
+
+@noalloc
 def step_loop(b, soc, p, dt, current, voltage, ocv_, soc_next, loss, chemical, stored, coulombic, flags):
     """:func:`step` at every point of the flat arrays ``soc``, ``p``, ``dt``."""
     for k in range(soc.size):
@@ -108,16 +122,17 @@ def step_loop(b, soc, p, dt, current, voltage, ocv_, soc_next, loss, chemical, s
                                                                     s.coulombic_loss, s.flags)
 
 
-@njit
+@noalloc
 def soc_next_row(b, soc, power, dt, soc_next, flags):
     """:func:`step` at one SOC for each terminal power of ``power``: next SOC and flags."""
+    v, r_dis, r_chg = at_soc(b, soc)
     for j in range(power.size):
-        s = step(b, soc, power[j], dt)
+        s = step_at(b, soc, v, r_dis, r_chg, power[j], dt)
         soc_next[j] = s.soc_next
         flags[j] = s.flags
 
 
-@njit
+@noalloc
 def max_discharge_power(b, soc):
     """Largest terminal power [W] within the current limit and ``V_oc^2 / 4R``."""
     v = ocv(b, soc)
@@ -126,7 +141,7 @@ def max_discharge_power(b, soc):
     return (v - r * i) * i
 
 
-@njit
+@noalloc
 def max_charge_power(b, soc):
     """Largest charging terminal power as a negative number [W] (current limit)."""
     v = ocv(b, soc)
@@ -135,7 +150,7 @@ def max_charge_power(b, soc):
     return (v - r * i) * i
 
 
-@njit
+@noalloc
 def current_loop(b, soc, p, current, undeliverable):
     for k in range(soc.size):
         i, ok = rint_current(ocv(b, soc[k]), resistance(b, soc[k], p[k] > 0), p[k])
@@ -143,31 +158,31 @@ def current_loop(b, soc, p, current, undeliverable):
         undeliverable[k] = not ok
 
 
-@njit
+@noalloc
 def ocv_loop(b, soc, out):
     for k in range(out.size):
         out[k] = ocv(b, soc[k])
 
 
-@njit
+@noalloc
 def resistance_loop(b, soc, discharging, out):
     for k in range(out.size):
         out[k] = resistance(b, soc[k], discharging[k] != 0)
 
 
-@njit
+@noalloc
 def max_discharge_power_loop(b, soc, out):
     for k in range(out.size):
         out[k] = max_discharge_power(b, soc[k])
 
 
-@njit
+@noalloc
 def max_charge_power_loop(b, soc, out):
     for k in range(out.size):
         out[k] = max_charge_power(b, soc[k])
 
 
-@njit
+@noalloc
 def trajectory(b, soc0, power, dt, soc, current, voltage, soc_next, loss, chemical, stored, coulombic, flags):
     """The battery carried through a sequence of steps from ``soc0``: ``soc[k]`` at the start
     of step ``k`` (``soc`` has one entry more than ``power``), the other outputs per step."""

@@ -1,9 +1,8 @@
 """Conventional car's operating point (equations: :mod:`models.topologies.conventional`)."""
-from collections import namedtuple
 
 import numpy as np
 
-from ..jit import njit
+from ..jit import noalloc
 from . import engine as E
 from .driveline import stage_in, stage_out
 from .limits import BRAKE_RTOL, CONTROL_RANGE, DRIVELINE_OPEN, ENGINE_SPEED, ENGINE_TORQUE, TRACTION_ATOL
@@ -24,13 +23,14 @@ from .point import (
     O_WE,
     O_WHEEL,
 )
+from .record import record
 
 #: engine: EngineRecord; gear_ratios (gears 1..n), n_gears; final drive and gearbox
 #: ratio / efficiency; aux: mechanical auxiliary power [W]
-ConventionalRecord = namedtuple("ConventionalRecord", "engine gear_ratios n_gears fd_ratio fd_eta gb_eta aux")
+ConventionalRecord = record("ConventionalRecord", "engine gear_ratios n_gears fd_ratio fd_eta gb_eta aux")
 
 
-@njit
+@noalloc
 def operating_point(c, w_wheel, t_wheel, gear_in, out):
     """The operating point in gear ``gear_in`` (0: neutral) into ``out``."""
     e = c.engine
@@ -95,7 +95,7 @@ def operating_point(c, w_wheel, t_wheel, gear_in, out):
     out[O_CLOSS], out[O_AUX], out[O_PFUEL], out[O_FLAGS] = p_clutch, c.aux + 0.0 * p_e, p_fuel, flags
 
 
-@njit
+@noalloc
 def point(c, mode, w_wheel, t_wheel, a, b, gear, out):
     """The generic operating point (:func:`models.physics.evaluate.operating_point`): the gear."""
     operating_point(c, w_wheel, t_wheel, gear, out)

@@ -4,28 +4,28 @@ efficiency ``eta``, the loss always >= 0:
     T_in  = T_out / (r eta)  if T_out >= 0 (power to the wheels),  T_out eta / r  otherwise
     T_out = T_in r eta       if T_in >= 0,                         T_in r / eta   otherwise
 """
-from ..jit import njit
+from ..jit import noalloc
 
 
-@njit
+@noalloc
 def stage_in(t_out, ratio, eta):
     """Input torque [N m] of a stage delivering ``t_out`` [N m]."""
     return t_out / (ratio * eta) if t_out >= 0 else t_out * eta / ratio
 
 
-@njit
+@noalloc
 def stage_out(t_in, ratio, eta):
     """Output torque [N m] of a stage driven with ``t_in`` [N m]."""
     return t_in * ratio * eta if t_in >= 0 else t_in * ratio / eta
 
 
-@njit
+@noalloc
 def stage_in_array(t_out, ratio, eta, out):
     for k in range(out.size):
         out[k] = stage_in(t_out[k], ratio[k], eta[k])
 
 
-@njit
+@noalloc
 def stage_out_array(t_in, ratio, eta, out):
     for k in range(out.size):
         out[k] = stage_out(t_in[k], ratio[k], eta[k])

@@ -10,7 +10,7 @@ compile time, so the loops here serve every registered topology.
 """
 from numba.extending import overload
 
-from ..jit import njit
+from ..jit import noalloc
 from . import conventional, parallel, power_split, series
 
 _POINTS = {}
@@ -46,20 +46,20 @@ register_topology(series.SeriesRecord, series.point)
 register_topology(power_split.PowerSplitRecord, power_split.point)
 
 
-@njit
+@noalloc
 def points(rec, mode, w_wheel, t_wheel, a, b, gear, out):
     """:func:`operating_point` at every point of the flat arrays into ``out[k]``."""
     for k in range(w_wheel.size):
         operating_point(rec, mode, w_wheel[k], t_wheel[k], a[k], b[k], gear[k], out[k])
 
 
-@njit
+@noalloc
 def point_into(rec, mode, w_wheel, t_wheel, a, b, gear, out):
     """:func:`operating_point` at one point (the forward model's step)."""
     operating_point(rec, mode, w_wheel, t_wheel, a, b, gear, out)
 
 
-@njit
+@noalloc
 def row(rec, w_wheel, t_wheel, gear, powers, out):
     """The default operating point (mode 0) at each power of ``powers`` at one step."""
     for j in range(powers.size):

@@ -19,18 +19,18 @@ Limits: speed ``w_min (1 + RTOL) - SPEED_ATOL <= w <= w_max (1 + RTOL)``, torque
 the curves +- ``MACHINE_TORQUE_ATOL``. Regenerative braking: the most negative torque is
 ``max(T_min(w), -P_regen,max / w)`` (0 at standstill).
 """
-from collections import namedtuple
 
 import numpy as np
 from numba.extending import overload
 
-from ..jit import njit
+from ..jit import noalloc
 from .limits import MACHINE_TORQUE_ATOL, RTOL, SPEED_ATOL
+from .record import record
 from .tables import interp, map2d
 
-MapMachineRecord = namedtuple("MapMachineRecord", "loss_map curve_speed max_motor_torque max_generator_torque "
+MapMachineRecord = record("MapMachineRecord", "loss_map curve_speed max_motor_torque max_generator_torque "
                                                   "abs_speed min_speed max_speed")
-DCMachineRecord = namedtuple("DCMachineRecord", "k resistance max_current max_voltage min_speed max_speed")
+DCMachineRecord = record("DCMachineRecord", "k resistance max_current max_voltage min_speed max_speed")
 
 _KERNELS = {}
 
@@ -84,39 +84,39 @@ def _min_torque(m, w):
 
 
 # -- the shipped models ------------------------------------------------------------------
-@njit
+@noalloc
 def _map_curve_speed(m, w):
     return abs(w) if m.abs_speed else w
 
 
-@njit
+@noalloc
 def _map_loss(m, w, t):
     return map2d(m.loss_map, w, t)
 
 
-@njit
+@noalloc
 def _map_max_torque(m, w):
     return interp(_map_curve_speed(m, w), m.curve_speed, m.max_motor_torque)
 
 
-@njit
+@noalloc
 def _map_min_torque(m, w):
     return interp(_map_curve_speed(m, w), m.curve_speed, m.max_generator_torque)
 
 
-@njit
+@noalloc
 def _dc_loss(m, w, t):
     i = t / m.k
     return m.resistance * i * i + 0.0 * w
 
 
-@njit
+@noalloc
 def _dc_max_torque(m, w):
     i_volt = (m.max_voltage - m.k * abs(w)) / m.resistance
     return m.k * max(min(m.max_current, i_volt), 0.0)
 
 
-@njit
+@noalloc
 def _dc_min_torque(m, w):
     return -m.k * m.max_current + 0.0 * w
 
@@ -126,13 +126,13 @@ register_machine(DCMachineRecord, _dc_loss, _dc_max_torque, _dc_min_torque)
 
 
 # -- what every machine shares ---------------------------------------------------------
-@njit
+@noalloc
 def electric_power(m, w, t):
     """Bus power [W] (> 0 drawn): ``T w + P_loss``."""
     return t * w + loss(m, w, t)
 
 
-@njit
+@noalloc
 def violations(m, w, t):
     """``(speed outside the range, torque outside the limit curves)``."""
     bad_speed = (w > m.max_speed * (1 + RTOL)) or (w < m.min_speed * (1 + RTOL) - SPEED_ATOL)
@@ -140,13 +140,13 @@ def violations(m, w, t):
     return bad_speed, bad_torque
 
 
-@njit
+@noalloc
 def speed_violated(m, w):
     """Speed outside the range (the first of :func:`violations`)."""
     return (w > m.max_speed * (1 + RTOL)) or (w < m.min_speed * (1 + RTOL) - SPEED_ATOL)
 
 
-@njit
+@noalloc
 def regen_limit(m, w, max_regen_power):
     """Most negative torque [N m] for braking: ``max(T_min(w), -P_regen,max / w)``."""
     a = min_torque(m, w)
@@ -156,37 +156,37 @@ def regen_limit(m, w, max_regen_power):
     return max(a, c)
 
 
-@njit
+@noalloc
 def loss_loop(m, w, t, out):
     for k in range(out.size):
         out[k] = loss(m, w[k], t[k])
 
 
-@njit
+@noalloc
 def electric_power_loop(m, w, t, out):
     for k in range(out.size):
         out[k] = electric_power(m, w[k], t[k])
 
 
-@njit
+@noalloc
 def max_torque_loop(m, w, out):
     for k in range(out.size):
         out[k] = max_torque(m, w[k])
 
 
-@njit
+@noalloc
 def min_torque_loop(m, w, out):
     for k in range(out.size):
         out[k] = min_torque(m, w[k])
 
 
-@njit
+@noalloc
 def violations_loop(m, w, t, bad_speed, bad_torque):
     for k in range(w.size):
         bad_speed[k], bad_torque[k] = violations(m, w[k], t[k])
 
 
-@njit
+@noalloc
 def regen_limit_loop(m, w, p, out):
     for k in range(out.size):
         out[k] = regen_limit(m, w[k], p[k])

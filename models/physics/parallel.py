@@ -1,9 +1,8 @@
 """Parallel hybrid's operating point (equations: :mod:`models.topologies.parallel`)."""
-from collections import namedtuple
 
 import numpy as np
 
-from ..jit import njit
+from ..jit import noalloc
 from . import engine as E
 from . import machine as M
 from .driveline import stage_in, stage_out
@@ -39,6 +38,7 @@ from .point import (
     O_WHEEL,
     O_WM,
 )
+from .record import record
 from .tables import interp
 
 #: engine, motor records; is_cvt with ratio_min / ratio_max (CVT) or gear_ratios / n_gears
@@ -46,12 +46,12 @@ from .tables import interp
 #: motor_ratio (motor / shaft speed); max_regen [W]; aux electrical power [W]; the engine's
 #: optimal operating line (ool_power [W] -> ool_speed [rad/s]); off_ratios: the CVT ratios
 #: tried with the engine unfuelled
-ParallelRecord = namedtuple("ParallelRecord", "engine motor is_cvt ratio_min ratio_max gear_ratios n_gears tx_eta "
+ParallelRecord = record("ParallelRecord", "engine motor is_cvt ratio_min ratio_max gear_ratios n_gears tx_eta "
                                               "fd_ratio fd_eta engine_clutch motor_ratio max_regen aux ool_power "
                                               "ool_speed off_ratios")
 
 
-@njit
+@noalloc
 def operating_point(pr, w_wheel, t_wheel, p_e, x, out):
     """The operating point at engine power ``p_e`` [W] and CVT ratio or gear ``x`` into ``out``."""
     e, m = pr.engine, pr.motor
@@ -152,7 +152,7 @@ def operating_point(pr, w_wheel, t_wheel, p_e, x, out):
     out[O_CLOSS], out[O_AUX], out[O_PFUEL], out[O_FLAGS] = p_clutch, pr.aux + 0.0 * p_e, p_fuel, flags
 
 
-@njit
+@noalloc
 def default_cvt_point(pr, w_wheel, t_wheel, p_e, out):
     """The CVT without a ratio control: fuelled, the ratio ``w_ool(P_e) / w_out`` that puts the
     engine on its optimal operating line (clipped to the range; the largest ratio at
@@ -177,7 +177,7 @@ def default_cvt_point(pr, w_wheel, t_wheel, p_e, out):
     operating_point(pr, w_wheel, t_wheel, p_e, pr.off_ratios[jb], out)
 
 
-@njit
+@noalloc
 def point(pr, mode, w_wheel, t_wheel, a, b, gear, out):
     """Generic operating point: engine power ``a``; ``mode`` 1: CVT ratio or gear ``b``
     given; else the default CVT ratio, or the step's ``gear``."""

@@ -8,11 +8,10 @@ once no further candidate can cost as little (its cost is at least
 ``fuel + BUS_TIE_WEIGHT P_bus,floor``, ``P_bus,floor`` a bound below the bus power of any
 feasible point).
 """
-from collections import namedtuple
 
 import numpy as np
 
-from ..jit import njit
+from ..jit import njit, noalloc
 from . import engine as E
 from . import machine as M
 from .driveline import stage_in, stage_out
@@ -50,6 +49,7 @@ from .point import (
     O_WHEEL,
     O_WM,
 )
+from .record import record
 
 #: [g/s per W]: candidate cost = fuel rate + BUS_TIE_WEIGHT * bus power
 BUS_TIE_WEIGHT = 1e-12
@@ -59,17 +59,17 @@ COST_ROUNDING = 1e-12
 #: engine, motor (MG2), generator (MG1) records; sun / ring teeth; final drive ratio and
 #: efficiency; max_regen [W]; aux electrical power [W]; bus_floor: no feasible point draws
 #: less from the bus [W]; speed_candidates: engine speeds of the least-fuel search [rad/s]
-PowerSplitRecord = namedtuple("PowerSplitRecord", "engine motor generator sun ring fd_ratio fd_eta max_regen aux "
+PowerSplitRecord = record("PowerSplitRecord", "engine motor generator sun ring fd_ratio fd_eta max_regen aux "
                                                   "bus_floor speed_candidates")
 
 
-@njit
+@noalloc
 def sun_speed(ps, w_e, w_r):
     """MG1 (sun) speed [rad/s] by Willis: ``((Ns + Nr) w_e - Nr w_r) / Ns``."""
     return ((ps.sun + ps.ring) * w_e - ps.ring * w_r) / ps.sun
 
 
-@njit
+@noalloc
 def operating_point(ps, w_wheel, t_wheel, p_e, w_e_on, w_e_off, out):
     """The operating point at engine power ``p_e`` [W] and fuelled engine speed ``w_e_on``
     into ``out``; ``w_e_off``: the unfuelled engine's speed (NaN: the default, at rest or
@@ -139,7 +139,7 @@ def operating_point(ps, w_wheel, t_wheel, p_e, w_e_on, w_e_off, out):
     out[O_AUX], out[O_PFUEL], out[O_FLAGS] = ps.aux + 0.0 * p_e, p_fuel, flags
 
 
-@njit
+@noalloc
 def candidates(ps, p_e, fuel, order, ok):
     """Per candidate speed at a fuelled power ``p_e``: the fuel rate ``F(w_k, p_e / w_k)``
     into ``fuel``, the candidates by increasing fuel (stable) into ``order``, and into ``ok``
@@ -161,7 +161,7 @@ def candidates(ps, p_e, fuel, order, ok):
         order[b + 1] = k
 
 
-@njit
+@noalloc
 def least_cost_point(ps, w_wheel, t_wheel, p_e, fuel, order, ok, out):
     """The operating point at the least-cost candidate speed (module docstring) into
     ``out``; ``fuel``, ``order``, ``ok`` from :func:`candidates` at the same power."""
@@ -184,7 +184,7 @@ def least_cost_point(ps, w_wheel, t_wheel, p_e, fuel, order, ok, out):
     operating_point(ps, w_wheel, t_wheel, p_e, cand[kb], np.nan, out)
 
 
-@njit
+@njit  # allocates the candidate tables
 def point(ps, mode, w_wheel, t_wheel, a, b, gear, out):
     """Generic operating point: engine power ``a``; ``mode`` 1: at engine speed ``b`` (also
     the unfuelled engine's, held by MG1), else at the least-cost candidate speed."""
@@ -201,7 +201,7 @@ def point(ps, mode, w_wheel, t_wheel, a, b, gear, out):
     least_cost_point(ps, w_wheel, t_wheel, a, fuel, order, ok, out)
 
 
-@njit
+@noalloc
 def candidate_tables(ps, powers, fuel, order, ok):
     """:func:`candidates` for each power of a fixed grid (rows)."""
     for j in range(powers.size):
@@ -209,7 +209,7 @@ def candidate_tables(ps, powers, fuel, order, ok):
             candidates(ps, powers[j], fuel[j], order[j], ok[j])
 
 
-@njit
+@noalloc
 def row(ps, w_wheel, t_wheel, powers, fuel, order, ok, out):
     """The default operating point at each power of ``powers`` at one step, with the
     candidate tables of :func:`candidate_tables` for the same powers."""
@@ -221,7 +221,7 @@ def row(ps, w_wheel, t_wheel, powers, fuel, order, ok, out):
             operating_point(ps, w_wheel, t_wheel, powers[j], cand[0], np.nan, out[j])
 
 
-@njit
+@noalloc
 def points_tabled(ps, w_wheel, t_wheel, power_index, powers, fuel, order, ok, out):
     """The default operating point at every point of the flat arrays, the engine power of
     point ``k`` being ``powers[power_index[k]]``, with the candidate tables of

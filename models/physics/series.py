@@ -1,7 +1,6 @@
 """Series hybrid's operating point (equations: :mod:`models.topologies.series`)."""
-from collections import namedtuple
 
-from ..jit import njit
+from ..jit import noalloc
 from . import engine as E
 from . import machine as M
 from .driveline import stage_in, stage_out
@@ -39,19 +38,20 @@ from .point import (
     O_WHEEL,
     O_WM,
 )
+from .record import record
 from .tables import interp
 
 #: engine, motor, generator records; reduction ratio and efficiency; max_regen [W]; aux
 #: electrical power [W]; the genset operating line (power [W] -> engine speed [rad/s],
 #: torque [N m]) and its largest power [W]
-SeriesRecord = namedtuple("SeriesRecord", "engine motor generator red_ratio red_eta max_regen aux line_power "
+SeriesRecord = record("SeriesRecord", "engine motor generator red_ratio red_eta max_regen aux line_power "
                                           "line_speed line_torque line_max_power")
 
 #: fixed-point iterations for the engine torque that gives the genset power asked
 GENSET_ITERATIONS = 6
 
 
-@njit
+@noalloc
 def genset_torque(g, w, p, t):
     """Engine torque [N m] at speed ``w`` [rad/s] that makes the genset deliver ``p`` [W] to the
     bus, ``p = T w - P_loss,g(w, -T)``: fixed-point iterations from ``t``."""
@@ -60,17 +60,19 @@ def genset_torque(g, w, p, t):
     return t
 
 
-@njit
+@noalloc
 def genset_torque_loop(g, w, p, t, out):
     for k in range(out.size):
         out[k] = genset_torque(g, w[k], p[k], t[k])
 
 
-@njit
-def operating_point(s, w_wheel, t_wheel, p, w_e_in, t_e_in, explicit, out):
-    """Genset power ``p`` on its operating line, or with ``explicit`` the engine point
-    ``(w_e_in, t_e_in)``, into ``out``."""
-    e, m, g = s.engine, s.motor, s.generator
+@noalloc
+def genset(s, p, w_e_in, t_e_in, explicit):
+    """The genset at its command: ``(on, w_e, t_e, fuel [g/s], P_gen [W] to the bus, flags)``
+    for genset power ``p`` on its operating line, or with ``explicit`` the engine point
+    ``(w_e_in, t_e_in)``; ``flags``: its control-range and engine/generator limit bits.
+    Independent of the step (what :func:`points_tabled` tabulates)."""
+    e, g = s.engine, s.generator
     flags = 0
     if explicit:
         on = (w_e_in > 0) and (t_e_in > 0)
@@ -85,6 +87,24 @@ def operating_point(s, w_wheel, t_wheel, p, w_e_in, t_e_in, explicit, out):
         t_e = genset_torque(g, w_e, p, t_e) if on else 0.0
     fuel = E.fuel_rate(e, w_e, t_e) if on else 0.0
     p_gen = -M.electric_power(g, w_e, -t_e) if on else 0.0
+    bad_es, bad_et = E.violations(e, w_e, t_e)
+    bad_gs, bad_gt = M.violations(g, w_e, -t_e)
+    if on and bad_es:
+        flags |= ENGINE_SPEED
+    if on and bad_et:
+        flags |= ENGINE_TORQUE
+    if on and bad_gs:
+        flags |= GENERATOR_SPEED
+    if on and bad_gt:
+        flags |= GENERATOR_TORQUE
+    return on, w_e, t_e, fuel, p_gen, flags
+
+
+@noalloc
+def operating_point_with(s, w_wheel, t_wheel, on, w_e, t_e, fuel, p_gen, flags, out):
+    """The operating point with the genset at ``(on, w_e, t_e, fuel, p_gen, flags)``
+    (:func:`genset`): the traction motor at the step, into ``out``."""
+    e, m = s.engine, s.motor
     w_m = w_wheel * s.red_ratio
     t_m_req = stage_in(t_wheel, s.red_ratio, s.red_eta)
     lim = M.regen_limit(m, w_m, s.max_regen)
@@ -98,17 +118,7 @@ def operating_point(s, w_wheel, t_wheel, p, w_e_in, t_e_in, explicit, out):
     p_brake = (t_wh_eff - t_wheel) * w_wheel
     p_fuel = fuel * e.lhv
     p_e = t_e * w_e
-    bad_es, bad_et = E.violations(e, w_e, t_e)
-    bad_gs, bad_gt = M.violations(g, w_e, -t_e)
     bad_ms, bad_mt = M.violations(m, w_m, t_m)
-    if on and bad_es:
-        flags |= ENGINE_SPEED
-    if on and bad_et:
-        flags |= ENGINE_TORQUE
-    if on and bad_gs:
-        flags |= GENERATOR_SPEED
-    if on and bad_gt:
-        flags |= GENERATOR_TORQUE
     if bad_ms:
         flags |= MOTOR_SPEED
     if bad_mt:
@@ -123,7 +133,32 @@ def operating_point(s, w_wheel, t_wheel, p, w_e_in, t_e_in, explicit, out):
     out[O_AUX], out[O_PFUEL], out[O_FLAGS] = s.aux + 0.0 * p_e, p_fuel, flags
 
 
-@njit
+@noalloc
+def operating_point(s, w_wheel, t_wheel, p, w_e_in, t_e_in, explicit, out):
+    """Genset power ``p`` on its operating line, or with ``explicit`` the engine point
+    ``(w_e_in, t_e_in)``, into ``out``."""
+    on, w_e, t_e, fuel, p_gen, flags = genset(s, p, w_e_in, t_e_in, explicit)
+    operating_point_with(s, w_wheel, t_wheel, on, w_e, t_e, fuel, p_gen, flags, out)
+
+
+@noalloc
+def genset_table(s, powers, on, w_e, t_e, fuel, p_gen, flags):
+    """:func:`genset` on its operating line at each power of ``powers``."""
+    for j in range(powers.size):
+        on[j], w_e[j], t_e[j], fuel[j], p_gen[j], flags[j] = genset(s, powers[j], 0.0, 0.0, False)
+
+
+@noalloc
+def points_tabled(s, w_wheel, t_wheel, power_index, on, w_e, t_e, fuel, p_gen, flags, out):
+    """The operating point on the genset's line at every point of the flat arrays, the
+    genset of point ``k`` being row ``power_index[k]`` of the :func:`genset_table` (a grid
+    evaluation has few distinct powers)."""
+    for k in range(w_wheel.size):
+        j = power_index[k]
+        operating_point_with(s, w_wheel[k], t_wheel[k], on[j], w_e[j], t_e[j], fuel[j], p_gen[j], flags[j], out[k])
+
+
+@noalloc
 def point(s, mode, w_wheel, t_wheel, a, b, gear, out):
     """Generic operating point: ``a`` the genset power, or (``mode`` 1) the engine speed
     ``a`` and torque ``b``."""

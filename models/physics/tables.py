@@ -9,15 +9,15 @@
   ``z = (1 - tx) ((1 - ty) z_ij + ty z_i,j+1) + tx ((1 - ty) z_i+1,j + ty z_i+1,j+1)``; the
   cell is the largest ``i <= n - 2`` with ``x_i <= clip(x_q)``. A NaN query gives NaN.
 """
-from collections import namedtuple
 
 import numpy as np
 
-from ..jit import njit
+from ..jit import noalloc
+from .record import record
 from .vector import record_array
 
 #: a 2-D map: breakpoints ``x`` (rows), ``y`` (columns), values ``z`` (len(x) x len(y))
-MapRecord = namedtuple("MapRecord", "x y z")
+MapRecord = record("MapRecord", "x y z")
 
 
 def map_record(x, y, z) -> MapRecord:
@@ -26,7 +26,7 @@ def map_record(x, y, z) -> MapRecord:
     return MapRecord(f(x), f(y), f(z))
 
 
-@njit
+@noalloc
 def cell(a, x):
     """The largest ``i <= n - 2`` with ``a[i] <= x``, for ``a[0] <= x <= a[n - 1]`` (what
     ``searchsorted(a, x, "right") - 1`` gives there): guessed from a uniform spacing and
@@ -44,7 +44,7 @@ def cell(a, x):
     return i
 
 
-@njit
+@noalloc
 def interp(x, xp, fp):
     """``np.interp(x, xp, fp)`` at one point (numpy's algorithm and rounding)."""
     n = xp.size
@@ -68,7 +68,7 @@ def interp(x, xp, fp):
     return r
 
 
-@njit
+@noalloc
 def locate(a, q):
     """Cell ``i`` and weight ``t`` of query ``q`` on breakpoints ``a`` (module docstring)."""
     qc = min(max(q, a[0]), a[a.size - 1])
@@ -76,7 +76,7 @@ def locate(a, q):
     return i, (qc - a[i]) / (a[i + 1] - a[i])
 
 
-@njit
+@noalloc
 def map2d(m, xq, yq):
     """The map ``m`` (:class:`MapRecord`) at ``(xq, yq)``, bilinear and clamped."""
     if xq != xq or yq != yq:
@@ -87,7 +87,7 @@ def map2d(m, xq, yq):
     return (1 - tx) * ((1 - ty) * z[i, j] + ty * z[i, j + 1]) + tx * ((1 - ty) * z[i + 1, j] + ty * z[i + 1, j + 1])
 
 
-@njit
+@noalloc
 def map2d_array(m, xq, yq, out):
     """:func:`map2d` at every point of the flat arrays ``xq``, ``yq`` into ``out``."""
     for k in range(out.size):

@@ -25,9 +25,10 @@ import numpy as np
 
 from ..components.engine import optimal_line
 from ..physics.limits import ENGINE_TORQUE_ATOL
-from ..physics.series import SeriesRecord, genset_torque_loop
-from ..physics.vector import apply, record_array
-from .base import Powertrain
+from ..physics.point import N_OUT
+from ..physics.series import SeriesRecord, genset_table, genset_torque_loop, points_tabled
+from ..physics.vector import apply, flat, record_array
+from .base import Powertrain, operation_from_rows
 
 
 class Series(Powertrain):
@@ -112,3 +113,18 @@ class Series(Powertrain):
                 raise KeyError("series powertrain: give engine_speed_rad_s and engine_torque_Nm together")
             return 1, controls["engine_speed_rad_s"], controls["engine_torque_Nm"], 0
         return 0, controls.get("genset_power_W", 0.0), 0.0, 0
+
+    def _evaluate(self, step, controls):
+        """:meth:`Powertrain._evaluate`; on the genset's operating line, the genset is
+        evaluated once per distinct power of the grid (it does not depend on the step)."""
+        mode, w, t, p, _, _ = self._point_args(step, controls)
+        if mode == 1:
+            return super()._evaluate(step, controls)
+        w, t, p = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (w, t, p)))
+        powers, index = np.unique(flat(p), return_inverse=True)
+        n = powers.size
+        table = (np.empty(n, np.bool_), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n, np.int64))
+        genset_table(self.record, powers, *table)
+        rows = np.empty((w.size, N_OUT))
+        points_tabled(self.record, flat(w), flat(t), flat(index, np.int64), *table, rows)
+        return operation_from_rows(rows, w.shape)

@@ -1,0 +1,233 @@
+"""The ECMS decision: one compiled function for the backward runs and the causal policies.
+
+At the measured SOC, over one row of controls ``j`` (fuel ``m_f,j dt`` [g], battery terminal
+power ``P_j`` [W], the powertrain's infeasibility mask, engine on):
+
+    min_j  m_f,j dt + w P_b,j  [+ m_start if the engine was off],   w = s p(SOC) dt / LHV
+
+``P_b`` the stored (``eta V_oc I``) or chemical (``V_oc I``) battery power of the Rint step
+of :mod:`models.physics.battery`, ``p(SOC)`` the SOC penalty (:func:`penalty`); controls
+that the powertrain or the battery step forbids are excluded, and where none is left the
+least-infeasible control is taken (package docstring).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from models.jit import njit, noalloc
+from models.physics.battery import (
+    current_limits,
+    dt_per_capacity,
+    ocv,
+    resistance,
+    rint_current,
+    soc_change,
+    soc_limits,
+)
+
+BATTERY_POWERS = ("stored", "chemical")
+
+
+@noalloc
+def penalty(soc, target, half_window, k_p):
+    """SOC penalty factor ``p(SOC) = max(0, 1 - k_p ((SOC - SOC_target) / h)^3)`` [-]."""
+    x = (soc - target) / half_window
+    return max(0.0, 1.0 - k_p * x * x * x)
+
+
+@noalloc
+def _penalty_loop(soc, target, half_window, k_p, out):
+    for k in range(out.size):
+        out[k] = penalty(soc[k], target, half_window, k_p)
+
+
+@dataclass(frozen=True)
+class EcmsModel:
+    """The constants of the decision: battery, SOC target and penalty, fuel LHV.
+
+    Build it with :meth:`of` from a problem, ``soc_penalty`` (``k_p``), ``battery_power``
+    (``"stored"`` or ``"chemical"``) and ``start_fuel`` (charge the engine's start fuel to a
+    control that starts it).
+    """
+
+    battery: object
+    lhv_J_per_g: float
+    soc_target: float
+    soc_half_window: float
+    soc_penalty: float
+    stored: bool
+    start_fuel_g: float
+
+    @classmethod
+    def of(cls, problem, soc_penalty: float = 1.0, battery_power: str = "stored",
+           start_fuel: bool = False) -> EcmsModel:
+        b = problem.vehicle.battery
+        if battery_power not in BATTERY_POWERS:
+            raise ValueError(f"battery_power = {battery_power!r} must be one of {list(BATTERY_POWERS)}")
+        return cls(battery=b, lhv_J_per_g=float(problem.vehicle.engine.lhv_J_per_g),
+                   soc_target=float(problem.target_soc), soc_half_window=0.5 * (b.soc_max - b.soc_min),
+                   soc_penalty=float(soc_penalty), stored=battery_power == "stored",
+                   start_fuel_g=float(problem.vehicle.engine.start_fuel_g) * float(start_fuel))
+
+    def penalty(self, soc):
+        """SOC penalty factor ``p(SOC)`` [-] (:func:`penalty`) at ``soc`` (any shape)."""
+        x = np.asarray(soc, dtype=float)
+        out = np.empty(x.size)
+        _penalty_loop(np.ascontiguousarray(x).reshape(-1), self.soc_target, self.soc_half_window, self.soc_penalty,
+                      out)
+        return out.reshape(x.shape)[()]
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What :func:`decide` chose (scalars, or arrays of shape ``(K,)`` for ``K`` SOC lanes).
+
+    ``index`` into the row of controls, ``feasible``, ``equivalent_fuel_g`` [g],
+    ``battery_power_W`` (``P_b``, stored or chemical) [W], ``soc_next`` [-] and ``penalty``
+    ``p(SOC)`` [-] of the chosen control.
+    """
+
+    index: np.ndarray
+    feasible: np.ndarray
+    equivalent_fuel_g: np.ndarray
+    battery_power_W: np.ndarray
+    soc_next: np.ndarray
+    penalty: np.ndarray
+
+
+@noalloc
+def decide_lane(fuel, bus, infeasible, engine_on, x, was_on, start_g, w, dt, battery, half_window, stored):
+    """The ECMS minimum at SOC ``x`` over the controls ``j`` (module docstring) with the
+    weight ``w = s p(SOC) dt / LHV`` [g/J]: ``(j, feasible, equivalent fuel [g], P_b [W],
+    next SOC)``. The battery arithmetic is that of :mod:`models.physics.battery`
+    (``battery``: its record) with ``V_oc`` and ``R`` at ``x``; a control that runs the
+    engine costs ``start_g`` more when the engine was off (``was_on`` False)."""
+    n_u = fuel.size
+    i_lo, i_hi = current_limits(battery)
+    lo, hi = soc_limits(battery)
+    eta_c = battery.coulombic_efficiency
+    kk = dt_per_capacity(battery, dt)
+    vl = ocv(battery, x)
+    r_dis, r_chg = resistance(battery, x, True), resistance(battery, x, False)
+    start = 0.0 if was_on else start_g
+    best_j = -1
+    best = np.inf
+    pb_best, xn_best = 0.0, 0.0
+    for j in range(n_u):
+        if infeasible[j] != 0:
+            continue
+        p = bus[j]
+        cur, deliverable = rint_current(vl, r_dis if p > 0 else r_chg, p)
+        if not deliverable or cur > i_hi or cur < i_lo:
+            continue
+        xn = x + soc_change(cur, eta_c, kk)
+        if xn < lo or xn > hi:
+            continue
+        eff = eta_c if cur < 0 else 1.0
+        pb = eff * vl * cur if stored else vl * cur
+        c = fuel[j] + w * pb
+        if engine_on[j]:
+            c += start
+        if c < best:
+            best, best_j = c, j
+            pb_best, xn_best = pb, xn
+    if best_j >= 0:
+        return best_j, True, best, pb_best, xn_best
+    # nothing feasible: the least-infeasible control
+    i_dis, i_chg = battery.max_discharge_current, battery.max_charge_current
+    soc_min, soc_max = battery.soc_min, battery.soc_max
+    best_v = np.inf
+    for j in range(n_u):
+        p = bus[j]
+        cur, deliverable = rint_current(vl, r_dis if p > 0 else r_chg, p)
+        viol = 1000.0 if infeasible[j] != 0 else 0.0
+        if not deliverable:  # at the edge of the deliverable power (reported only)
+            viol += 100.0
+        eff = eta_c if cur < 0 else 1.0
+        xn = x + soc_change(cur, eta_c, kk)
+        if deliverable:
+            viol += (max(cur - i_dis, 0.0) / i_dis + max(-i_chg - cur, 0.0) / i_chg
+                     + (max(soc_min - xn, 0.0) + max(xn - soc_max, 0.0)) / half_window)
+        pb = eff * vl * cur if stored else vl * cur
+        c = fuel[j] + w * pb
+        if engine_on[j]:
+            c += start
+        if viol < best_v - 1e-12 or (viol <= best_v + 1e-12 and c < best):
+            best_v, best, best_j = viol, c, j
+            pb_best, xn_best = pb, xn
+    return best_j, False, best, pb_best, xn_best
+
+
+@njit
+def _decide_kernel(fuel, bus, infeasible, engine_on, soc, was_on, start_g, w, dt, battery, half_window, stored):
+    """:func:`decide_lane` for each SOC lane (``soc``, ``was_on``, ``w`` of one size)."""
+    n_l = soc.size
+    idx = np.zeros(n_l, np.int64)
+    ok = np.zeros(n_l, np.bool_)
+    cost = np.zeros(n_l)
+    pbat = np.zeros(n_l)
+    nxt = np.zeros(n_l)
+    for lane in range(n_l):
+        idx[lane], ok[lane], cost[lane], pbat[lane], nxt[lane] = decide_lane(
+            fuel, bus, infeasible, engine_on, soc[lane], was_on[lane], start_g, w[lane], dt, battery, half_window,
+            stored)
+    return idx, ok, cost, pbat, nxt
+
+
+def _arr(a, dtype):
+    """``a`` as a C-contiguous, writable array of ``dtype`` (one compiled signature of the
+    kernel for table rows, read-only as they are, and freshly evaluated rows alike)."""
+    a = np.asarray(a, dtype=dtype)
+    return a if a.flags.c_contiguous and a.flags.writeable else np.array(a, dtype=dtype)
+
+
+def decide(m: EcmsModel, fuel_g, bus_power_W, infeasible, soc, dt_s: float, s, engine_on=None,
+           was_on=False) -> Decision:
+    """The ECMS choice over one row of controls: the one decision function of every path.
+
+    Parameters
+    ----------
+    m : EcmsModel
+    fuel_g : numpy.ndarray, shape (n_u,)
+        Fuel over the interval for each control [g] (``fuel rate * dt``).
+    bus_power_W : numpy.ndarray, shape (n_u,)
+        Battery terminal power of each control [W] (> 0 discharging).
+    infeasible : numpy.ndarray, shape (n_u,)
+        Powertrain infeasibility bit mask of each control (0 = feasible).
+    soc : float or numpy.ndarray of shape (K,)
+        Measured SOC at the start of the interval [-]; several values are independent
+        lanes (e.g. backward runs with different ``s`` side by side).
+    dt_s : float
+        Interval length [s].
+    s : float or numpy.ndarray of shape (K,)
+        Equivalence factor [-].
+    engine_on : numpy.ndarray of bool, shape (n_u,), optional
+        Whether each control runs the engine (None: none does).
+    was_on : bool or numpy.ndarray of bool, shape (K,)
+        Whether the engine ran in the previous interval: where it did not, a control that
+        runs it is charged the start fuel ``m.start_fuel_g``.
+
+    Returns
+    -------
+    Decision
+        ``index`` minimises ``fuel_g + s p(SOC) P_b dt / LHV (+ start fuel)`` over the
+        feasible controls (the first on ties); where none is feasible, the least-infeasible
+        control.
+    """
+    scalar = np.ndim(soc) == 0
+    x = np.array([soc], dtype=float) if scalar else _arr(soc, float)
+    b = m.battery
+    pen = m.penalty(x)
+    w = _arr(np.broadcast_to(np.asarray(s, dtype=float) * pen * (dt_s / m.lhv_J_per_g), x.shape), float)
+    n_u = np.shape(fuel_g)[0]
+    on = np.zeros(n_u, np.bool_) if engine_on is None else _arr(engine_on, np.bool_)
+    was = _arr(np.broadcast_to(np.asarray(was_on, dtype=np.bool_), x.shape), np.bool_)
+    idx, ok, cost, pb, nxt = _decide_kernel(
+        _arr(fuel_g, float), _arr(bus_power_W, float), _arr(infeasible, np.int64), on, x, was, m.start_fuel_g,
+        w, float(dt_s), b.record, m.soc_half_window, m.stored)
+    if scalar:
+        return Decision(int(idx[0]), bool(ok[0]), float(cost[0]), float(pb[0]), float(nxt[0]), float(pen[0]))
+    return Decision(idx, ok, cost, pb, nxt, pen)
+

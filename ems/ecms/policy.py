@@ -1,0 +1,233 @@
+"""The causal ECMS policy and its backward runs over a problem's control table."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from models.jit import njit
+from models.physics.point import O_BUS, O_FLAGS, O_FUEL, O_ON
+
+from .decision import Decision, EcmsModel, decide, decide_lane, penalty
+
+
+class EcmsPolicy:
+    """Causal ECMS policy ``u = policy(t, state, demand)``, ``s`` from a PI law on the SOC
+    error (zero gains: the constant ``s0`` of the tuned ECMS):
+
+        e(t) = SOC_ref(v) - SOC(t),   SOC_ref(v) = SOC_ref,0 - R(v)
+        s(t) = clip(s0 + K_p e(t) + K_i int_0^t e dt,  s_min, s_max)
+
+    ``R(v)`` lowers the reference by the SOC that braking from the interval's speed ``v``
+    [m/s] to rest would regenerate (``regen``: arrays ``(speed, SOC gain)`` from
+    :func:`regen_soc`; None: a constant reference). With ``soc_trajectory`` (arrays
+    ``(time [s], SOC [-])``, e.g. the tuned ECMS's own backward run) the reference is that
+    planned trajectory, interpolated in time, instead. Anti-windup by conditional
+    integration: the integral is frozen while ``s`` sits at a limit and the error would
+    drive it further out. The integral advances with the time between calls (rectangle
+    rule on the previous error), so the policy works at any call rate. :meth:`reset`
+    clears the state; a new policy starts reset.
+
+    Calling the policy evaluates the powertrain at the given demand over the control grid
+    (``powertrain.evaluate(demand, {name: grid})``, by :meth:`Powertrain.row` where the grid
+    is the engine or genset power alone)
+    and then :func:`decide` at the measured SOC; :func:`run_table` feeds it the precomputed
+    table rows instead. The last decision is in ``last``, the last ``s`` in ``last_s``, the
+    last reference in ``last_reference``.
+
+    With zero gains ``s0`` may be an array of ``K`` values (lanes: the tuning runs several
+    ``s`` side by side); the SOC is then an array of ``K`` values.
+    """
+
+    def __init__(self, problem, model: EcmsModel, grid: dict, s0, kp: float = 0.0, ki: float = 0.0,
+                 s_min: float = 0.0, s_max: float = np.inf, soc_ref: float | None = None, regen=None,
+                 soc_trajectory=None):
+        self.powertrain = problem.vehicle.powertrain
+        self.model = model
+        self.grid = {k: np.asarray(v, dtype=float) for k, v in grid.items()}
+        self.kp, self.ki = float(kp), float(ki)
+        self.s_min, self.s_max = float(s_min), float(s_max)
+        self.constant = self.kp == 0.0 and self.ki == 0.0
+        s0 = np.asarray(s0, dtype=float)
+        if s0.ndim and not self.constant:
+            raise ValueError("EcmsPolicy: several s0 values (lanes) need zero PI gains")
+        self.s0 = np.clip(s0, self.s_min, self.s_max) if s0.ndim else float(s0)
+        self.soc_ref = float(model.soc_target if soc_ref is None else soc_ref)
+        self.regen = None if regen is None else tuple(np.asarray(a, dtype=float) for a in regen)
+        self.trajectory = None if soc_trajectory is None else tuple(np.asarray(a, dtype=float) for a in soc_trajectory)
+        self._powers = False  # the grid's powers for Powertrain.row: found at the first call
+        self.reset()
+
+    def reset(self) -> None:
+        """Clear the integrator and the memory of the last call."""
+        self.integral = 0.0
+        self._t = None
+        self._e = 0.0
+        self._sat = 0
+        self.last = None
+        self.last_reference = self.soc_ref
+        self.last_s = self.s0 if self.constant else min(max(self.s0, self.s_min), self.s_max)
+
+    def reference(self, speed_mps: float, t: float = 0.0) -> float:
+        """The SOC reference at the speed ``speed_mps`` [m/s] and time ``t`` [s]: the planned
+        trajectory where one is given, otherwise the constant or speed-dependent one."""
+        if self.trajectory is not None:
+            return float(np.interp(t, *self.trajectory))
+        return self.soc_ref if self.regen is None else self.soc_ref - float(np.interp(speed_mps, *self.regen))
+
+    def equivalence_factor(self, t: float, soc, speed_mps: float = 0.0):
+        """Advance the PI law to time ``t`` [s] with the measured ``soc`` [-] at the speed
+        ``speed_mps`` [m/s]; return ``s``."""
+        if self.constant:
+            return self.last_s
+        ref = self.reference(speed_mps, t)
+        e = ref - float(soc)
+        if self._t is not None:
+            dt = max(0.0, t - self._t)
+            if not (self._sat > 0 and self._e > 0) and not (self._sat < 0 and self._e < 0):
+                self.integral += self._e * dt
+        raw = self.s0 + self.kp * e + self.ki * self.integral
+        s = min(max(raw, self.s_min), self.s_max)
+        self._sat = 1 if raw > self.s_max else (-1 if raw < self.s_min else 0)
+        self._t, self._e = t, e
+        self.last_s, self.last_reference = s, ref
+        return s
+
+    def choose(self, t, soc, fuel_g, bus_power_W, infeasible, dt_s, speed_mps: float = 0.0, engine_on=None,
+               was_on=False) -> Decision:
+        """``s`` at the measured SOC and speed, then :func:`decide` on one row of controls
+        (fuel [g], bus power [W], infeasibility mask, engine on) with the engine's state."""
+        s = self.equivalence_factor(t, soc, speed_mps)
+        self.last = decide(self.model, fuel_g, bus_power_W, infeasible, soc, dt_s, s, engine_on, was_on)
+        return self.last
+
+    def _power_grid(self):
+        """The grid's engine (genset) powers where the grid is that control alone (then
+        :meth:`__call__` evaluates it by :meth:`Powertrain.row`), else None."""
+        name = self.powertrain.power_control
+        if name is None or tuple(self.grid) != (name,):
+            return None
+        powers = np.ascontiguousarray(self.grid[name], dtype=float).ravel()
+        return powers if powers.shape == self.grid[name].shape else None
+
+    def _evaluate(self, demand):
+        """Fuel [g] over the interval, bus power [W], infeasibility mask and engine on of every
+        control of the grid at ``demand`` (compiled row, or ``powertrain.evaluate``)."""
+        if self._powers is False:
+            self._powers = self._power_grid()
+        dt = float(demand.dt_s)
+        if self._powers is not None and np.size(demand.wheel_speed_rad_s) == 1 and np.size(demand.wheel_torque_Nm) == 1:
+            rows = self.powertrain.row(float(demand.wheel_speed_rad_s), float(demand.wheel_torque_Nm), int(demand.gear),
+                                       self._powers)
+            return rows[:, O_FUEL] * dt, rows[:, O_BUS], rows[:, O_FLAGS].astype(np.int64), rows[:, O_ON] > 0
+        op = self.powertrain.evaluate(demand, self.grid)
+        n_u = next(iter(self.grid.values())).size
+        fuel = np.broadcast_to(op.fuel_rate_g_s, (n_u,)) * dt
+        bus = np.broadcast_to(op.bus_power_W, (n_u,))
+        inf = np.broadcast_to(op.infeasible, (n_u,))
+        on = np.broadcast_to(op.engine_on, (n_u,))
+        return fuel, bus, inf, on
+
+    def __call__(self, t, state, demand) -> dict:
+        fuel, bus, inf, on = self._evaluate(demand)
+        dt = float(demand.dt_s)
+        j = self.choose(float(t), float(state["soc"]), fuel, bus, inf, dt, float(demand.speed_mps), on,
+                        bool(state.get("engine_on", False))).index
+        return {k: float(v[j]) for k, v in self.grid.items()}
+
+
+@dataclass(frozen=True)
+class BackwardRun:
+    """A policy run over the control table, the SOC carried exactly from step to step.
+
+    Per step (first axis; a second axis of ``K`` lanes for a lane run): the chosen column
+    ``index``, ``s``, ``equivalent_fuel_g`` [g], ``penalty`` [-], ``feasible``,
+    ``soc_reference`` [-] (one lane); ``soc`` has ``n_steps + 1`` rows.
+    """
+
+    index: np.ndarray
+    soc: np.ndarray
+    s: np.ndarray
+    equivalent_fuel_g: np.ndarray
+    penalty: np.ndarray
+    feasible: np.ndarray
+    soc_reference: np.ndarray
+
+    @property
+    def soc_final(self):
+        return self.soc[-1]
+
+    def lane(self, i: int) -> BackwardRun:
+        """Lane ``i`` of a lane run."""
+        return BackwardRun(*(a[:, i] if a.ndim > 1 else a for a in
+                             (self.index, self.soc, self.s, self.equivalent_fuel_g, self.penalty, self.feasible,
+                              self.soc_reference)))
+
+
+@njit
+def _run_constant(fuel, bus, infeasible, engine_on, dt, soc0, s, lhv, target, half_window, k_p, start_g, battery,
+                  stored):
+    """:func:`run_table` at constant factors ``s`` (one lane each), compiled: per lane and
+    step, :func:`~ems.ecms.decision.decide_lane` with ``w = s p(SOC) dt / LHV``."""
+    n, n_l = fuel.shape[0], s.size
+    idx = np.empty((n, n_l), np.int64)
+    soc = np.empty((n + 1, n_l))
+    eq, pen = np.empty((n, n_l)), np.empty((n, n_l))
+    ok = np.empty((n, n_l), np.bool_)
+    for lane in range(n_l):
+        x = soc0
+        soc[0, lane] = x
+        was_on = False  # the engine is off before the cycle
+        for k in range(n):
+            p = penalty(x, target, half_window, k_p)
+            w = s[lane] * p * (dt[k] / lhv)
+            j, feasible, c, _, x = decide_lane(fuel[k], bus[k], infeasible[k], engine_on[k], x, was_on, start_g, w,
+                                               dt[k], battery, half_window, stored)
+            idx[k, lane], ok[k, lane], eq[k, lane], pen[k, lane] = j, feasible, c, p
+            soc[k + 1, lane] = x
+            was_on = engine_on[k, j]
+    return idx, soc, eq, pen, ok
+
+
+def run_table(problem, table, policy: EcmsPolicy) -> BackwardRun:
+    """Run ``policy`` over ``table`` (the :class:`ems.table.ControlTable` of ``problem``):
+    per step ``s`` from the policy at the SOC and the interval's speed, then one
+    :func:`decide` on the table row; the SOC and the engine state (off before the cycle, as
+    :func:`ems.run_policy` and the result's start count have it) carried exactly. The
+    policy is reset first. A policy with constant ``s`` (no PI gains) runs in one compiled
+    loop (:func:`_run_constant`), the same decisions."""
+    policy.reset()
+    lanes = np.shape(policy.last_s)
+    n = table.fuel_g.shape[0]
+    dt = np.asarray(table.dt_s, dtype=float)
+    fuel = np.array(table.fuel_g, dtype=float)  # writable contiguous copies: one compiled signature
+    bus = np.array(table.bus_power_W, dtype=float)
+    inf = np.array(table.infeasible, dtype=np.int64)
+    engine_on = np.array(table.engine_on, dtype=np.bool_)
+    if policy.constant:
+        m = policy.model
+        s_lanes = np.array(np.atleast_1d(policy.last_s), dtype=float)
+        out = _run_constant(fuel, bus, inf, engine_on, np.array(dt), float(problem.soc_init), s_lanes,
+                            m.lhv_J_per_g, m.soc_target, m.soc_half_window, m.soc_penalty, m.start_fuel_g,
+                            m.battery.record, m.stored)
+        idx, soc, eq, pen, ok = (a if lanes else a[:, 0] for a in out)
+        s = np.broadcast_to(np.asarray(policy.last_s, dtype=float), (n,) + lanes).copy()
+        return BackwardRun(idx, soc, s, eq, pen, ok, np.full(n, policy.last_reference))
+    steps = problem.demand.steps
+    t = np.asarray(steps.time_s, dtype=float)
+    v = np.asarray(steps.speed_mps, dtype=float)
+    idx = np.empty((n,) + lanes, dtype=np.int64)
+    soc = np.empty((n + 1,) + lanes)
+    s, eq, pen = np.empty((n,) + lanes), np.empty((n,) + lanes), np.empty((n,) + lanes)
+    ok = np.empty((n,) + lanes, dtype=bool)
+    ref = np.empty(n)
+    soc[0] = problem.soc_init
+    x = soc[0].copy() if lanes else float(soc[0])
+    was_on = np.zeros(lanes, np.bool_) if lanes else False  # the engine is off before the cycle
+    for k in range(n):
+        d = policy.choose(float(t[k]), x, fuel[k], bus[k], inf[k], float(dt[k]), float(v[k]), engine_on[k], was_on)
+        idx[k], s[k], eq[k], pen[k], ok[k] = d.index, policy.last_s, d.equivalent_fuel_g, d.penalty, d.feasible
+        ref[k] = policy.last_reference
+        soc[k + 1] = x = d.soc_next
+        was_on = engine_on[k][d.index]
+    return BackwardRun(idx, soc, s, eq, pen, ok, ref)
