@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from models.errors import CycleInfeasibleError
+from models.settings import check_keys, check_value
 
 from .errors import SettingsError
 from .problem import Problem
@@ -59,10 +60,7 @@ class Strategy(abc.ABC):
     targets_final_soc: bool = True
 
     def __init__(self, **settings):
-        unknown = sorted(set(settings) - set(self.defaults))
-        if unknown:
-            raise SettingsError(f"strategy '{self.name}' has no setting(s) {unknown}; "
-                                f"its settings are {sorted(self.defaults)}")
+        check_keys(settings, self.defaults, f"strategy '{self.name}'", "setting", error=SettingsError)
         self._settings = {**self.defaults, **settings}
         self._check_settings(self._settings)
 
@@ -157,19 +155,7 @@ def run_policy(problem: Problem, policy) -> dict:
 
 
 def check_setting(s: dict, name: str, low=None, high=None, integer=False, choices=None) -> None:
-    """Validate one setting in place; raise :class:`SettingsError` naming it and the limit."""
-    v = s[name]
-    if choices is not None:
-        if v not in choices:
-            raise SettingsError(f"setting {name} = {v!r} must be one of {list(choices)}")
-        return
-    if v is None:
-        return
-    if integer and (not isinstance(v, (int, np.integer)) or isinstance(v, bool)):
-        raise SettingsError(f"setting {name} = {v!r} must be a whole number")
-    if not isinstance(v, (int, float, np.integer, np.floating)) or isinstance(v, bool) or not np.isfinite(v):
-        raise SettingsError(f"setting {name} = {v!r} must be a finite number")
-    if low is not None and v < low:
-        raise SettingsError(f"setting {name} = {v!r} is below its lower limit {low}")
-    if high is not None and v > high:
-        raise SettingsError(f"setting {name} = {v!r} is above its upper limit {high}")
+    """Validate one setting (None allowed unless ``choices`` are given); raise
+    :class:`SettingsError` naming it and the limit (:func:`models.settings.check_value`)."""
+    check_value(f"setting {name}", s[name], low=low, high=high, integer=integer, choices=choices, optional=True,
+                error=SettingsError)

@@ -36,7 +36,6 @@ the closest match), so a typo costs nothing.
 """
 from __future__ import annotations
 
-import difflib
 import itertools
 import time
 import tomllib
@@ -46,6 +45,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from models.settings import SettingsError, check_keys, check_value, closest
+
 KINDS = ("matrix", "fuel-soc")
 COMMON_KEYS = {"title": str, "description": str, "kind": str}
 MATRIX_KEYS = {"vehicles": list, "cycles": list, "strategies": list, "soc_init": float, "soc_final": float,
@@ -54,7 +55,7 @@ FUEL_SOC_KEYS = {"vehicle": str, "cycle": str, "soc_init": float}
 STRATEGY_KEYS = {"name": str, "settings": dict, "sweep": dict, "label": str}
 
 
-class StudyError(ValueError):
+class StudyError(SettingsError):
     """A study file that cannot be run (names the file, the key, the value and what is allowed)."""
 
 
@@ -91,16 +92,9 @@ class Study:
                 for label, name, settings in self.strategies]
 
 
-def _closest(word, allowed) -> str:
-    m = difflib.get_close_matches(str(word), [str(a) for a in allowed], n=1)
-    return f" (did you mean {m[0]!r}?)" if m else ""
-
-
 def _check_keys(where: str, table: dict, allowed: dict, file) -> None:
+    check_keys(table, allowed, f"study {file}, {where}", error=StudyError)
     for k, v in table.items():
-        if k not in allowed:
-            raise StudyError(f"study {file}: unknown key {k!r} in {where}; allowed keys are "
-                             f"{sorted(allowed)}{_closest(k, allowed)}")
         want = allowed[k]
         ok = isinstance(v, want) and not (want is not bool and isinstance(v, bool))
         if want is float:
@@ -110,8 +104,7 @@ def _check_keys(where: str, table: dict, allowed: dict, file) -> None:
 
 
 def _check_name(file, key, value, allowed) -> None:
-    if value not in allowed:
-        raise StudyError(f"study {file}: {key} {value!r} is not one of {sorted(allowed)}{_closest(value, allowed)}")
+    check_value(key, value, f"study {file}", choices=sorted(allowed), error=StudyError)
 
 
 def _cycle(file: Path, name: str) -> str:
@@ -125,7 +118,7 @@ def _cycle(file: Path, name: str) -> str:
         cycles.load(path)  # a broken file raises CycleError naming line and column
         return str(path)
     raise StudyError(f"study {file}: cycle {name!r} is neither a shipped cycle "
-                     f"{cycles.names()}{_closest(name, cycles.names())} nor an existing CSV file")
+                     f"{cycles.names()}{closest(name, cycles.names())} nor an existing CSV file")
 
 
 def _strategies(file, entries) -> tuple:
@@ -145,10 +138,8 @@ def _strategies(file, entries) -> tuple:
         _check_name(file, f"{where}: strategy", name, registry.strategy_names())
         cls = registry.strategy_class(name)
         fixed, sweep = dict(e.get("settings", {})), dict(e.get("sweep", {}))
-        for k, _v in list(fixed.items()) + list(sweep.items()):
-            if k not in cls.defaults:
-                raise StudyError(f"study {file}: {where}: strategy {name!r} has no setting {k!r}; its settings are "
-                                 f"{sorted(cls.defaults)}{_closest(k, cls.defaults)}")
+        check_keys(list(fixed) + list(sweep), cls.defaults, f"study {file}, {where}: strategy {name!r}", "setting",
+                   error=StudyError)
         for k, v in sweep.items():
             if not isinstance(v, list) or not v:
                 raise StudyError(f"study {file}: {where}: sweep {k} = {v!r} must be a non-empty list of values")
@@ -185,8 +176,8 @@ def load(path) -> Study:
     >>> ems.study.load(f)  # doctest: +NORMALIZE_WHITESPACE
     Traceback (most recent call last):
     ...
-    ems.study.StudyError: study ...s.toml: unknown key 'vehicle' in the top level; allowed keys are [...]
-    (did you mean 'vehicles'?)
+    ems.study.StudyError: study ...s.toml, the top level: unknown key 'vehicle' (did you mean 'vehicles'?);
+    the keys are [...]
     """
     import models
 
@@ -219,11 +210,7 @@ def load(path) -> Study:
     from models.forward import ForwardSettings
 
     fwd = dict(data.get("forward", {}))
-    allowed_fwd = [f.name for f in fields(ForwardSettings)]
-    for k in fwd:
-        if k not in allowed_fwd:
-            raise StudyError(f"study {file}: unknown key {k!r} in [forward]; "
-                             f"allowed keys are {allowed_fwd}{_closest(k, allowed_fwd)}")
+    check_keys(fwd, [f.name for f in fields(ForwardSettings)], f"study {file}, [forward]", error=StudyError)
     problem = {k: float(data[k]) for k in ("soc_init", "soc_final", "soc_tolerance") if k in data}
     problem.setdefault("soc_init", 0.6)
     return Study(path=file, title=title, kind=kind, description=data.get("description", ""),

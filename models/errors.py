@@ -1,12 +1,14 @@
 """Errors raised by the models. Each names the thing, the value and the limit."""
 from __future__ import annotations
 
+from .settings import SettingsError
+
 
 class ModelError(ValueError):
     """Base class for errors in vehicle data or model evaluation."""
 
 
-class VehicleDataError(ModelError):
+class VehicleDataError(ModelError, SettingsError):
     """A vehicle or component file, field or override is invalid.
 
     The message names the file or field, the value given and what is allowed.

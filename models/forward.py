@@ -88,9 +88,11 @@ import pandas as pd
 
 from .components.electric_machine import DCMachine
 from .physics.battery import BatteryPoint
+from .settings import SettingsError, check_value, checked_keywords
 from .topologies.base import Infeasible, StepDemand, reasons
 
 
+@checked_keywords
 @dataclass(frozen=True)
 class ForwardSettings:
     """Settings of the forward model (see the module docstring for their role).
@@ -137,15 +139,18 @@ class ForwardSettings:
     def __post_init__(self):
         for f in fields(self):
             v = getattr(self, f.name)
-            if isinstance(v, bool):
-                continue
-            if not np.isfinite(v) or v < 0 or (f.name in ("dt_s", "decision_interval_s", "decision_horizon_s",
-                                                          "brake_deceleration_mps2", "dc_current_bandwidth_rad_s")
-                                                          and v <= 0):
-                raise ValueError(f"forward setting {f.name} = {v!r} must be a finite number > 0 "
-                                 f"(>= 0 for time constants and gains)")
+            if f.type in (bool, "bool"):
+                check_value(f.name, v, "forward setting", choices=(True, False))
+            else:
+                check_value(f.name, v, "forward setting", low=0.0, positive=f.name in _POSITIVE)
         if self.decision_interval_s < self.dt_s - 1e-12:
-            raise ValueError(f"decision_interval_s = {self.decision_interval_s} must be at least dt_s = {self.dt_s}")
+            raise SettingsError(f"forward setting: decision_interval_s = {self.decision_interval_s} is below its "
+                                f"lower limit dt_s = {self.dt_s}")
+
+
+#: forward settings that must be > 0 (the others >= 0: time constants and gains)
+_POSITIVE = ("dt_s", "decision_interval_s", "decision_horizon_s", "brake_deceleration_mps2",
+             "dc_current_bandwidth_rad_s")
 
 
 COLUMNS = ("time [s]", "speed [m/s]", "reference_speed [m/s]", "pedal [-]", "wheel_torque_request [N m]",

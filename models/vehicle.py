@@ -15,13 +15,10 @@ and listing the allowed fields.
 """
 from __future__ import annotations
 
-import difflib
 import tomllib
 from dataclasses import dataclass, field, fields
 from functools import cached_property
 from pathlib import Path
-
-import numpy as np
 
 from .components.battery import BatteryModule, ModulePack, TableBattery
 from .components.chassis import Chassis
@@ -30,6 +27,7 @@ from .components.engine import RPM, Engine
 from .components.transmission import CVT, Gearbox, GearStage, PlanetaryGear
 from .errors import VehicleDataError
 from .maps import read_table_csv, read_wide_csv
+from .settings import check_keys, check_value, closest
 
 DATA = Path(__file__).parent / "data"
 VEHICLES = DATA / "vehicles"
@@ -79,15 +77,11 @@ def _apply_override(data: dict, path: str, value) -> None:
         section, key = parts
     else:
         raise VehicleDataError(f"override '{path}': use 'section.field', e.g. 'chassis.mass_kg'")
-    if section not in SCHEMA or section == "provenance":
-        allowed = sorted(s for s in SCHEMA if s and s != "provenance")
-        raise VehicleDataError(f"override '{path}': no section '{section}'; sections are {allowed}")
-    allowed = SCHEMA[section]
-    if key not in allowed:
-        near = difflib.get_close_matches(key, sorted(allowed), n=1)
-        hint = f" (did you mean '{section + '.' if section else ''}{near[0]}'?)" if near else ""
-        raise VehicleDataError(f"override '{path}': '{section}' has no field '{key}'{hint}; "
-                               f"fields are {sorted(allowed)}")
+    if section != "":
+        check_keys([section], [s for s in SCHEMA if s and s != "provenance"], f"override '{path}'", "section",
+                   error=VehicleDataError)
+    check_keys([key], SCHEMA[section], f"override '{path}': [{section}]" if section else f"override '{path}'",
+               "field", error=VehicleDataError)
     target = data if not section else data.setdefault(section, {})
     target[key] = value
 
@@ -95,17 +89,11 @@ def _apply_override(data: dict, path: str, value) -> None:
 def _validate_schema(data: dict, source: str) -> None:
     for k, v in data.items():
         if isinstance(v, dict):
-            if k not in SCHEMA:
-                raise VehicleDataError(f"{source}: unknown section [{k}]; "
-                                       f"sections are {sorted(s for s in SCHEMA if s)}")
-            if SCHEMA[k] is None:
-                continue
-            bad = set(v) - SCHEMA[k]
-            if bad:
-                raise VehicleDataError(f"{source}: [{k}] has unknown field(s) {sorted(bad)}; "
-                                       f"allowed: {sorted(SCHEMA[k])}")
-        elif k not in SCHEMA[""]:
-            raise VehicleDataError(f"{source}: unknown top-level field '{k}'; allowed: {sorted(SCHEMA[''])}")
+            check_keys([k], [s for s in SCHEMA if s], source, "section", error=VehicleDataError)
+            if SCHEMA[k] is not None:
+                check_keys(v, SCHEMA[k], f"{source}: [{k}]", "field", error=VehicleDataError)
+        else:
+            check_keys([k], SCHEMA[""], f"{source}: top level", "field", error=VehicleDataError)
 
 
 def _require(section: dict, key: str, where: str):
@@ -118,11 +106,7 @@ def _number(section: dict, key: str, where: str, default=None, positive=False):
     v = section.get(key, default)
     if v is None:
         raise VehicleDataError(f"{where}: missing field '{key}'")
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
-        raise VehicleDataError(f"{where}.{key} = {v!r} must be a finite number")
-    if positive and v <= 0:
-        raise VehicleDataError(f"{where}.{key} = {v} must be > 0")
-    return float(v)
+    return float(check_value(f"{where}.{key}", v, positive=positive, error=VehicleDataError))
 
 
 def _component(name: str, kind: str, where: str) -> dict:
@@ -364,12 +348,13 @@ def load_vehicle(name_or_path, overrides: dict | None = None) -> Vehicle:
     if p.suffix == ".toml" and p.exists():
         path = p
     else:
-        path = VEHICLES / f"{name_or_path}.toml"
-        if not path.exists():
-            names = vehicle_names()
-            near = difflib.get_close_matches(str(name_or_path), names, n=1)
-            hint = f"; did you mean '{near[0]}'?" if near else ""
-            raise VehicleDataError(f"unknown vehicle '{name_or_path}'{hint} (shipped: {names}, or give a .toml path)")
+        names = vehicle_names()
+        by_lower = {n.lower(): n for n in names}
+        name = by_lower.get(str(name_or_path).lower().replace("-", "_"))  # names are case-insensitive
+        if name is None:
+            raise VehicleDataError(f"unknown vehicle '{name_or_path}'{closest(str(name_or_path).lower(), names)}; "
+                                   f"the vehicles are {names} (or give a .toml path)")
+        path = VEHICLES / f"{name}.toml"
     data = _read_toml(path)
     _validate_schema(data, f"vehicle file '{path.name}'")
     for k, v in (overrides or {}).items():

@@ -534,7 +534,7 @@ def test_decision_interval_shorter_than_the_step_is_refused():
 def test_validate_refuses_bad_settings_by_name():
     with pytest.raises(ValueError, match="dt_s"):
         ems.validate(ems.Thermostat(), problem("prius"), dt_s=-1.0)
-    with pytest.raises(TypeError, match="dtt_s"):  # an unknown setting (dataclasses.replace)
+    with pytest.raises(ValueError, match="unknown setting 'dtt_s' \\(did you mean 'dt_s'\\?\\)"):
         ems.validate(ems.Thermostat(), problem("prius"), dtt_s=0.1)
 
 

@@ -132,7 +132,7 @@ def test_unknown_field_suggests_the_close_one():
     with pytest.raises(models.VehicleDataError) as ei:
         models.load_vehicle("prius", overrides={"chassis.mass": 1500.0})
     msg = str(ei.value)
-    assert "chassis.mass" in msg and "did you mean 'chassis.mass_kg'" in msg
+    assert "chassis.mass" in msg and "did you mean 'mass_kg'" in msg
     assert "wheel_radius_m" in msg  # lists the allowed fields
 
 
