@@ -347,7 +347,13 @@ class ForwardModel:
     def simulate(self, policy, soc_init: float = 0.6) -> ForwardRun:
         """Simulate the cycle from ``soc_init`` with ``policy(t, state, demand) -> controls``
         in the loop (``state``: soc, engine_on, speed_mps, time_s; ``demand``: the driver's
-        wheel torque at the measured speed, ``dt_s`` = ``decision_horizon_s``)."""
+        wheel torque at the measured speed, ``dt_s`` = ``decision_horizon_s``).
+
+        Each integration step, in order: the driver's pedal (:meth:`_driver`), the gear
+        (:meth:`_shift`), the step's conditions at the asked torque (:meth:`_conditions`),
+        the strategy's decision when one is due and the engine's start sequence, the
+        operating point with the fallbacks where it is infeasible (:meth:`_operate`), the
+        energy books (:meth:`_book`) and the vehicle's speed (:meth:`_move`)."""
         if hasattr(policy, "reset"):  # a stateful policy starts afresh
             policy.reset()
         s, pt, cyc = self.s, self.pt, self.cycle
@@ -355,160 +361,191 @@ class ForwardModel:
         t0 = float(cyc.time_s[0])
         n = int(round((float(cyc.time_s[-1]) - t0) / h))
         times = t0 + np.arange(n) * h
-        vref_a = np.interp(times, cyc.time_s, cyc.speed_mps)
-        vref_next_a = np.interp(times + h, cyc.time_s, cyc.speed_mps)
-        times_l, vref, vref_next = times.tolist(), vref_a.tolist(), vref_next_a.tolist()
-        gear_k = np.asarray(self.backward_demand.steps.gear).tolist()
-        cyc_t = np.asarray(self.backward_demand.steps.time_s).tolist()
-        n_gear_k = len(gear_k)
-        data = {c: np.zeros(n) for c in COLUMNS if c != "engine_state"}
-        data["engine_state"] = np.empty(n, dtype=object)
-        col = [data[c] for c in COLUMNS]
-        soc = np.empty(n + 1)
-        soc[0] = float(soc_init)
-        soc_i = float(soc_init)
-        v, integ = float(cyc.speed_mps[0]), 0.0
-        eng = _Engine(self, "off")
-        controls, next_decision, t_lag = None, 0.0, 0.0
-        gear, shift_left = -1, 0.0
-        count = dict(fuel=0.0, starts=0, gears=0, decisions=0, redecisions=0, limited=0, bad=0)
-        books = {k: 0.0 for k in BOOK_KEYS}
-        op_books = [(key, key.replace("_W", "_J")) for key in OP_BOOKS]
-        violations = []
-        if pt.power_control is None:  # key on: the engine starts before the cycle and idles
-            eng._ignite(count, books)
-        road_work, pos_wheel, v0 = 0.0, 0.0, v
-        fbrk = self.m_eq * s.brake_deceleration_mps2
-        m_eq, r_w, kp, ki, ff = self.m_eq, self.r, s.kp, s.ki, s.feedforward
-        conventional, manual, horizon = pt.power_control is None, self.manual, s.decision_horizon_s
-        i_arm = 0.0  # the DC machine's armature current [A] (dc_inductance)
-        if self._dc is not None:
-            data["motor_current [A]"] = np.zeros(n)  # at the step's start
-            data["motor_current_command [A]"] = np.zeros(n)  # T_ref / k of the step
+        L = _Loop(self, n, float(soc_init), float(cyc.speed_mps[0]))
+        L.times = times.tolist()
+        L.vref = np.interp(times, cyc.time_s, cyc.speed_mps).tolist()
+        L.vref_next = np.interp(times + h, cyc.time_s, cyc.speed_mps).tolist()
+        eng = L.eng
+        conventional, horizon = pt.power_control is None, s.decision_horizon_s
+        if conventional:  # key on: the engine starts before the cycle and idles
+            eng._ignite(L.count, L.books)
+        count = L.count
         for i in range(n):
-            t, vr, vrn = times_l[i], vref[i], vref_next[i]
-            # driver: PI on the speed error with feed-forward
-            a_ref = (vrn - vr) / h
-            moving = vr > 0 or a_ref > 0
-            f_ff = m_eq * a_ref + self.road_force(vr) if moving else 0.0
-            fmax = self.max_force(max(v, vr))
-            u_ff = (f_ff / fmax if f_ff > 0 else f_ff / fbrk) if ff else 0.0
-            err = vr - v
-            u_raw = u_ff + kp * err + ki * integ
-            u = min(max(u_raw, -1.0), 1.0)
-            if u == u_raw or (u_raw > 1 and err < 0) or (u_raw < -1 and err > 0):
-                integ += err * h  # anti-windup: no integration into the saturation
-            f_req = u * fmax if u > 0 else u * fbrk
-            if not moving and v < 0.05 and u <= 0:  # at rest and meant to stay: hold with the brakes
-                f_req, integ = 0.0, min(integ, 0.0)
-            t_req = f_req * r_w
-            # manual gearbox: the backward model's gear of this interval, clutch open while shifting
-            if manual:
-                k = min(bisect_right(cyc_t, t + 1e-9) - 1, n_gear_k - 1)
-                g_new = self._no_lugging(int(gear_k[k]), v)
-                if g_new != gear:
-                    if g_new > 0 and (gear > 0 or v > 0.5):
-                        count["gears"] += 1
-                        shift_left = s.shift_time_s
-                    gear = g_new
-            in_shift = shift_left > 1e-12
-            t_deliver = 0.0 if in_shift and t_req > 0 else t_req
-            if conventional:  # the engine's torque lag, seen at the wheels
-                t_lag = _lag(t_lag, max(t_deliver, 0.0), h, s.engine_time_constant_s)
-                t_deliver = t_lag if t_deliver > 0 else t_deliver
-            # mean speed over the step (the backward model's convention), from the asked force
-            a_est = (t_deliver / r_w - (self.road_force(v) if v > 0 else 0.0)) / m_eq
-            v_eval = max(v + 0.5 * h * a_est, 0.0) if (t_deliver > 0 or v > 0) else 0.0
-            step = _Step(t, h, v_eval, a_est, v_eval / r_w, t_deliver, 0 if in_shift else gear)
-            state = {"soc": soc_i, "engine_on": eng.state == "on", "speed_mps": v, "time_s": t}
+            L.i = i
+            t = L.times[i]
+            u, t_req, moving = self._driver(L, i)
+            if self.manual:
+                self._shift(L, t)
+            step = self._conditions(L, t, t_req)
+            state = {"soc": L.soc_i, "engine_on": eng.state == "on", "speed_mps": L.v, "time_s": t}
             # strategy: every decision interval, on the measured state and the actual demand
-            if controls is None or t >= next_decision - 1e-9:
-                controls = dict(policy(t, state, step.demand(horizon)))
-                next_decision = t + s.decision_interval_s
+            if L.controls is None or t >= L.next_decision - 1e-9:
+                L.controls = dict(policy(t, state, step.demand(horizon)))
+                L.next_decision = t + s.decision_interval_s
                 count["decisions"] += 1
-            start_W = eng.advance(controls, h, v, count, books)
-            out = self._attempt(step, controls, eng, soc_i, h, start_W)
-            if not out.ok and not conventional:  # the held control fails: decide again here
-                controls = dict(policy(t, state, step.demand(horizon)))
-                count["redecisions"] += 1
-                eng.stop_if_off(controls)
-                out = self._attempt(step, controls, eng, soc_i, h, start_W)
-            if not out.ok and (eng.state == "stopping" or out.inertia_W < 0):
-                out = self._limit_spin_down(step, controls, eng, soc_i, h, start_W)  # the battery cannot take it
-            if not out.ok and eng.power > 0 and int(out.op.infeasible) & Infeasible.ENGINE_TORQUE:
-                # the engine cannot give its power at this speed: it gives its full load ...
-                out = self._full_load(step, controls, eng, soc_i, h, start_W, out)
-                if not out.ok:  # ... or less, where the rest of the powertrain cannot take it
-                    out = self._limit_engine(step, controls, eng, soc_i, h, start_W)
-            if not out.ok:  # still not: deliver less wheel torque
-                out = self._limit_torque(step, controls, eng, soc_i, h, start_W)
-                count["limited"] += 1
-            if not out.ok:
-                count["bad"] += 1
-                if len(violations) < 20:
-                    why = reasons(int(out.op.infeasible) | out.battery.flags)
-                    violations.append(f"t = {t:.1f} s: {', '.join(why)}")
-            if self._dc is not None:
-                data["motor_current [A]"][i] = i_arm
-                data["motor_current_command [A]"][i] = float(out.op.motor_torque_Nm) / self._dc[0]
-                out, i_arm = self._dc_step(out, step, soc_i, h, i_arm)
-                if not out.ok:
-                    count["bad"] += 1
-                    if len(violations) < 20:
-                        violations.append(f"t = {t:.1f} s: battery limit with the DC machine's current lag")
+            start_W = eng.advance(L.controls, h, L.v, count, L.books)
+            out = self._operate(L, step, policy, state, start_W)
+            self._book(L, out, start_W)
+            t_wheel = self._move(L, i, step, out, moving)
             op, b = out.op, out.battery
-            eng.w, eng.at_rest = out.w_engine, out.at_rest
-            if eng.state == "off" and eng.kinetic_J != 0.0:  # stopped within the step: its spin is dissipated
-                books["engine_kinetic_J"] -= eng.kinetic_J
-                books["engine_stop_loss_J"] += eng.kinetic_J
-                eng.kinetic_J = 0.0
-            crank_kin_W = self.crank_kinetic_W if start_W > 0 else 0.0
-            eng.kinetic_J += (out.inertia_W + crank_kin_W) * h
-            soc_next = b.soc_next if np.isfinite(b.soc_next) else soc_i
-            soc[i + 1] = soc_next
-            fr = float(op.fuel_rate_g_s)
-            count["fuel"] += fr * h
-            for key, jkey in op_books:
-                books[jkey] += float(getattr(op, key)) * h
-            for key, val in (("battery_stored_power_J", b.stored_power), ("battery_loss_J", b.loss),
-                             ("battery_coulombic_loss_J", b.coulombic_loss),
-                             ("engine_start_loss_J", start_W - crank_kin_W),
-                             ("engine_kinetic_J", out.inertia_W + crank_kin_W), ("engine_stop_loss_J", out.drag_W),
-                             ("motor_magnetic_J", out.magnetic_W)):
-                books[key] += (val if np.isfinite(val) else 0.0) * h
-            # vehicle: m_eq dv/dt = T / r - road load (at the step's mean speed)
-            w_eval = v_eval / r_w
-            p_wheel = float(op.wheel_power_W)
-            t_wheel = p_wheel / w_eval if w_eval > 1e-9 else out.torque
-            f_road = self.road_force(v_eval) if v_eval > 0 else 0.0
-            v_new = v + h * (t_wheel / r_w - f_road) / m_eq
-            stops = v > 0 and v_eval == 0.0 and t_wheel <= 0  # comes to rest within the step
-            if v_new < 0 or stops or (not moving and vrn == 0 and v_new < 0.05 and t_wheel <= 0):
-                v_new = 0.0
-            road_work += f_road * v_eval * h
-            pos_wheel += max(p_wheel, 0.0) * h
-            row = (t, v, vr, u, t_req, t_wheel, float(op.engine_on), eng.state, eng.command,
+            row = (t, L.v, L.vref[i], u, t_req, t_wheel, float(op.engine_on), eng.state, eng.command,
                    float(op.engine_speed_rad_s), float(op.engine_torque_Nm), float(op.motor_speed_rad_s),
                    float(op.motor_torque_Nm), float(op.generator_speed_rad_s), float(op.generator_torque_Nm), out.bus_W,
-                   b.current, soc_i, fr, float(op.gear), float(op.friction_brake_power_W))
-            for c, x in zip(col, row):
+                   b.current, L.soc_i, float(op.fuel_rate_g_s), float(op.gear), float(op.friction_brake_power_W))
+            for c, x in zip(L.col, row):
                 c[i] = x
-            soc_i = float(soc_next)
-            shift_left = max(0.0, shift_left - h)
-            v = v_new
+            L.soc_i = float(L.soc[i + 1])
+            L.shift_left = max(0.0, L.shift_left - h)
+            L.v = L.v_new
+        return self._run(L)
+
+    # -- the steps of the loop -----------------------------------------------------------
+    def _driver(self, L, i):
+        """The driver: PI on the speed error with the cycle's feed-forward, anti-windup, the
+        brakes holding the car at rest. Returns ``(pedal [-1, 1], wheel torque asked [N m],
+        moving)``."""
+        s, h, v = self.s, self.s.dt_s, L.v
+        vr, vrn = L.vref[i], L.vref_next[i]
+        a_ref = (vrn - vr) / h
+        moving = vr > 0 or a_ref > 0
+        f_ff = self.m_eq * a_ref + self.road_force(vr) if moving else 0.0
+        fmax = self.max_force(max(v, vr))
+        fbrk = self.m_eq * s.brake_deceleration_mps2
+        u_ff = (f_ff / fmax if f_ff > 0 else f_ff / fbrk) if s.feedforward else 0.0
+        err = vr - v
+        u_raw = u_ff + s.kp * err + s.ki * L.integ
+        u = min(max(u_raw, -1.0), 1.0)
+        if u == u_raw or (u_raw > 1 and err < 0) or (u_raw < -1 and err > 0):
+            L.integ += err * h  # anti-windup: no integration into the saturation
+        f_req = u * fmax if u > 0 else u * fbrk
+        if not moving and v < 0.05 and u <= 0:  # at rest and meant to stay: hold with the brakes
+            f_req, L.integ = 0.0, min(L.integ, 0.0)
+        L.moving_next = not moving and vrn == 0
+        return u, f_req * self.r, moving
+
+    def _shift(self, L, t):
+        """Manual gearbox: the backward model's gear of this interval (no lugging below the
+        engine's speed range); the clutch is open for ``shift_time_s`` after a change."""
+        k = min(bisect_right(L.cyc_t, t + 1e-9) - 1, L.n_gear_k - 1)
+        g_new = self._no_lugging(int(L.gear_k[k]), L.v)
+        if g_new != L.gear:
+            if g_new > 0 and (L.gear > 0 or L.v > 0.5):
+                L.count["gears"] += 1
+                L.shift_left = self.s.shift_time_s
+            L.gear = g_new
+
+    def _conditions(self, L, t, t_req) -> _Step:
+        """The step at the asked wheel torque: none while the clutch is open, the engine's
+        torque lag (conventional car), the mean speed over the step (the backward model's
+        convention) from the asked force."""
+        s, h, r_w, v = self.s, self.s.dt_s, self.r, L.v
+        in_shift = L.shift_left > 1e-12
+        t_deliver = 0.0 if in_shift and t_req > 0 else t_req
+        if self.pt.power_control is None:  # the engine's torque lag, seen at the wheels
+            L.t_lag = _lag(L.t_lag, max(t_deliver, 0.0), h, s.engine_time_constant_s)
+            t_deliver = L.t_lag if t_deliver > 0 else t_deliver
+        a_est = (t_deliver / r_w - (self.road_force(v) if v > 0 else 0.0)) / self.m_eq
+        v_eval = max(v + 0.5 * h * a_est, 0.0) if (t_deliver > 0 or v > 0) else 0.0
+        return _Step(t, h, v_eval, a_est, v_eval / r_w, t_deliver, 0 if in_shift else L.gear)
+
+    def _operate(self, L, step, policy, state, start_W) -> _Outcome:
+        """The operating point with the held controls, and where it is infeasible, in order:
+        decide again now, slow a decoupled engine down more gently, cut the engine to its
+        full load (or less), deliver less wheel torque; still infeasible, it is counted and
+        the violated limits recorded. The DC machine's current lag last (``dc_inductance``)."""
+        eng, h, soc_i, count = L.eng, self.s.dt_s, L.soc_i, L.count
+        conventional = self.pt.power_control is None
+        out = self._attempt(step, L.controls, eng, soc_i, h, start_W)
+        if not out.ok and not conventional:  # the held control fails: decide again here
+            L.controls = dict(policy(step.t, state, step.demand(self.s.decision_horizon_s)))
+            count["redecisions"] += 1
+            eng.stop_if_off(L.controls)
+            out = self._attempt(step, L.controls, eng, soc_i, h, start_W)
+        controls = L.controls
+        if not out.ok and (eng.state == "stopping" or out.inertia_W < 0):
+            out = self._limit_spin_down(step, controls, eng, soc_i, h, start_W)  # the battery cannot take it
+        if not out.ok and eng.power > 0 and int(out.op.infeasible) & Infeasible.ENGINE_TORQUE:
+            # the engine cannot give its power at this speed: it gives its full load ...
+            out = self._full_load(step, controls, eng, soc_i, h, start_W, out)
+            if not out.ok:  # ... or less, where the rest of the powertrain cannot take it
+                out = self._limit_engine(step, controls, eng, soc_i, h, start_W)
+        if not out.ok:  # still not: deliver less wheel torque
+            out = self._limit_torque(step, controls, eng, soc_i, h, start_W)
+            count["limited"] += 1
+        if not out.ok:
+            count["bad"] += 1
+            if len(L.violations) < 20:
+                why = reasons(int(out.op.infeasible) | out.battery.flags)
+                L.violations.append(f"t = {step.t:.1f} s: {', '.join(why)}")
+        if self._dc is not None:
+            i = L.i
+            L.data["motor_current [A]"][i] = L.i_arm
+            L.data["motor_current_command [A]"][i] = float(out.op.motor_torque_Nm) / self._dc[0]
+            out, L.i_arm = self._dc_step(out, step, soc_i, h, L.i_arm)
+            if not out.ok:
+                count["bad"] += 1
+                if len(L.violations) < 20:
+                    L.violations.append(f"t = {step.t:.1f} s: battery limit with the DC machine's current lag")
+        return out
+
+    def _book(self, L, out, start_W) -> None:
+        """The engine's speed state and rotational energy, the next SOC, the fuel and the
+        energy books of the step."""
+        eng, h, books = L.eng, self.s.dt_s, L.books
+        op, b = out.op, out.battery
+        eng.w, eng.at_rest = out.w_engine, out.at_rest
+        if eng.state == "off" and eng.kinetic_J != 0.0:  # stopped within the step: its spin is dissipated
+            books["engine_kinetic_J"] -= eng.kinetic_J
+            books["engine_stop_loss_J"] += eng.kinetic_J
+            eng.kinetic_J = 0.0
+        crank_kin_W = self.crank_kinetic_W if start_W > 0 else 0.0
+        eng.kinetic_J += (out.inertia_W + crank_kin_W) * h
+        L.soc_next = b.soc_next if np.isfinite(b.soc_next) else L.soc_i
+        L.count["fuel"] += float(op.fuel_rate_g_s) * h
+        for key, jkey in L.op_books:
+            books[jkey] += float(getattr(op, key)) * h
+        for key, val in (("battery_stored_power_J", b.stored_power), ("battery_loss_J", b.loss),
+                         ("battery_coulombic_loss_J", b.coulombic_loss),
+                         ("engine_start_loss_J", start_W - crank_kin_W),
+                         ("engine_kinetic_J", out.inertia_W + crank_kin_W), ("engine_stop_loss_J", out.drag_W),
+                         ("motor_magnetic_J", out.magnetic_W)):
+            books[key] += (val if np.isfinite(val) else 0.0) * h
+
+    def _move(self, L, i, step, out, moving) -> float:
+        """The vehicle, ``m_eq dv/dt = T / r - road load`` at the step's mean speed (at rest
+        where it stops within the step); returns the wheel torque delivered [N m]."""
+        h, r_w, v, v_eval = self.s.dt_s, self.r, L.v, step.v_eval
+        L.soc[i + 1] = L.soc_next
+        w_eval = v_eval / r_w
+        p_wheel = float(out.op.wheel_power_W)
+        t_wheel = p_wheel / w_eval if w_eval > 1e-9 else out.torque
+        f_road = self.road_force(v_eval) if v_eval > 0 else 0.0
+        v_new = v + h * (t_wheel / r_w - f_road) / self.m_eq
+        stops = v > 0 and v_eval == 0.0 and t_wheel <= 0  # comes to rest within the step
+        if v_new < 0 or stops or (L.moving_next and v_new < 0.05 and t_wheel <= 0):
+            v_new = 0.0
+        L.road_work += f_road * v_eval * h
+        L.pos_wheel += max(p_wheel, 0.0) * h
+        L.v_new = v_new
+        return t_wheel
+
+    def _run(self, L) -> ForwardRun:
+        """The books closed (kinetic energy, road work, residuals) and the run."""
+        books, count, h = L.books, L.count, self.s.dt_s
         books["fuel_power_J"] += books["start_fuel_J"]
-        kin = 0.5 * self.m_eq * (v ** 2 - v0 ** 2)
-        books["vehicle_kinetic_J"], books["road_work_J"] = kin, road_work
-        books["wheel_residual"] = (books["wheel_power_J"] - kin - road_work) / max(pos_wheel, 1.0)
+        kin = 0.5 * self.m_eq * (L.v ** 2 - L.v0 ** 2)
+        books["vehicle_kinetic_J"], books["road_work_J"] = kin, L.road_work
+        books["wheel_residual"] = (books["wheel_power_J"] - kin - L.road_work) / max(L.pos_wheel, 1.0)
         inputs = books["fuel_power_J"] + books["battery_stored_power_J"]
         outputs = sum(books[k] for k in OUT_BOOKS)
         books["residual_J"] = inputs - outputs
-        books["relative_residual"] = books["residual_J"] / max(abs(inputs) + pos_wheel, 1.0)
-        dist = float(np.sum(data["speed [m/s]"]) * h) / 1e3
-        return ForwardRun(vehicle_name=self.vehicle.name, cycle_name=cyc.name, settings=s, data=data, soc=soc,
-                          books=books, fuel_g=count["fuel"], engine_starts=count["starts"], gear_changes=count["gears"],
-                          distance_km=dist, decisions=count["decisions"], redecisions=count["redecisions"],
-                          torque_limited_steps=count["limited"], infeasible_steps=count["bad"], violations=violations)
+        books["relative_residual"] = books["residual_J"] / max(abs(inputs) + L.pos_wheel, 1.0)
+        dist = float(np.sum(L.data["speed [m/s]"]) * h) / 1e3
+        return ForwardRun(vehicle_name=self.vehicle.name, cycle_name=self.cycle.name, settings=self.s, data=L.data,
+                          soc=L.soc, books=books, fuel_g=count["fuel"], engine_starts=count["starts"],
+                          gear_changes=count["gears"], distance_km=dist, decisions=count["decisions"],
+                          redecisions=count["redecisions"], torque_limited_steps=count["limited"],
+                          infeasible_steps=count["bad"], violations=L.violations)
 
     # -- helpers -----------------------------------------------------------------------
     def _attempt(self, step, controls, eng, soc, h, start_W) -> _Outcome:
@@ -786,6 +823,39 @@ class _Outcome:
     magnetic_W: float = 0.0
     drag_W: float = 0.0  # the series engine's friction while its generator brakes it
     at_rest: bool = False  # a braked stop ends with this step
+
+
+class _Loop:
+    """The state of one forward simulation, carried from step to step (:meth:`ForwardModel.simulate`)."""
+
+    def __init__(self, model: ForwardModel, n: int, soc_init: float, v0: float):
+        self.n = n
+        self.data = {c: np.zeros(n) for c in COLUMNS if c != "engine_state"}
+        self.data["engine_state"] = np.empty(n, dtype=object)
+        if model._dc is not None:
+            self.data["motor_current [A]"] = np.zeros(n)  # at the step's start
+            self.data["motor_current_command [A]"] = np.zeros(n)  # T_ref / k of the step
+        self.col = [self.data[c] for c in COLUMNS]
+        self.soc = np.empty(n + 1)
+        self.soc[0] = soc_init
+        self.soc_i = self.soc_next = soc_init
+        self.v = self.v_new = self.v0 = v0
+        self.integ = 0.0  # the driver's integrator [m]
+        self.moving_next = False  # the cycle asks to stay at rest
+        self.eng = _Engine(model, "off")
+        self.controls, self.next_decision, self.t_lag = None, 0.0, 0.0
+        self.gear, self.shift_left = -1, 0.0
+        self.gear_k = np.asarray(model.backward_demand.steps.gear).tolist()
+        self.cyc_t = np.asarray(model.backward_demand.steps.time_s).tolist()
+        self.n_gear_k = len(self.gear_k)
+        self.count = dict(fuel=0.0, starts=0, gears=0, decisions=0, redecisions=0, limited=0, bad=0)
+        self.books = {k: 0.0 for k in BOOK_KEYS}
+        self.op_books = [(key, key.replace("_W", "_J")) for key in OP_BOOKS]
+        self.violations = []
+        self.i_arm = 0.0  # the DC machine's armature current [A] (dc_inductance)
+        self.road_work, self.pos_wheel = 0.0, 0.0
+        self.times, self.vref, self.vref_next = [], [], []
+        self.i = 0  # the step
 
 
 class _Engine:
