@@ -79,17 +79,11 @@ ECMS's equivalent fuel ``mdot + s P_stored / LHV`` for
 ``equivalence_factor [-]`` hold both per interval; where no SOC limit is active the
 co-state is nearly constant, which is why a constant-``s`` ECMS comes close to the optimum.
 
-Limits, measured (``python studies/ocp_certification.py``; parallel HEV and Prius, NEDC
-and WLTC3b; fuel on the exact model): at DP's own engine pattern the OCP never ends above
-DP: 0.005 / 0.018 / 0.39 / 0.24 % below DP at 401 x 101 with its pattern (parallel NEDC,
-WLTC3b, Prius NEDC, WLTC3b), 0.003 / 0.001 / 0.063 / 0.038 % below DP at 1601 x 401 with
-that DP's pattern, and the NLP's objective predicts the exact fuel within 0.011 g. It is a
-*local* optimum with DP's engine pattern, so DP refined to 801 x 201 and beyond still ends
-0.06-0.36 % below the OCP at the default pattern (1601 x 401: 0.15-0.36 %): what is left is
-the pattern, not the fits; the OCP certifies DP's grid error at a fixed pattern, it is no
-lower bound. Solve time 3-21 s per NEDC/WLTC3b run (``python benchmarks/ocp_solve.py``;
-the epigraphs add 10-30 thousand linear inequalities, so IPOPT takes 1-15 s of it, the
-Prius on WLTC3b the longest).
+Limits. It is a *local* optimum with DP's engine pattern: at that pattern it never ends
+above DP (it certifies DP's grid error at a fixed pattern), but it is no lower bound, as a DP
+on a finer grid may find a better pattern. The measured figures (gap to DP per grid, the
+NLP's prediction of the exact fuel, solve time) are in ``docs/defaults.md``, from
+``python studies/ocp_certification.py`` and ``python benchmarks/ocp_solve.py``.
 
 Examples
 --------

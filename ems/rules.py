@@ -52,7 +52,7 @@ plus auxiliaries, < 0 when regenerating), corrected towards a target SOC::
 ``P_g,max`` is the genset's largest electrical output. Modes: ``"follow"``, ``"follow_min"`` /
 ``"follow_max"`` (clipped to the band), and with the genset off ``"electric"``, ``"regen"``,
 ``"standstill"``. The default band [0.35, 1.0] P_g,max is where the genset efficiency (fuel
-to bus) is within 10 % of its best (0.29-0.32 for the series_hev). Default
+to bus) is within 10 % of its best (``docs/defaults.md``). Default
 ``soc_target``: the problem's target SOC; default ``k_soc``: ``P_g,max`` over a quarter
 of the SOC window (full genset power 0.15 below the target for series_hev).
 

@@ -62,11 +62,9 @@ Working point.
 
 * ``"best_efficiency"`` (default): the brake power of the engine's highest efficiency
   ``eta = P / (mdot_f LHV)`` on its optimal operating line (:func:`best_efficiency_power`;
-  FC_PRIUS_JPN: 21.3 kW at about 2230 rpm, 91 N m, eta = 0.394, 21.1 kW for the Prius
-  whose engine speed starts at 1200 rpm; FC_INSIGHT: 14.0 kW; both curves are flat, within
-  about 1.5 % from 15 to 35 kW). For the series HEV that brake power is converted to the
-  genset electrical output whose least-fuel point (engine and generator together) has that
-  brake power (17.0 kW). The Insight's engine speed is the one its gear gives (its
+  per vehicle in ``docs/defaults.md``). For the series HEV that brake power is converted to
+  the genset electrical output whose least-fuel point (engine and generator together) has
+  that brake power. The Insight's engine speed is the one its gear gives (its
   ``info`` speed, torque and efficiency of the working point are NaN).
 * ``(speed_rpm, torque_Nm)``: an explicit engine point. Series HEV: applied as that engine
   speed and torque (controls ``engine_speed_rad_s``, ``engine_torque_Nm``; the grid

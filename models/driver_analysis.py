@@ -27,36 +27,17 @@ An actuator lag ``1 / (tau s + 1)`` (the conventional car's engine torque lag,
 becomes third order and loses phase margin (the gain margin stays infinite: the phase of
 ``L`` tends to -180 deg without crossing it).
 
-Thesis gains (Kp = 0.3 per m/s, Ki = 0.1 per m) at 15 m/s (``F_max`` from the forward
-model's table on a constant 15 m/s cycle; ramp errors per 1 m/s^2, PI alone):
-
-=============  ======  =====  =====  =====  =====  =====  =====  =====  =====  =====  ====  ======  =====
-vehicle        m_eq    c      F_max  w_n    zeta   BW     PM     PM     t_r    t_s    OS    e_ss    e_pk
-                                                          0 s    0.2 s
-               [kg]    N s/m  [N]    rad/s  [-]    rad/s  [deg]  [deg]  [s]    [s]    [%]   [m/s]   [m/s]
-=============  ======  =====  =====  =====  =====  =====  =====  =====  =====  =====  ====  ======  =====
-reference_car  1553.3  11.22  4025   0.509  0.771  1.08   68.8   59.2   1.63   9.83   18.4  0.0279  0.861
-series_hev     1409.0   9.43  2386   0.412  0.625  0.80   61.0   54.2   2.18   11.64  23.3  0.0395  1.201
-parallel_hev   1409.0   9.43  3576   0.504  0.762  1.06   68.4   58.9   1.65   9.91   18.7  0.0264  0.875
-prius          1409.0   9.43  2543   0.425  0.645  0.83   62.2   55.1   2.08   11.33  22.6  0.0371  1.144
-insight        1031.7   8.55  3504   0.583  0.881  1.33   73.1   61.0   1.34   8.91   15.5  0.0244  0.693
-=============  ======  =====  =====  =====  =====  =====  =====  =====  =====  =====  ====  ======  =====
-
-(c = dF_road/dv; BW: -3 dB bandwidth of the closed loop, above ``w_n`` because of the PI
-zero at ``-Ki/Kp``; PM: phase margin without and with a 0.2 s actuator lag, the gain margin
-is infinite in both; t_r, t_s, OS: 10-90 % rise time, 2 % settling time and overshoot of
-the speed's step response; e_ss, e_pk: steady-state and peak speed error when the reference
-ramps at 1 m/s^2 from a steady cruise, PI alone.) Every loop is stable and well damped,
-and slow: its time constant ``1 / (zeta w_n)`` is 2.0-3.9 s.
+With the thesis gains (Kp = 0.3 per m/s, Ki = 0.1 per m) every shipped vehicle's loop is
+stable, well damped and slow (time constant ``1 / (zeta w_n)`` of seconds): the table of its
+natural frequency, damping, margins, step response and ramp errors per vehicle is in
+``docs/defaults.md`` (``python benchmarks/defaults.py driver``).
 
 Why the feed-forward matters. The loop is type 1 (one integrator), so PI alone follows a
 ramp ``v_ref = v0 + a t`` with the steady-state error ``e_ss = a c / (F_max Ki)``, small
 (``K_v = F_max Ki / c`` is large: the road load's slope ``c`` is small), but it gets there
 with the loop's slow time constant while the cycles' ramps last only 4-10 s: on the way the
-error peaks at ``e_pk`` = 0.69-1.20 m/s per m/s^2 about 2 s into the ramp, i.e.
-2.6-4.5 km/h at the ECE's steepest 1.04 m/s^2, beyond the +-2 km/h band of the regulations
-(the forward model under DP on ECE, PI alone: 2.4-3.3 km/h maximum error and up to
-2.5 s outside the band; with the feed-forward: 0.03-1.7 km/h, never outside). The feed-forward
+error peaks at ``e_pk`` (about 2 s into the ramp), of the order of the +-2 km/h band of
+the regulations at the ECE's steepest 1.04 m/s^2 (``docs/defaults.md``). The feed-forward
 ``u_ff = (m_eq a_ref + F_road(v_ref)) / F_max`` supplies the ramp's force directly, so the
 linear error dynamics are unforced and the PI only corrects model mismatch (lags, torque
 limits, gear shifts); with it every shipped vehicle stays within the band on ECE (see

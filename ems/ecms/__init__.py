@@ -16,7 +16,7 @@ With the setting ``start_fuel`` (a fraction ``f`` in [0, 1]) a control that star
 engine (off in the previous interval) also pays ``f`` times the engine's ``start_fuel_g``,
 the fuel the result books per start. It is a hysteresis against on/off chatter.
 The full charge (f = 1) is too greedy: ECMS cannot see that the engine then stays on and
-amortises its start; the default is f = 0.25 (measured: ``docs/ecms.md``).
+amortises its start; the default is f = 0.25 (measured: ``docs/defaults.md``).
 
 Battery power. ``P_b`` is by default the **stored power** ``eta V_oc I`` (``eta`` the
 coulombic efficiency on charge, 1 on discharge), setting ``battery_power="stored"``;

@@ -120,10 +120,8 @@ def design_pi(problem, time_constant_s: float = 100.0, damping: float = 0.7, s0:
     5 to 30 s and swing the SOC by tenths of a percent, which ``s`` should ride through
     (the speed-dependent reference takes the kinetic-energy part out of the error), while
     the SOC must come back within one phase of a cycle (the NEDC's EUDC lasts 400 s; the
-    high-speed phases of the WLTC 300 to 450 s). Measured on the NEDC: with ``tau`` = 200
-    to 300 s the parallel HEV and the Prius end 3 to 6 % SOC above the target; with 50 s
-    they end within 1 % but ``s`` chases single accelerations and the series HEV burns
-    4.5 % more fuel; 100 s ends all four hybrids within 1.2 %. ``zeta = 0.7`` places the
+    high-speed phases of the WLTC 300 to 450 s); the final SOC and fuel against ``tau`` are
+    measured in ``docs/defaults.md``. ``zeta = 0.7`` places the
     poles well damped (the PI zero at ``K_i / K_p = w_n / (2 zeta)`` still gives the
     reference step a 21 % overshoot, rise time 0.6 ``tau``); the loop has a phase margin of
     64 degrees (the 1 s measurement delay costs under 2 degrees at the crossover of
@@ -179,15 +177,13 @@ class AdaptiveECMS(Strategy):
     Gains: by :func:`design_pi` unless given. The SOC loop ``b / z`` (``b = d(dSOC/dt)/ds``
     estimated from the control table over the cycle) is closed to a damping of 0.7 and an
     envelope time constant of 100 s: ``K_p = 2 zeta w_n / b``, ``K_i = w_n^2 / b`` with
-    ``w_n = 1 / (zeta tau)``; phase margin 64 degrees. On the NEDC this gives ``K_p`` of
-    34 (Prius) to 94 (Insight) per unit SOC and ``K_i`` of 0.34 to 0.96 per unit SOC and
-    second (the Insight's small battery responds least to ``s`` and gets the largest gains;
-    on the WLTC the gains are some 30 % lower): a 1 % SOC error moves ``s`` by 0.3 to 0.9 at
-    once and by as much again in 100 s.
+    ``w_n = 1 / (zeta tau)``; phase margin 64 degrees. A battery that responds little to
+    ``s`` (small ``b``) gets large gains (the gains per vehicle and cycle:
+    ``docs/defaults.md``).
 
-    Reference: a PI law alone cannot know that the final deceleration will regenerate (on
-    the NEDC, 120 km/h to rest puts some 5 % SOC back into the Prius' battery) and ends that
-    much above the target. The reference is lowered by the SOC that braking from the present
+    Reference: a PI law alone cannot know that the final deceleration will regenerate (the
+    SOC that braking from 120 km/h returns, ``R(v)``, per vehicle: ``docs/defaults.md``)
+    and ends that much above the target. The reference is lowered by the SOC that braking from the present
     speed would regenerate, ``R(v)`` (:func:`regen_soc`; setting
     ``kinetic_energy_reference``, after Ambuehl and Guzzella 2009); at rest it is the target.
 

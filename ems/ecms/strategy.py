@@ -150,13 +150,10 @@ class ECMS(Strategy):
         (no integrator, so no overshoot). On the backward model the deviation is zero and
         the policy is the constant-``s`` ECMS; on a plant that the backward model does not
         describe exactly (the forward model's engine starts, lags and cranking energy) a
-        constant ``s`` lets the SOC drift: measured on the forward model (final SOC
-        against the backward run) WLTC3b series -0.078, parallel -0.016, Prius -0.013,
-        Insight on the NEDC -0.015 with the constant ``s`` (``tracking_time_constant_s =
-        None``). Why 200 s: a steady SOC-rate mismatch ``d`` leaves ``d tau`` of SOC error
-        (4e-5 /s on the series HEV's WLTC3b: 0.009), while ``s`` should not chase the
-        seconds-long swings of single accelerations (the A-ECMS discussion in
-        :func:`design_pi`)."""
+        constant ``s`` lets the SOC drift (measured per vehicle and cycle in
+        ``docs/defaults.md``). Why 200 s: a steady SOC-rate mismatch ``d`` leaves ``d tau``
+        of SOC error, while ``s`` should not chase the seconds-long swings of single
+        accelerations (the A-ECMS discussion in :func:`design_pi`)."""
         if not problem.has_battery:
             return no_control
         s, tun, table, model = self._tuned(problem)
