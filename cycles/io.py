@@ -212,10 +212,40 @@ def read_csv(path: str | os.PathLike[str], name: str | None = None) -> Cycle:
         gu = cols["grade"][1]
         grade = g / 100.0 if gu == "%" else (np.tan(g) if gu == "rad" else g)
     gear = np.asarray(values["gear"]).astype(np.int64) if "gear" in cols else None
+    _check_plausible_units(p, cols["speed"][1], cols["time"][1], t, v)
     try:
         return Cycle(name if name is not None else p.stem, t, v, grade=grade, gear=gear, source=f"file '{p}'")
     except CycleError as exc:  # pragma: no cover - every case is caught above
         raise w.err(str(exc)) from None
+
+
+#: a road vehicle's cycle stays below these (the regulatory cycles: 131 km/h, 3.8 m/s^2)
+PLAUSIBLE_MAX_SPEED_KMH = 200.0
+PLAUSIBLE_MAX_ACCELERATION_MPS2 = 5.0
+
+
+class CycleUnitWarning(UserWarning):
+    """A cycle file's numbers look like another unit than its header says."""
+
+
+def _check_plausible_units(path, speed_unit: str, time_unit: str, t, v) -> None:
+    """Warn (:class:`CycleUnitWarning`) where the speed or the acceleration is beyond what a
+    road vehicle drives, naming the unit the numbers more likely are in."""
+    import warnings
+
+    v_max_kmh = float(np.max(v)) * 3.6
+    a = np.diff(v) / np.diff(t)
+    a_max = float(np.max(np.abs(a))) if a.size else 0.0
+    if v_max_kmh > PLAUSIBLE_MAX_SPEED_KMH:
+        likely = {"m/s": "km/h", "mph": "km/h"}.get(speed_unit, "m/s")
+        warnings.warn(f"cycle file '{path}': top speed {v_max_kmh:.0f} km/h (the column says {speed_unit}) is above "
+                      f"{PLAUSIBLE_MAX_SPEED_KMH:.0f} km/h; are the speeds in {likely}?", CycleUnitWarning,
+                      stacklevel=3)
+    elif a_max > PLAUSIBLE_MAX_ACCELERATION_MPS2:
+        hint = "min" if time_unit == "s" else "s"
+        warnings.warn(f"cycle file '{path}': acceleration up to {a_max:.1f} m/s^2 is above "
+                      f"{PLAUSIBLE_MAX_ACCELERATION_MPS2:.0f} m/s^2; is the time in {hint} or the speed in another "
+                      f"unit than {speed_unit}?", CycleUnitWarning, stacklevel=3)
 
 
 def _fmt(x: float) -> str:

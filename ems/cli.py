@@ -67,11 +67,26 @@ def _setting(text: str):
         return key.strip(), value.strip()
 
 
+def _override(text: str):
+    """``section.field=value`` of ``--override`` (the value read as for ``--set``)."""
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"--override {text!r}: write section.field=value, e.g. chassis.mass_kg=1400")
+    return _setting(text)
+
+
 def _run(args) -> int:
     import ems
+    import models
+    from ems.validate import FUEL_TOL, SOC_TOL, SPEED_TOL_KMH
 
-    problem = ems.Problem(vehicle=args.vehicle, cycle=args.cycle, soc_init=args.soc_init, soc_final=args.soc_final)
+    if args.out:
+        _check_out(args.out)  # before any work
+    vehicle = models.load_vehicle(args.vehicle, overrides=dict(args.override or []) or None)
+    problem = ems.Problem(vehicle=vehicle, cycle=args.cycle, soc_init=args.soc_init, soc_final=args.soc_final)
     strategy = ems.strategy(args.strategy, **dict(args.set or []))
+    cs = problem.cycle.stats()
+    print(f"cycle {problem.cycle.name}: {cs['duration [s]']:.0f} s, {cs['distance [km]']:.2f} km, "
+          f"top speed {cs['max speed [km/h]']:.1f} km/h, mean {cs['mean speed [km/h]']:.1f} km/h")
     if args.validate:
         fwd = ems.validate(strategy, problem)
         res = fwd.backward
@@ -87,7 +102,10 @@ def _run(args) -> int:
                  ("engine starts [-]", f"{s['engine_starts [-]']}"),
                  ("computation time [s]", f"{s['computation_time [s]']:.3f}")]
     if fwd is not None:
-        rows += [("forward verdict", "passed" if fwd.passed else "failed: " + "; ".join(fwd.reasons) + fwd.deficit)]
+        judged = (f"fuel within {100 * FUEL_TOL:g} % and final SOC within {SOC_TOL:g} of the backward run"
+                  if fwd.targets_final_soc else f"fuel within {100 * FUEL_TOL:g} % at equal battery energy")
+        rows += [("forward tolerances", f"speed within {SPEED_TOL_KMH:g} km/h of the +-1 s band; {judged}"),
+                 ("forward verdict", "passed" if fwd.passed else "failed: " + "; ".join(fwd.reasons) + fwd.deficit)]
         if fwd.run is not None:
             rows += [("forward fuel [L/100km]", f"{fwd.fuel_l_per_100km:.3f} ({100 * fwd.fuel_error:+.1f} %)"),
                      ("at equal battery energy", f"{100 * fwd.soc_corrected_fuel_error:+.1f} %"
@@ -98,7 +116,10 @@ def _run(args) -> int:
     for k, v in rows:
         print(f"{k:{width}s}  {v}")
     if args.out:
-        _write_timeseries(fwd.timeseries if fwd is not None and fwd.run is not None else res.timeseries, args.out)
+        if res.trajectory is None:
+            print(f"time series: none written to {args.out} (no result: {res.status})")
+        else:
+            _write_timeseries(fwd.timeseries if fwd is not None and fwd.run is not None else res.timeseries, args.out)
     ok = res.success and (fwd is None or fwd.passed)
     return 0 if ok else 1
 
@@ -131,21 +152,42 @@ def _study(args) -> int:
     return 0
 
 
-def _write_timeseries(df, path: str) -> None:
+def _check_out(path: str) -> None:
+    """``--out``: a .csv or .parquet file in an existing folder (checked before any work)."""
     from pathlib import Path
 
     out = Path(path)
-    if out.suffix == ".csv":
-        df.to_csv(out, index=False)
-    elif out.suffix == ".parquet":
+    if out.suffix not in (".csv", ".parquet"):
+        raise ValueError(f"--out {path}: the time series is written as .csv or .parquet, "
+                         f"not {out.suffix or 'no suffix'!r}")
+    if not out.parent.is_dir():
+        raise ValueError(f"--out {path}: no folder {str(out.parent)!r}")
+    if out.suffix == ".parquet":
         try:
-            df.to_parquet(out, index=False)
+            import pyarrow  # noqa: F401
         except ImportError as e:
             raise ValueError(f"--out {path}: writing parquet needs pyarrow ({e}); "
                              f"use a .csv name or pip install pyarrow") from None
-    else:
-        raise ValueError(f"--out {path}: the time series is written as .csv or .parquet, "
-                         f"not {out.suffix or 'no suffix'!r}")
+
+
+def _write_timeseries(df, path: str) -> None:
+    """Write the time series atomically: into a temporary file beside ``path``, then renamed."""
+    import os
+    import tempfile
+    from pathlib import Path
+
+    out = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", dir=out.parent)
+    os.close(fd)
+    try:
+        if out.suffix == ".csv":
+            df.to_csv(tmp, index=False)
+        else:
+            df.to_parquet(tmp, index=False)
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
     print(f"time series: {out}")
 
 
@@ -167,6 +209,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--soc-final", type=float, default=None, help="final SOC target [-] (default: the initial)")
     r.add_argument("--set", action="append", type=_setting, metavar="KEY=VALUE",
                    help="a strategy setting, e.g. --set soc_points=801 (repeatable)")
+    r.add_argument("--override", action="append", type=_override, metavar="SECTION.FIELD=VALUE",
+                   help="a vehicle data override, e.g. --override chassis.mass_kg=1400 (repeatable)")
     r.add_argument("--validate", action="store_true", help="also run the forward model in closed loop (ems.validate)")
     r.add_argument("--out", help="write the time series to FILE.csv or FILE.parquet")
     r.set_defaults(func=_run)

@@ -6,6 +6,8 @@ Registered: ``"dp"`` (:class:`ems.DynamicProgramming`), ``"ecms"`` (:class:`ems.
 """
 from __future__ import annotations
 
+from models.settings import closest
+
 from .errors import SettingsError
 
 _REGISTRY: dict = {}
@@ -29,7 +31,12 @@ def strategy_class(name: str):
     try:
         return _REGISTRY[name]
     except KeyError:
-        raise SettingsError(f"unknown strategy {name!r}; the strategies are {strategy_names()}") from None
+        names = strategy_names()
+        low = {n.lower(): n for n in names}
+        if str(name).lower() in low:  # names are case-insensitive
+            return _REGISTRY[low[str(name).lower()]]
+        raise SettingsError(f"unknown strategy {name!r}{closest(str(name).lower(), names)}; "
+                            f"the strategies are {names}") from None
 
 
 def strategy(name: str, **settings):

@@ -36,7 +36,10 @@ the closest match), so a typo costs nothing.
 """
 from __future__ import annotations
 
+import contextlib
 import itertools
+import shutil
+import tempfile
 import time
 import tomllib
 from dataclasses import dataclass, field, fields
@@ -50,7 +53,7 @@ from models.settings import SettingsError, check_keys, check_value, closest
 KINDS = ("matrix", "fuel-soc")
 COMMON_KEYS = {"title": str, "description": str, "kind": str}
 MATRIX_KEYS = {"vehicles": list, "cycles": list, "strategies": list, "soc_init": float, "soc_final": float,
-               "soc_tolerance": float, "validate": bool, "timeseries": bool, "forward": dict}
+               "soc_tolerance": float, "validate": bool, "timeseries": bool, "forward": dict, "overrides": dict}
 FUEL_SOC_KEYS = {"vehicle": str, "cycle": str, "soc_init": float}
 STRATEGY_KEYS = {"name": str, "settings": dict, "sweep": dict, "label": str}
 
@@ -85,6 +88,31 @@ class Study:
     validate: bool = False
     timeseries: bool = True
     forward: dict = field(default_factory=dict)
+    overrides: dict = field(default_factory=dict)  # vehicle data overrides, 'section.field' = value
+
+    def vehicle(self, name: str):
+        """The vehicle ``name`` with the study's overrides."""
+        import models
+
+        return models.load_vehicle(name, overrides=self.overrides or None)
+
+    def problems(self) -> dict:
+        """Every ``(vehicle, cycle)`` problem of a matrix study, built (and so checked: SOC
+        windows, overrides, cycles) before any run; raises :class:`StudyError` naming the file."""
+        from .problem import Problem
+
+        out = {}
+        for v in self.vehicles:
+            try:
+                veh = self.vehicle(v)
+            except ValueError as e:
+                raise StudyError(f"study {self.path}: vehicle {v!r} with the overrides {self.overrides}: {e}") from None
+            for c in self.cycles:
+                try:
+                    out[v, c] = Problem(vehicle=veh, cycle=c, **self.problem)
+                except ValueError as e:
+                    raise StudyError(f"study {self.path}: vehicle {v!r} on cycle {c!r}: {e}") from None
+        return out
 
     def runs(self) -> list[Run]:
         """Every run of a matrix study, vehicles outermost."""
@@ -211,12 +239,18 @@ def load(path) -> Study:
 
     fwd = dict(data.get("forward", {}))
     check_keys(fwd, [f.name for f in fields(ForwardSettings)], f"study {file}, [forward]", error=StudyError)
+    try:
+        ForwardSettings(**fwd)
+    except ValueError as e:
+        raise StudyError(f"study {file}, [forward]: {e}") from None
     problem = {k: float(data[k]) for k in ("soc_init", "soc_final", "soc_tolerance") if k in data}
     problem.setdefault("soc_init", 0.6)
-    return Study(path=file, title=title, kind=kind, description=data.get("description", ""),
-                 vehicles=tuple(data["vehicles"]), cycles=cyc, strategies=_strategies(file, data["strategies"]),
-                 problem=problem, validate=bool(data.get("validate", False)),
-                 timeseries=bool(data.get("timeseries", True)), forward=fwd)
+    st = Study(path=file, title=title, kind=kind, description=data.get("description", ""),
+               vehicles=tuple(data["vehicles"]), cycles=cyc, strategies=_strategies(file, data["strategies"]),
+               problem=problem, validate=bool(data.get("validate", False)),
+               timeseries=bool(data.get("timeseries", True)), forward=fwd, overrides=dict(data.get("overrides", {})))
+    st.problems()  # every vehicle, override, SOC window and cycle checked before anything runs
+    return st
 
 
 # -- running ---------------------------------------------------------------------------------
@@ -245,7 +279,6 @@ def _row(run: Run, res, fwd, problem) -> dict:
 def run_matrix(study: Study, out, progress=None) -> pd.DataFrame:
     """Run every (vehicle, cycle, strategy) of a matrix study; writes the time series."""
     from . import registry
-    from .problem import Problem
     from .validate import validate
 
     out = Path(out)
@@ -253,19 +286,24 @@ def run_matrix(study: Study, out, progress=None) -> pd.DataFrame:
     if study.timeseries:
         ts_dir.mkdir(parents=True, exist_ok=True)
     runs = study.runs()
-    problems = {}
-    rows = []
+    problems = study.problems()  # checked before the first run
+    rows, last = [], None
     for run in (progress(runs) if progress else runs):
         key = (run.vehicle, run.cycle)
-        if key not in problems:  # one problem per vehicle and cycle: its demand and tables are cached
-            problems = {key: Problem(vehicle=run.vehicle, cycle=run.cycle, **study.problem)}
-        problem = problems[key]
+        if last is not None and key != last:
+            problems.pop(last, None)  # done with it (runs are ordered by vehicle and cycle): free its tables
+        problem, last = problems[key], key  # one problem per vehicle and cycle: its demand and tables are cached
         strat = registry.strategy(run.strategy, **run.settings)
-        if study.validate:
-            fwd = validate(strat, problem, **study.forward)
-            res = fwd.backward
-        else:
-            fwd, res = None, strat.solve(problem)
+        try:
+            if study.validate:
+                fwd = validate(strat, problem, **study.forward)
+                res = fwd.backward
+            else:
+                fwd, res = None, strat.solve(problem)
+        except Exception as e:  # recorded with its message; the study goes on
+            rows.append({"vehicle": run.vehicle, "cycle": problem.cycle.name, "strategy": run.label,
+                         "status": "error", "message": f"{type(e).__name__}: {e}"})
+            continue
         rows.append(_row(run, res, fwd, problem))
         if study.timeseries and res.trajectory is not None:
             stem = f"{run.vehicle}_{problem.cycle.name}_{run.label}".replace(" ", "_").replace("=", "")
@@ -380,14 +418,33 @@ def run(study: Study | str | Path, out, progress=None) -> tuple[pd.DataFrame, Pa
     if not isinstance(study, Study):
         study = load(study)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    if study.kind == "fuel-soc":
-        from .report import fuel_soc
+    with staged(out) as stage:
+        if study.kind == "fuel-soc":
+            from .report import fuel_soc
 
-        df = fuel_soc.build(study.vehicles[0], study.cycles[0], out, soc_init=study.problem["soc_init"],
-                            progress=progress)
-        return df, out / "report.html"
-    df = run_matrix(study, out, progress)
-    df.to_csv(out / "results.csv", index=False)
-    return df, report_matrix(study, df, out, time.perf_counter() - t0)
+            df = fuel_soc.build(study.vehicles[0], study.cycles[0], stage, soc_init=study.problem["soc_init"],
+                                progress=progress)
+        else:
+            df = run_matrix(study, stage, progress)
+            df.to_csv(stage / "results.csv", index=False)
+            report_matrix(study, df, stage, time.perf_counter() - t0)
+    return df, out / "report.html"
+
+
+@contextlib.contextmanager
+def staged(out: Path):
+    """A fresh folder to write a study's outputs into; on success its contents move into
+    ``out`` (replacing files and folders of the same name), on any failure it is removed,
+    so that ``out`` holds either the complete outputs or nothing new."""
+    stage = Path(tempfile.mkdtemp(prefix="hev-ems-study-"))
+    try:
+        yield stage
+        out.mkdir(parents=True, exist_ok=True)
+        for item in stage.iterdir():
+            target = out / item.name
+            if target.is_dir() and not target.is_symlink():
+                shutil.rmtree(target)
+            shutil.move(str(item), str(target))
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)

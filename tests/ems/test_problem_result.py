@@ -34,8 +34,10 @@ def test_problem_errors_name_the_value_and_limit(kw, match):
 
 
 def test_unknown_strategy_lists_the_known_ones():
-    with pytest.raises(ems.SettingsError, match=r"unknown strategy 'dpp'; the strategies are \['dp'"):
+    with pytest.raises(ems.SettingsError, match=r"unknown strategy 'dpp' \(did you mean 'dp'\?\); the strategies "
+                                                r"are \['dp'"):
         ems.strategy("dpp")
+    assert type(ems.strategy("ECMS")) is type(ems.strategy("ecms"))  # case-insensitive
 
 
 @pytest.fixture(scope="module")
