@@ -318,6 +318,8 @@ def fuel_bars(df: pd.DataFrame, cycle: str):
     their forward validation hatched, runs without a feasible result left out)."""
     import matplotlib.pyplot as plt
 
+    from .report.style import strategy_color
+
     sub = df[(df["cycle"] == cycle) & df["status"].isin(["ok", "soc_target_missed"])]
     vehicles = list(dict.fromkeys(sub["vehicle"]))
     labels = list(dict.fromkeys(sub["strategy"]))
@@ -331,10 +333,11 @@ def fuel_bars(df: pd.DataFrame, cycle: str):
             r = r.iloc[0]
             failed = "forward_passed" in r and not bool(r["forward_passed"])
             ax.bar(i + (j - (len(labels) - 1) / 2) * width, r["fuel_soc_corrected [L/100km]"], width,
-                   color=f"C{j}", hatch="//" if failed else None, edgecolor="k" if failed else None)
+                   color=strategy_color(lab), hatch="//" if failed else None, edgecolor="k" if failed else None)
     from matplotlib.patches import Patch
 
-    ax.legend([Patch(color=f"C{j}") for j in range(len(labels))], labels, fontsize=8, ncol=min(5, max(1, len(labels))))
+    ax.legend([Patch(color=strategy_color(lab)) for lab in labels], labels, fontsize=8,
+              ncol=min(5, max(1, len(labels))))
     ax.set_xticks(range(len(vehicles)), vehicles)
     ax.set_ylabel("SOC-corrected fuel [L/100 km]")
     ax.set_title(f"{cycle}" + (" (hatched: forward validation failed)" if "forward_passed" in sub else ""))
@@ -357,11 +360,19 @@ def parallel_vs_prius(df: pd.DataFrame) -> pd.DataFrame | None:
     return t
 
 
+#: short headers of the report's table of every run
+_HEADERS = {"fuel_soc_corrected [L/100km]": "SOC-corrected [L/100km]", "soc_final [-]": "final soc [-]",
+            "engine_starts [-]": "starts", "computation_time [s]": "time [s]", "forward_passed": "forward passed",
+            "forward_fuel_error [%]": "forward fuel [%]",
+            "forward_soc_corrected_fuel_error [%]": "forward fuel, SOC-corrected [%]",
+            "forward_soc_error [-]": "forward soc error [-]", "speed_error_max [km/h]": "speed error [km/h]"}
+
+
 def report_matrix(study: Study, df: pd.DataFrame, out, elapsed_s: float) -> Path:
     """Write ``report.html`` (and PNG figures) for a matrix study's results."""
     import matplotlib.pyplot as plt
 
-    from .report import HtmlReport
+    from .report import HtmlReport, compare
 
     rep = HtmlReport(study.title)
     if study.description:
@@ -374,25 +385,32 @@ def report_matrix(study: Study, df: pd.DataFrame, out, elapsed_s: float) -> Path
                 "the +-1 s band, fuel within 3 % and final SOC within 0.01 of the backward run (the rule-based "
                 "strategies, which steer to no final SOC: fuel within 3 % at equal battery energy)."
                 if study.validate else ""))
+    has_dp = "dp" in set(df["strategy"])
+    if has_dp:
+        df = compare.with_gap(df)
+        rep.heading("Headline: how far each strategy is from the optimum")
+        rep.text(compare.headline(df))
+        rep.table(compare.gap_table(df), caption="DP's SOC-corrected fuel and each strategy's fuel above it")
     main_cols = [c for c in ("vehicle", "cycle", "strategy", "status", "fuel [L/100km]", "CO2 [g/km]", "soc_final [-]",
-                             "fuel_soc_corrected [L/100km]", "engine_starts [-]", "forward_passed",
+                             "fuel_soc_corrected [L/100km]", "above DP [%]", "engine_starts [-]", "forward_passed",
                              "forward_fuel_error [%]", "forward_soc_corrected_fuel_error [%]", "forward_soc_error [-]",
-                             "speed_error_max [km/h]",
-                             "computation_time [s]") if c in df]
-    rep.heading("Results")
-    rep.table(df[main_cols], caption="every run (results.csv has every column)", float_format="{:.4g}")
+                             "speed_error_max [km/h]", "computation_time [s]") if c in df]
     cycles_in = list(dict.fromkeys(df["cycle"]))
     for c in cycles_in:
-        fig = fuel_bars(df, c)
-        rep.figure(fig, f"fuel_{c}", caption=f"SOC-corrected fuel on {c}")
+        fig = compare.gap_bars(df, c) if has_dp else fuel_bars(df, c)
+        rep.figure(fig, f"fuel_{c}", caption=f"{c}: SOC-corrected fuel above DP's per vehicle" if has_dp
+                   else f"SOC-corrected fuel on {c}")
         plt.close(fig)
+    rep.heading("Every run")
+    rep.text(compare.STATUS_NOTE)
+    rep.table(df[main_cols].rename(columns=_HEADERS), caption="every run (results.csv has every column)")
     pvp = parallel_vs_prius(df)
     if pvp is not None:
         rep.heading("Is the parallel HEV more fuel-efficient than the Prius?")
         mean = pvp["parallel / prius [-]"].mean()
         rep.text(f"Ratio of SOC-corrected fuel, parallel HEV (CVT) / Prius power split, per cycle and strategy; "
                  f"below 1 the parallel HEV uses less. Mean over the table {mean:.3f}.")
-        rep.table(pvp, float_format="{:.4g}")
+        rep.table(pvp)
     if study.validate:
         rep.heading("Forward validation verdicts")
         v = df.pivot_table(index="vehicle", columns=["cycle", "strategy"], values="forward_passed", aggfunc="first")

@@ -22,8 +22,8 @@ violates a limit, and the backward prediction holds, judged by what the strategy
   that charges a per cent slower than the backward one (clutch-open gear changes, engine
   starts and lags the backward model does not see) switches its engine a little later, and
   after a few passes through the hysteresis band it ends at another point of the band
-  (measured in ``docs/defaults.md``). The fuel is therefore compared at equal battery energy (``soc_corrected_fuel_error``
-  within 3 %); the final SOC difference is reported, not judged.
+  (measured in ``docs/defaults.md``). The fuel is therefore compared at equal battery energy
+  (``soc_corrected_fuel_error`` within 3 %); the final SOC difference is reported, not judged.
 
 Where the vehicle physically cannot follow the cycle (the backward model says so), the
 verdict says so and reports the deficit (time, power asked and available) instead of

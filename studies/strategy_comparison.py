@@ -36,7 +36,8 @@ from tqdm import tqdm  # noqa: E402
 
 import cycles  # noqa: E402
 import ems  # noqa: E402
-from ems.report import HtmlReport  # noqa: E402
+from ems.report import HtmlReport, compare  # noqa: E402
+from ems.report.style import strategy_color  # noqa: E402
 from ems.study import load as load_study  # noqa: E402
 from ems.warmup import warm_up  # noqa: E402
 
@@ -45,6 +46,11 @@ SOC_INIT = 0.6
 COLUMNS = ["vehicle", "cycle", "strategy", "status", "fuel [L/100km]", "CO2 [g/km]", "soc_final [-]",
            "fuel_soc_corrected [L/100km]", "dp_same_soc [L/100km]", "engine_starts [-]", "engine_on_time [s]",
            "computation_time [s]", "message"]
+#: the columns of the report's table of every run
+RUN_COLUMNS = ["vehicle", "cycle", "strategy", "status", "fuel [L/100km]", "fuel_soc_corrected [L/100km]",
+               "above DP [%]", "dp_same_soc [L/100km]", "soc_final [-]", "engine_starts [-]", "computation_time [s]"]
+RUN_HEADERS = {"fuel_soc_corrected [L/100km]": "SOC-corrected [L/100km]", "soc_final [-]": "final soc [-]",
+               "engine_starts [-]": "starts", "computation_time [s]": "time [s]"}
 
 
 def run_matrix(vehicles, cycle_names, strategies, out: Path, quiet=False, soc_init=SOC_INIT) -> pd.DataFrame:
@@ -87,18 +93,6 @@ def convergence(vehicle: str, cycle: str, points=(51, 101, 201, 401, 801, 1601))
     return df
 
 
-def fuel_bars(df: pd.DataFrame, cycle: str):
-    sub = df[(df["cycle"] == cycle) & (df["status"].isin(["ok", "soc_target_missed"]))]
-    table = sub.pivot(index="vehicle", columns="strategy", values="fuel_soc_corrected [L/100km]")
-    fig, ax = plt.subplots(figsize=(8, 4))
-    table.plot.bar(ax=ax, rot=0)
-    ax.set_ylabel("SOC-corrected fuel [L/100 km]")
-    ax.set_title(f"{cycle}: fuel by vehicle and strategy (charge-sustaining from SOC {SOC_INIT})")
-    ax.grid(axis="y", alpha=0.3)
-    fig.tight_layout()
-    return fig
-
-
 def trajectories(out: Path, vehicle: str, cycle: str, strategies):
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for name in strategies:
@@ -106,8 +100,8 @@ def trajectories(out: Path, vehicle: str, cycle: str, strategies):
         if not f.exists():
             continue
         ts = pd.read_csv(f)
-        a1.plot(ts["time [s]"], ts["soc [-]"], label=name)
-        a2.plot(ts["time [s]"], ts["fuel_cumulative [g]"], label=name)
+        a1.plot(ts["time [s]"], ts["soc [-]"], label=name, color=strategy_color(name))
+        a2.plot(ts["time [s]"], ts["fuel_cumulative [g]"], label=name, color=strategy_color(name))
     a1.set_ylabel("SOC [-]")
     a2.set_ylabel("cumulative fuel [g]")
     a2.set_xlabel("time [s]")
@@ -151,33 +145,48 @@ def main(argv=None) -> int:
     t_warm = warm_up(a.vehicles, strategies, st.problem["soc_init"], progress=not a.quiet)
     t0 = time.perf_counter()
     df = run_matrix(a.vehicles, a.cycles, strategies, out, a.quiet, st.problem["soc_init"])
-    df.to_csv(out / "results.csv", index=False)
     cv_vehicle, cv_cycle = a.convergence.split(":")
     conv = convergence(cv_vehicle, cv_cycle)
     conv.to_csv(out / "convergence.csv", index=False)
 
+    df = compare.with_gap(df)
+    df.to_csv(out / "results.csv", index=False)
     rep = HtmlReport("Energy-management strategies on the backward model")
-    rep.text(f"Every vehicle under every strategy, charge-sustaining from SOC {SOC_INIT}; fuel from the exact "
-             f"backward model (starts included at the engine data's start fuel). "
-             f"<b>dp_same_soc</b> is dynamic programming solved to the strategy's own final SOC: the lower bound "
-             f"of what any strategy ending there can use. SOC-corrected fuel: energy method, fuel + stored battery "
-             f"energy taken / (mean engine efficiency x 0.9 x LHV).")
-    rep.heading("Results")
-    rep.table(df.drop(columns=["message"]), caption="all runs (results.csv)", float_format="{:.4g}")
-    bad = df[~df["status"].isin(["ok", "soc_target_missed"])]
+    rep.text(f"Every shipped vehicle under every strategy on {' and '.join(a.cycles)}, charge-sustaining from "
+             f"SOC {st.problem['soc_init']}. Fuel comes from the exact backward model (engine starts included); "
+             f"the SOC-corrected fuel adds the battery energy a run leaves over or takes, converted into fuel "
+             f"(fuel + stored battery energy taken / (mean engine efficiency x 0.9 x LHV)), so that runs ending "
+             f"at different SOC compare fairly. Dynamic programming (DP) is the optimum on its grid.")
+    rep.heading("Headline: how far each strategy is from the optimum")
+    rep.text(compare.headline(df))
+    rep.table(compare.gap_table(df), caption="DP's SOC-corrected fuel and each strategy's fuel above it, per "
+                                             "vehicle and cycle")
+    for c in a.cycles:
+        fig = compare.gap_bars(df, c)
+        rep.figure(fig, f"fuel_{c}", caption=f"{c}: SOC-corrected fuel above DP's per vehicle (DP's own fuel under "
+                                             f"each vehicle's name)")  # the report writes the PNG too
+        plt.close(fig)
+    rep.heading("Every run")
+    rep.text(compare.STATUS_NOTE)
+    rep.text("**dp_same_soc** is DP solved to the strategy's own final SOC: the least fuel any strategy ending "
+             "there can use, so no strategy is below it. Computation times leave out the compilation of the "
+             "kernels (stated at the end).")
+    rep.table(df[[c for c in RUN_COLUMNS if c in df]].rename(columns=RUN_HEADERS),
+              caption="every run (results.csv has every column)")
+    bad = df[~df["status"].isin(compare.FEASIBLE)]
     if len(bad):
         rep.heading("Runs without a feasible trajectory", 3)
         rep.table(bad[["vehicle", "cycle", "strategy", "status", "message"]])
-    for c in a.cycles:
-        fig = fuel_bars(df, c)
-        rep.figure(fig, f"fuel_{c}", caption=f"SOC-corrected fuel on {c}")  # the report writes the PNG too
-        plt.close(fig)
     for v in [x for x in ("prius", "parallel_hev") if x in a.vehicles]:
         fig = trajectories(out, v, a.cycles[0], a.strategies)
         rep.figure(fig, f"soc_{v}_{a.cycles[0]}", caption=f"SOC and cumulative fuel of {v} on {a.cycles[0]}")
         plt.close(fig)
     rep.heading(f"DP grid convergence: {cv_vehicle} on {cv_cycle}")
-    rep.table(conv, caption="fuel against SOC grid points (201 controls)", float_format="{:.5g}")
+    rep.text("DP's fuel converges as the SOC grid is refined: the change from one grid to the next falls to a few "
+             "hundredths of a per cent, so the default grid (401 SOC points) is well inside the differences between "
+             "strategies above.")
+    rep.table(conv, caption="fuel against SOC grid points (201 controls)",
+              formats={"fuel [g]": "{:.2f}", "fuel [L/100km]": "{:.4f}", "change vs previous [%]": "{:+.3f}"})
     rep.text(f"Total run time {time.perf_counter() - t0:.1f} s, after {t_warm:.1f} s of compiling (or loading "
              f"from the cache) the kernels, which the computation times above leave out.")
     path = rep.write(out)

@@ -18,6 +18,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from .style import strategy_color
+
 RPM = 30.0 / np.pi  # rad/s -> rpm
 
 _LOSSES = (("engine loss", "engine_loss_J"), ("motor loss", "motor_loss_J"), ("generator loss", "generator_loss_J"),
@@ -46,8 +48,9 @@ def bsfc_map(engine, points: dict | None = None, title: str = "", ax=None):
     ax.plot(w * RPM, e.max_torque(w), "k-", label="full load")
     _, ws, ts, _ = e.optimal_operating_line()
     ax.plot(ws * RPM, ts, "g--", label="optimal operating line")
-    for i, (label, (speed, torque)) in enumerate((points or {}).items()):
-        ax.plot(np.asarray(speed) * RPM, torque, "o", ms=3, alpha=0.5, mfc="none", color=f"C{i % 10}", label=label)
+    for label, (speed, torque) in (points or {}).items():
+        ax.plot(np.asarray(speed) * RPM, torque, "o", ms=3, alpha=0.5, mfc="none", color=strategy_color(label),
+                label=label)
     ax.set_xlabel("engine speed [rpm]")
     ax.set_ylabel("engine torque [N m]")
     ax.set_title(title or "BSFC [g/kWh] map and operating points")
@@ -124,8 +127,8 @@ def trajectories(results: dict, title: str = ""):
         if r.trajectory is None:
             continue
         ts = r.timeseries
-        a1.plot(ts["time [s]"], ts["soc [-]"], label=label, lw=1)
-        a2.plot(ts["time [s]"], ts["fuel_cumulative [g]"], label=label, lw=1)
+        a1.plot(ts["time [s]"], ts["soc [-]"], label=label, lw=1, color=strategy_color(label))
+        a2.plot(ts["time [s]"], ts["fuel_cumulative [g]"], label=label, lw=1, color=strategy_color(label))
     a1.set_ylabel("SOC [-]")
     a2.set_ylabel("cumulative fuel [g]")
     a2.set_xlabel("time [s]")

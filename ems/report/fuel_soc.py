@@ -33,6 +33,7 @@ from .. import soc_correction
 from ..problem import Problem
 from ..registry import strategy
 from .html import HtmlReport
+from .style import strategy_color
 
 
 def runs(vehicle, cycle, soc_init=0.6, soc_targets=None, factors=None,
@@ -101,7 +102,7 @@ def figure(df: pd.DataFrame, fit: dict, title: str):
     for name, (style, label) in styles.items():
         sub = df[df["strategy"] == name].sort_values("battery_energy [kJ]")
         if len(sub):
-            ax.plot(sub["battery_energy [kJ]"], sub["fuel [g]"], style, label=label, ms=6)
+            ax.plot(sub["battery_energy [kJ]"], sub["fuel [g]"], style, label=label, ms=6, color=strategy_color(name))
     x = np.linspace(df["battery_energy [kJ]"].min(), df["battery_energy [kJ]"].max(), 2)
     ax.plot(x, fit["intercept_g"] + fit["slope_g_per_J"] * x * 1e3, ":", color="grey",
             label=f"regression over DP: {fit['intercept_g']:.1f} g at dE = 0, {fit['slope_g_per_J'] * 1e6:.1f} g/MJ")
@@ -127,9 +128,9 @@ def pontryagin_figure(reps: dict, title: str):
         if "equivalence_factor [-]" not in ts:
             continue
         style = {"ocp": dict(lw=1.2), "aecms": dict(lw=0.8, alpha=0.8)}.get(r.strategy, dict(lw=1.0, ls="--"))
-        a1.plot(ts["time [s]"], ts["equivalence_factor [-]"], label=label, **style)
+        a1.plot(ts["time [s]"], ts["equivalence_factor [-]"], label=label, color=strategy_color(label), **style)
         if "costate [g/SOC]" in ts:
-            a2.plot(ts["time [s]"], ts["costate [g/SOC]"], label=f"{label}: lambda(t)")
+            a2.plot(ts["time [s]"], ts["costate [g/SOC]"], label=f"{label}: lambda(t)", color=strategy_color(label))
     a1.set_ylabel("equivalence factor s [-]")
     a2.set_ylabel("co-state lambda [g per unit SOC]")
     a2.set_xlabel("time [s]")
@@ -157,12 +158,31 @@ def build(vehicle, cycle, out_dir, soc_init: float = 0.6, progress=None) -> pd.D
     name_v = vehicle if isinstance(vehicle, str) else vehicle.name
     name_c = cycle if isinstance(cycle, str) else cycle.name
     rep = HtmlReport(f"Fuel versus SOC: {name_v} on {name_c}")
-    rep.text(__doc__.split("\n\n", 1)[1].replace("\n", " "))
+    rep.text(f"Every strategy ends a cycle at some state of charge, and fuel is only comparable at the same "
+             f"battery energy change. This report puts every run of {name_v} on {name_c} (from SOC {soc_init}) on "
+             f"one plane: fuel against the net battery energy the run took (positive: the battery was depleted). "
+             f"Dynamic programming (DP) solved to a range of final SOC targets draws the optimal line, the least "
+             f"fuel any strategy can use at each battery energy; ECMS at a range of equivalence factors, and the "
+             f"OCP, the adaptive ECMS, the thermostat and the rules at their defaults, show where each lands.")
+    rep.text(f"A straight line fitted through the DP runs (the SAE J1711 and WLTP style of SOC correction) gives "
+             f"the charge-sustaining fuel ({fit['intercept_g']:.1f} g, where the line crosses zero battery energy) "
+             f"and the marginal fuel cost of battery energy ({-fit['slope_g_per_J'] * 1e6:.1f} g per MJ taken "
+             f"back, an engine-to-battery efficiency of {fit['marginal_efficiency']:.2f}); each run's corrected fuel "
+             f"moves it along that slope to zero battery energy.")
+    dp_cs = fit["intercept_g"]
+    best = df.groupby("strategy", sort=False)["fuel_corrected [g]"].min()
+    gaps = "; ".join(f"{s} {100 * (f / dp_cs - 1):+.1f} %" for s, f in best.items() if s != "dp")
+    rep.heading("Headline")
+    rep.text(f"Corrected fuel of each strategy's best run above DP's charge-sustaining fuel: {gaps}.")
     fig = figure(df, fit, f"{name_v} on {name_c}, from SOC {soc_init}")
     rep.figure(fig, "fuel_soc", caption="fuel against battery energy change, every run")
     plt.close(fig)
     rep.heading("Regression over the DP sweep")
-    rep.table(pd.DataFrame([{k: v for k, v in fit.items() if k != "corrected_g"}]), float_format="{:.5g}")
+    rep.table(pd.DataFrame([{"charge-sustaining fuel [g]": fit["intercept_g"],
+                             "slope [g/MJ]": fit["slope_g_per_J"] * 1e6,
+                             "marginal efficiency [-]": fit["marginal_efficiency"], "r2 [-]": fit["r2"],
+                             "runs": fit["n_runs"]}]), formats={"marginal efficiency [-]": "{:.3f}",
+                                                               "r2 [-]": "{:.5f}"})
     reps = representatives(df, results, soc_init)
     rep.heading("One run of each strategy")
     fig = trajectories(reps, f"{name_v} on {name_c}: SOC and cumulative fuel")
@@ -182,9 +202,12 @@ def build(vehicle, cycle, out_dir, soc_init: float = 0.6, progress=None) -> pd.D
     rep.figure(fig, "energy_flows", caption="inputs (upper bar) and where they went (lower bar) per run")
     plt.close(fig)
     flows.to_csv(out / "energy_flows.csv", index=False)
-    rep.table(flows, caption="energy books [kJ] (energy_flows.csv); wheel braking = regenerated + friction brakes "
-                             "+ the drivetrain losses while braking", float_format="{:.4g}")
+    books = flows.set_index("run").T.reset_index().rename(columns={"index": "energy over the cycle"})
+    rep.table(books, caption="energy books [kJ] per run (energy_flows.csv); wheel braking = regenerated + friction "
+                             "brakes + the drivetrain losses while braking", float_format="{:.0f}")
     rep.heading("Runs")
-    rep.table(df, caption="fuel_soc.csv", float_format="{:.4g}")
+    runs_t = df.drop(columns=["label"]).copy()
+    runs_t["above DP [%]"] = 100 * (runs_t["fuel_corrected [g]"] / dp_cs - 1)
+    rep.table(runs_t, caption="every run (fuel_soc.csv); above DP: corrected fuel over DP's charge-sustaining fuel")
     rep.write(out)
     return df

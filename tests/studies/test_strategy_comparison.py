@@ -27,3 +27,12 @@ def test_strategy_study_writes_report(tmp_path, load_study):
     conv = pd.read_csv(tmp_path / "convergence.csv")
     assert conv["fuel [g]"].notna().all()
     assert len(list((tmp_path / "timeseries").glob("*.csv"))) == 2 * (len(ems.strategy_names()) - 1)  # all but ocp
+    # the report speaks: a headline with each strategy's gap to DP, the status explained, no escaped markup
+    assert "Headline: how far each strategy is from the optimum" in html
+    assert "SOC-corrected fuel above DP&#x27;s, over the hybrids and cycles: ecms" in html
+    assert "Every strategy burns the same in reference_car (no battery to manage)" in html
+    assert "do not steer to a final SOC" in html and "&lt;b&gt;" not in html and "NaN" not in html
+    gap = prius.set_index("strategy")["above DP [%]"]
+    dp_fuel = prius.set_index("strategy")["fuel_soc_corrected [L/100km]"]
+    assert gap["dp"] == 0.0
+    assert gap["ecms"] == pytest.approx(100 * (dp_fuel["ecms"] / dp_fuel["dp"] - 1), rel=1e-12)
