@@ -368,7 +368,7 @@ _HEADERS = {"fuel_soc_corrected [L/100km]": "SOC-corrected [L/100km]", "soc_fina
             "forward_soc_error [-]": "forward soc error [-]", "speed_error_max [km/h]": "speed error [km/h]"}
 
 
-def report_matrix(study: Study, df: pd.DataFrame, out, elapsed_s: float) -> Path:
+def report_matrix(study: Study, df: pd.DataFrame, out, elapsed_s: float, warm_up_s: float | None = None) -> Path:
     """Write ``report.html`` (and PNG figures) for a matrix study's results."""
     import matplotlib.pyplot as plt
 
@@ -392,9 +392,11 @@ def report_matrix(study: Study, df: pd.DataFrame, out, elapsed_s: float) -> Path
         rep.text(compare.headline(df))
         rep.table(compare.gap_table(df), caption="DP's SOC-corrected fuel and each strategy's fuel above it")
     main_cols = [c for c in ("vehicle", "cycle", "strategy", "status", "fuel [L/100km]", "CO2 [g/km]", "soc_final [-]",
-                             "fuel_soc_corrected [L/100km]", "above DP [%]", "engine_starts [-]", "forward_passed",
-                             "forward_fuel_error [%]", "forward_soc_corrected_fuel_error [%]", "forward_soc_error [-]",
-                             "speed_error_max [km/h]", "computation_time [s]") if c in df]
+                             "fuel_soc_corrected [L/100km]", "above DP [%]", "engine_starts [-]",
+                             "computation_time [s]") if c in df]
+    fwd_cols = [c for c in ("vehicle", "cycle", "strategy", "forward_passed", "forward_fuel_error [%]",
+                            "forward_soc_corrected_fuel_error [%]", "forward_soc_error [-]", "speed_error_max [km/h]",
+                            "forward_time [s]") if c in df]
     cycles_in = list(dict.fromkeys(df["cycle"]))
     for c in cycles_in:
         fig = compare.gap_bars(df, c) if has_dp else fuel_bars(df, c)
@@ -412,7 +414,11 @@ def report_matrix(study: Study, df: pd.DataFrame, out, elapsed_s: float) -> Path
                  f"below 1 the parallel HEV uses less. Mean over the table {mean:.3f}.")
         rep.table(pvp)
     if study.validate:
-        rep.heading("Forward validation verdicts")
+        rep.heading("Forward validation")
+        rep.text("Each run's controller driven in closed loop on the forward model, against its backward run: the "
+                 "fuel difference, raw and at equal battery energy, the final SOC difference and the largest speed "
+                 "error.")
+        rep.table(df[fwd_cols].rename(columns=_HEADERS), caption="every run on the forward model")
         v = df.pivot_table(index="vehicle", columns=["cycle", "strategy"], values="forward_passed", aggfunc="first")
         rep.table(v.map(lambda x: "pass" if x is True else "FAIL" if x is False else "").reset_index(),
                   caption="pass / FAIL per run")
@@ -423,7 +429,9 @@ def report_matrix(study: Study, df: pd.DataFrame, out, elapsed_s: float) -> Path
     if len(bad):
         rep.heading("Runs without a feasible backward result", 3)
         rep.table(bad[["vehicle", "cycle", "strategy", "status", "message"]])
-    rep.text(f"Total run time {elapsed_s:.1f} s.")
+    rep.text(f"Total run time {elapsed_s:.1f} s" + (f", after {warm_up_s:.1f} s of compiling (or loading from the "
+                                                   f"cache) the kernels, which the computation times above leave out."
+                                                   if warm_up_s is not None else "."))
     return rep.write(out)
 
 
@@ -444,9 +452,14 @@ def run(study: Study | str | Path, out, progress=None) -> tuple[pd.DataFrame, Pa
             df = fuel_soc.build(study.vehicles[0], study.cycles[0], stage, soc_init=study.problem["soc_init"],
                                 progress=progress)
         else:
+            from .warmup import warm_up
+
+            t_warm = warm_up(study.vehicles, study.strategies, study.problem["soc_init"], progress is not None,
+                             study.validate)
+            t0 = time.perf_counter()
             df = run_matrix(study, stage, progress)
             df.to_csv(stage / "results.csv", index=False)
-            report_matrix(study, df, stage, time.perf_counter() - t0)
+            report_matrix(study, df, stage, time.perf_counter() - t0, t_warm)
     return df, out / "report.html"
 
 

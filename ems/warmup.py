@@ -18,16 +18,25 @@ from .registry import strategy
 WARM_UP_CYCLE = "ECE"
 
 
-def warm_up(vehicles, strategies, soc_init: float = 0.6, progress: bool = True) -> float:
-    """Solve each vehicle under each strategy once on the ECE; returns the seconds it took.
+def warm_up(vehicles, strategies, soc_init: float = 0.6, progress: bool = True, validate: bool = False) -> float:
+    """Solve each vehicle under each strategy once on the ECE (and with ``validate`` run it
+    on the forward model too); returns the seconds it took.
 
     ``strategies``: ``(label, registry name, settings)`` as :class:`ems.study.Study` has
-    them. With warm kernels this takes a few seconds.
+    them; a strategy swept over several settings is warmed up once (the kernels depend on
+    the types of the data, not on the values). With warm kernels this takes a few seconds.
     """
+    from .validate import validate as run_forward
+
     t0 = time.perf_counter()
-    jobs = [(v, name, settings) for v in vehicles for _, name, settings in strategies]
+    first = {}
+    for _, name, settings in strategies:
+        first.setdefault(name, settings)
+    jobs = [(v, name, settings) for v in vehicles for name, settings in first.items()]
     bar = tqdm(jobs, desc="compiling kernels (first run after an install or a change)", disable=not progress,
                leave=False)
     for v, name, settings in bar:
-        strategy(name, **settings).solve(Problem(vehicle=v, cycle=WARM_UP_CYCLE, soc_init=soc_init))
+        res = strategy(name, **settings).solve(Problem(vehicle=v, cycle=WARM_UP_CYCLE, soc_init=soc_init))
+        if validate and res.trajectory is not None:
+            run_forward(res)
     return time.perf_counter() - t0

@@ -80,6 +80,14 @@ def headline(df: pd.DataFrame, dp_label: str = "dp") -> str:
     return text
 
 
+def _failed(rows: pd.DataFrame) -> bool:
+    """Did the (first) run of ``rows`` fail its forward validation (False where not validated)?"""
+    if "forward_passed" not in rows or not len(rows):
+        return False
+    v = rows["forward_passed"].iloc[0]
+    return v is not None and not (isinstance(v, float) and np.isnan(v)) and not bool(v)
+
+
 def gap_bars(df: pd.DataFrame, cycle: str, dp_label: str = "dp"):
     """Bar chart of every strategy's SOC-corrected fuel above DP [%] per vehicle on ``cycle``,
     with value labels, DP's own fuel under each vehicle's name, and a note naming the
@@ -103,7 +111,7 @@ def gap_bars(df: pd.DataFrame, cycle: str, dp_label: str = "dp"):
             if not len(r) or not np.isfinite(r[GAP].iloc[0]):
                 continue
             x, y = i + (j - (len(labels) - 1) / 2) * width, float(r[GAP].iloc[0])
-            failed = "forward_passed" in r and r["forward_passed"].iloc[0] is False
+            failed = _failed(r)
             ax.bar(x, y, width, color=strategy_color(s), hatch="//" if failed else None,
                    edgecolor="k" if failed else None, label=None if s in labelled else s)
             labelled.add(s)
@@ -115,7 +123,7 @@ def gap_bars(df: pd.DataFrame, cycle: str, dp_label: str = "dp"):
     ax.set_xticks(range(len(vehicles)), ticks, fontsize=8)
     ax.set_ylabel("SOC-corrected fuel above DP [%]")
     title = f"{cycle}: each strategy's fuel above the optimum (DP = 0)"
-    if "forward_passed" in g:
+    if any(_failed(g.iloc[[k]]) for k in range(len(g))):
         title += "; hatched: forward validation failed"
     ax.set_title(title, fontsize=10)
     if missing:
