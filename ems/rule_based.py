@@ -222,8 +222,11 @@ class RulePolicy(abc.ABC):
         """Battery feasibility (power, current, SOC window) and next SOC of bus powers."""
         if self.battery is None:
             return np.ones(np.shape(bus), dtype=bool), np.full(np.shape(bus), soc)
-        b = self.battery.step(soc, bus, dt)
-        return ~(b.power_infeasible | b.current_infeasible | b.soc_infeasible), b.soc_next
+        if np.ndim(bus) == 0:
+            b = self.battery.step_point(soc, bus, dt)
+            return b.flags == 0, b.soc_next
+        soc_next, flags = self.battery.step_row(soc, bus, dt)
+        return flags == 0, soc_next
 
     def _controls_of(self, c, i, j) -> dict:
         return {k: float(v[i, j]) for k, v in c.controls.items()}

@@ -79,6 +79,7 @@ integration error (checked by :meth:`ForwardRun.energy`).
 """
 from __future__ import annotations
 
+import math
 from bisect import bisect_right
 from dataclasses import dataclass, field, fields
 from functools import cache
@@ -500,7 +501,7 @@ class ForwardModel:
             eng.kinetic_J = 0.0
         crank_kin_W = self.crank_kinetic_W if start_W > 0 else 0.0
         eng.kinetic_J += (out.inertia_W + crank_kin_W) * h
-        L.soc_next = b.soc_next if np.isfinite(b.soc_next) else L.soc_i
+        L.soc_next = b.soc_next if math.isfinite(b.soc_next) else L.soc_i
         L.count["fuel"] += float(op.fuel_rate_g_s) * h
         for key, jkey in L.op_books:
             books[jkey] += float(getattr(op, key)) * h
@@ -509,7 +510,7 @@ class ForwardModel:
                          ("engine_start_loss_J", start_W - crank_kin_W),
                          ("engine_kinetic_J", out.inertia_W + crank_kin_W), ("engine_stop_loss_J", out.drag_W),
                          ("motor_magnetic_J", out.magnetic_W)):
-            books[key] += (val if np.isfinite(val) else 0.0) * h
+            books[key] += (val if math.isfinite(val) else 0.0) * h
 
     def _move(self, L, i, step, out, moving) -> float:
         """The vehicle, ``m_eq dv/dt = T / r - road load`` at the step's mean speed (at rest
@@ -874,7 +875,7 @@ class _Engine:
         if m.pt.power_control is None:
             return 0.0
         cmd = float(controls.get("engine_power_W", controls.get("genset_power_W", 0.0)))
-        self.command = cmd if np.isfinite(cmd) else 0.0
+        self.command = cmd if math.isfinite(cmd) else 0.0
         self.release = 1.0
         if self.state == "stopping":
             if not self.at_rest:  # still braking; a start waits until the stop has ended

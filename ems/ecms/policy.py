@@ -5,10 +5,42 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models.jit import njit
+from models.jit import njit, noalloc
 from models.physics.point import O_BUS, O_FLAGS, O_FUEL, O_ON
+from models.physics.tables import interp
 
 from .decision import Decision, EcmsModel, decide, decide_lane, penalty
+
+#: the kinds of SOC reference of :class:`EcmsPolicy`
+REF_CONSTANT, REF_SPEED, REF_TRAJECTORY = 0, 1, 2
+
+
+@noalloc
+def soc_reference(kind, soc_ref, speed, t, xs, ys):
+    """The SOC reference [-] (:class:`EcmsPolicy`): ``soc_ref``; lowered by ``R(v)`` at the
+    speed ``speed`` [m/s] (``xs``, ``ys`` the table of :func:`~ems.ecms.adaptive.regen_soc`);
+    or the planned trajectory at time ``t`` [s] (``xs`` time, ``ys`` SOC)."""
+    if kind == REF_TRAJECTORY:
+        return interp(t, xs, ys)
+    if kind == REF_SPEED:
+        return soc_ref - interp(speed, xs, ys)
+    return soc_ref
+
+
+@noalloc
+def pi_factor(s0, kp, ki, s_min, s_max, integral, has_prev, t_prev, e_prev, sat_prev, t, e):
+    """One step of the PI law of :class:`EcmsPolicy` at time ``t`` [s] with the SOC error
+    ``e``: the integral advances by the previous error over the time since the previous
+    step (frozen while ``s`` sat at a limit and that error drove it further out); returns
+    ``(s, integral, sat)``, ``sat`` = +1 / -1 where the raw law is above / below the range."""
+    if has_prev:
+        dt = max(0.0, t - t_prev)
+        if not (sat_prev > 0 and e_prev > 0) and not (sat_prev < 0 and e_prev < 0):
+            integral += e_prev * dt
+    raw = s0 + kp * e + ki * integral
+    s = min(max(raw, s_min), s_max)
+    sat = 1 if raw > s_max else (-1 if raw < s_min else 0)
+    return s, integral, sat
 
 
 class EcmsPolicy:
@@ -53,8 +85,12 @@ class EcmsPolicy:
             raise ValueError("EcmsPolicy: several s0 values (lanes) need zero PI gains")
         self.s0 = np.clip(s0, self.s_min, self.s_max) if s0.ndim else float(s0)
         self.soc_ref = float(model.soc_target if soc_ref is None else soc_ref)
-        self.regen = None if regen is None else tuple(np.asarray(a, dtype=float) for a in regen)
-        self.trajectory = None if soc_trajectory is None else tuple(np.asarray(a, dtype=float) for a in soc_trajectory)
+        self.regen = None if regen is None else tuple(np.ascontiguousarray(a, dtype=float) for a in regen)
+        self.trajectory = (None if soc_trajectory is None
+                           else tuple(np.ascontiguousarray(a, dtype=float) for a in soc_trajectory))
+        none = (np.zeros(1), np.zeros(1))
+        self._reference = ((REF_TRAJECTORY, *self.trajectory) if self.trajectory is not None
+                           else (REF_SPEED, *self.regen) if self.regen is not None else (REF_CONSTANT, *none))
         self._powers = False  # the grid's powers for Powertrain.row: found at the first call
         self.reset()
 
@@ -71,9 +107,8 @@ class EcmsPolicy:
     def reference(self, speed_mps: float, t: float = 0.0) -> float:
         """The SOC reference at the speed ``speed_mps`` [m/s] and time ``t`` [s]: the planned
         trajectory where one is given, otherwise the constant or speed-dependent one."""
-        if self.trajectory is not None:
-            return float(np.interp(t, *self.trajectory))
-        return self.soc_ref if self.regen is None else self.soc_ref - float(np.interp(speed_mps, *self.regen))
+        kind, xs, ys = self._reference
+        return float(soc_reference(kind, self.soc_ref, float(speed_mps), float(t), xs, ys))
 
     def equivalence_factor(self, t: float, soc, speed_mps: float = 0.0):
         """Advance the PI law to time ``t`` [s] with the measured ``soc`` [-] at the speed
@@ -82,13 +117,9 @@ class EcmsPolicy:
             return self.last_s
         ref = self.reference(speed_mps, t)
         e = ref - float(soc)
-        if self._t is not None:
-            dt = max(0.0, t - self._t)
-            if not (self._sat > 0 and self._e > 0) and not (self._sat < 0 and self._e < 0):
-                self.integral += self._e * dt
-        raw = self.s0 + self.kp * e + self.ki * self.integral
-        s = min(max(raw, self.s_min), self.s_max)
-        self._sat = 1 if raw > self.s_max else (-1 if raw < self.s_min else 0)
+        s, self.integral, self._sat = pi_factor(self.s0, self.kp, self.ki, self.s_min, self.s_max, self.integral,
+                                                self._t is not None, 0.0 if self._t is None else float(self._t),
+                                                self._e, self._sat, float(t), e)
         self._t, self._e = t, e
         self.last_s, self.last_reference = s, ref
         return s
@@ -189,45 +220,67 @@ def _run_constant(fuel, bus, infeasible, engine_on, dt, soc0, s, lhv, target, ha
     return idx, soc, eq, pen, ok
 
 
+@njit
+def _run_pi(fuel, bus, infeasible, engine_on, dt, t, v, soc0, s0, kp, ki, s_min, s_max, kind, soc_ref, xs, ys, lhv,
+            target, half_window, k_p, start_g, battery, stored):
+    """:func:`run_table` with the PI law (one lane), compiled: per step the reference
+    (:func:`soc_reference`), the factor (:func:`pi_factor`) and the decision."""
+    n = fuel.shape[0]
+    idx = np.empty(n, np.int64)
+    soc = np.empty(n + 1)
+    s_out, eq, pen, ref = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    ok = np.empty(n, np.bool_)
+    x = soc0
+    soc[0] = x
+    was_on = False  # the engine is off before the cycle
+    integral, has_prev, t_prev, e_prev, sat = 0.0, False, 0.0, 0.0, 0
+    for k in range(n):
+        r = soc_reference(kind, soc_ref, v[k], t[k], xs, ys)
+        e = r - x
+        s, integral, sat = pi_factor(s0, kp, ki, s_min, s_max, integral, has_prev, t_prev, e_prev, sat, t[k], e)
+        has_prev, t_prev, e_prev = True, t[k], e
+        p = penalty(x, target, half_window, k_p)
+        w = s * p * (dt[k] / lhv)
+        j, feasible, c, _, x = decide_lane(fuel[k], bus[k], infeasible[k], engine_on[k], x, was_on, start_g, w, dt[k],
+                                           battery, half_window, stored)
+        idx[k], ok[k], eq[k], pen[k], s_out[k], ref[k] = j, feasible, c, p, s, r
+        soc[k + 1] = x
+        was_on = engine_on[k, j]
+    return idx, soc, s_out, eq, pen, ok, ref
+
+
 def run_table(problem, table, policy: EcmsPolicy) -> BackwardRun:
     """Run ``policy`` over ``table`` (the :class:`ems.table.ControlTable` of ``problem``):
-    per step ``s`` from the policy at the SOC and the interval's speed, then one
-    :func:`decide` on the table row; the SOC and the engine state (off before the cycle, as
-    :func:`ems.run_policy` and the result's start count have it) carried exactly. The
-    policy is reset first. A policy with constant ``s`` (no PI gains) runs in one compiled
-    loop (:func:`_run_constant`), the same decisions."""
+    per step ``s`` from the policy at the SOC and the interval's speed, then the decision on
+    the table row; the SOC and the engine state (off before the cycle, as
+    :func:`ems.run_policy` and the result's start count have it) carried exactly. In one
+    compiled loop (:func:`_run_constant` for constant factors, any number of lanes;
+    :func:`_run_pi` for the PI law), the same functions as the causal policy calls. The
+    policy is reset first; its ``last_s`` and ``last_reference`` are then those of the
+    last step."""
     policy.reset()
     lanes = np.shape(policy.last_s)
     n = table.fuel_g.shape[0]
-    dt = np.asarray(table.dt_s, dtype=float)
+    dt = np.array(table.dt_s, dtype=float)
     fuel = np.array(table.fuel_g, dtype=float)  # writable contiguous copies: one compiled signature
     bus = np.array(table.bus_power_W, dtype=float)
     inf = np.array(table.infeasible, dtype=np.int64)
     engine_on = np.array(table.engine_on, dtype=np.bool_)
+    m = policy.model
+    common = (m.lhv_J_per_g, m.soc_target, m.soc_half_window, m.soc_penalty, m.start_fuel_g, m.battery.record,
+              m.stored)
     if policy.constant:
-        m = policy.model
         s_lanes = np.array(np.atleast_1d(policy.last_s), dtype=float)
-        out = _run_constant(fuel, bus, inf, engine_on, np.array(dt), float(problem.soc_init), s_lanes,
-                            m.lhv_J_per_g, m.soc_target, m.soc_half_window, m.soc_penalty, m.start_fuel_g,
-                            m.battery.record, m.stored)
+        out = _run_constant(fuel, bus, inf, engine_on, dt, float(problem.soc_init), s_lanes, *common)
         idx, soc, eq, pen, ok = (a if lanes else a[:, 0] for a in out)
         s = np.broadcast_to(np.asarray(policy.last_s, dtype=float), (n,) + lanes).copy()
         return BackwardRun(idx, soc, s, eq, pen, ok, np.full(n, policy.last_reference))
     steps = problem.demand.steps
-    t = np.asarray(steps.time_s, dtype=float)
-    v = np.asarray(steps.speed_mps, dtype=float)
-    idx = np.empty((n,) + lanes, dtype=np.int64)
-    soc = np.empty((n + 1,) + lanes)
-    s, eq, pen = np.empty((n,) + lanes), np.empty((n,) + lanes), np.empty((n,) + lanes)
-    ok = np.empty((n,) + lanes, dtype=bool)
-    ref = np.empty(n)
-    soc[0] = problem.soc_init
-    x = soc[0].copy() if lanes else float(soc[0])
-    was_on = np.zeros(lanes, np.bool_) if lanes else False  # the engine is off before the cycle
-    for k in range(n):
-        d = policy.choose(float(t[k]), x, fuel[k], bus[k], inf[k], float(dt[k]), float(v[k]), engine_on[k], was_on)
-        idx[k], s[k], eq[k], pen[k], ok[k] = d.index, policy.last_s, d.equivalent_fuel_g, d.penalty, d.feasible
-        ref[k] = policy.last_reference
-        soc[k + 1] = x = d.soc_next
-        was_on = engine_on[k][d.index]
+    t = np.array(steps.time_s, dtype=float)
+    v = np.array(steps.speed_mps, dtype=float)
+    kind, xs, ys = policy._reference
+    idx, soc, s, eq, pen, ok, ref = _run_pi(fuel, bus, inf, engine_on, dt, t, v, float(problem.soc_init),
+                                            float(policy.s0), policy.kp, policy.ki, policy.s_min, policy.s_max,
+                                            kind, policy.soc_ref, xs, ys, *common)
+    policy.last_s, policy.last_reference = float(s[-1]), float(ref[-1])
     return BackwardRun(idx, soc, s, eq, pen, ok, ref)

@@ -40,7 +40,7 @@ from ..errors import VehicleDataError
 from ..jit import entry_point
 from ..physics import battery as physics
 from ..physics.limits import BATTERY_CURRENT, BATTERY_POWER, SOC_WINDOW
-from ..physics.vector import apply, record_array
+from ..physics.vector import apply, flat, record_array
 
 
 @dataclass(frozen=True)
@@ -141,9 +141,18 @@ class Battery(abc.ABC):
         return apply(physics.current_loop, self.record, soc, power_W, out_dtypes=(float, bool))
 
     def step(self, soc, power_W, dt_s) -> BatteryStep:
-        """Apply terminal power ``power_W`` [W] (> 0 discharging) for ``dt_s`` [s]."""
-        (i, u, v, soc_next, loss, chem, stored, coul, flags) = apply(
-            physics.step_loop, self.record, soc, power_W, dt_s, out_dtypes=(float,) * 8 + (np.int64,))
+        """Apply terminal power ``power_W`` [W] (> 0 discharging) for ``dt_s`` [s]; the inputs
+        broadcast together (the pack tables are looked up once per SOC value given, then the
+        step is taken at every point of the broadcast)."""
+        soc = np.asarray(soc, dtype=float)
+        outs = (float,) * 8 + (np.int64,)
+        n = int(np.prod(np.broadcast_shapes(soc.shape, np.shape(power_W), np.shape(dt_s))))
+        if soc.size * 4 <= n:  # few SOC values for many powers: the tables once per SOC value
+            tables = apply(physics.at_soc_loop, self.record, soc, out_dtypes=(float,) * 3)
+            res = apply(physics.step_at_loop, self.record, soc, *tables, power_W, dt_s, out_dtypes=outs)
+        else:
+            res = apply(physics.step_loop, self.record, soc, power_W, dt_s, out_dtypes=outs)
+        (i, u, v, soc_next, loss, chem, stored, coul, flags) = res
         flags = np.asarray(flags)
         return BatteryStep(current_A=np.asarray(i), voltage_V=np.asarray(u), ocv_V=np.asarray(v),
                            soc_next=np.asarray(soc_next), loss_W=np.asarray(loss), chemical_power_W=np.asarray(chem),
@@ -160,6 +169,19 @@ class Battery(abc.ABC):
     @functools.cached_property
     def _step_kernel(self):
         return entry_point(physics.step, self.record, 0.5, 0.0, 1.0)
+
+    def step_row(self, soc: float, power_W, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`step` from one SOC for each terminal power of ``power_W`` (1-D): the next
+        SOC and the infeasibility bits (0: within every limit) of each (a strategy's step)."""
+        p = flat(power_W)
+        soc_next, flags = np.empty(p.size), np.empty(p.size, np.int64)
+        self._row_kernel(self.record, float(soc), p, float(dt_s), soc_next, flags)
+        return soc_next, flags
+
+    @functools.cached_property
+    def _row_kernel(self):
+        z = np.zeros(1)
+        return entry_point(physics.soc_next_row, self.record, 0.5, z, 1.0, z, np.zeros(1, np.int64))
 
     def max_discharge_power(self, soc) -> np.ndarray:
         """Largest terminal power [W] within the current limit and ``V_oc^2 / 4R``."""

@@ -123,6 +123,24 @@ def step_loop(b, soc, p, dt, current, voltage, ocv_, soc_next, loss, chemical, s
 
 
 @noalloc
+def at_soc_loop(b, soc, v, r_dis, r_chg):
+    """:func:`at_soc` at every point of the flat array ``soc``."""
+    for k in range(soc.size):
+        v[k], r_dis[k], r_chg[k] = at_soc(b, soc[k])
+
+
+@noalloc
+def step_at_loop(b, soc, v, r_dis, r_chg, p, dt, current, voltage, ocv_, soc_next, loss, chemical, stored, coulombic,
+                 flags):
+    """:func:`step_at` at every point of the flat arrays (the tables from :func:`at_soc_loop`)."""
+    for k in range(soc.size):
+        s = step_at(b, soc[k], v[k], r_dis[k], r_chg[k], p[k], dt[k])
+        current[k], voltage[k], ocv_[k], soc_next[k] = s.current, s.voltage, s.ocv, s.soc_next
+        loss[k], chemical[k], stored[k], coulombic[k], flags[k] = (s.loss, s.chemical_power, s.stored_power,
+                                                                    s.coulombic_loss, s.flags)
+
+
+@noalloc
 def soc_next_row(b, soc, power, dt, soc_next, flags):
     """:func:`step` at one SOC for each terminal power of ``power``: next SOC and flags."""
     v, r_dis, r_chg = at_soc(b, soc)
