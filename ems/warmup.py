@@ -36,7 +36,10 @@ def warm_up(vehicles, strategies, soc_init: float = 0.6, progress: bool = True, 
     bar = tqdm(jobs, desc="compiling kernels (first run after an install or a change)", disable=not progress,
                leave=False)
     for v, name, settings in bar:
-        res = strategy(name, **settings).solve(Problem(vehicle=v, cycle=WARM_UP_CYCLE, soc_init=soc_init))
-        if validate and res.trajectory is not None:
-            run_forward(res)
+        try:
+            res = strategy(name, **settings).solve(Problem(vehicle=v, cycle=WARM_UP_CYCLE, soc_init=soc_init))
+            if validate and res.trajectory is not None:
+                run_forward(res)
+        except Exception:  # noqa: S110 (only compiling here: the study's own run reports what fails)
+            continue
     return time.perf_counter() - t0
