@@ -20,8 +20,12 @@ would move the cache of every other numba user in the process too.
 
 Invalidation: numba checks only the source file that defines a cached function, but a
 kernel inlines functions from other modules of the toolbox. Here the source stamp of every
-kernel is the hash of all Python sources of the ``cycles``, ``models`` and ``ems``
-packages together, so that any change of the toolbox recompiles what depends on it.
+kernel is the hash of every source that compiled code can depend on: all of
+``models/physics/`` (the physics and its constants: limits, tolerances, point layout) and
+every module of ``cycles``, ``models`` and ``ems`` that imports numba or this module (where
+kernels are defined). A kernel module takes its constants from its own file or from
+``models/physics/``; editing any other file (a report, a study, the command line) does not
+recompile anything.
 
 User components: a kernel compiled for a record type defined outside the toolbox (a user's
 machine model, :func:`models.physics.machine.register_machine`) is not written to the
@@ -35,6 +39,7 @@ import functools
 import getpass
 import hashlib
 import os
+import re
 import sys
 import tempfile
 import warnings
@@ -74,14 +79,25 @@ def cache_dir() -> Path:
         return fallback
 
 
+_KERNEL_SOURCE = re.compile(rb"^\s*(from\s+numba|import\s+numba|from\s+\S*jit\s+import)", re.M)
+
+
+def _kernel_source(path: Path, text: bytes) -> bool:
+    """Can compiled code depend on this file (module docstring)?"""
+    rel = path.relative_to(_ROOT).parts
+    return rel[:2] == ("models", "physics") or bool(_KERNEL_SOURCE.search(text))
+
+
 @functools.cache
 def source_stamp() -> str:
-    """SHA-256 of every ``.py`` file of the toolbox's packages (path and content)."""
+    """SHA-256 of every source compiled code can depend on (path and content; module docstring)."""
     h = hashlib.sha256()
     for pkg in _PACKAGES:
         for f in sorted((_ROOT / pkg).rglob("*.py")):
-            h.update(str(f.relative_to(_ROOT)).encode())
-            h.update(f.read_bytes())
+            text = f.read_bytes()
+            if _kernel_source(f, text):
+                h.update(str(f.relative_to(_ROOT)).encode())
+                h.update(text)
     return h.hexdigest()
 
 
@@ -192,6 +208,40 @@ def njit(*args, noalloc=False, **kwargs):
 def noalloc(func):
     """``@noalloc``: :func:`njit` for a function that allocates no array (see there)."""
     return njit(func, noalloc=True)
+
+
+#: grid evaluations of at least this many points run on every core (:func:`run_threaded`)
+PARALLEL_MIN_POINTS = 20_000
+
+_POOL = None
+
+
+def point_loop(func):
+    """``@point_loop``: :func:`noalloc` for a loop over points that releases the GIL, so that
+    :func:`run_threaded` can run it on every core."""
+    return njit(func, noalloc=True, nogil=True)
+
+
+def run_threaded(loop, args: tuple, per_point: tuple) -> None:
+    """``loop(*args)`` (a :func:`point_loop`) over every point: ``per_point`` are the
+    positions of the per-point arrays among ``args`` (first axis the points); from
+    :data:`PARALLEL_MIN_POINTS` points on, they are cut into one contiguous slice per core,
+    each run by a thread of a shared pool (the loop releases the GIL)."""
+    global _POOL
+    n = len(args[per_point[0]])
+    workers = min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1, 8)
+    if n < PARALLEL_MIN_POINTS or workers < 2:
+        loop(*args)
+        return
+    if _POOL is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="hev-ems")
+    cuts = [n * i // workers for i in range(workers + 1)]
+    jobs = [_POOL.submit(loop, *(a[lo:hi] if i in per_point else a for i, a in enumerate(args)))
+            for lo, hi in zip(cuts[:-1], cuts[1:])]
+    for j in jobs:
+        j.result()
 
 
 def entry_point(dispatcher, *args):

@@ -10,7 +10,7 @@ compile time, so the loops here serve every registered topology.
 """
 from numba.extending import overload
 
-from ..jit import noalloc
+from ..jit import noalloc, point_loop
 from . import conventional, parallel, power_split, series
 
 _POINTS = {}
@@ -46,7 +46,7 @@ register_topology(series.SeriesRecord, series.point)
 register_topology(power_split.PowerSplitRecord, power_split.point)
 
 
-@noalloc
+@point_loop
 def points(rec, mode, w_wheel, t_wheel, a, b, gear, out):
     """:func:`operating_point` at every point of the flat arrays into ``out[k]``."""
     for k in range(w_wheel.size):

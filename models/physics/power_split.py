@@ -11,7 +11,7 @@ feasible point).
 
 import numpy as np
 
-from ..jit import njit, noalloc
+from ..jit import njit, noalloc, point_loop
 from . import engine as E
 from . import machine as M
 from .driveline import stage_in, stage_out
@@ -221,7 +221,7 @@ def row(ps, w_wheel, t_wheel, powers, fuel, order, ok, out):
             operating_point(ps, w_wheel, t_wheel, powers[j], cand[0], np.nan, out[j])
 
 
-@noalloc
+@point_loop
 def points_tabled(ps, w_wheel, t_wheel, power_index, powers, fuel, order, ok, out):
     """The default operating point at every point of the flat arrays, the engine power of
     point ``k`` being ``powers[power_index[k]]``, with the candidate tables of

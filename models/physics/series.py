@@ -1,6 +1,6 @@
 """Series hybrid's operating point (equations: :mod:`models.topologies.series`)."""
 
-from ..jit import noalloc
+from ..jit import noalloc, point_loop
 from . import engine as E
 from . import machine as M
 from .driveline import stage_in, stage_out
@@ -148,7 +148,7 @@ def genset_table(s, powers, on, w_e, t_e, fuel, p_gen, flags):
         on[j], w_e[j], t_e[j], fuel[j], p_gen[j], flags[j] = genset(s, powers[j], 0.0, 0.0, False)
 
 
-@noalloc
+@point_loop
 def points_tabled(s, w_wheel, t_wheel, power_index, on, w_e, t_e, fuel, p_gen, flags, out):
     """The operating point on the genset's line at every point of the flat arrays, the
     genset of point ``k`` being row ``power_index[k]`` of the :func:`genset_table` (a grid

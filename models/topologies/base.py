@@ -26,7 +26,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from ..errors import CycleInfeasibleError
-from ..jit import entry_point
+from ..jit import entry_point, run_threaded
 from ..physics import evaluate as kernels
 from ..physics.limits import BATTERY_CURRENT, BATTERY_POWER, SOC_WINDOW, Infeasible
 from ..physics.point import N_OUT, POINT_FIELDS
@@ -345,7 +345,8 @@ class Powertrain(abc.ABC):
         mode, *args = self._point_args(step, controls)
         w, t, a, b, gear = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in args))
         rows = np.empty((w.size, N_OUT))
-        kernels.points(self.record, int(mode), flat(w), flat(t), flat(a), flat(b), flat(gear, np.int64), rows)
+        run_threaded(kernels.points, (self.record, int(mode), flat(w), flat(t), flat(a), flat(b),
+                                      flat(gear, np.int64), rows), per_point=(2, 3, 4, 5, 6, 7))
         return operation_from_rows(rows, w.shape)
 
     def point(self, w_wheel: float, t_wheel: float, gear: int, controls) -> PointOperation:

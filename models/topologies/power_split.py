@@ -32,6 +32,7 @@ import functools
 
 import numpy as np
 
+from ..jit import run_threaded
 from ..physics import power_split as physics
 from ..physics.point import N_OUT
 from ..physics.power_split import PowerSplitRecord
@@ -124,7 +125,8 @@ class PowerSplit(Powertrain):
         powers, index = np.unique(flat(p), return_inverse=True)
         tabs = self._candidate_tables(powers)
         rows = np.empty((w.size, N_OUT))
-        physics.points_tabled(self.record, flat(w), flat(t), flat(index, np.int64), powers, *tabs, rows)
+        run_threaded(physics.points_tabled, (self.record, flat(w), flat(t), flat(index, np.int64), powers, *tabs, rows),
+                     per_point=(1, 2, 3, 8))
         return operation_from_rows(rows, w.shape)
 
     def _candidate_tables(self, powers):

@@ -24,6 +24,7 @@ import functools
 import numpy as np
 
 from ..components.engine import optimal_line
+from ..jit import run_threaded
 from ..physics.limits import ENGINE_TORQUE_ATOL
 from ..physics.point import N_OUT
 from ..physics.series import SeriesRecord, genset_table, genset_torque_loop, points_tabled
@@ -126,5 +127,6 @@ class Series(Powertrain):
         table = (np.empty(n, np.bool_), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n, np.int64))
         genset_table(self.record, powers, *table)
         rows = np.empty((w.size, N_OUT))
-        points_tabled(self.record, flat(w), flat(t), flat(index, np.int64), *table, rows)
+        run_threaded(points_tabled, (self.record, flat(w), flat(t), flat(index, np.int64), *table, rows),
+                     per_point=(1, 2, 3, 10))
         return operation_from_rows(rows, w.shape)

@@ -74,8 +74,20 @@ def test_unwritable_cache_directory_falls_back_with_a_warning(monkeypatch, tmp_p
         jit.cache_dir.cache_clear()
 
 
-def test_source_stamp_covers_every_module_of_the_toolbox():
-    """A kernel inlines functions of other files: its cache must depend on all of them."""
+def test_source_stamp_covers_every_source_compiled_code_can_depend_on():
+    """A kernel inlines functions of other files: its cache depends on every file that
+    defines compiled functions (imports numba or the toolbox's jit) and on all of
+    models/physics (constants too), and on no other (editing a report recompiles nothing)."""
+    import re
+
     files = [f for p in PACKAGES for f in p.rglob("*.py")]
-    assert len(files) > 30
+    kernel_files = {f for f in files if re.search(r"^\s*(from\s+numba|import\s+numba|from\s+\S*jit\s+import)",
+                                                  f.read_text(), re.M)}
+    stamped = {f for f in files if jit._kernel_source(f, f.read_bytes())}
+    assert kernel_files <= stamped
+    assert {f for f in files if "physics" in f.parts} <= stamped
+    for name in ("ems/ecms/policy.py", "ems/dp/kernels.py", "models/physics/limits.py", "models/topologies/base.py"):
+        assert jit._ROOT / name in stamped, name
+    for name in ("ems/report/html.py", "ems/cli.py", "ems/study.py", "cycles/io.py"):
+        assert jit._ROOT / name not in stamped, name
     assert len(jit.source_stamp()) == 64
