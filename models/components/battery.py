@@ -166,6 +166,9 @@ class Battery(abc.ABC):
         :class:`models.physics.battery.BatteryPoint`)."""
         return self._step_kernel(self.record, float(soc), float(power_W), float(dt_s))
 
+    def __getstate__(self):  # compiled entry points do not pickle: found again on demand
+        return {k: v for k, v in self.__dict__.items() if not k.endswith("_kernel")}
+
     @functools.cached_property
     def _step_kernel(self):
         return entry_point(physics.step, self.record, 0.5, 0.0, 1.0)

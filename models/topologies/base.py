@@ -358,6 +358,9 @@ class Powertrain(abc.ABC):
         kernel(self.record, int(mode), float(w_wheel), float(t_wheel), float(a), float(b), int(g), out)
         return PointOperation._make(out.tolist())
 
+    def __getstate__(self):  # compiled entry points do not pickle: found again on demand
+        return {k: v for k, v in self.__dict__.items() if not k.endswith("_kernel")}
+
     @functools.cached_property
     def _point_kernel(self):
         """(compiled one-point kernel for this record type, its output buffer)."""

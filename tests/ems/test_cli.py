@@ -65,7 +65,7 @@ def test_run_exit_codes(capsys, tmp_path):
     assert "reachable only from an initial SOC" in capsys.readouterr().out
     # 2: bad input, one line naming the setting / the file suffix
     assert main(["run", "--vehicle", "prius", "--cycle", "ECE", "--set", "soc_grid=3"]) == 2
-    assert "no setting(s) ['soc_grid']" in capsys.readouterr().err
+    assert "unknown setting 'soc_grid'" in capsys.readouterr().err
     assert main(["run", "--vehicle", "prius", "--cycle", "ECE", "--out", str(tmp_path / "x.xlsx")]) == 2
     assert ".csv or .parquet" in capsys.readouterr().err
 

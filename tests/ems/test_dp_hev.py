@@ -142,7 +142,7 @@ def test_policy_from_cost_to_go_reproduces_the_forward_pass(prius_ece):
 def test_settings_are_validated():
     with pytest.raises(ems.SettingsError, match="soc_points"):
         ems.DynamicProgramming(soc_points=3)
-    with pytest.raises(ems.SettingsError, match="no setting"):
+    with pytest.raises(ems.SettingsError, match="unknown setting"):
         ems.DynamicProgramming(soc_grid=3)
     with pytest.raises(ems.SettingsError, match="backend"):
         ems.DynamicProgramming(backend="cuda")

@@ -118,7 +118,7 @@ def test_conventional_car_and_errors(ece):
         OptimalControl(fit_points=2)
     with pytest.raises(SettingsError, match="tol = 0.0 is below"):
         OptimalControl(tol=0.0)
-    with pytest.raises(SettingsError, match="no setting"):
+    with pytest.raises(SettingsError, match="unknown setting"):
         OptimalControl(degree=3)
     # an unreachable SOC target: DP (which fixes the engine pattern) has no solution, and says so
     far = ems.Problem(vehicle="prius", cycle="ECE", soc_init=0.42, soc_final=0.79)

@@ -112,7 +112,8 @@ def test_small_matrix_end_to_end(tmp_path, capsys):
     assert df["forward_passed"].all()
     html = (out / "report.html").read_text()
     assert html.count("<img") == 1 and "data:image/png;base64," in html  # the ECE bar chart, embedded
-    assert "Forward validation verdicts" in html and "<table" in html and "Is the parallel HEV" not in html
+    assert "Forward validation" in html and "pass / FAIL per run" in html and "<table" in html
+    assert "Is the parallel HEV" not in html
     assert (out / "fuel_ECE.png").stat().st_size > 1000
     ts = sorted(p.name for p in (out / "timeseries").iterdir())
     assert "prius_ECE_dp.csv" in ts and "prius_ECE_dp_forward.csv" in ts and len(ts) == 8
