@@ -23,9 +23,9 @@ STRATEGY_COLORS = {
     "aecms": "#2ca02c",       # green
     "thermostat": "#d62728",  # red
     "rules": "#9467bd",       # purple
-    "ocp": "#8c564b",         # brown
+    "ocp": "#17becf",         # cyan
 }
-_OTHER = ("#e377c2", "#7f7f7f", "#bcbd22", "#17becf", "#aec7e8", "#ffbb78", "#98df8a", "#ff9896")
+_OTHER = ("#e377c2", "#7f7f7f", "#bcbd22", "#8c564b", "#aec7e8", "#ffbb78", "#98df8a", "#ff9896")
 
 
 def strategy_color(label: str) -> str:

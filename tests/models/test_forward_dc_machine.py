@@ -113,6 +113,7 @@ def test_closed_loop_current_follows_the_first_order_response():
     assert np.max(np.abs(i[1:] - iref[:-1])) > 1.0  # the lag is there
 
 
+@pytest.mark.slow  # a whole-cycle closed-loop run
 def test_books_close_with_the_magnetic_energy():
     r = run()
     b = r.books
