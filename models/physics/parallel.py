@@ -91,6 +91,8 @@ def operating_point(pr, w_wheel, t_wheel, p_e, x, out):
         w_s = w_tx_in
     else:
         w_s = w_free if fuelled else w_tx_in
+    if slip and t_s < 0:  # a slipping clutch passes torque from its faster (engine) side only:
+        t_s = 0.0  # no braking through it, the friction brakes take the wheels' braking
     if not engaged:
         w_s = w_free if fuelled else 0.0
     dragged = (not fuelled) and (not pr.engine_clutch) and engaged and (w_tx_in >= launch)

@@ -21,7 +21,9 @@ shaft speed ``w_s = r w_out`` (clutch slips to ``w_s = max(w_s, launch speed)`` 
 engine is fuelled or must turn; at standstill the driveline clutch is open and the engine
 may charge through the motor); shaft torque ``T_s = stage(T_out, r, eta_tx)``;
 ``T_e = P_e / w_s``; motor (speed ratio ``r_m`` to the shaft) ``w_m = r_m w_s``,
-``T_m = (T_s - T_e) / r_m``. When braking with the engine unfuelled the motor regenerates
+``T_m = (T_s - T_e) / r_m``. A slipping clutch (``w_s > r w_out``) transmits torque from the
+engine side only, ``T_s >= 0``: braking while it slips is done by the friction brakes (the
+clutch loss ``T_s (w_s - r w_out)`` is never negative). When braking with the engine unfuelled the motor regenerates
 down to its generating limit and ``max_regen_power``, the friction brakes take the rest.
 Bus power ``P_bus = P_el,m(w_m, T_m) + P_aux``.
 """

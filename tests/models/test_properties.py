@@ -114,13 +114,13 @@ def controls_for(draw, veh):
     elif "cvt_ratio" in pt.control_names:
         cvt = d["cvt"]
         controls["cvt_ratio"] = _column([draw(st.floats(cvt.ratio_min, cvt.ratio_max)) for _ in range(N_CONTROLS)])
-    elif pt.kind == "power_split":
-        controls["engine_speed_rad_s"] = _column(
-            [draw(st.floats(e.min_speed_rad_s, e.max_speed_rad_s)) for _ in range(N_CONTROLS)])
-    elif pt.kind == "series":  # an explicit engine point instead of the genset power
+    elif "engine_torque_Nm" in pt.control_names:  # series: an explicit engine point instead of the genset power
         w = np.array([draw(st.floats(e.min_speed_rad_s, e.max_speed_rad_s)) for _ in range(N_CONTROLS)])
         t = np.array([draw(frac) for _ in range(N_CONTROLS)]) * e.max_torque(w)
         controls = {"engine_speed_rad_s": _column(w), "engine_torque_Nm": _column(t)}
+    elif "engine_speed_rad_s" in pt.control_names:  # power split: the engine speed
+        controls["engine_speed_rad_s"] = _column(
+            [draw(st.floats(e.min_speed_rad_s, e.max_speed_rad_s)) for _ in range(N_CONTROLS)])
     return controls
 
 
@@ -139,14 +139,6 @@ def _check_books(op, v):
     assert np.all(np.isfinite(res[feasible])), "a feasible point has non-finite books"
     bad = np.isfinite(res) & np.isfinite(scale) & (np.abs(res) > BOOKS_REL * scale)
     assert not bad.any(), f"books do not close: residual {res[bad][:3]} W at flow scale {scale[bad][:3]} W"
-
-
-def _known_negative_clutch_loss(veh, v):
-    """Where the parallel model books a negative clutch loss (see the xfail test below): the
-    engine fuelled while the wheels brake, the clutch slipping with the shaft torque < 0."""
-    if veh.topology != "parallel":
-        return np.zeros(v["infeasible"].shape, dtype=bool)
-    return v["engine_on"] & (v["wheel_power_W"] < 0) & (v["clutch_loss_W"] < 0)
 
 
 def _check_limits(veh, v):
@@ -170,11 +162,9 @@ def _check_limits(veh, v):
         assert np.all(i >= -b.max_charge_current_A * (1 + CURRENT_REL)), "charge current above its limit"
         soc_next = v["soc_next"][ok]
         assert np.all((soc_next >= b.soc_min - SOC_TOL) & (soc_next <= b.soc_max + SOC_TOL)), "next SOC out of window"
-    known = _known_negative_clutch_loss(veh, v)
     for name in LOSSES:
         if name in v:
-            check = ok & ~known if name == "clutch_loss_W" else ok
-            assert np.all(v[name][check] >= -LOSS_TOL_W), f"{name} < 0: {v[name][check].min()} W"
+            assert np.all(v[name][ok] >= -LOSS_TOL_W), f"{name} < 0: {v[name][ok].min()} W"
 
 
 @pytest.mark.parametrize("name", VEHICLES)
@@ -198,11 +188,18 @@ def test_books_close_and_feasible_points_respect_the_limits(name, data):
     _check_limits(veh, v)
 
 
-@pytest.mark.xfail(strict=True, reason="parallel model: a slipping clutch with the engine fuelled while the wheels "
-                                       "brake transmits a negative torque and books a negative clutch loss")
-def test_parallel_clutch_loss_while_braking_with_the_engine_on():
+def test_parallel_clutch_slipping_while_braking_with_the_engine_on():
     # found by the property test above: ECE t = 23 s (15 -> 10 km/h), engine fuelled at 2 kW,
-    # the shaft below the engine's launch speed, so the clutch slips; it is reported feasible
+    # the shaft below the engine's launch speed, so the clutch slips. A slipping clutch passes
+    # torque from the faster engine side only: no braking torque through it, no negative loss;
+    # the motor takes the engine's torque and the friction brakes the wheels' braking.
     veh = models.load_vehicle("parallel_hev")
-    op = veh.powertrain.evaluate(veh.powertrain.demand(_ece())[23], {"engine_power_W": [2000.0]}, soc=0.6)
-    assert op.infeasible[0] != 0 or op.clutch_loss_W[0] >= -LOSS_TOL_W
+    step = veh.powertrain.demand(_ece())[23]
+    op = veh.powertrain.evaluate(step, {"engine_power_W": [2000.0]}, soc=0.6)
+    assert float(np.asarray(step.wheel_torque_Nm)) < 0 and op.engine_on[0]
+    assert op.clutch_loss_W[0] == pytest.approx(0.0, abs=1e-9)
+    ratio = veh.powertrain.motor_ratio  # the motor takes the engine's whole torque (charging)
+    assert op.motor_torque_Nm[0] < 0
+    assert op.motor_torque_Nm[0] == pytest.approx(-op.engine_torque_Nm[0] / ratio, rel=1e-12)
+    # all the wheels' braking power by the friction brakes
+    assert op.friction_brake_power_W[0] == pytest.approx(-float(np.asarray(step.wheel_power_W)), rel=1e-12)
