@@ -521,8 +521,8 @@ class OptimalControl(Strategy):
         from .dp import DynamicProgramming
 
         st = self._settings
-        return DynamicProgramming(soc_points=st["dp_soc_points"],
-                                  control_points=st["dp_control_points"])._solve(problem)
+        return DynamicProgramming(soc_points=st["dp_soc_points"], control_points=st["dp_control_points"],
+                                  decide_gear=False)._solve(problem)  # one continuous control: the engine power
 
     def powertrain(self, problem):
         """The powertrain the fits sample: the vehicle's, except that the power split picks

@@ -136,14 +136,15 @@ class Problem:
             self.vehicle.powertrain.check_cycle(self.demand)
             self._tables["_checked"] = True
 
-    def table(self, control_points: int):
-        """The SOC-independent powertrain part on the default control grid (cached), see
+    def table(self, control_points: int, decisions: bool = True):
+        """The SOC-independent powertrain part on the grid dynamic programming and ECMS decide
+        on (``decisions=False``: the default grid of the engine power alone) (cached), see
         :class:`ems.table.ControlTable`."""
         from .table import ControlTable
 
-        key = ("table", int(control_points))
+        key = ("table", int(control_points), bool(decisions))
         if key not in self._tables:
-            self._tables[key] = ControlTable.build(self, int(control_points))
+            self._tables[key] = ControlTable.build(self, int(control_points), bool(decisions))
         return self._tables[key]
 
     def describe(self) -> str:

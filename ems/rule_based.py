@@ -199,7 +199,8 @@ class RulePolicy(abc.ABC):
     def fast(self) -> Candidates:
         """Candidates over the problem's cycle (built once, on the problem's cached table)."""
         if self._fast is None:
-            self._fast = self.candidates(self.problem.demand.steps, self.problem.table(self.control_points))
+            self._fast = self.candidates(self.problem.demand.steps,
+                                         self.problem.table(self.control_points, decisions=False))
         return self._fast
 
     def _match(self, demand):

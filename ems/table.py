@@ -10,8 +10,12 @@ over the SOC values; this table holds that first part:
     infeasible[k, j]   bit mask of :class:`models.Infeasible` reasons (0 = feasible)
     engine_on[k, j]    engine fuelled / running
 
-Controls are the topology's default grid (``Powertrain.control_grid(n)``), one column per
-value; a vehicle with nothing to control (the conventional car) has a single column.
+Controls are the grid the topology decides on (``Powertrain.decision_grid(n)``: its default
+grid, or, for a manual parallel hybrid, engine loads from 0 to full load, in every gear
+unless the cycle prescribes the gears),
+one column per value or combination; ``decisions=False`` takes the default grid of the engine
+(genset) power alone (``Powertrain.control_grid(n)``, what the rule-based strategies use). A
+vehicle with nothing to control (the conventional car) has a single column.
 """
 from __future__ import annotations
 
@@ -44,12 +48,14 @@ class ControlTable:
         return {n: np.asarray(v)[j] for n, v in self.controls.items()}
 
     @classmethod
-    def build(cls, problem, control_points: int) -> ControlTable:
-        """Evaluate the powertrain of ``problem.vehicle`` on its control grid of
-        ``control_points`` values per control, for every step of ``problem.cycle``."""
+    def build(cls, problem, control_points: int, decisions: bool = True) -> ControlTable:
+        """Evaluate the powertrain of ``problem.vehicle`` on its grid of ``control_points``
+        values per control (module docstring), for every step of ``problem.cycle``."""
         pt = problem.vehicle.powertrain
         demand = problem.demand
-        grid = {n: np.ravel(np.asarray(v, dtype=float)) for n, v in pt.control_grid(control_points).items()}
+        raw = (pt.decision_grid(control_points, not demand.gear_schedule) if decisions
+               else pt.control_grid(control_points))
+        grid = {n: np.ravel(np.asarray(v, dtype=float)) for n, v in raw.items()}
         n_u = next(iter(grid.values())).size if grid else 1
         n = demand.n_steps
         out = {k: np.empty((n, n_u), dtype=t) for k, t in

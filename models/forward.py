@@ -385,7 +385,8 @@ class ForwardModel:
             state = {"soc": L.soc_i, "engine_on": eng.state == "on", "speed_mps": L.v, "time_s": t}
             # strategy: every decision interval, on the measured state and the actual demand
             if L.controls is None or t >= L.next_decision - 1e-9:
-                L.controls = dict(policy(t, state, step.demand(horizon)))
+                L.controls = self.pt.power_controls(policy(t, state, step.demand(horizon)), step.w_wheel,
+                                                    step.t_wheel, step.gear)
                 L.next_decision = t + s.decision_interval_s
                 count["decisions"] += 1
             start_W = eng.advance(L.controls, h, L.v, count, L.books)
@@ -462,7 +463,8 @@ class ForwardModel:
         conventional = self.pt.power_control is None
         out = self._attempt(step, L.controls, eng, soc_i, h, start_W)
         if not out.ok and not conventional:  # the held control fails: decide again here
-            L.controls = dict(policy(step.t, state, step.demand(self.s.decision_horizon_s)))
+            L.controls = self.pt.power_controls(policy(step.t, state, step.demand(self.s.decision_horizon_s)),
+                                                step.w_wheel, step.t_wheel, step.gear)
             count["redecisions"] += 1
             eng.stop_if_off(L.controls)
             out = self._attempt(step, L.controls, eng, soc_i, h, start_W)

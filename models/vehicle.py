@@ -229,7 +229,8 @@ def build_drivetrain(topology: str, sec: dict) -> dict:
                                    _number(sec, "reduction_efficiency", w, default=1.0))
     if "sun_teeth" in sec:
         d["planetary"] = PlanetaryGear(int(sec["sun_teeth"]), int(sec["ring_teeth"]))
-    d["shift_speed_rad_s"] = _number(sec, "shift_speed_rpm", w, default=2000.0, positive=True) * RPM
+    if "shift_speed_rpm" in sec:  # else the WLTP's (models.topologies.conventional.wltp_min_drive_speed)
+        d["shift_speed_rad_s"] = _number(sec, "shift_speed_rpm", w, positive=True) * RPM
     d["engine_clutch"] = bool(sec.get("engine_clutch", True))
     d["motor_ratio"] = _number(sec, "motor_ratio", w, default=1.0, positive=True)
     d["max_regen_power_W"] = _number(sec, "max_regen_power_W", w, default=float("inf"), positive=True) \

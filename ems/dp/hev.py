@@ -113,6 +113,10 @@ class DynamicProgramming(Strategy):
         Final-constraint treatment (:mod:`ems.dp.core`).
     backend : {"numba", "numpy"}
         Compiled kernel, or the generic numpy core (reference; slow).
+    decide_gear : bool
+        Manual gearbox (the Insight): decide the gear and the engine load, the fraction of
+        full load (True, default: :meth:`models.topologies.Powertrain.decision_grid`), or the
+        engine power in the shift rule's gears (False). No effect on other topologies.
 
     Examples
     --------
@@ -128,7 +132,7 @@ class DynamicProgramming(Strategy):
 
     name = "dp"
     defaults = {"soc_points": 401, "control_points": 101, "engine_state": "auto", "start_penalty_g": None,
-                "min_on_time_s": 0.0, "boundary": "line", "backend": "numba"}
+                "min_on_time_s": 0.0, "boundary": "line", "backend": "numba", "decide_gear": True}
 
     def _check_settings(self, s):
         check_setting(s, "soc_points", low=11, high=100_001, integer=True)
@@ -138,6 +142,7 @@ class DynamicProgramming(Strategy):
         check_setting(s, "min_on_time_s", low=0.0, high=600.0)
         check_setting(s, "boundary", choices=("line", "none"))
         check_setting(s, "backend", choices=("numba", "numpy"))
+        check_setting(s, "decide_gear", choices=(True, False))
 
     # -- the algorithm -----------------------------------------------------------------
     def _start_penalty(self, problem) -> float:
@@ -156,7 +161,7 @@ class DynamicProgramming(Strategy):
     def backward(self, problem) -> DPTables:
         """Backward recursion: cost-to-go and boundary lines for ``problem``."""
         s = self._settings
-        table = problem.table(s["control_points"])
+        table = problem.table(s["control_points"], s["decide_gear"])
         b = problem.vehicle.battery
         if b is None:
             raise SettingsError(f"vehicle '{problem.vehicle.name}' has no battery: there is no SOC to optimise")
@@ -170,7 +175,7 @@ class DynamicProgramming(Strategy):
     def _solve(self, problem) -> Plan:
         s = self._settings
         if problem.vehicle.battery is None:  # nothing to split: the single control column
-            table = problem.table(s["control_points"])
+            table = problem.table(s["control_points"], s["decide_gear"])
             return Plan(controls={k: v[np.zeros(problem.n_steps, int)] for k, v in table.controls.items()},
                         info={"grid_cells": int(problem.n_steps * table.n_controls)},
                         policy=functools.partial(fixed_policy, no_control))

@@ -45,19 +45,22 @@ from .tables import interp
 #: (manual); tx_eta: transmission efficiency; final drive ratio / efficiency; engine_clutch;
 #: motor_ratio (motor / shaft speed); max_regen [W]; aux electrical power [W]; the engine's
 #: optimal operating line (ool_power [W] -> ool_speed [rad/s]); off_ratios: the CVT ratios
-#: tried with the engine unfuelled
+#: tried with the engine unfuelled; min_drive: per gear, the lowest shaft speed [rad/s] in
+#: motion of a gear given as a control (manual)
 ParallelRecord = record("ParallelRecord", "engine motor is_cvt ratio_min ratio_max gear_ratios n_gears tx_eta "
                                               "fd_ratio fd_eta engine_clutch motor_ratio max_regen aux ool_power "
-                                              "ool_speed off_ratios")
+                                              "ool_speed off_ratios min_drive")
 
 
 @noalloc
-def operating_point(pr, w_wheel, t_wheel, p_e, x, out):
-    """The operating point at engine power ``p_e`` [W] and CVT ratio or gear ``x`` into ``out``."""
+def operating_point(pr, w_wheel, t_wheel, p_e, x, out, load=False):
+    """The operating point at engine power ``p_e`` [W] and CVT ratio or gear ``x`` into ``out``;
+    with ``load``, ``p_e`` is the engine load instead: the fraction (0..1) of the full-load
+    torque at the engine's speed (manual gearbox only)."""
     e, m = pr.engine, pr.motor
     idle = e.idle
     flags = 0
-    if p_e < 0:
+    if p_e < 0 or (load and (p_e > 1.0 or pr.is_cvt)):
         flags |= CONTROL_RANGE
     fuelled = p_e > 0
     if pr.is_cvt:
@@ -98,7 +101,9 @@ def operating_point(pr, w_wheel, t_wheel, p_e, x, out):
     dragged = (not fuelled) and (not pr.engine_clutch) and engaged and (w_tx_in >= launch)
     stopped_nc = (not fuelled) and (not pr.engine_clutch) and (not dragged)
     w_e = w_s if (fuelled or dragged) else 0.0
-    if fuelled:
+    if fuelled and load:
+        t_e = min(p_e, 1.0) * E.max_torque(e, w_e)
+    elif fuelled:
         t_e = p_e / w_e if w_e > 0 else np.nan
     else:
         t_e = 0.0
@@ -180,12 +185,25 @@ def default_cvt_point(pr, w_wheel, t_wheel, p_e, out):
 
 
 @noalloc
+def chosen_gear_point(pr, w_wheel, t_wheel, a, gear, out, load):
+    """:func:`operating_point` in a gear given as a control (manual): infeasible
+    (``ENGINE_SPEED``) where the shaft turns below the gear's ``min_drive`` speed while moving."""
+    operating_point(pr, w_wheel, t_wheel, a, gear, out, load)
+    g = int(gear)
+    if w_wheel > 0 and 1 <= g <= pr.n_gears and w_wheel * pr.fd_ratio * pr.gear_ratios[g - 1] < pr.min_drive[g - 1]:
+        out[O_FLAGS] = float(int(out[O_FLAGS]) | ENGINE_SPEED)
+
+
+@noalloc
 def point(pr, mode, w_wheel, t_wheel, a, b, gear, out):
-    """Generic operating point: engine power ``a``; ``mode`` 1: CVT ratio or gear ``b``
-    given; else the default CVT ratio, or the step's ``gear``."""
-    if mode == 1:
-        operating_point(pr, w_wheel, t_wheel, a, b, out)
-    elif pr.is_cvt:
+    """Generic operating point: engine power ``a`` (``mode`` 0, 1) or engine load ``a``
+    (``mode`` 2, 3: fraction of full-load torque, manual gearbox); ``mode`` 1 and 3: CVT
+    ratio or gear ``b`` given; else the default CVT ratio, or the step's ``gear``."""
+    if (mode == 1 or mode == 3) and not pr.is_cvt:
+        chosen_gear_point(pr, w_wheel, t_wheel, a, b, out, mode == 3)
+    elif mode == 1 or mode == 3:
+        operating_point(pr, w_wheel, t_wheel, a, b, out, mode == 3)
+    elif pr.is_cvt and mode == 0:
         default_cvt_point(pr, w_wheel, t_wheel, a, out)
     else:
-        operating_point(pr, w_wheel, t_wheel, a, float(gear), out)
+        operating_point(pr, w_wheel, t_wheel, a, float(gear), out, mode == 2)

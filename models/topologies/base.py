@@ -75,6 +75,8 @@ class Demand:
     cycle_name: str
     steps: StepDemand
     road_load: object
+    #: the cycle prescribes the gears (R83 for the NEDC): a manual gearbox follows them
+    gear_schedule: bool = False
 
     @property
     def n_steps(self) -> int:
@@ -283,7 +285,7 @@ class Powertrain(abc.ABC):
                            acceleration_mps2=rl.acceleration_mps2, wheel_speed_rad_s=rl.wheel_speed_rad_s,
                            wheel_torque_Nm=rl.wheel_torque_Nm, gear=np.full(rl.time_s.size, -1))
         steps = replace(steps, gear=self.gears(cycle, steps))
-        demand = Demand(cycle_name=cycle.name, steps=steps, road_load=rl)
+        demand = Demand(cycle_name=cycle.name, steps=steps, road_load=rl, gear_schedule=cycle.gear is not None)
         if check:
             self.check_cycle(demand)
         return demand
@@ -399,11 +401,26 @@ class Powertrain(abc.ABC):
     def control_grid(self, n: int = 21) -> dict:
         """A default grid of ``n`` values per control (dict of broadcastable arrays)."""
 
+    def power_controls(self, controls, w_wheel: float, t_wheel: float, gear: int) -> dict:
+        """``controls`` (a mapping) with the engine's command as a power [W] (what the forward
+        model's engine follows): a copy, where a topology has relative controls converted at
+        this wheel speed [rad/s], wheel torque [N m] and gear."""
+        return dict(controls)
+
+    def decision_grid(self, n: int = 21, choose_gear: bool = True) -> dict:
+        """The grid dynamic programming and ECMS decide on (:class:`ems.table.ControlTable`):
+        flat arrays of equal length, one column per combination; :meth:`control_grid` unless
+        a topology decides on more (the manual parallel hybrid: engine load, and the gear
+        where ``choose_gear``)."""
+        return self.control_grid(n)
+
     # -- can the vehicle follow the cycle? ---------------------------------------------
-    def can_deliver(self, step: StepDemand, n: int = 21) -> np.ndarray:
-        """Per interval (first axis): is some control on the default grid feasible with the
-        battery at its most powerful SOC (window and charge limits ignored)?"""
-        grid = self.control_grid(n)
+    def can_deliver(self, step: StepDemand, n: int = 21, choose_gear: bool = True) -> np.ndarray:
+        """Per interval (first axis): is some control on the decision grid
+        (:meth:`decision_grid`: for a manual parallel hybrid full load included, in every gear
+        where ``choose_gear``) feasible with the battery at its most powerful SOC (window and
+        charge limits ignored)?"""
+        grid = self.decision_grid(n, choose_gear)
         grid = {k: np.asarray(v)[None, ...] for k, v in grid.items()}
         step_b = StepDemand(**{f.name: np.asarray(getattr(step, f.name))[:, None] for f in fields(StepDemand)})
         op = self._evaluate(step_b, grid)
@@ -419,7 +436,8 @@ class Powertrain(abc.ABC):
         asks for more than the powertrain can give, naming the time, the power asked and
         the power available."""
         steps = demand.steps
-        ok = self.can_deliver(steps, n)
+        choose = not demand.gear_schedule
+        ok = self.can_deliver(steps, n, choose)
         if np.all(ok):
             return
         bad = np.flatnonzero(~ok)
@@ -427,10 +445,11 @@ class Powertrain(abc.ABC):
         lo, hi = np.zeros(bad.size), np.ones(bad.size)
         for _ in range(25):
             mid = 0.5 * (lo + hi)
-            good = self.can_deliver(sub.scaled(mid), n)
+            good = self.can_deliver(sub.scaled(mid), n, choose)
             lo = np.where(good, mid, lo)
             hi = np.where(good, hi, mid)
         k = int(bad[0])
+        any_gear = " in any gear" if "gear" in self.decision_grid(2, choose) else ""
         asked = float(steps.wheel_power_W[k])
         avail = float(lo[0] * asked)
         v_kmh = float(steps.speed_mps[k]) * 3.6
@@ -439,6 +458,6 @@ class Powertrain(abc.ABC):
             f"at t = {float(steps.time_s[k]):g} s: "
             f"the cycle asks {asked / 1e3:.1f} kW at the wheels ({v_kmh:.1f} km/h, "
             f"{float(steps.acceleration_mps2[k]):.2f} m/s^2), the powertrain delivers at most "
-            f"{avail / 1e3:.1f} kW there"
+            f"{avail / 1e3:.1f} kW there{any_gear}"
             + (f"; {bad.size - 1} more interval(s) fail" if bad.size > 1 else ""),
             time_s=float(steps.time_s[k]), power_asked_W=asked, power_available_W=avail)

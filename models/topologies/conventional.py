@@ -4,8 +4,10 @@ Backward evaluation of one interval (speeds [rad/s], torques [N m]):
 
 * gear ``g``: the ``gear`` control if given, else the cycle's gear schedule (R83 for the
   NEDC; a gear-change or clutch-open sample while the car needs traction keeps the last
-  engaged gear), else a speed-based shift rule: the highest gear that keeps the engine at or
-  above ``shift_speed`` and below 90 % of full-load torque (first gear otherwise).
+  engaged gear), else a speed-based shift rule (:func:`shift_gears`): the highest gear that
+  keeps the engine at or above ``shift_speed`` and below 90 % of full-load torque (else the
+  gear of largest torque reserve). ``shift_speed`` defaults to the WLTP's lowest engine
+  speed in motion for gears above 2 (:func:`wltp_min_drive_speed`).
 * ``w_gb = w_wheel r_fd r_g``; ``T_gb = stage(stage(T_wheel, r_fd, eta_fd), r_g, eta_gb)``.
 * standstill, neutral, or below idle speed while not driving: the clutch is open, the
   engine idles at ``idle_speed`` and gives only the auxiliary torque; the friction brakes
@@ -47,13 +49,33 @@ def schedule_gears(cycle_gear, wheel_torque_Nm, speed_mps) -> np.ndarray:
     return np.where(need, fill, g)
 
 
+def wltp_min_drive_speed(engine) -> float:
+    """Lowest engine speed [rad/s] in motion of the WLTP gear-shift procedure for gears above
+    the second: ``n_min_drive = n_idle + 0.125 (s - n_idle)`` with ``s`` the rated speed, the
+    lowest speed of the full-load curve's maximum power (UNECE GTR No. 15, Annex 2,
+    paragraph 2(k) (c) of the 2014 text; WLTP-08-14e). The shift rule's default upshift speed:
+    the speed a type-approval test driver of a manual car holds at least."""
+    w = np.linspace(engine.idle_speed_rad_s, engine.max_speed_rad_s, 2001)
+    p = w * np.asarray(engine.max_torque(w))
+    s = float(w[np.flatnonzero(p >= p.max() * (1 - 1e-9))[0]])
+    return engine.idle_speed_rad_s + 0.125 * (s - engine.idle_speed_rad_s)
+
+
+#: the shift rule's torque reserve: the highest gear whose asked torque is at most this
+#: fraction of what the engine (and the machine on its shaft) can give
+SHIFT_TORQUE_FRACTION = 0.9
+
+
 def shift_gears(engine, gearbox, final_drive, shift_speed_rad_s, steps, aux_W=0.0, extra_torque=None) -> np.ndarray:
     """Gear per interval for cycles without a schedule (an economy-minded driver).
 
     The highest gear that keeps the engine between ``shift_speed_rad_s`` and its top speed
-    with the torque asked below 90 % of full load; where no gear does, the gear with the
-    largest torque reserve among those within the speed range (first gear if none).
-    ``extra_torque(w)`` adds a machine's torque on the same shaft (parallel hybrids).
+    with the torque asked at most :data:`SHIFT_TORQUE_FRACTION` of what is available; where
+    no gear does, the gear within the speed range where the available torque exceeds the
+    asked torque by the largest factor (so that a gear that can follow the step is taken
+    wherever one exists; first gear if none is within the range).
+    ``extra_torque(w)`` adds a machine's torque on the same shaft (parallel hybrids: what the
+    battery can feed it, :meth:`models.topologies.parallel.Parallel.boost_torque`).
     Neutral (0) at standstill.
     """
     e, fd = engine, final_drive
@@ -63,10 +85,11 @@ def shift_gears(engine, gearbox, final_drive, shift_speed_rad_s, steps, aux_W=0.
     t = stage_input_torque(t_fd, ratios[None, :], gearbox.efficiency) + aux_W / np.maximum(w, 1.0)
     t_avail = e.max_torque(w) + (0.0 if extra_torque is None else extra_torque(w))
     in_range = w <= e.max_speed_rad_s
-    ok = (w >= shift_speed_rad_s) & in_range & (t <= 0.9 * t_avail)
+    ok = (w >= shift_speed_rad_s) & in_range & (t <= SHIFT_TORQUE_FRACTION * t_avail)
     highest = ratios.size - np.argmax(ok[:, ::-1], axis=1)
-    reserve = np.where(in_range, t_avail - t, -np.inf)
-    fallback = np.argmax(reserve, axis=1) + 1
+    with np.errstate(divide="ignore", invalid="ignore"):
+        margin = np.where(in_range, np.where(t > 0, t_avail / t, np.inf), -np.inf)
+    fallback = np.argmax(margin, axis=1) + 1
     gear = np.where(ok.any(axis=1), highest, fallback)
     return np.where(np.asarray(steps.speed_mps) > 0, gear, 0)
 
@@ -82,7 +105,7 @@ class Conventional(Powertrain):
         d = vehicle.drivetrain
         self.gearbox = d["gearbox"]
         self.final_drive = d["final_drive"]
-        self.shift_speed_rad_s = d["shift_speed_rad_s"]
+        self.shift_speed_rad_s = d.get("shift_speed_rad_s") or wltp_min_drive_speed(self.engine)
         self.aux_mech_W = vehicle.aux_mechanical_W
 
     manual_gearbox = True

@@ -8,7 +8,13 @@ Controls
     is declutched and stopped where the vehicle has an engine clutch (``engine_clutch``),
     otherwise it is dragged at closed throttle with fuel cut-off (or stopped below idle
     speed, when the driveline clutch is open).
-``gear`` (manual, optional) : gear 1..n; the cycle's schedule or the shift rule otherwise.
+``engine_load`` (manual, in place of ``engine_power_W``) : fraction 0..1 of the engine's
+    full-load torque at its speed (``P_e = u T_max(w_e) w_e``; 0 unfuelled). Dynamic
+    programming and ECMS decide on it and on the gear (:meth:`Parallel.decision_grid`), so
+    that full load is on their grid at every step, whatever the gear and speed.
+``gear`` (manual, optional) : gear 1..n; the cycle's schedule or the shift rule otherwise
+    (:func:`models.topologies.conventional.shift_gears`, counting the motor torque the
+    battery can feed, :meth:`Parallel.boost_torque`).
 ``cvt_ratio`` (CVT, optional) : input / output speed ratio. Otherwise, with the engine
     fuelled, the ratio puts the engine at the least-fuel speed for its power (its optimal
     operating line, within the ratio range), and with the engine off it is the ratio, of
@@ -37,7 +43,7 @@ from ..components.transmission import CVT
 from ..physics.parallel import ParallelRecord
 from ..physics.vector import record_array
 from .base import Powertrain
-from .conventional import schedule_gears, shift_gears
+from .conventional import schedule_gears, shift_gears, wltp_min_drive_speed
 
 #: CVT ratios, spread over the range, tried for the least bus power with the engine off
 CVT_OFF_RATIOS = 9
@@ -58,10 +64,11 @@ class Parallel(Powertrain):
         self.final_drive = d["final_drive"]
         self.engine_clutch = bool(d["engine_clutch"])
         self.motor_ratio = float(d.get("motor_ratio", 1.0))
-        self.shift_speed_rad_s = d.get("shift_speed_rad_s", 2000 * np.pi / 30)
+        self.shift_speed_rad_s = d.get("shift_speed_rad_s") or wltp_min_drive_speed(self.engine)
         self.max_regen_power_W = self.regen_power_limit(float(d.get("max_regen_power_W", np.inf)))
         self.aux_elec_W = vehicle.aux_electrical_W
-        self.control_names = ("engine_power_W", "cvt_ratio") if self.is_cvt else ("engine_power_W", "gear")
+        self.control_names = ("engine_power_W", "cvt_ratio") if self.is_cvt else ("engine_power_W", "engine_load",
+                                                                                    "gear")
         e = self.engine
         self._ool = e.optimal_operating_line(n_power=300, n_speed=300)
 
@@ -79,10 +86,42 @@ class Parallel(Powertrain):
         if cycle.gear is not None:
             return schedule_gears(cycle.gear, steps.wheel_torque_Nm, steps.speed_mps)
         return shift_gears(self.engine, self.transmission, self.final_drive, self.shift_speed_rad_s, steps,
-                           extra_torque=lambda w: self.motor.max_torque(w * self.motor_ratio) * self.motor_ratio)
+                           extra_torque=self.boost_torque)
+
+    def boost_torque(self, shaft_speed_rad_s) -> np.ndarray:
+        """Largest motor torque on the shaft [N m] at a shaft speed [rad/s] that the battery can
+        feed anywhere in its SOC window: the motor's full-load torque, or less where its
+        electrical power (plus the auxiliaries) would exceed the battery's discharge power at
+        the lowest SOC of the window (``max_discharge_power(soc_min)``, current and voltage
+        limits). The shift rule counts this torque, not the motor's map torque (the Insight's
+        49 N m motor gets 33 N m at 1500 rpm from its 20 modules)."""
+        w = np.asarray(shaft_speed_rad_s, dtype=float)
+        w_m = w * self.motor_ratio
+        t_max = np.asarray(self.motor.max_torque(w_m), dtype=float)
+        if self.battery is None:
+            return t_max * self.motor_ratio
+        p_batt = float(self.battery.max_discharge_power(self.battery.soc_min)) - self.aux_elec_W
+        lo, hi = np.zeros_like(t_max), t_max.copy()
+        ok = np.asarray(self.motor.electric_power(w_m, hi)) <= p_batt
+        for _ in range(40):  # electrical power rises with torque: bisection
+            mid = 0.5 * (lo + hi)
+            below = np.asarray(self.motor.electric_power(w_m, mid)) <= p_batt
+            lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+        return np.where(ok, t_max, lo) * self.motor_ratio
 
     def control_grid(self, n: int = 21) -> dict:
         return {"engine_power_W": np.linspace(0.0, self.engine.max_power_W, n)}
+
+    def decision_grid(self, n: int = 21, choose_gear: bool = True) -> dict:
+        """Manual gearbox: ``n`` engine loads from 0 (unfuelled) to 1 (full load), in every
+        gear where ``choose_gear`` (``n x n_gears`` columns), else in the step's gear; a CVT:
+        :meth:`control_grid`."""
+        if self.is_cvt:
+            return self.control_grid(n)
+        if not choose_gear:
+            return {"engine_load": np.linspace(0.0, 1.0, n)}
+        gears = np.arange(1, self.transmission.n_gears + 1, dtype=float)
+        return {"engine_load": np.tile(np.linspace(0.0, 1.0, n), gears.size), "gear": np.repeat(gears, n)}
 
     def ool_speed(self, power_W) -> np.ndarray:
         """Least-fuel engine speed [rad/s] for a brake power [W] (optimal operating line)."""
@@ -104,11 +143,37 @@ class Parallel(Powertrain):
             tx_eta=float(tx.efficiency), fd_ratio=float(fd.ratio), fd_eta=float(fd.efficiency),
             engine_clutch=self.engine_clutch, motor_ratio=self.motor_ratio, max_regen=float(self.max_regen_power_W),
             aux=float(self.aux_elec_W), ool_power=f(p[ok]), ool_speed=f(w[ok]),
-            off_ratios=f(np.linspace(tx.ratio_min, tx.ratio_max, CVT_OFF_RATIOS) if cvt else [np.nan]))
+            off_ratios=f(np.linspace(tx.ratio_min, tx.ratio_max, CVT_OFF_RATIOS) if cvt else [np.nan]),
+            min_drive=f([np.nan] if cvt else self.min_drive_speeds))
+
+    @property
+    def min_drive_speeds(self) -> np.ndarray:
+        """Manual gearbox: per gear, the lowest engine speed [rad/s] in motion where the gear is
+        a control (dynamic programming, ECMS): none in 1st gear (the clutch slips at launch),
+        the idle speed in the others (a gear that would put the engine below idle would need
+        a slipping clutch: a driver shifts down). The R83 schedule of the NEDC runs 3rd gear
+        at 35 km/h, about 1190 rpm in the Insight, below the WLTP's 1537.5 rpm upshift speed,
+        so the shift speed is no bound for a driver's choice."""
+        n = self.transmission.n_gears
+        return np.array([0.0] + [self.engine.idle_speed_rad_s] * (n - 1))
+
+    def power_controls(self, controls, w_wheel, t_wheel, gear) -> dict:
+        """``engine_load`` as ``engine_power_W``: the brake power of that load at the engine
+        speed of this point (0 unfuelled); the gear kept as given (or the step's)."""
+        out = dict(controls)
+        if "engine_load" not in out:
+            return out
+        op = self.point(w_wheel, t_wheel, gear, out)
+        out["engine_power_W"] = op.engine_torque_Nm * op.engine_speed_rad_s if op.engine_on > 0 else 0.0
+        del out["engine_load"]
+        return out
 
     def _control_args(self, controls, gear):
-        p = controls.get("engine_power_W", 0.0)
+        relative = "engine_load" in controls
+        if relative and "engine_power_W" in controls:
+            raise KeyError(f"{self.kind} powertrain: give engine_power_W or engine_load, not both")
+        p = controls["engine_load"] if relative else controls.get("engine_power_W", 0.0)
         for name in ("cvt_ratio", "gear"):
             if name in controls:
-                return 1, p, controls[name], 0
-        return 0, p, 0.0, gear
+                return 1 + 2 * relative, p, controls[name], 0
+        return 2 * relative, p, 0.0, gear

@@ -95,9 +95,6 @@ def test_tuned_ecms_within_3_percent_of_dp(vehicle, cycle):
     """Full cycles, both charge-sustaining to SOC 0.6 +- 0.001 (default problem)."""
     p = ems.Problem(vehicle=vehicle, cycle=cycle, soc_init=0.6)
     dp, ecms = ems.DynamicProgramming().solve(p), ems.ECMS().solve(p)
-    if vehicle == "insight" and cycle == "WLTC3b":  # the 20-module pack cannot give the power at t = 1538 s
-        assert dp.status == ecms.status == "cycle_infeasible" and "t = 1538 s" in dp.message
-        return
     if vehicle == "series_hev" and cycle == "WLTC3b":
         # at t = 1540 s (35.2 kW at the wheels) the motor asks more of the bus than the genset's
         # 25.8 kW and the battery's 14.7 kW (at its best SOC, within its voltage window) give

@@ -38,7 +38,8 @@ def policies(strategy, problem):
     return fast, ref
 
 
-@pytest.mark.parametrize("name", HYBRIDS)
+# the Insight decides on engine load (and gear), not on an engine power: no row path
+@pytest.mark.parametrize("name", [n for n in HYBRIDS if n != "insight"])
 def test_rows_and_decisions_equal_the_reference(name):
     problem = ems.Problem(vehicle=name, cycle="ECE", soc_init=0.6)
     fast, ref = policies(ems.ECMS(), problem)
