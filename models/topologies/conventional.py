@@ -6,8 +6,8 @@ Backward evaluation of one interval (speeds [rad/s], torques [N m]):
   NEDC; a gear-change or clutch-open sample while the car needs traction keeps the last
   engaged gear), else a speed-based shift rule (:func:`shift_gears`): the highest gear that
   keeps the engine at or above ``shift_speed`` and below 90 % of full-load torque (else the
-  gear of largest torque reserve). ``shift_speed`` defaults to the WLTP's lowest engine
-  speed in motion for gears above 2 (:func:`wltp_min_drive_speed`).
+  gear whose full load exceeds the asked torque by the largest factor). ``shift_speed``
+  defaults to the WLTP's lowest engine speed in motion for gears above 2 (:func:`shift_speed`).
 * ``w_gb = w_wheel r_fd r_g``; ``T_gb = stage(stage(T_wheel, r_fd, eta_fd), r_g, eta_gb)``.
 * standstill, neutral, or below idle speed while not driving: the clutch is open, the
   engine idles at ``idle_speed`` and gives only the auxiliary torque; the friction brakes
@@ -61,6 +61,13 @@ def wltp_min_drive_speed(engine) -> float:
     return engine.idle_speed_rad_s + 0.125 * (s - engine.idle_speed_rad_s)
 
 
+def shift_speed(drivetrain: dict, engine) -> float:
+    """The shift rule's upshift speed [rad/s]: the vehicle file's ``shift_speed_rpm`` where it
+    gives one, else :func:`wltp_min_drive_speed` of the engine."""
+    given = drivetrain.get("shift_speed_rad_s")
+    return float(given) if given else wltp_min_drive_speed(engine)
+
+
 #: the shift rule's torque reserve: the highest gear whose asked torque is at most this
 #: fraction of what the engine (and the machine on its shaft) can give
 SHIFT_TORQUE_FRACTION = 0.9
@@ -105,7 +112,7 @@ class Conventional(Powertrain):
         d = vehicle.drivetrain
         self.gearbox = d["gearbox"]
         self.final_drive = d["final_drive"]
-        self.shift_speed_rad_s = d.get("shift_speed_rad_s") or wltp_min_drive_speed(self.engine)
+        self.shift_speed_rad_s = shift_speed(d, self.engine)
         self.aux_mech_W = vehicle.aux_mechanical_W
 
     manual_gearbox = True

@@ -43,7 +43,7 @@ from ..components.transmission import CVT
 from ..physics.parallel import ParallelRecord
 from ..physics.vector import record_array
 from .base import Powertrain
-from .conventional import schedule_gears, shift_gears, wltp_min_drive_speed
+from .conventional import schedule_gears, shift_gears, shift_speed
 
 #: CVT ratios, spread over the range, tried for the least bus power with the engine off
 CVT_OFF_RATIOS = 9
@@ -64,7 +64,7 @@ class Parallel(Powertrain):
         self.final_drive = d["final_drive"]
         self.engine_clutch = bool(d["engine_clutch"])
         self.motor_ratio = float(d.get("motor_ratio", 1.0))
-        self.shift_speed_rad_s = d.get("shift_speed_rad_s") or wltp_min_drive_speed(self.engine)
+        self.shift_speed_rad_s = shift_speed(d, self.engine)
         self.max_regen_power_W = self.regen_power_limit(float(d.get("max_regen_power_W", np.inf)))
         self.aux_elec_W = vehicle.aux_electrical_W
         self.control_names = ("engine_power_W", "cvt_ratio") if self.is_cvt else ("engine_power_W", "engine_load",
@@ -94,7 +94,7 @@ class Parallel(Powertrain):
         electrical power (plus the auxiliaries) would exceed the battery's discharge power at
         the lowest SOC of the window (``max_discharge_power(soc_min)``, current and voltage
         limits). The shift rule counts this torque, not the motor's map torque (the Insight's
-        49 N m motor gets 33 N m at 1500 rpm from its 20 modules)."""
+        motor, 47.8 N m on its map at 1500 rpm, gets 27.0 N m from its 20 modules there)."""
         w = np.asarray(shaft_speed_rad_s, dtype=float)
         w_m = w * self.motor_ratio
         t_max = np.asarray(self.motor.max_torque(w_m), dtype=float)

@@ -74,7 +74,7 @@ def test_shift_rule_takes_a_gear_that_can_follow_the_step():
     g = int(s.gear)
     op = veh.powertrain.evaluate(s, {"engine_load": 1.0, "gear": float(g)}, soc=0.6)
     assert one(op, "infeasible") == 0, models.reasons(one(op, "infeasible"))
-    # the shaft torque asked is at most 90 % of full load plus boost in that gear
+    # the shaft torque asked is at most full load plus boost in that gear (by hand)
     w_s = float(s.wheel_speed_rad_s) * 3.208 * veh.powertrain.gear_ratios[g - 1]
     t_s = float(s.wheel_torque_Nm) / (3.208 * 0.98) / (veh.powertrain.gear_ratios[g - 1] * 0.97)
     avail = float(veh.engine.max_torque(w_s)) + float(veh.powertrain.boost_torque(w_s))
