@@ -264,6 +264,8 @@ class RulePolicy(abc.ABC):
             lo = float(self.battery.max_charge_power(soc))
             viol = np.maximum(row_b[mech] - hi, 0.0) + np.maximum(lo - row_b[mech], 0.0)
             j = int(mech[np.argmin(viol)])
+        elif wheel_power > 0:  # more traction asked than any candidate gives (a driver catching up
+            j = int(np.argmax(row_p))  # in the forward model): the most engine power comes nearest
         elif col is not None:
             j = col
         else:

@@ -98,7 +98,32 @@ def shift_gears(engine, gearbox, final_drive, shift_speed_rad_s, steps, aux_W=0.
         margin = np.where(in_range, np.where(t > 0, t_avail / t, np.inf), -np.inf)
     fallback = np.argmax(margin, axis=1) + 1
     gear = np.where(ok.any(axis=1), highest, fallback)
-    return np.where(np.asarray(steps.speed_mps) > 0, gear, 0)
+    gear = np.where(np.asarray(steps.speed_mps) > 0, gear, 0)
+    return no_short_upshifts(gear, np.asarray(steps.dt_s, dtype=float) * np.ones(gear.size))
+
+
+#: a gear used this long [s] or shorter between two uses of the same lower gear is replaced by it
+SHORT_GEAR_S = 5.0
+
+
+def no_short_upshifts(gear, dt_s) -> np.ndarray:
+    """The WLTP's correction against gear hunting (UNECE GTR No. 15, Annex 2, paragraph 4(f)):
+    a gear used for 1 to :data:`SHORT_GEAR_S` seconds, with the same lower gear before and
+    after it, is replaced by that lower gear (``3, 4, 4, 3`` becomes ``3, 3, 3, 3``); applied
+    twice, as the GTR checks the sequence twice. The lower gear was used on both sides, so it
+    is within its speed range and gives more wheel torque than the gear it replaces.
+    ``gear`` per interval, ``dt_s`` the intervals' lengths [s]."""
+    g = np.array(gear, dtype=np.int64)
+    for _ in range(2):
+        change = np.flatnonzero(np.diff(g) != 0) + 1
+        starts = np.concatenate(([0], change))
+        ends = np.concatenate((change, [g.size]))
+        for r in range(1, starts.size - 1):
+            a, b = starts[r], ends[r]
+            before, here, after = g[starts[r] - 1], g[a], g[b]
+            if 0 < before == after < here and float(np.sum(dt_s[a:b])) <= SHORT_GEAR_S:
+                g[a:b] = before
+    return g
 
 
 class Conventional(Powertrain):

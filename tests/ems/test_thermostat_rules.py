@@ -416,3 +416,26 @@ def test_row_in_the_loop_equals_evaluate(vehicle, name, assert_same_run):
         runs.append(ForwardModel(p.vehicle, p.cycle, ForwardSettings()).simulate(pol, soc_init=0.6))
         policies.append(pol)
     assert_same_run(*runs)
+
+
+@pytest.mark.parametrize("name", ["thermostat", "rules"])
+def test_more_traction_than_any_candidate_gives_takes_the_most_engine_power(name):
+    """A driver catching up in the forward model asks more wheel torque than any candidate can
+    give (Insight, 2nd gear, 9.5 m/s, 1104 N m at the wheels: about 206 N m at the shaft
+    against 80 N m full load plus 28 N m of motor). The policy then runs the engine at the
+    grid's most power (the forward model cuts it to full load and limits the wheel torque),
+    not the engine off it asked for (the car fell 27 km/h behind on the UDDS that way)."""
+    from models.topologies.base import StepDemand
+
+    p = problem("insight", "UDDS")
+    pt = p.vehicle.powertrain
+    one = lambda x: np.asarray(float(x))  # noqa: E731
+    v = 9.5
+    d = StepDemand(time_s=one(180.0), dt_s=one(1.0), speed_mps=one(v), acceleration_mps2=one(2.0),
+                   wheel_speed_rad_s=one(v / 0.275), wheel_torque_Nm=one(1104.0), gear=np.asarray(2))
+    grid = pt.control_grid(21)["engine_power_W"]
+    op = pt.evaluate(d, {"engine_power_W": grid})
+    assert np.all(op.infeasible != 0)  # nothing delivers the step
+    policy = ems.strategy(name).controller(p)
+    u = policy(180.0, {"soc": 0.46, "engine_on": False, "speed_mps": v, "time_s": 180.0}, d)
+    assert u["engine_power_W"] == pytest.approx(float(np.max(grid)))

@@ -11,7 +11,7 @@ import pytest
 import cycles
 import ems
 import models
-from models.topologies.conventional import wltp_min_drive_speed
+from models.topologies.conventional import no_short_upshifts, wltp_min_drive_speed
 
 RPM = np.pi / 30.0
 MAPS = Path(models.__file__).resolve().parent / "data" / "maps"
@@ -183,3 +183,27 @@ def test_insight_follows_the_cycles_it_was_certified_on(cycle):
     rule = ems.DynamicProgramming(decide_gear=False).solve(p)
     assert rule.status == "ok", rule.message
     assert dp.fuel_g <= rule.fuel_g * 1.005
+
+
+@pytest.mark.parametrize(("seq", "want"), [
+    ([2, 3, 2], [2, 2, 2]),                                  # GTR 15 Annex 2 par. 4(f), example (A)
+    ([2, 3, 3, 3, 3, 3, 2], [2, 2, 2, 2, 2, 2, 2]),          # (E): 5 s in the higher gear
+    ([2, 3, 3, 3, 3, 3, 3, 2], [2, 3, 3, 3, 3, 3, 3, 2]),    # 6 s: kept
+    ([2, 3, 4], [2, 3, 4]),                                  # an upshift sequence: kept
+    ([3, 2, 3], [3, 2, 3]),                                  # a short downshift: kept (not 4(f))
+    ([0, 1, 0], [0, 1, 0]),                                  # standstill on both sides: kept
+    ([3, 4, 4, 3, 4, 3], [3, 3, 3, 3, 3, 3]),                # checked twice
+])
+def test_short_upshifts_between_the_same_lower_gear_are_removed(seq, want):
+    assert no_short_upshifts(np.array(seq), np.ones(len(seq))).tolist() == want
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cycle", ["UDDS", "HWFET", "WLTC3b"])
+def test_reference_car_follows_the_rule_gears_in_the_forward_model(cycle):
+    """With the WLTP's 1450 rpm upshift and no 3-4-3 hunting (4(f)), the forward model's driver
+    stays inside the regulatory band (+-2 km/h, +-1 s; it left it for 1.1-4.2 s before 4(f))."""
+    p = ems.Problem(vehicle="reference_car", cycle=cycle, soc_init=0.6)
+    fwd = ems.validate(ems.strategy("thermostat"), p)
+    assert fwd.time_outside_band_s == 0.0, fwd.reasons
+    assert fwd.passed, fwd.reasons
