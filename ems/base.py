@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import abc
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -137,17 +137,22 @@ def fixed_policy(policy):
 
 def run_policy(problem: Problem, policy) -> dict:
     """Run a causal ``policy(t, state, demand)`` over the problem's cycle on the backward
-    model (exact SOC carried from step to step); returns the per-step controls."""
+    model (exact SOC carried from step to step, an engine start's energy on the bus in the
+    interval it starts, as :func:`models.evaluate_trajectory` books it); returns the
+    per-step controls."""
     if hasattr(policy, "reset"):  # a stateful policy starts afresh
         policy.reset()
     pt = problem.vehicle.powertrain
     demand = problem.demand
+    start = problem.start_power_W
     soc, on = problem.soc_init, False
     rows = []
     for k in range(demand.n_steps):
         step = demand[k]
         u = policy(float(step.time_s), {"soc": soc, "engine_on": on}, step)
-        op = pt.evaluate(step, u, soc=soc)
+        op = pt.evaluate(step, u)
+        started = bool(op.engine_on) and not on
+        op = pt.step_battery(replace(op, bus_power_W=op.bus_power_W + (start[k] if started else 0.0)), soc, step.dt_s)
         soc, on = float(op.soc_next), bool(op.engine_on)
         rows.append(u)
     names = rows[0].keys() if rows else ()

@@ -689,7 +689,8 @@ class Transcription:
         fuel_fixed = np.asarray(op.fuel_rate_g_s, float) * dt
         bus_fixed = np.asarray(op.bus_power_W, float).copy()
         fuel_fixed[k] = 0.0
-        bus_fixed[k] = 0.0
+        # a fitted interval keeps the start energy the fixed engine pattern books there
+        bus_fixed[k] = np.asarray(op.engine_start_loss_W, float)[k]
         nf = self.nf
         x = ca.SX.sym("x", nf)         # normalised control of the fitted intervals, in [0, 1]
         tf = ca.SX.sym("tf", nf)       # epigraph of the fuel fits' convex parts [g/s]

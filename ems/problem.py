@@ -130,6 +130,15 @@ class Problem:
     def n_steps(self) -> int:
         return self.demand.n_steps
 
+    @property
+    def start_power_W(self) -> np.ndarray:
+        """Bus power an engine start adds in each interval [W] (cached; see
+        :meth:`models.topologies.Powertrain.start_power_W`)."""
+        if "start_power" not in self._tables:
+            self._tables["start_power"] = np.ascontiguousarray(
+                self.vehicle.powertrain.start_power_W(self.demand.steps), dtype=float)
+        return self._tables["start_power"]
+
     def check(self) -> None:
         """Raise :class:`models.CycleInfeasibleError` where the vehicle cannot follow the cycle."""
         if "_checked" not in self._tables:

@@ -219,7 +219,7 @@ class Result:
         total = e["fuel_power_J"] + e["battery_stored_power_J"]
         keys = ("wheel_power_J", "friction_brake_power_J", "aux_power_J", "engine_loss_J", "motor_loss_J",
                 "generator_loss_J", "transmission_loss_J", "clutch_loss_J", "battery_loss_J",
-                "battery_coulombic_loss_J")
+                "battery_coulombic_loss_J", "engine_start_loss_J")
         return {k.replace("_power_J", "").replace("_J", ""): e[k] / total for k in keys} if total else {}
 
     def summary(self) -> dict:

@@ -17,7 +17,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from models.physics.point import O_BUS, O_FLAGS
+from models.physics.point import O_BUS, O_FLAGS, O_ON
 from models.topologies.base import StepDemand
 
 from .base import Plan, Strategy, check_setting
@@ -36,7 +36,10 @@ class Candidates:
     the battery terminal power [W] (> 0 discharging) and the powertrain flags. The first
     ``n_grid`` columns are the control grid (column 0: engine off); ``columns`` names the
     strategy's own columns; ``controls`` holds each control's value per candidate; ``extra``
-    per-step figures of the strategy (e.g. the engine-alone power); ``steps`` the steps.
+    per-step figures of the strategy (e.g. the engine-alone power); ``steps`` the steps;
+    ``engine_on`` (``(n_steps, n_candidates)``) whether a candidate runs the engine and
+    ``start_W`` (``(n_steps,)``) the bus power a start adds in each step
+    (:meth:`models.topologies.Powertrain.start_power_W`).
     """
 
     power: np.ndarray
@@ -47,6 +50,8 @@ class Candidates:
     columns: dict
     extra: dict
     steps: StepDemand | None = None
+    engine_on: np.ndarray | None = None
+    start_W: np.ndarray | None = None
 
     def step(self, i) -> StepDemand:
         """Step ``i`` as a run of one step."""
@@ -100,6 +105,7 @@ class RulePolicy(abc.ABC):
         self.grid = np.asarray(self.pt.control_grid(self.control_points)[self.control_name], dtype=float)
         self.control_keys = (self.control_name,)
         self.message = ""
+        self.engine_on = False  # whether the last decision runs the engine
         self._fast = None
         self._times = None
         self.by_row = True  # one step's grid by Powertrain.row / point (False: Powertrain.evaluate)
@@ -145,19 +151,20 @@ class RulePolicy(abc.ABC):
         n, m = int(np.size(steps.time_s)), grid.size
         rows = self._compiled_row(steps) if table is None else None
         if table is not None:
-            bus, inf = np.asarray(table.bus_power_W), np.asarray(table.infeasible)
+            bus, inf, on = np.asarray(table.bus_power_W), np.asarray(table.infeasible), np.asarray(table.engine_on)
         elif rows is not None:
-            bus, inf = rows[None, :, O_BUS], rows[None, :, O_FLAGS].astype(np.int64)
+            bus, inf, on = rows[None, :, O_BUS], rows[None, :, O_FLAGS].astype(np.int64), rows[None, :, O_ON] > 0
         else:
             s2 = StepDemand(**{f.name: np.asarray(getattr(steps, f.name))[:, None] for f in fields(StepDemand)})
             op = pt.evaluate(s2, {self.control_name: grid[None, :]})
             bus = np.broadcast_to(op.bus_power_W, (n, m))
             inf = np.broadcast_to(op.infeasible, (n, m))
+            on = np.broadcast_to(op.engine_on, (n, m))
         power = np.broadcast_to(grid, (n, m))
         extra = {}
         specials = self.special_columns(steps, power, bus, inf, extra)
         cols = {}
-        p_cols, b_cols, f_cols = [power], [bus], [inf]
+        p_cols, b_cols, f_cols, on_cols = [power], [bus], [inf], [np.asarray(on, bool)]
         ctrl_cols = {k: [np.broadcast_to(np.asarray(v, dtype=float), (n, m))] for k, v in self.grid_controls().items()}
         for j, (label, ctrl) in enumerate(specials.items()):
             ctrl = {k: np.broadcast_to(np.asarray(v, dtype=float), (n,)) for k, v in ctrl.items()}
@@ -166,11 +173,14 @@ class RulePolicy(abc.ABC):
             p_cols.append(np.broadcast_to(self.column_power(ctrl, op), (n,))[:, None])
             b_cols.append(np.broadcast_to(np.asarray(op.bus_power_W, dtype=float), (n,))[:, None])
             f_cols.append(np.broadcast_to(np.asarray(op.infeasible), (n,)).astype(np.int64)[:, None])
+            on_cols.append(np.broadcast_to(np.asarray(op.engine_on, bool), (n,))[:, None])
             for k in ctrl_cols:
                 ctrl_cols[k].append(ctrl[k][:, None])
+        start = self.problem.start_power_W if table is not None else pt.start_power_W(steps)
         return Candidates(power=np.hstack(p_cols), bus_W=np.hstack(b_cols), infeasible=np.hstack(f_cols),
-                           controls={k: np.hstack(v) for k, v in ctrl_cols.items()}, n_grid=m, columns=cols,
-                           extra=extra, steps=steps)
+                          controls={k: np.hstack(v) for k, v in ctrl_cols.items()}, n_grid=m, columns=cols,
+                          extra=extra, steps=steps, engine_on=np.hstack(on_cols),
+                          start_W=np.broadcast_to(np.asarray(start, float), (n,)))
 
     def _one_step(self, steps):
         """The step's ``(wheel speed, wheel torque, gear)`` where ``steps`` is one step and the
@@ -230,12 +240,20 @@ class RulePolicy(abc.ABC):
         return flags == 0, soc_next
 
     def _controls_of(self, c, i, j) -> dict:
+        """The controls of candidate ``j`` at step ``i`` (and whether it runs the engine, in
+        ``engine_on``)."""
+        self.engine_on = bool(c.engine_on[i, j])
         return {k: float(v[i, j]) for k, v in c.controls.items()}
 
-    def decide(self, c, i, soc, dt, speed, wheel_power):
-        """Controls, SOC at the end of the step, mode and requested mode of step ``i`` of ``c``."""
+    def decide(self, c, i, soc, dt, speed, wheel_power, was_on=False):
+        """Controls, SOC at the end of the step, mode and requested mode of step ``i`` of ``c``
+        (the engine off in the previous step unless ``was_on``: a candidate that starts it
+        has the start energy's power on the bus)."""
         p_des, col, mode = self.request(c, i, soc, speed, wheel_power)
         row_p, row_b, row_f = c.power[i], c.bus_W[i], c.infeasible[i]
+        start = 0.0 if was_on else float(c.start_W[i])
+        if start:
+            row_b = row_b + start * c.engine_on[i]
         bat_ok, soc_next = self._battery(soc, row_b, dt)
         ok = (row_f == 0) & bat_ok
         if col is not None:
@@ -244,7 +262,7 @@ class RulePolicy(abc.ABC):
             target = float(row_p[col])
         else:  # off-grid power (series): bus power is linear in the genset output between grid points
             g = c.n_grid
-            bus = float(np.interp(p_des, row_p[:g], row_b[:g]))
+            bus = float(np.interp(p_des, row_p[:g], c.bus_W[i][:g])) + (start if p_des > 0 else 0.0)
             j = int(np.clip(np.searchsorted(row_p[:g], p_des), 1, g - 1))
             one_ok, one_next = self._battery(soc, bus, dt)
             # the point itself within the limits too: between two operating-line points on full
@@ -252,6 +270,7 @@ class RulePolicy(abc.ABC):
             if (row_f[j - 1] | row_f[j]) == 0 and bool(one_ok) and (
                     c.steps is None or int(np.ravel(self.evaluate(c.step(i), {self.control_name: np.array([p_des])})
                                                     .infeasible)[0]) == 0):
+                self.engine_on = p_des > 0
                 return {self.control_name: float(p_des)}, float(one_next), mode, mode
             target = float(p_des)
         if ok.any():
@@ -281,7 +300,8 @@ class RulePolicy(abc.ABC):
         else:
             c, i = self.candidates(as_steps(demand)), 0
         u, _, mode, _ = self.decide(c, i, float(state["soc"]), float(np.asarray(demand.dt_s)),
-                                    float(np.asarray(demand.speed_mps)), float(np.asarray(demand.wheel_power_W)))
+                                    float(np.asarray(demand.speed_mps)), float(np.asarray(demand.wheel_power_W)),
+                                    bool(state.get("engine_on", False)))
         self.last_mode = mode
         return u
 
@@ -297,9 +317,10 @@ class RulePolicy(abc.ABC):
         modes = np.empty(n, dtype=object)
         requested = np.empty(n, dtype=object)
         states = {}
-        soc = self.problem.soc_init
+        soc, on = self.problem.soc_init, False  # the engine is off before the cycle
         for k in range(n):
-            u, soc_next, modes[k], requested[k] = self.decide(c, k, soc, dt[k], v[k], pw[k])
+            u, soc_next, modes[k], requested[k] = self.decide(c, k, soc, dt[k], v[k], pw[k], on)
+            on = self.engine_on
             for name, val in u.items():
                 ctrl[name][k] = val
             for name, val in self.state_columns().items():

@@ -37,6 +37,25 @@ def mean_engine_efficiency(result) -> float:
     return float(np.sum(np.maximum(brake[fuelled], 0.0)) / total) if total > 0 else float("nan")
 
 
+def fuel_at_battery_energy(result, battery_energy_J: float, efficiency: float | None = None) -> float:
+    """Fuel [g] of ``result`` corrected to a battery energy change of ``battery_energy_J``
+    [J] (> 0 depleted) instead of its own, by the energy method of
+    :func:`energy_corrected_fuel` (``battery_energy_J = 0``: that function)."""
+    return energy_corrected_fuel(result, efficiency) - battery_energy_J / (
+        _efficiency(result, efficiency) * result.problem.vehicle.engine.lhv_J_per_g)
+
+
+def _efficiency(result, efficiency):
+    eta = efficiency
+    if eta is None:
+        eta = mean_engine_efficiency(result) * ELECTRICAL_PATH_EFFICIENCY
+        if not np.isfinite(eta) or eta <= 0:
+            eta = 0.3
+    if not 0 < eta <= 1:
+        raise ValueError(f"SOC-correction efficiency = {eta} must lie in (0, 1]")
+    return eta
+
+
 def energy_corrected_fuel(result, efficiency: float | None = None) -> float:
     """Fuel [g] of ``result`` corrected to zero battery energy change (energy method).
 
@@ -50,14 +69,7 @@ def energy_corrected_fuel(result, efficiency: float | None = None) -> float:
     de = result.battery_energy_J
     if not np.isfinite(de) or de == 0.0:
         return result.fuel_g
-    eta = efficiency
-    if eta is None:
-        eta = mean_engine_efficiency(result) * ELECTRICAL_PATH_EFFICIENCY
-        if not np.isfinite(eta) or eta <= 0:
-            eta = 0.3
-    if not 0 < eta <= 1:
-        raise ValueError(f"SOC-correction efficiency = {eta} must lie in (0, 1]")
-    return result.fuel_g + de / (eta * result.problem.vehicle.engine.lhv_J_per_g)
+    return result.fuel_g + de / (_efficiency(result, efficiency) * result.problem.vehicle.engine.lhv_J_per_g)
 
 
 def regression(results) -> dict:

@@ -1,11 +1,14 @@
 """Evaluate a whole control trajectory on the backward model: time series and energy books.
 
 The powertrain part is evaluated for all intervals at once (it does not depend on SOC);
-the battery is then stepped interval by interval from ``soc_init``.
+the battery is then stepped interval by interval from ``soc_init``. An interval in which the
+engine goes from off to on (the engine is off before the first interval) draws the engine's
+start energy from the bus (:meth:`models.topologies.Powertrain.start_power_W`): it is added
+to ``bus_power_W`` and booked as ``engine_start_loss_W``.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 import pandas as pd
@@ -29,7 +32,8 @@ _BATTERY_FIELDS = ("soc", "soc_next", "battery_current_A", "battery_voltage_V", 
 
 ENERGY_TERMS = ("fuel_power_W", "battery_stored_power_W", "battery_chemical_power_W", "wheel_power_W",
                 "friction_brake_power_W", "aux_power_W", "engine_loss_W", "motor_loss_W", "generator_loss_W",
-                "transmission_loss_W", "clutch_loss_W", "battery_loss_W", "battery_coulombic_loss_W")
+                "transmission_loss_W", "clutch_loss_W", "battery_loss_W", "battery_coulombic_loss_W",
+                "engine_start_loss_W")
 
 
 @dataclass(frozen=True)
@@ -116,6 +120,9 @@ def evaluate_trajectory(vehicle, cycle_or_demand, controls: dict | None = None, 
     ctrl = {k: np.broadcast_to(np.asarray(v), (n,)) for k, v in (controls or {}).items()}
     op = pt.evaluate(demand.steps, ctrl)
     dt = np.asarray(demand.steps.dt_s, dtype=float)
+    on = np.asarray(op.engine_on, bool)
+    start_W = np.where(on & ~np.concatenate([[False], on[:-1]]), pt.start_power_W(demand.steps), 0.0)
+    op = replace(op, bus_power_W=np.asarray(op.bus_power_W, float) + start_W, engine_start_loss_W=start_W)
     if pt.battery is None:
         s = pt.step_battery(op, soc_init, dt)
         soc = np.full(n + 1, float(soc_init))

@@ -19,11 +19,14 @@ causally. At every time step ``h`` (default 0.1 s):
    at the measured speed), and again whenever its held control is infeasible.
 3. **Components** between decisions: the engine's power follows a rising command through a
    first-order lag ``tau_e`` (manifold filling) and a falling one at once (throttle, spark and
-   injection cut); a start from off cranks the engine for ``engine_start_time_s`` (an engine
-   already spun at idle speed or faster, the power split's held by MG1 at speed, is fuelled at
-   once) (no engine power; the cranking machine draws ``|T_ct(w_idle)| w_idle / 2 + J_e w_idle^2 /
-   (2 t_start)`` from the battery, the first term booked as ``engine_start_loss``, the second
-   as engine kinetic energy where the engine is decoupled, else as start loss too), then
+   injection cut); a start from off cranks the engine for the engine's ``crank_time_s``
+   (setting ``engine_start_time_s`` overrides it; an engine already spun at idle speed or
+   faster, the power split's held by MG1 at speed, is fuelled at once) (no engine power; the
+   cranking machine draws the engine's start energy over the ramp,
+   :meth:`~models.components.engine.Engine.start_energy_J` / ``t_start`` =
+   ``|T_ct(w_idle)| w_idle / 2 + J_e w_idle^2 / (2 t_start)``, from the battery, the first
+   term booked as ``engine_start_loss``, the second as engine kinetic energy where the engine
+   is decoupled, else as start loss too; the backward model books the same energy), then
    ignites (the engine data's ``start_fuel_g``); where the engine is decoupled from the wheels
    (series genset, power split) its speed is a state following the operating point's speed
    with ``tau_w`` from idle, the inertia power ``J_e w dw/dt`` being supplied through the
@@ -112,7 +115,7 @@ class ForwardSettings:
     ki : driver integral gain [pedal per m].
     feedforward : use the cycle's feed-forward (True) or PI alone.
     engine_time_constant_s : engine power response [s].
-    engine_start_time_s : cranking time from off to ignition [s].
+    engine_start_time_s : cranking time from off to ignition [s]; None: the engine data's ``crank_time_s``.
     engine_stop_time_s : time in which the generator brakes a decoupled engine after its fuel
         is cut, to rest (series genset) or to its unfuelled speed (power split), returning its
         kinetic energy to the bus [s]; 0: it stops within the step, its kinetic energy dissipated.
@@ -133,7 +136,7 @@ class ForwardSettings:
     ki: float = 0.1
     feedforward: bool = True
     engine_time_constant_s: float = 0.2
-    engine_start_time_s: float = 0.3
+    engine_start_time_s: float | None = None
     engine_stop_time_s: float = 0.3
     engine_speed_time_constant_s: float = 0.3
     shift_time_s: float = 0.4
@@ -147,11 +150,15 @@ class ForwardSettings:
             if f.type in (bool, "bool"):
                 check_value(f.name, v, "forward setting", choices=(True, False))
             else:
-                check_value(f.name, v, "forward setting", low=0.0, positive=f.name in _POSITIVE)
+                check_value(f.name, v, "forward setting", low=0.0, positive=f.name in _POSITIVE,
+                            optional=f.name in _OPTIONAL)
         if self.decision_interval_s < self.dt_s - 1e-12:
             raise SettingsError(f"forward setting: decision_interval_s = {self.decision_interval_s} is below its "
                                 f"lower limit dt_s = {self.dt_s}")
 
+
+#: forward settings that may be None (then the vehicle data's value)
+_OPTIONAL = ("engine_start_time_s",)
 
 #: forward settings that must be > 0 (the others >= 0: time constants and gains)
 _POSITIVE = ("dt_s", "decision_interval_s", "decision_horizon_s", "brake_deceleration_mps2",
@@ -273,9 +280,10 @@ class ForwardModel:
         self._roll = f.mass_kg * f.gravity_mps2
         e = vehicle.engine
         w_idle = float(e.idle_speed_rad_s)
-        t_start = max(self.s.engine_start_time_s, 1e-9)
+        self.start_time_s = e.crank_time_s if self.s.engine_start_time_s is None else self.s.engine_start_time_s
+        t_start = max(self.start_time_s, 1e-9)
         crank_kinetic_W = e.inertia_kgm2 * w_idle ** 2 / (2 * t_start)
-        self.crank_power_W = abs(float(e.closed_throttle_torque(w_idle))) * w_idle / 2 + crank_kinetic_W
+        self.crank_power_W = e.start_energy_J(self.start_time_s) / t_start  # (Engine.start_energy_J over the ramp)
         # a decoupled engine's rotational energy is a state of the books (returned or dissipated
         # at its stop); a geared engine's spin-up is dissipated when it stops, a start loss
         self.crank_kinetic_W = crank_kinetic_W if self.decoupled else 0.0
@@ -896,10 +904,10 @@ class _Engine:
         start_W = 0.0
         if self.state == "off":
             spun = self.w >= m.vehicle.engine.idle_speed_rad_s  # (the power split's, held by MG1 at speed)
-            if (m.no_clutch and v > 0.5) or spun or s.engine_start_time_s <= 0:
+            if (m.no_clutch and v > 0.5) or spun or m.start_time_s <= 0:
                 self._ignite(count, books, h)  # already turning (with the wheels, or spun): fuel it
                 return 0.0
-            self.state, self.crank_left = "cranking", s.engine_start_time_s
+            self.state, self.crank_left = "cranking", m.start_time_s
         if self.state == "cranking":
             start_W = 0.0 if m.no_clutch else m.crank_power_W
             self.crank_left -= h

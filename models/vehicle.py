@@ -40,7 +40,7 @@ SCHEMA = {
     "": {"name", "description", "topology"},
     "chassis": {f for f in Chassis.__dataclass_fields__},
     "engine": {"component", "power_scale", "target_power_kW", "idle_speed_rpm", "min_speed_rpm", "max_speed_rpm",
-               "fuel_cutoff_speed_rpm", "start_fuel_g"},
+               "fuel_cutoff_speed_rpm", "start_fuel_g", "crank_time_s"},
     "motor": {"component", "type", "torque_scale", "speed_scale", "max_speed_rpm", "k_Vs_per_rad", "resistance_ohm",
               "inductance_H", "max_current_A", "max_voltage_V", "inertia_kgm2"},
     "battery": {"type", "module", "n_series", "n_parallel", "voltage_scale", "resistance_scale", "capacity_Ah",
@@ -138,6 +138,7 @@ def build_engine(sec: dict) -> Engine:
         min_speed_rad_s=lo_rpm * RPM, max_speed_rad_s=hi_rpm * RPM,
         fuel_cutoff_speed_rad_s=_number(sec, "fuel_cutoff_speed_rpm", where, default=0.0) * RPM,
         start_fuel_g=_number(sec, "start_fuel_g", where, default=0.0),
+        crank_time_s=_number(sec, "crank_time_s", where, default=0.3),
         displacement_L=float(c.get("displacement_L", 0.0)), inertia_kgm2=float(c.get("inertia_kgm2", 0.0)),
         lhv_J_per_g=float(c["lhv_J_per_g"]), fuel_density_g_per_L=float(c["fuel_density_g_per_L"]), source=c["source"])
     if "target_power_kW" in sec and "power_scale" in sec:

@@ -5,7 +5,11 @@ thermostat, rules; the CasADi OCP with ``--strategies ... ocp``, see ``ocp_certi
 charge-sustaining from SOC 0.6: fuel (L/100 km, g CO2/km), final SOC,
 SOC-corrected fuel (energy method, :mod:`ems.soc_correction`), engine starts, computation
 time, and the check that makes DP the reference: DP solved to the strategy's own final SOC
-(``dp_same_soc [L/100km]``) never uses more fuel. Also DP's grid convergence (fuel against
+(the default window, +-0.001 around it, then corrected to the strategy's battery energy by
+the energy method at the strategy's own fuel-to-battery efficiency: ``dp_same_soc
+[L/100km]``) never uses more fuel. (A narrower window is no sharper: on a cycle that ends in
+a long engine-off drift, DP's interpolated cost-to-go erodes the band of SOC that reaches a
++-0.0002 window at no fuel.) Also DP's grid convergence (fuel against
 SOC points) for one vehicle and cycle, and SOC and cumulative-fuel trajectories.
 
 The vehicles, cycles and strategies come from ``strategy_comparison.toml`` beside this script
@@ -70,8 +74,13 @@ def run_matrix(vehicles, cycle_names, strategies, out: Path, quiet=False, soc_in
             if r.trajectory is not None:
                 r.timeseries.to_csv(ts_dir / f"{v}_{c}_{label}.csv".replace(" ", "_"), index=False)
             if r.success and problem.has_battery and name != "dp":
-                same = ems.Problem(vehicle=v, cycle=c, soc_init=soc_init, soc_final=r.soc_final, soc_tolerance=0.0002)
-                row["dp_same_soc [L/100km]"] = ems.DynamicProgramming().solve(same).fuel_l_per_100km
+                same = ems.Problem(vehicle=v, cycle=c, soc_init=soc_init, soc_final=r.soc_final)
+                d = ems.DynamicProgramming().solve(same)
+                eta = ems.soc_correction.mean_engine_efficiency(r) * ems.soc_correction.ELECTRICAL_PATH_EFFICIENCY
+                eta = eta if np.isfinite(eta) and eta > 0 else None
+                grams = ems.soc_correction.fuel_at_battery_energy(d, r.battery_energy_J, eta) if d.success else np.nan
+                row["dp_same_soc [L/100km]"] = (grams / d.problem.vehicle.engine.fuel_density_g_per_L
+                                                / d.distance_km * 100.0)
             elif r.success:
                 row["dp_same_soc [L/100km]"] = s["fuel [L/100km]"] if name == "dp" else np.nan
             rows.append(row)

@@ -1,11 +1,15 @@
 """Dynamic programming for the HEV problem: ``ems.DynamicProgramming`` (registry ``"dp"``).
 
 State: the battery SOC on a uniform grid over the battery's SOC window (``soc_points``),
-plus, where engine starts cost fuel or a minimum on-time is set, the engine mode (off, or
-on for 1..n_on steps). Controls: the topology's control grid (``control_points`` values per
-control, :meth:`models.topologies.Powertrain.control_grid`). Stage cost: fuel [g] over the
-step, plus ``start_penalty_g`` per engine start. Final constraint: the problem's final SOC
-window, treated with boundary lines (:mod:`ems.dp.core`).
+plus, where engine starts cost fuel or energy or a minimum on-time is set, the engine mode
+(off, or on for 1..n_on steps). Controls: the topology's control grid (``control_points``
+values per control, :meth:`models.topologies.Powertrain.control_grid`). Stage cost: fuel [g]
+over the step, plus ``start_penalty_g`` per engine start; a start also draws the engine's
+start energy from the battery in its step (:meth:`models.topologies.Powertrain.start_power_W`,
+as the result's books have it). Final constraint: the problem's final SOC window, treated
+with boundary lines (:mod:`ems.dp.core`), one pair per engine mode: from the off mode the
+extreme move that starts the engine pays the start energy, from an on mode it does not, and
+a mode that may not switch off (the minimum on-time) has only the engine's controls.
 
 Fast path (the HEV structure): fuel and battery terminal power depend on the (step,
 control) pair only, not on the SOC, so the powertrain is evaluated once per pair
@@ -29,7 +33,7 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numba
 import numpy as np
@@ -55,6 +59,14 @@ class DPTables:
     start_penalty_g: float
     cells: int
     extended: np.ndarray | None = None  # compiled path: J_k extended by the boundary lines, BIG for inf
+    start_power_W: np.ndarray | None = None  # bus power of a start per step [W] (None: no engine state)
+
+    def start_bus(self, k: int, mode: int, bus, on):
+        """Bus power of each control at step ``k`` from engine mode ``mode``: ``bus`` plus the
+        start energy's power where the control starts the engine."""
+        if self.n_modes == 1 or mode != 0 or self.start_power_W is None or self.start_power_W[k] == 0:
+            return bus
+        return np.asarray(bus, float) + self.start_power_W[k] * np.asarray(on, bool)
 
     @property
     def n_modes(self) -> int:
@@ -70,6 +82,24 @@ class DPTables:
         nxt = np.where(on, min(mode + 1, self.n_on), 0 if mode == self.n_on else -1)
         return nxt, np.zeros(on.shape, bool)
 
+    def recovery(self, k: int, mode: int, soc_next, fuel_g, feasible, on) -> np.ndarray:
+        """Cost of each control at step ``k`` for a state the cost-to-go has no finite value
+        for (a closed loop that has drifted off the plan): the distance [-] of its next SOC
+        from the SOC range where ``J_{k+1}`` of its next mode is finite, then its fuel
+        (``+inf`` where infeasible or not allowed)."""
+        nxt, _ = self.next_mode(mode, on)
+        x = np.asarray(soc_next, float)
+        cost = np.full(np.shape(fuel_g), np.inf)
+        for m in np.unique(nxt[nxt >= 0]):
+            finite = np.flatnonzero(np.isfinite(self.cost_to_go[k + 1, m]))
+            sel = (nxt == m) & np.asarray(feasible, bool)
+            if finite.size == 0 or not np.any(sel):
+                continue
+            lo, hi = self.soc_grid[finite[0]], self.soc_grid[finite[-1]]
+            dist = np.maximum(lo - x[sel], 0.0) + np.maximum(x[sel] - hi, 0.0)
+            cost[sel] = dist * 1e6 + np.asarray(fuel_g, float)[sel]
+        return cost
+
     def lookahead(self, k: int, mode: int, soc_next, fuel_g, feasible, on) -> np.ndarray:
         """Cost of each candidate control at step ``k``: its fuel (+ start penalty) plus the
         interpolated cost-to-go at its exact next SOC (``+inf`` where infeasible)."""
@@ -81,8 +111,8 @@ class DPTables:
             if not np.any(sel):
                 continue
             if b is not None:
-                jn = core.interp_boundary(soc_next[sel], self.soc_grid, self.cost_to_go[k + 1, m], b.lo[k + 1],
-                                          b.cost_lo[k + 1, m], b.hi[k + 1], b.cost_hi[k + 1, m])
+                jn = core.interp_boundary(soc_next[sel], self.soc_grid, self.cost_to_go[k + 1, m], b.lo[k + 1, m],
+                                          b.cost_lo[k + 1, m], b.hi[k + 1, m], b.cost_hi[k + 1, m])
             else:
                 jn = core.interp_inf(soc_next[sel], self.soc_grid, self.cost_to_go[k + 1, m])
             cost[sel] = fuel_g[sel] + np.where(started[sel], self.start_penalty_g, 0.0) + jn
@@ -100,8 +130,10 @@ class DynamicProgramming(Strategy):
     control_points : int
         Values per control dimension (default 101).
     engine_state : {"auto", True, False}
-        Carry the engine on/off mode as a second state; "auto": when the start penalty or
-        the minimum on-time is non-zero.
+        Carry the engine on/off mode as a second state; "auto": when the start penalty, the
+        start energy (the engine data's, :meth:`models.components.engine.Engine.start_energy_J`)
+        or the minimum on-time is non-zero. Without it DP does not see what a start costs
+        (the result's books still have it).
     start_penalty_g : float or None
         Fuel per engine start [g]; None: the engine data's ``start_fuel_g``.
     min_on_time_s : float
@@ -153,7 +185,8 @@ class DynamicProgramming(Strategy):
         """Engine modes: 0 (no engine state) or the number of on-modes."""
         es = self._settings["engine_state"]
         pen, t_on = self._start_penalty(problem), self._settings["min_on_time_s"]
-        if es is False or (es == "auto" and pen == 0 and t_on == 0):
+        energy = problem.vehicle.battery is not None and bool(np.any(problem.start_power_W))
+        if es is False or (es == "auto" and pen == 0 and t_on == 0 and not energy):
             return 0
         dt = float(np.min(problem.demand.steps.dt_s))
         return max(1, math.ceil(t_on / dt - 1e-9))
@@ -168,9 +201,12 @@ class DynamicProgramming(Strategy):
         grid = np.linspace(b.soc_min, b.soc_max, s["soc_points"])
         n_on = self._n_on(problem)
         pen = self._start_penalty(problem) if n_on else 0.0
+        start = problem.start_power_W if n_on else None
         if s["backend"] == "numpy":
-            return _backward_numpy(problem, table, grid, n_on, pen, s["boundary"])
-        return _backward_numba(problem, table, grid, n_on, pen, s["boundary"])
+            tabs = _backward_numpy(problem, table, grid, n_on, pen, s["boundary"], start)
+        else:
+            tabs = _backward_numba(problem, table, grid, n_on, pen, s["boundary"], start)
+        return replace(tabs, start_power_W=start)
 
     def _solve(self, problem) -> Plan:
         s = self._settings
@@ -223,16 +259,27 @@ class DPPolicy:
     def reset(self):
         self.mode = 0
 
+    def _start_bus(self, demand, bus, on):
+        """``bus`` plus the start energy's power for the controls that start the engine
+        (engine mode 0 with an engine state; the actual demand's start power)."""
+        if self.tabs.n_modes == 1 or self.mode != 0 or self.tabs.start_power_W is None:
+            return bus
+        p = float(np.ravel(self.pt.start_power_W(demand))[0])
+        return bus if p == 0 else np.asarray(bus, float) + p * np.asarray(on, bool)
+
     def _evaluate(self, state, demand):
         """Fuel [g] over the decision interval, next SOC, feasibility, engine on and bus power of
-        every control of the grid at the measured SOC and the actual demand."""
+        every control of the grid at the measured SOC and the actual demand (a start's energy
+        on the bus where the control starts the engine)."""
         if self._powers is None:
-            op = self.pt.evaluate(demand, self.grid, soc=state["soc"])
+            op = self.pt.evaluate(demand, self.grid)
+            op = self.pt.step_battery(replace(op, bus_power_W=self._start_bus(demand, op.bus_power_W, op.engine_on)),
+                                      state["soc"], demand.dt_s)
             return (np.asarray(op.fuel_rate_g_s * demand.dt_s, float), np.asarray(op.soc_next, float),
                     np.asarray(op.infeasible == 0), op.engine_on, op.bus_power_W)
         powers, dt = self._powers, float(demand.dt_s)
         rows = self.pt.row(float(demand.wheel_speed_rad_s), float(demand.wheel_torque_Nm), int(demand.gear), powers)
-        bus = np.ascontiguousarray(rows[:, O_BUS])
+        bus = np.ascontiguousarray(self._start_bus(demand, rows[:, O_BUS], rows[:, O_ON] > 0), dtype=float)
         soc_next, flags = np.empty(powers.size), np.empty(powers.size, dtype=np.int64)
         soc_next_row(self.problem.vehicle.battery.record, float(state["soc"]), bus, dt, soc_next, flags)
         feasible = (rows[:, O_FLAGS] == 0) & (flags == 0)
@@ -242,8 +289,10 @@ class DPPolicy:
         k = int(np.clip(np.searchsorted(self.times, t + 1e-9, side="right") - 1, 0, self.times.size - 1))
         fuel, soc_next, feasible, engine_on, bus = self._evaluate(state, demand)
         cost = self.tabs.lookahead(k, self.mode, soc_next, fuel, feasible, engine_on)
-        if not np.any(np.isfinite(cost)):  # outside what the cost-to-go knows: least-infeasible fallback
-            cost = np.where(feasible, fuel, np.inf) if np.any(feasible) else np.asarray(bus, float) ** 2
+        if not np.any(np.isfinite(cost)):  # outside what the cost-to-go knows: back towards it
+            cost = self.tabs.recovery(k, self.mode, soc_next, fuel, feasible, engine_on)
+            if not np.any(np.isfinite(cost)):  # nothing feasible: the least-infeasible control
+                cost = np.asarray(bus, float) ** 2
         j = int(np.argmin(cost))
         nxt, _ = self.tabs.next_mode(self.mode, np.asarray(engine_on))
         self.mode = max(0, int(nxt[j]))
@@ -273,13 +322,16 @@ class _BoundaryModel:
         return extreme_move(x, float(sense), t.bus_power_W[k], t.fuel_g[k], self.feasible[k], self.battery,
                             float(t.dt_s[k]))
 
-    def boundary_state(self, target, k, sense, grid):
-        """Compiled :func:`ems.dp.core._boundary_state` (same algorithm, same results)."""
+    def boundary_state(self, target, k, sense, grid, allowed=None, extra_W=0.0):
+        """Compiled :func:`ems.dp.core._boundary_state` (same algorithm, same results), over
+        the ``allowed`` controls only (default: all) with ``extra_W`` more on the bus."""
         from .kernels import boundary_state
 
         t = self.table
-        return boundary_state(float(target), float(sense), float(grid[0]), float(grid[-1]), t.bus_power_W[k],
-                              t.fuel_g[k], self.feasible[k], self.battery, float(t.dt_s[k]))
+        power = t.bus_power_W[k] if extra_W == 0 else np.ascontiguousarray(t.bus_power_W[k] + extra_W)
+        feasible = self.feasible[k] if allowed is None else np.ascontiguousarray(self.feasible[k] & allowed)
+        return boundary_state(float(target), float(sense), float(grid[0]), float(grid[-1]), power,
+                              t.fuel_g[k], feasible, self.battery, float(t.dt_s[k]))
 
 
 def _boundary_model_numpy(problem, table):
@@ -300,7 +352,7 @@ def _final_boundary(grid, window):
     return (lo if lo > grid[0] + 1e-15 else -np.inf), (hi if hi < grid[-1] - 1e-15 else np.inf)
 
 
-def _backward_numba(problem, table, grid, n_on, pen, boundary) -> DPTables:
+def _backward_numba(problem, table, grid, n_on, pen, boundary, start) -> DPTables:
     from .kernels import BIG, BIG_LIMIT, stage
 
     b = problem.vehicle.battery
@@ -318,9 +370,9 @@ def _backward_numba(problem, table, grid, n_on, pen, boundary) -> DPTables:
     tol = 1e-12 * (1 + np.abs(grid))
     J[n, :, :] = np.where((grid >= lo - tol) & (grid <= hi + tol), 0.0, np.inf)
     bnd = None
-    if boundary == "line":
-        bnd = core.Boundary(np.full(n + 1, -np.inf), np.full(n + 1, np.inf), np.full((n + 1, n_m), np.nan),
-                            np.full((n + 1, n_m), np.nan))
+    if boundary == "line":  # one pair of lines per engine mode
+        bnd = core.Boundary(np.full((n + 1, n_m), -np.inf), np.full((n + 1, n_m), np.inf),
+                            np.full((n + 1, n_m), np.nan), np.full((n + 1, n_m), np.nan))
         bnd.lo[n], bnd.hi[n] = _final_boundary(grid, (lo, hi))
         bnd.cost_lo[n] = bnd.cost_hi[n] = 0.0
         model = _BoundaryModel(problem, table, feasible)
@@ -331,61 +383,80 @@ def _backward_numba(problem, table, grid, n_on, pen, boundary) -> DPTables:
     cells = 0
     for k in range(n - 1, -1, -1):
         J_next = ext[k + 1]
+        start_k = 0.0 if start is None else float(start[k])
         if bnd is not None:
             l1, h1 = bnd.lo[k + 1], bnd.hi[k + 1]
             for m in range(n_m):
-                J_next[m] = core.extend_with_boundary(grid, J[k + 1, m], l1, bnd.cost_lo[k + 1, m], h1,
+                J_next[m] = core.extend_with_boundary(grid, J[k + 1, m], l1[m], bnd.cost_lo[k + 1, m], h1[m],
                                                       bnd.cost_hi[k + 1, m])
             # the lines at k: only states between them can reach the final window
-            _boundary_step_modes(model, k, grid, bnd, J[k + 1], on[k], max(n_on, 1), pen)
+            _boundary_step_modes(model, k, grid, bnd, J[k + 1], on[k], max(n_on, 1), pen, start_k)
             i_first, i_last = _band(grid, bnd.lo[k], bnd.hi[k])
         else:
-            l1, h1 = -np.inf, np.inf
+            l1, h1 = np.full(n_m, -np.inf), np.full(n_m, np.inf)
             J_next[:] = J[k + 1]
             i_first, i_last = 0, n_x - 1
         np.copyto(J_next, BIG, where=~np.isfinite(J_next))
         cells += stage(J_out, J_next, grid, ocv, rd, rc, power[k], fuel[k], feasible[k], on[k], float(table.dt_s[k]),
-                       b.record, float(max(l1, -1e300)), float(min(h1, 1e300)), x0, inv_dx, max(n_on, 1), float(pen),
-                       i_first, i_last, n_blocks)
+                       b.record, np.maximum(l1, -1e300), np.minimum(h1, 1e300), x0, inv_dx, max(n_on, 1), float(pen),
+                       start_k, i_first, i_last, n_blocks)
         J[k] = np.where(J_out >= BIG_LIMIT, np.inf, J_out)
     return DPTables(table=table, soc_grid=grid, cost_to_go=J, boundary=bnd, n_on=n_on, start_penalty_g=pen,
                     cells=int(cells), extended=ext)
 
 
-def _boundary_step_modes(model, k, grid, bnd, J_next, on_row, n_on, pen) -> None:
-    """Boundary lines at sample ``k`` (in place), with one cost per engine mode: the
-    position as in :func:`ems.dp.core._boundary_step` (the extreme control does not depend
-    on the mode), the cost along the line through the mode transition of that control."""
+def _boundary_step_modes(model, k, grid, bnd, J_next, on_row, n_on, pen, start_W) -> None:
+    """Boundary lines at sample ``k`` (in place), one pair per engine mode ``m``: as in
+    :func:`ems.dp.core._boundary_step`, over the controls allowed from ``m``, split by the
+    mode each leads to (engine on or off): each group's extreme move must reach the line of
+    its next mode, a start from the off mode with the start energy ``start_W`` on the bus
+    and the start penalty in its cost. The line of ``m`` is the outermost of its groups'
+    (the lowest for the lower line), with that group's cost."""
     from .kernels import _next_mode
 
     n_m = J_next.shape[0]
+    on_row = np.asarray(on_row, bool)
     for sense, line, cost, edge in ((+1, bnd.lo, bnd.cost_lo, 0), (-1, bnd.hi, bnd.cost_hi, -1)):
-        tgt = core.boundary_targets(line[k + 1], cost[k + 1], grid, J_next, edge)
-        if tgt is None:
-            line[k] = line[k + 1]
-            continue
-        xb, c, j = model.boundary_state(tgt[0], k, sense, grid)
-        line[k] = xb
-        if not np.isfinite(xb):
-            cost[k] = np.nan
-            continue
         for m in range(n_m):
-            mn, started = _next_mode(m, bool(on_row[j]), n_on) if n_m > 1 else (0, False)
-            cost[k, m] = np.inf if mn < 0 else c + (pen if started else 0.0) + tgt[1][mn]
+            best = None  # (position, cost) of the outermost group
+            reached = False
+            groups = ((False, None),) if n_m == 1 else ((False, ~on_row), (True, on_row))
+            for on, allowed in groups:
+                mn, started = (0, False) if n_m == 1 else _next_mode(m, on, n_on)
+                if mn < 0 or (allowed is not None and not np.any(allowed)):
+                    continue
+                tgt = core.boundary_targets(line[k + 1, mn], cost[k + 1, mn], grid, J_next[mn], edge)
+                if tgt is None:
+                    continue
+                reached = True
+                xb, c, _ = model.boundary_state(tgt[0], k, sense, grid, allowed, start_W if started else 0.0)
+                if np.isnan(xb):
+                    continue
+                cb = c + (pen if started else 0.0) + float(tgt[1]) if np.isfinite(xb) else np.nan
+                if best is None or sense * xb < sense * best[0] or (xb == best[0] and cb < best[1]):
+                    best = (xb, cb)
+            if not reached:
+                line[k, m] = line[k + 1, m]
+                continue
+            line[k, m], cost[k, m] = best if best is not None else (np.nan, np.nan)
 
 
 def _band(grid, lo, hi):
     """Index range of the grid points within ``[lo, hi]`` (all where a line is inactive or
-    unknown; an empty range where nothing reaches)."""
-    if np.isnan(lo) or np.isnan(hi):
+    unknown; an empty range where nothing reaches); with lines per engine mode, their
+    union."""
+    lo, hi = np.atleast_1d(lo), np.atleast_1d(hi)
+    ok = ~(np.isnan(lo) | np.isnan(hi))
+    if not np.any(ok):
         return 0, -1
+    lo, hi = float(np.min(lo[ok])), float(np.max(hi[ok]))
     tol = 1e-12
     i_first = int(np.searchsorted(grid, lo - tol, side="left")) if np.isfinite(lo) else 0
     i_last = int(np.searchsorted(grid, hi + tol, side="right")) - 1 if np.isfinite(hi) else grid.size - 1
     return i_first, i_last
 
 
-def _backward_numpy(problem, table, grid, n_on, pen, boundary) -> DPTables:
+def _backward_numpy(problem, table, grid, n_on, pen, boundary, start=None) -> DPTables:
     """The same recursion through the generic numpy core (:func:`ems.dp.solve`)."""
     n, n_u = problem.n_steps, table.n_controls
     step_model = _boundary_model_numpy(problem, table)
@@ -397,19 +468,27 @@ def _backward_numpy(problem, table, grid, n_on, pen, boundary) -> DPTables:
 
         sol = core.solve(model, grid, {"j": np.arange(n_u)}, n, problem.soc_init, window, boundary=boundary)
         b = sol.boundary
-        bnd = None if b is None else core.Boundary(b.lo, b.hi, b.cost_lo[:, None], b.cost_hi[:, None])
+        bnd = None if b is None else core.Boundary(b.lo[:, None], b.hi[:, None], b.cost_lo[:, None],
+                                                   b.cost_hi[:, None])
         return DPTables(table=table, soc_grid=grid, cost_to_go=sol.cost_to_go[:, None, :], boundary=bnd,
                         n_on=0, start_penalty_g=0.0, cells=sol.cells)
     if boundary != "none":
         raise SettingsError("backend='numpy' carries the engine state only with boundary='none' "
                             "(the generic two-state core has no boundary lines)")
     on = table.engine_on
+    b = problem.vehicle.battery
 
     def model2(x, u, k):
         soc, mode = x
         xn, cost, bad = step_model(soc, None, k)
         on_k = np.broadcast_to(on[k], xn.shape)
         m = np.rint(np.broadcast_to(mode, xn.shape)).astype(int)
+        if start is not None and start[k] != 0:  # a start steps the battery with its energy on the bus
+            st = b.step(soc, table.bus_power_W[k] + start[k], table.dt_s[k])
+            s_bad = (table.infeasible[k] != 0) | ~st.feasible
+            starting = on_k & (m == 0)
+            xn = np.where(starting, st.soc_next, xn)
+            bad = np.where(starting, s_bad, bad)
         nxt = np.where(on_k, np.where(m == 0, 1, np.minimum(m + 1, n_on)), np.where((m == 0) | (m == n_on), 0, -1))
         cost = cost + np.where(on_k & (m == 0), pen, 0.0)
         return (xn, np.maximum(nxt, 0).astype(float)), cost, bad | (nxt < 0)
@@ -437,7 +516,7 @@ def _forward(problem, tabs: DPTables):
         if step_costs is not None:
             cost, soc_next = step_costs(k, mode, soc[k])
         else:
-            st = b.step(soc[k], table.bus_power_W[k], table.dt_s[k])
+            st = b.step(soc[k], tabs.start_bus(k, mode, table.bus_power_W[k], table.engine_on[k]), table.dt_s[k])
             feasible = (table.infeasible[k] == 0) & ~st.power_infeasible & ~st.current_infeasible & ~st.soc_infeasible
             cost = tabs.lookahead(k, mode, st.soc_next, table.fuel_g[k], feasible, table.engine_on[k])
             soc_next = st.soc_next
@@ -446,7 +525,7 @@ def _forward(problem, tabs: DPTables):
             bl = tabs.boundary
             reach = ""
             if bl is not None and k == 0:
-                lo0, hi0 = bl.lo[0], bl.hi[0]
+                lo0, hi0 = bl.lo[0, 0], bl.hi[0, 0]  # (the engine is off before the cycle)
                 if np.isnan(lo0) or np.isnan(hi0):
                     dead = np.flatnonzero(~np.any(np.isfinite(tabs.cost_to_go[:-1]), axis=(1, 2)))
                     at = (f"; from t = {float(problem.demand.steps.time_s[dead[-1]]):g} s on, no SOC of the grid "
@@ -478,13 +557,17 @@ def _compiled_lookahead(problem, tabs: DPTables):
     x0, inv_dx = float(grid[0]), float((grid.size - 1) / (grid[-1] - grid[0]))
     bnd = tabs.boundary
     n_on = max(tabs.n_on, 1)
+    start = tabs.start_power_W
+
+    n_m = tabs.n_modes
+    no_lo, no_hi = np.full(n_m, -1e300), np.full(n_m, 1e300)
 
     def costs(k, mode, soc):
-        lo = float(max(bnd.lo[k + 1], -1e300)) if bnd is not None else -1e300
-        hi = float(min(bnd.hi[k + 1], 1e300)) if bnd is not None else 1e300
+        lo = np.maximum(bnd.lo[k + 1], -1e300) if bnd is not None else no_lo
+        hi = np.minimum(bnd.hi[k + 1], 1e300) if bnd is not None else no_hi
         c, xn = point_costs(float(soc), b.record, int(mode), table.bus_power_W[k], table.fuel_g[k], feasible[k],
                             table.engine_on[k], tabs.extended[k + 1], float(table.dt_s[k]), lo, hi, x0, inv_dx, n_on,
-                            float(tabs.start_penalty_g))
+                            float(tabs.start_penalty_g), 0.0 if start is None else float(start[k]))
         return np.where(c >= BIG_LIMIT, np.inf, c), xn
 
     return costs

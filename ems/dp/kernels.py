@@ -15,8 +15,10 @@ as ``BIG`` so that the loop stays free of inf/NaN arithmetic (any positive weigh
 like the conservative rule of the numpy core).
 
 Engine modes ``m``: 0 = off, ``1..n_on`` = on for that many steps (``n_on`` saturates).
-Switching on from 0 costs ``start_penalty``; switching off is allowed only from ``n_on``
-(the minimum on-time). With ``n_modes == 1`` there is no engine state.
+Switching on from 0 costs ``start_penalty`` and puts the engine's start energy on the bus
+(``start_power``, the step's :meth:`models.topologies.Powertrain.start_power_W`: the battery
+step of a starting transition is taken at ``P_jk + start_power``); switching off is allowed
+only from ``n_on`` (the minimum on-time). With ``n_modes == 1`` there is no engine state.
 """
 from __future__ import annotations
 
@@ -53,12 +55,13 @@ def _next_mode(m, on, n_on):
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
 def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_on, dt, battery, lo, hi, x0, inv_dx,
-          n_on, start_penalty, i_first, i_last, n_blocks):
+          n_on, start_penalty, start_power, i_first, i_last, n_blocks):
     """One backward stage: fill ``J_out[m, i]`` from ``J_next[m, i]`` (both ``BIG`` where
     infeasible). ``power``, ``fuel``, ``feasible``, ``engine_on`` are the control table's
     row of this step; ``battery`` the battery's record (:class:`models.physics.battery.RintRecord`),
     ``ocv``, ``r_dis``, ``r_chg`` its tables at the grid's SOC values; ``lo``/``hi`` the
-    boundary lines at the next sample (or -/+inf).
+    boundary lines at the next sample, one per engine mode (or -/+inf): a transition must
+    land between the lines of the mode it leads to.
     Only grid points ``i_first..i_last`` are evaluated (the others are ``BIG``: outside the
     boundary lines of this sample nothing reaches the final window).
 
@@ -70,8 +73,11 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
     n_x1 = J_next.shape[1]
     tol = 1e-12
     s_lo, s_hi = soc_limits(battery)
-    lo_lim = max(s_lo, lo - tol)
-    hi_lim = min(s_hi, hi + tol)
+    lo_lim = np.empty(n_m)
+    hi_lim = np.empty(n_m)
+    for m in range(n_m):
+        lo_lim[m] = max(s_lo, lo[m] - tol)
+        hi_lim[m] = min(s_hi, hi[m] + tol)
     i_lo, i_hi = current_limits(battery)
     eta_c = battery.coulombic_efficiency
     kk = dt_per_capacity(battery, dt)
@@ -93,9 +99,15 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
     J_out[:, :] = BIG
     n_eval = max(0, i_last - i_first + 1)
     bs = (n_eval + n_blocks - 1) // n_blocks if n_eval > 0 else 1
+    starts = n_m > 1 and start_power != 0.0  # a starting transition steps the battery at P + start_power
     for blk in prange(n_blocks):
         tt = np.empty(n_u)
         pen = np.empty(n_u)
+        pen_b = np.empty(n_u)
+        xq = np.empty(n_u)
+        tt_s = np.empty(n_u)
+        pen_s = np.empty(n_u)
+        xq_s = np.empty(n_u)
         best = np.empty(n_m)
         for i in range(i_first + blk * bs, min(i_last + 1, i_first + (blk + 1) * bs)):
             x = soc[i]
@@ -108,8 +120,10 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
                 xn = x + soc_change(cur, eta_c, kk)
                 t = (xn - x0) * inv_dx
                 tt[q] = min(max(t, 0.0), t_max)
-                bad = (not deliverable) | (cur > i_hi) | (cur < i_lo) | (xn < lo_lim) | (xn > hi_lim)
-                pen[q] = BIG if bad else 0.0
+                xq[q] = xn
+                limit = (not deliverable) | (cur > i_hi) | (cur < i_lo)
+                pen_b[q] = BIG if limit else 0.0  # the battery's limits (the lines per mode below)
+                pen[q] = BIG if limit | (xn < lo_lim[0]) | (xn > hi_lim[0]) else 0.0
             if n_m == 1:
                 b0 = BIG
                 for q in range(n_u):
@@ -120,19 +134,33 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
                     b0 = min(b0, c)
                 J_out[0, i] = b0 if b0 < BIG_LIMIT else BIG
                 continue
+            # engine modes: the SOC window and the battery limits as above, the lines per next mode
+            for q in range(n_u):
+                if starts and on_c[q]:  # the battery step of a start: the start energy on the bus too
+                    p = p_c[q] + start_power
+                    cur, deliverable = rint_current(v, rd if p > 0 else rc, p)
+                    xn = x + soc_change(cur, eta_c, kk)
+                    t = (xn - x0) * inv_dx
+                    tt_s[q] = min(max(t, 0.0), t_max)
+                    xq_s[q] = xn
+                    pen_s[q] = BIG if (not deliverable) | (cur > i_hi) | (cur < i_lo) else 0.0
+                else:
+                    tt_s[q], xq_s[q], pen_s[q] = tt[q], xq[q], pen_b[q]
             best[:] = BIG
             for q in range(n_u):
-                t = tt[q]
-                idx = int(t)
-                w = t - idx
                 for m in range(n_m):
                     mn, started = _next_mode(m, on_c[q], n_on)
                     if mn < 0:
                         continue
+                    if started:  # (its own battery step: the start energy on the bus)
+                        t, xn, c = tt_s[q], xq_s[q], f_c[q] + pen_s[q] + start_penalty
+                    else:
+                        t, xn, c = tt[q], xq[q], f_c[q] + pen_b[q]
+                    if xn < lo_lim[mn] or xn > hi_lim[mn]:
+                        continue
+                    idx = int(t)
                     a = J_next[mn, idx]
-                    c = f_c[q] + pen[q] + a + w * (J_next[mn, idx + 1] - a)
-                    if started:
-                        c += start_penalty
+                    c += a + (t - idx) * (J_next[mn, idx + 1] - a)
                     best[m] = min(best[m], c)
             for m in range(n_m):
                 J_out[m, i] = best[m] if best[m] < BIG_LIMIT else BIG
@@ -155,22 +183,26 @@ def battery_row(battery, x, power, feasible, dt):
 
 @njit(cache=True, fastmath=FASTMATH)
 def point_costs(x, battery, mode, power, fuel, feasible, engine_on, J_next, dt, lo, hi, x0, inv_dx, n_on,
-                start_penalty):
+                start_penalty, start_power):
     """Look-ahead cost of every control at one exact SOC ``x`` in engine mode ``mode``
     (``battery``: its record): the cell of :func:`stage` for one state,
     every control's value instead of the minimum (``BIG`` where infeasible), and every
-    control's next SOC (:func:`battery_row`). Used by the forward pass."""
-    x_next = battery_row(battery, x, power, feasible, dt)
+    control's next SOC (:func:`battery_row`; a control that starts the engine from mode 0 at
+    ``power + start_power``); ``lo``/``hi`` the lines at the next sample per engine mode.
+    Used by the forward pass."""
     n_m = J_next.shape[0]
+    if n_m > 1 and mode == 0 and start_power != 0.0:
+        power = power + start_power * engine_on
+    x_next = battery_row(battery, x, power, feasible, dt)
     n_x1 = J_next.shape[1]
     tol = 1e-12
     out = np.full(power.size, BIG)
     for j in range(power.size):
         xn = x_next[j]
-        if xn != xn or xn < lo - tol or xn > hi + tol:
+        if xn != xn:
             continue
         mn, started = (0, False) if n_m == 1 else _next_mode(mode, engine_on[j], n_on)
-        if mn < 0:
+        if mn < 0 or xn < lo[mn] - tol or xn > hi[mn] + tol:
             continue
         t = (xn - x0) * inv_dx
         idx = min(max(int(t), 0), n_x1 - 2)

@@ -6,7 +6,9 @@ power ``P_j`` [W], the powertrain's infeasibility mask, engine on):
     min_j  m_f,j dt + w P_b,j  [+ m_start if the engine was off],   w = s p(SOC) dt / LHV
 
 ``P_b`` the stored (``eta V_oc I``) or chemical (``V_oc I``) battery power of the Rint step
-of :mod:`models.physics.battery`, ``p(SOC)`` the SOC penalty (:func:`penalty`); controls
+of :mod:`models.physics.battery` at the terminal power ``P_j`` (plus, for a control that
+starts the engine, the start energy's power, :meth:`models.topologies.Powertrain.start_power_W`,
+as the result's books have it), ``p(SOC)`` the SOC penalty (:func:`penalty`); controls
 that the powertrain or the battery step forbids are excluded, and where none is left the
 least-infeasible control is taken (package docstring).
 """
@@ -90,24 +92,26 @@ class Decision:
 
 
 @noalloc
-def decide_lane(fuel, bus, infeasible, engine_on, x, was_on, start_g, w, dt, battery, half_window, stored):
+def decide_lane(fuel, bus, infeasible, engine_on, x, was_on, start_g, start_W, w, dt, battery, half_window, stored):
     """The ECMS minimum at SOC ``x`` over the controls ``j`` (module docstring) with the
     weight ``w = s p(SOC) dt / LHV`` [g/J]: ``(j, feasible, equivalent fuel [g], P_b [W],
     next SOC)``. The battery arithmetic is that of :mod:`models.physics.battery`
     (``battery``: its record) with ``V_oc`` and ``R`` at ``x``; a control that runs the
-    engine costs ``start_g`` more when the engine was off (``was_on`` False)."""
+    engine costs ``start_g`` more and has ``start_W`` more on the bus when the engine was off
+    (``was_on`` False)."""
     n_u = fuel.size
     eta_c = battery.coulombic_efficiency
     kk = dt_per_capacity(battery, dt)
     vl, r_dis, r_chg = at_soc(battery, x)
     start = 0.0 if was_on else start_g
+    start_bus = 0.0 if was_on else start_W
     best_j = -1
     best = np.inf
     pb_best, xn_best = 0.0, 0.0
     for j in range(n_u):
         if infeasible[j] != 0:
             continue
-        s = step_at(battery, x, vl, r_dis, r_chg, bus[j], dt)
+        s = step_at(battery, x, vl, r_dis, r_chg, bus[j] + start_bus if engine_on[j] else bus[j], dt)
         if s.flags != 0:
             continue
         xn = s.soc_next
@@ -127,7 +131,7 @@ def decide_lane(fuel, bus, infeasible, engine_on, x, was_on, start_g, w, dt, bat
     soc_min, soc_max = battery.soc_min, battery.soc_max
     best_v = np.inf
     for j in range(n_u):
-        p = bus[j]
+        p = bus[j] + start_bus if engine_on[j] else bus[j]
         cur, deliverable = rint_current(vl, r_dis if p > 0 else r_chg, p)
         viol = 1000.0 if infeasible[j] != 0 else 0.0
         if not deliverable:  # at the edge of the deliverable power (reported only)
@@ -148,7 +152,8 @@ def decide_lane(fuel, bus, infeasible, engine_on, x, was_on, start_g, w, dt, bat
 
 
 @njit
-def _decide_kernel(fuel, bus, infeasible, engine_on, soc, was_on, start_g, w, dt, battery, half_window, stored):
+def _decide_kernel(fuel, bus, infeasible, engine_on, soc, was_on, start_g, start_W, w, dt, battery, half_window,
+                   stored):
     """:func:`decide_lane` for each SOC lane (``soc``, ``was_on``, ``w`` of one size)."""
     n_l = soc.size
     idx = np.zeros(n_l, np.int64)
@@ -158,8 +163,8 @@ def _decide_kernel(fuel, bus, infeasible, engine_on, soc, was_on, start_g, w, dt
     nxt = np.zeros(n_l)
     for lane in range(n_l):
         idx[lane], ok[lane], cost[lane], pbat[lane], nxt[lane] = decide_lane(
-            fuel, bus, infeasible, engine_on, soc[lane], was_on[lane], start_g, w[lane], dt, battery, half_window,
-            stored)
+            fuel, bus, infeasible, engine_on, soc[lane], was_on[lane], start_g, start_W, w[lane], dt, battery,
+            half_window, stored)
     return idx, ok, cost, pbat, nxt
 
 
@@ -171,7 +176,7 @@ def _arr(a, dtype):
 
 
 def decide(m: EcmsModel, fuel_g, bus_power_W, infeasible, soc, dt_s: float, s, engine_on=None,
-           was_on=False) -> Decision:
+           was_on=False, start_power_W: float = 0.0) -> Decision:
     """The ECMS choice over one row of controls: the one decision function of every path.
 
     Parameters
@@ -194,7 +199,11 @@ def decide(m: EcmsModel, fuel_g, bus_power_W, infeasible, soc, dt_s: float, s, e
         Whether each control runs the engine (None: none does).
     was_on : bool or numpy.ndarray of bool, shape (K,)
         Whether the engine ran in the previous interval: where it did not, a control that
-        runs it is charged the start fuel ``m.start_fuel_g``.
+        runs it is charged the start fuel ``m.start_fuel_g``, and its battery step has
+        ``start_power_W`` more on the bus.
+    start_power_W : float
+        Bus power of an engine start in this interval [W]
+        (:meth:`models.topologies.Powertrain.start_power_W`).
 
     Returns
     -------
@@ -213,7 +222,7 @@ def decide(m: EcmsModel, fuel_g, bus_power_W, infeasible, soc, dt_s: float, s, e
     was = _arr(np.broadcast_to(np.asarray(was_on, dtype=np.bool_), x.shape), np.bool_)
     idx, ok, cost, pb, nxt = _decide_kernel(
         _arr(fuel_g, float), _arr(bus_power_W, float), _arr(infeasible, np.int64), on, x, was, m.start_fuel_g,
-        w, float(dt_s), b.record, m.soc_half_window, m.stored)
+        float(start_power_W), w, float(dt_s), b.record, m.soc_half_window, m.stored)
     if scalar:
         return Decision(int(idx[0]), bool(ok[0]), float(cost[0]), float(pb[0]), float(nxt[0]), float(pen[0]))
     return Decision(idx, ok, cost, pb, nxt, pen)

@@ -125,11 +125,13 @@ class EcmsPolicy:
         return s
 
     def choose(self, t, soc, fuel_g, bus_power_W, infeasible, dt_s, speed_mps: float = 0.0, engine_on=None,
-               was_on=False) -> Decision:
+               was_on=False, start_power_W: float = 0.0) -> Decision:
         """``s`` at the measured SOC and speed, then :func:`decide` on one row of controls
-        (fuel [g], bus power [W], infeasibility mask, engine on) with the engine's state."""
+        (fuel [g], bus power [W], infeasibility mask, engine on) with the engine's state and
+        the bus power of a start."""
         s = self.equivalence_factor(t, soc, speed_mps)
-        self.last = decide(self.model, fuel_g, bus_power_W, infeasible, soc, dt_s, s, engine_on, was_on)
+        self.last = decide(self.model, fuel_g, bus_power_W, infeasible, soc, dt_s, s, engine_on, was_on,
+                           start_power_W)
         return self.last
 
     def _power_grid(self):
@@ -162,8 +164,10 @@ class EcmsPolicy:
     def __call__(self, t, state, demand) -> dict:
         fuel, bus, inf, on = self._evaluate(demand)
         dt = float(demand.dt_s)
-        j = self.choose(float(t), float(state["soc"]), fuel, bus, inf, dt, float(demand.speed_mps), on,
-                        bool(state.get("engine_on", False))).index
+        was_on = bool(state.get("engine_on", False))
+        start = 0.0 if was_on else float(np.ravel(self.powertrain.start_power_W(demand))[0])
+        j = self.choose(float(t), float(state["soc"]), fuel, bus, inf, dt, float(demand.speed_mps), on, was_on,
+                        start).index
         return {k: float(v[j]) for k, v in self.grid.items()}
 
 
@@ -196,8 +200,8 @@ class BackwardRun:
 
 
 @njit
-def _run_constant(fuel, bus, infeasible, engine_on, dt, soc0, s, lhv, target, half_window, k_p, start_g, battery,
-                  stored):
+def _run_constant(fuel, bus, infeasible, engine_on, dt, start_W, soc0, s, lhv, target, half_window, k_p, start_g,
+                  battery, stored):
     """:func:`run_table` at constant factors ``s`` (one lane each), compiled: per lane and
     step, :func:`~ems.ecms.decision.decide_lane` with ``w = s p(SOC) dt / LHV``."""
     n, n_l = fuel.shape[0], s.size
@@ -212,8 +216,8 @@ def _run_constant(fuel, bus, infeasible, engine_on, dt, soc0, s, lhv, target, ha
         for k in range(n):
             p = penalty(x, target, half_window, k_p)
             w = s[lane] * p * (dt[k] / lhv)
-            j, feasible, c, _, x = decide_lane(fuel[k], bus[k], infeasible[k], engine_on[k], x, was_on, start_g, w,
-                                               dt[k], battery, half_window, stored)
+            j, feasible, c, _, x = decide_lane(fuel[k], bus[k], infeasible[k], engine_on[k], x, was_on, start_g,
+                                               start_W[k], w, dt[k], battery, half_window, stored)
             idx[k, lane], ok[k, lane], eq[k, lane], pen[k, lane] = j, feasible, c, p
             soc[k + 1, lane] = x
             was_on = engine_on[k, j]
@@ -221,8 +225,8 @@ def _run_constant(fuel, bus, infeasible, engine_on, dt, soc0, s, lhv, target, ha
 
 
 @njit
-def _run_pi(fuel, bus, infeasible, engine_on, dt, t, v, soc0, s0, kp, ki, s_min, s_max, kind, soc_ref, xs, ys, lhv,
-            target, half_window, k_p, start_g, battery, stored):
+def _run_pi(fuel, bus, infeasible, engine_on, dt, start_W, t, v, soc0, s0, kp, ki, s_min, s_max, kind, soc_ref, xs,
+            ys, lhv, target, half_window, k_p, start_g, battery, stored):
     """:func:`run_table` with the PI law (one lane), compiled: per step the reference
     (:func:`soc_reference`), the factor (:func:`pi_factor`) and the decision."""
     n = fuel.shape[0]
@@ -241,8 +245,8 @@ def _run_pi(fuel, bus, infeasible, engine_on, dt, t, v, soc0, s0, kp, ki, s_min,
         has_prev, t_prev, e_prev = True, t[k], e
         p = penalty(x, target, half_window, k_p)
         w = s * p * (dt[k] / lhv)
-        j, feasible, c, _, x = decide_lane(fuel[k], bus[k], infeasible[k], engine_on[k], x, was_on, start_g, w, dt[k],
-                                           battery, half_window, stored)
+        j, feasible, c, _, x = decide_lane(fuel[k], bus[k], infeasible[k], engine_on[k], x, was_on, start_g,
+                                           start_W[k], w, dt[k], battery, half_window, stored)
         idx[k], ok[k], eq[k], pen[k], s_out[k], ref[k] = j, feasible, c, p, s, r
         soc[k + 1] = x
         was_on = engine_on[k, j]
@@ -266,12 +270,13 @@ def run_table(problem, table, policy: EcmsPolicy) -> BackwardRun:
     bus = np.array(table.bus_power_W, dtype=float)
     inf = np.array(table.infeasible, dtype=np.int64)
     engine_on = np.array(table.engine_on, dtype=np.bool_)
+    start_W = np.array(problem.start_power_W, dtype=float)
     m = policy.model
     common = (m.lhv_J_per_g, m.soc_target, m.soc_half_window, m.soc_penalty, m.start_fuel_g, m.battery.record,
               m.stored)
     if policy.constant:
         s_lanes = np.array(np.atleast_1d(policy.last_s), dtype=float)
-        out = _run_constant(fuel, bus, inf, engine_on, dt, float(problem.soc_init), s_lanes, *common)
+        out = _run_constant(fuel, bus, inf, engine_on, dt, start_W, float(problem.soc_init), s_lanes, *common)
         idx, soc, eq, pen, ok = (a if lanes else a[:, 0] for a in out)
         s = np.broadcast_to(np.asarray(policy.last_s, dtype=float), (n,) + lanes).copy()
         return BackwardRun(idx, soc, s, eq, pen, ok, np.full(n, policy.last_reference))
@@ -279,7 +284,7 @@ def run_table(problem, table, policy: EcmsPolicy) -> BackwardRun:
     t = np.array(steps.time_s, dtype=float)
     v = np.array(steps.speed_mps, dtype=float)
     kind, xs, ys = policy._reference
-    idx, soc, s, eq, pen, ok, ref = _run_pi(fuel, bus, inf, engine_on, dt, t, v, float(problem.soc_init),
+    idx, soc, s, eq, pen, ok, ref = _run_pi(fuel, bus, inf, engine_on, dt, start_W, t, v, float(problem.soc_init),
                                             float(policy.s0), policy.kp, policy.ki, policy.s_min, policy.s_max,
                                             kind, policy.soc_ref, xs, ys, *common)
     policy.last_s, policy.last_reference = float(s[-1]), float(ref[-1])

@@ -22,7 +22,8 @@ from .style import strategy_color
 
 RPM = 30.0 / np.pi  # rad/s -> rpm
 
-_LOSSES = (("engine loss", "engine_loss_J"), ("motor loss", "motor_loss_J"), ("generator loss", "generator_loss_J"),
+_LOSSES = (("engine loss", "engine_loss_J"), ("engine starts", "engine_start_loss_J"), ("motor loss", "motor_loss_J"),
+           ("generator loss", "generator_loss_J"),
            ("transmission loss", "transmission_loss_J"), ("clutch loss", "clutch_loss_J"),
            ("battery resistive loss", "battery_loss_J"), ("battery coulombic loss", "battery_coulombic_loss_J"),
            ("auxiliaries", "aux_power_J"), ("friction brakes", "friction_brake_power_J"))
@@ -97,8 +98,9 @@ def energy_flows(results: dict, title: str = ""):
     y = np.arange(len(t))[::-1] * 1.0
     bat = t["battery_net_taken [kJ]"].to_numpy()
     ins = [("fuel", t["fuel [kJ]"].to_numpy(), "0.35"), ("battery (net taken)", np.maximum(bat, 0), "tab:blue")]
-    colors = ("tab:red", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "0.7",
+    colors = ("tab:red", "gold", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "0.7",
               "tab:cyan")
+    assert len(colors) == len(_LOSSES)
     outs = [(name, t[f"{name} [kJ]"].to_numpy(), c) for (name, _), c in zip(_LOSSES, colors)]
     outs += [("wheels (net work)", t["wheel_net [kJ]"].to_numpy(), "k"),
              ("battery (net stored)", np.maximum(-bat, 0), "tab:blue")]

@@ -29,6 +29,14 @@ lowers it in the data), so no point of the map is more efficient than the best m
   is injected (``mdot_f = 0``).
 * Idle: the engine turns at ``idle_speed`` and gives the torque its auxiliaries ask for.
 * Start penalty: ``start_fuel_g`` per start, for strategies that count starts.
+* Start energy: a start from rest spins the engine up to idle speed in ``crank_time_s``
+  (a linear speed ramp) against its closed-throttle drag, drawn from the electrical bus:
+
+      E_start = |T_ct(w_idle)| w_idle t_crank / 2 + J_e w_idle^2 / 2    [J]
+
+  (the drag work at the ramp's mean speed, plus the rotational energy at idle;
+  :meth:`Engine.start_energy_J`). The backward model, DP, ECMS, the rules and the forward
+  model all book this one figure.
 * Efficiency ``eta = T w / (mdot_f * LHV)``, BSFC ``= 3.6e6 mdot_f / (T w)`` [g/kWh].
 * Optimal operating line: for each brake power, the speed (and torque) with the least fuel.
 
@@ -73,6 +81,8 @@ class Engine:
         Above this speed an engine dragged at closed throttle gets no fuel [rad/s].
     start_fuel_g : float
         Fuel spent per engine start [g] (used by strategies that count starts).
+    crank_time_s : float
+        Time to crank the engine from rest to ignition speed [s] (the start energy's ramp).
     displacement_L, inertia_kgm2 : float
         Swept volume [L] and rotating inertia [kg m^2].
     lhv_J_per_g, fuel_density_g_per_L : float
@@ -89,6 +99,7 @@ class Engine:
     max_speed_rad_s: float
     fuel_cutoff_speed_rad_s: float = 0.0
     start_fuel_g: float = 0.0
+    crank_time_s: float = 0.3
     displacement_L: float = 0.0
     inertia_kgm2: float = 0.0
     lhv_J_per_g: float = 42600.0
@@ -113,6 +124,8 @@ class Engine:
                 f"rpm lies outside its map ({m.x[0] / RPM:.0f}-{m.x[-1] / RPM:.0f} rpm)")
         if self.start_fuel_g < 0:
             raise VehicleDataError(f"engine {self.name}: start_fuel_g = {self.start_fuel_g} must be >= 0")
+        if not (np.isfinite(self.crank_time_s) and 0 <= self.crank_time_s <= 10):
+            raise VehicleDataError(f"engine {self.name}: crank_time_s = {self.crank_time_s} must lie in [0, 10] s")
         # past full load: rebuilt from the last measured column (full load at the rows' speeds
         # linear in the curve and clamped, as physics.max_torque)
         y, z = extend_past_full_load(m.x, m.y, m.z, np.interp(m.x, self.curve_speed_rad_s, self.max_torque_Nm),
@@ -149,6 +162,14 @@ class Engine:
         """Largest brake power on the full-load curve within the speed range [W]."""
         w = np.linspace(self.min_speed_rad_s, self.max_speed_rad_s, 400)
         return float(np.max(w * self.max_torque(w)))
+
+    def start_energy_J(self, crank_time_s: float | None = None) -> float:
+        """Energy a start from rest draws from the bus [J] (module docstring):
+        ``|T_ct(w_idle)| w_idle t_crank / 2 + J_e w_idle^2 / 2``, with ``t_crank`` the
+        engine's ``crank_time_s`` unless given."""
+        t = self.crank_time_s if crank_time_s is None else float(crank_time_s)
+        w = float(self.idle_speed_rad_s)
+        return abs(float(self.closed_throttle_torque(w))) * w * t / 2 + self.inertia_kgm2 * w * w / 2
 
     # -- fuel --------------------------------------------------------------------------
     def fuel_rate(self, speed_rad_s, torque_Nm) -> np.ndarray:

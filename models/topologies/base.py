@@ -130,6 +130,9 @@ class Operation:
     battery_chemical_power_W: np.ndarray | None = None
     battery_stored_power_W: np.ndarray | None = None
     battery_coulombic_loss_W: np.ndarray | None = None
+    #: the start energy drawn in an interval where the engine starts [W] (booked by
+    #: :func:`models.evaluate_trajectory` over a whole trajectory; None for single points)
+    engine_start_loss_W: np.ndarray | None = None
 
     @property
     def feasible(self) -> np.ndarray:
@@ -170,15 +173,16 @@ def balance_residual(op: Operation) -> np.ndarray:
     """Energy-balance residual of an operation [W] (0 when the books close).
 
     ``fuel + battery stored - wheel - brakes - aux - all losses`` (battery resistive and
-    coulombic losses included); before the battery is stepped, the terminal power takes
+    coulombic losses and the engine start energy included); before the battery is stepped, the terminal power takes
     the place of the battery terms.
     """
     stepped = op.battery_stored_power_W is not None
     elec_in = op.battery_stored_power_W if stepped else op.bus_power_W
     bloss = (op.battery_loss_W + op.battery_coulombic_loss_W) if stepped else 0.0
+    start = 0.0 if op.engine_start_loss_W is None else op.engine_start_loss_W
     return (op.fuel_power_W + elec_in - op.wheel_power_W - op.friction_brake_power_W - op.aux_power_W
             - op.engine_loss_W - op.motor_loss_W - op.generator_loss_W - op.transmission_loss_W
-            - op.clutch_loss_W - bloss)
+            - op.clutch_loss_W - bloss - start)
 
 
 #: One operating point in plain floats: the fields of :class:`Operation` before the battery
@@ -270,6 +274,29 @@ class Powertrain(abc.ABC):
         socs = np.linspace(self.battery.soc_min, self.battery.soc_max, 21)
         accept = float(np.min(-np.asarray(self.battery.max_charge_power(socs))))
         return float(min(max_regen_power_W, accept))
+
+    # -- engine starts ---------------------------------------------------------------
+    def start_power_W(self, steps) -> np.ndarray:
+        """Bus power [W] that an engine start in each interval of ``steps`` adds to it: the
+        engine's start energy (:meth:`~models.components.engine.Engine.start_energy_J`,
+        cranking from rest to idle speed) spread over the interval, ``E_start / dt``.
+
+        0 where a start cranks nothing: without an engine clutch (the Insight's engine turns
+        with the wheels and is fuelled where it starts), without a power control (the
+        conventional car's engine runs all the time), and in the power split where the
+        unfuelled engine already turns at idle speed or faster (MG1 holds it there at high
+        vehicle speed). Every path books it in the interval where the engine goes from off to
+        on: the backward model, DP, ECMS, the rules (the forward model draws the same energy
+        over the cranking time)."""
+        dt = np.asarray(steps.dt_s, dtype=float)
+        if self.power_control is None or not self.engine_clutch:
+            return np.zeros(dt.shape)
+        e = self.engine
+        p = np.full(dt.shape, e.start_energy_J()) / dt
+        if self.holds_unfuelled_engine:
+            off = self.evaluate(steps, {self.power_control: np.zeros(dt.shape)})
+            p = np.where(np.asarray(off.engine_speed_rad_s) >= e.idle_speed_rad_s * (1 - 1e-9), 0.0, p)
+        return p
 
     # -- demand ------------------------------------------------------------------------
     def demand(self, cycle, check: bool = False) -> Demand:

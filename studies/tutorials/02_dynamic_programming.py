@@ -158,9 +158,10 @@ save(fig, "dp_trajectory")
 # %%
 tabs = dp.backward(problem)
 b = tabs.boundary
+lo_line, hi_line = b.lo[:, 0], b.hi[:, 0]           # the lines of the engine-off mode (one pair per mode)
 J = np.min(tabs.cost_to_go, axis=1)                 # best over the engine modes
 time_s = np.append(problem.demand.steps.time_s, problem.cycle.time_s[-1])
-k_lo, k_hi = np.isfinite(b.lo), np.isfinite(b.hi)
+k_lo, k_hi = np.isfinite(lo_line), np.isfinite(hi_line)
 print(f"cost-to-go table {tabs.cost_to_go.shape} (steps + 1, engine modes, SOC points)")
 J0_off = tabs.cost_to_go[0, 0]                      # k = 0, engine off (as before the cycle)
 print(f"J_0(SOC 0.6) = {np.interp(0.6, tabs.soc_grid, J0_off):.1f} g: the backward tables' prediction; the forward "
@@ -178,8 +179,8 @@ fig, ax = plt.subplots(1, 2, figsize=(12, 4.2))
 Jp = np.where(np.isfinite(J), J, np.nan)
 im = ax[0].pcolormesh(time_s, tabs.soc_grid, Jp.T, shading="auto", cmap="viridis")
 fig.colorbar(im, ax=ax[0], label="cost-to-go $J_k$(SOC) [g]")
-ax[0].plot(time_s[k_lo], b.lo[k_lo], "r", lw=1.5, label="lower boundary line")
-ax[0].plot(time_s[k_hi], b.hi[k_hi], "m", lw=1.5, label="upper boundary line")
+ax[0].plot(time_s[k_lo], lo_line[k_lo], "r", lw=1.5, label="lower boundary line (engine off)")
+ax[0].plot(time_s[k_hi], hi_line[k_hi], "m", lw=1.5, label="upper boundary line (engine off)")
 ax[0].plot(time_s, res.soc, "w", lw=1.2, label="optimal SOC")
 ax[0].set_xlabel("time [s]")
 ax[0].set_ylabel("SOC [-]")

@@ -72,21 +72,26 @@ def test_conventional_car_same_fuel_under_every_strategy(results):
 
 @pytest.mark.parametrize("vehicle", [v for v in VEHICLES if v != "reference_car"])
 def test_dp_is_the_lower_bound(problems, results, vehicle):
-    """DP solved to each strategy's own final SOC uses no more fuel, within 1 % and a fifth of
-    an engine start: DP at 3201 SOC points x 201 controls; the other strategies may use
-    off-grid controls, and the ECE's hybrids burn only 0.5-1.6 g, where DP's interpolation of
-    its cost-to-go across the start fuel's step (0.3 g from the off mode) erodes the band of
-    SOC that ends in the +-0.0002 window at no fuel (measured 0.034 g, Prius, against the
-    thermostat; at 801 points the parallel HEV needed an extra start, 1.63 g against 1.19 g)."""
+    """DP solved to each strategy's own final SOC (the default window, +-0.001 around it) uses
+    no more fuel at equal battery energy (both SOC-corrected with DP's efficiency), within
+    1 % and a fifth of an engine start: DP at 3201 SOC points x 201 controls; the other
+    strategies may use off-grid controls, and the ECE's hybrids burn only 0.5-1.6 g.
+    (A window of +-0.0002 is too narrow for a cycle that ends with 50 s of engine-off drift:
+    in electric drive the SOC path is fixed, so only a band as wide as the window ends in it
+    at no fuel, and the cost-to-go's linear interpolation erodes that band step by step;
+    measured on the series HEV against the thermostat, 1.44 g: DP 1.46 g at 3201 x 201, but
+    1.94 g with an extra start at 12801 x 201.)"""
     for name in STRATEGIES:
         if name == "dp":
             continue
         r = results[(name, vehicle)]
-        p = ems.Problem(vehicle=vehicle, cycle=CYCLE, soc_init=0.6, soc_final=r.soc_final, soc_tolerance=0.0002)
+        p = ems.Problem(vehicle=vehicle, cycle=CYCLE, soc_init=0.6, soc_final=r.soc_final)
         dp = ems.DynamicProgramming(soc_points=3201, control_points=201).solve(p)
         assert dp.success, dp.message
+        eff = ems.soc_correction.mean_engine_efficiency(dp) * ems.soc_correction.ELECTRICAL_PATH_EFFICIENCY
         start = p.vehicle.engine.start_fuel_g
-        assert dp.fuel_g <= r.fuel_g * 1.01 + 0.2 * start, (name, dp.fuel_g, r.fuel_g)
+        ours, theirs = dp.soc_corrected_fuel(eff), r.soc_corrected_fuel(eff)
+        assert ours <= theirs * 1.01 + 0.2 * start, (name, ours, theirs, dp.fuel_g, r.fuel_g)
 
 
 @pytest.mark.parametrize("cycle", ["NEDC", "WLTC3b"])

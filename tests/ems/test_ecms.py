@@ -1,5 +1,7 @@
 """ECMS and adaptive ECMS: charge sustaining, the decision against brute force, the causal
 controllers against the backward solution, the PI design, settings."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -82,8 +84,11 @@ def test_untunable_bracket_returns_closest_with_message(ece):
 
 
 # -- the decision against brute force --------------------------------------------------------
-def brute_force(pt, step, grid, soc, s, m, battery_power, was_on):
-    op = pt.evaluate(step, grid, soc=soc)
+def brute_force(pt, step, grid, soc, s, m, battery_power, was_on, start_W=0.0):
+    """Every control on the exact model (a start's energy on the bus where it starts the engine)."""
+    op = pt.evaluate(step, grid)
+    op = pt.step_battery(replace(op, bus_power_W=op.bus_power_W + np.where(op.engine_on & (not was_on), start_W, 0.0)),
+                         soc, step.dt_s)
     pb = op.battery_stored_power_W if battery_power == "stored" else op.battery_chemical_power_W
     dt = float(step.dt_s)
     x = (soc - m.soc_target) / m.soc_half_window
@@ -108,9 +113,9 @@ def test_decide_equals_brute_force(ece, vehicle, battery_power, start_fuel):
         step = p.demand[k]
         for soc, s, was_on in ((0.45, 2.6, False), (0.6, 1.5, False), (0.6, 2.6, True), (0.7, 4.0, False),
                                (0.7, 2.6, False)):
-            j, op = brute_force(pt, step, grid, soc, s, m, battery_power, was_on)
+            j, op = brute_force(pt, step, grid, soc, s, m, battery_power, was_on, p.start_power_W[k])
             d = decide(m, tab.fuel_g[k], tab.bus_power_W[k], tab.infeasible[k], soc, float(step.dt_s), s,
-                       tab.engine_on[k], was_on)
+                       tab.engine_on[k], was_on, p.start_power_W[k])
             assert d.feasible and d.index == j, (k, soc, s)
             assert d.soc_next == float(op.soc_next[j])  # the battery arithmetic of Battery.step, exactly
             # the causal path: the powertrain evaluated at the measured demand, the same decision
@@ -310,13 +315,14 @@ def test_deterministic_and_settings_untouched(ece):
 @pytest.mark.parametrize("vehicle", ["prius"])
 @pytest.mark.slow
 def test_tracking_holds_the_planned_soc_in_closed_loop(vehicle):
-    """On the forward model (starts, lags, cranking energy the backward model does not see)
-    the constant factor lets the SOC drift off the backward run within one ECE (measured
-    -0.010); tracking the planned SOC trajectory keeps it within 0.003. (The series HEV
-    drifts -0.011, and since the engine maps' fix past full load tracking leaves -0.010: its
-    genset choices barely move with the 1 % correction of ``s`` that 200 s of tracking gives;
-    left as found.)"""
+    """On the forward model (lags and speed transients the backward model does not see;
+    since the backward model books each start's cranking energy, no longer those) the
+    constant factor lets the SOC drift off the backward run within one ECE (measured -0.0037,
+    -0.010 before the start energy was booked); tracking the planned SOC trajectory brings it
+    back (measured 0.0000). (The series and parallel HEV drift -0.0048 and -0.0038, and
+    tracking leaves them there: their choices barely move with the 1 % correction of ``s``
+    that 200 s of tracking gives; left as found.)"""
     p = ems.Problem(vehicle=vehicle, cycle="ECE", soc_init=0.6)
     drift = ems.validate(ECMS(tracking_time_constant_s=None), p).soc_error
     tracked = ems.validate(ECMS(), p).soc_error
-    assert abs(drift) > 0.008 and abs(tracked) < 0.003
+    assert abs(drift) > 0.003 and abs(tracked) < 0.001

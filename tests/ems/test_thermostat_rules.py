@@ -3,6 +3,7 @@ on, the thesis working point, rule modes, settings, determinism, causal controll
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -188,7 +189,10 @@ def test_engine_forced_on_when_battery_cannot(strategy, vehicle):
             name, float(op.engine_speed_rad_s[k] * op.engine_torque_Nm[k]))
         j = int(np.argmin(np.abs(grid - used)))
         assert used == pytest.approx(grid[j], rel=1e-3, abs=1.0)
-        below = pt.evaluate(p.demand[k], {name: grid[j - 1]}, soc=res.soc[k])
+        below = pt.evaluate(p.demand[k], {name: grid[j - 1]})
+        starts = bool(op.engine_on[k]) and not (k > 0 and bool(op.engine_on[k - 1]))  # (with a start's energy)
+        below = pt.step_battery(replace(below, bus_power_W=below.bus_power_W + (p.start_power_W[k] if starts else 0.0)),
+                                res.soc[k], p.demand[k].dt_s)
         assert below.infeasible != 0
     assert float(np.max(op.battery_current_A)) <= b.max_discharge_current_A * (1 + 1e-9)
 
@@ -220,7 +224,8 @@ def test_rule_modes_where_thresholds_say(vehicle):
     assert np.all((p_alone[eng] >= info["electric_power [W]"]) & (p_alone[eng] <= info["assist_power [W]"]))
     assert np.all(v_kmh[eng] >= 30.0)
     # engine alone: the battery is (nearly) idle
-    bus = np.asarray(res.trajectory.operation.bus_power_W)
+    op = res.trajectory.operation
+    bus = np.asarray(op.bus_power_W) - np.asarray(op.engine_start_loss_W)  # (less a start's cranking energy)
     ok_eng = res.columns["mode_rule"] == "engine"
     assert np.max(np.abs(bus[ok_eng])) < 500.0
     # regeneration on braking, charging only in the charge state

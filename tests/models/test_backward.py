@@ -16,7 +16,7 @@ import cycles
 import models
 
 LOSS_TERMS = ("engine_loss_W", "motor_loss_W", "generator_loss_W", "transmission_loss_W", "clutch_loss_W",
-              "battery_loss_W")
+              "battery_loss_W", "engine_start_loss_W")
 LHV_J_PER_G = 42600.0
 
 
