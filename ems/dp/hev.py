@@ -307,6 +307,7 @@ class _BoundaryModel:
     def __init__(self, problem, table, feasible):
         self.battery = problem.vehicle.battery.record
         self.table, self.feasible = table, feasible
+        self._k, self._groups, self._dt = -1, {}, 0.0
 
     def __call__(self, x, U, k):
         from .kernels import battery_row
@@ -322,16 +323,21 @@ class _BoundaryModel:
         return extreme_move(x, float(sense), t.bus_power_W[k], t.fuel_g[k], self.feasible[k], self.battery,
                             float(t.dt_s[k]))
 
-    def boundary_state(self, target, k, sense, grid, allowed=None, extra_W=0.0):
+    def boundary_state(self, target, k, sense, grid, on=None, extra_W=0.0):
         """Compiled :func:`ems.dp.core._boundary_state` (same algorithm, same results), over
-        the ``allowed`` controls only (default: all) with ``extra_W`` more on the bus."""
+        the controls that run the engine (``on`` True), leave it off (False) or all (None),
+        with ``extra_W`` more on the bus."""
         from .kernels import boundary_state
 
         t = self.table
+        if self._k != k:  # the step's rows and control groups, once
+            engine = np.asarray(t.engine_on[k], bool)
+            self._k, self._dt = k, float(t.dt_s[k])
+            self._groups = {None: self.feasible[k], True: np.ascontiguousarray(self.feasible[k] & engine),
+                            False: np.ascontiguousarray(self.feasible[k] & ~engine)}
         power = t.bus_power_W[k] if extra_W == 0 else np.ascontiguousarray(t.bus_power_W[k] + extra_W)
-        feasible = self.feasible[k] if allowed is None else np.ascontiguousarray(self.feasible[k] & allowed)
         return boundary_state(float(target), float(sense), float(grid[0]), float(grid[-1]), power,
-                              t.fuel_g[k], feasible, self.battery, float(t.dt_s[k]))
+                              t.fuel_g[k], self._groups[on], self.battery, self._dt)
 
 
 def _boundary_model_numpy(problem, table):
@@ -411,28 +417,50 @@ def _boundary_step_modes(model, k, grid, bnd, J_next, on_row, n_on, pen, start_W
     mode each leads to (engine on or off): each group's extreme move must reach the line of
     its next mode, a start from the off mode with the start energy ``start_W`` on the bus
     and the start penalty in its cost. The line of ``m`` is the outermost of its groups'
-    (the lowest for the lower line), with that group's cost."""
+    (the lowest for the lower line), with that group's cost. (Modes that share a group's
+    move, e.g. switching off from the off mode and from the last on mode, share its search.)"""
     from .kernels import _next_mode
 
     n_m = J_next.shape[0]
-    on_row = np.asarray(on_row, bool)
+    if n_m == 1:
+        groups = {None: True}
+    else:
+        on_row = np.asarray(on_row, bool)
+        feas = model.feasible[k]
+        groups = {False: bool(np.any(feas & ~on_row)), True: bool(np.any(feas & on_row))}
     for sense, line, cost, edge in ((+1, bnd.lo, bnd.cost_lo, 0), (-1, bnd.hi, bnd.cost_hi, -1)):
+        found = {}  # (group, next mode, started) -> (position, cost) or None (no target)
         for m in range(n_m):
             best = None  # (position, cost) of the outermost group
             reached = False
-            groups = ((False, None),) if n_m == 1 else ((False, ~on_row), (True, on_row))
-            for on, allowed in groups:
-                mn, started = (0, False) if n_m == 1 else _next_mode(m, on, n_on)
-                if mn < 0 or (allowed is not None and not np.any(allowed)):
+            for on, present in groups.items():
+                mn, started = (0, False) if on is None else _next_mode(m, on, n_on)
+                if mn < 0 or not present:
                     continue
-                tgt = core.boundary_targets(line[k + 1, mn], cost[k + 1, mn], grid, J_next[mn], edge)
-                if tgt is None:
+                key = (on, mn, started and (start_W != 0 or pen != 0))
+                if key not in found:
+                    # where the line must lead (core.boundary_targets, for one mode's scalars)
+                    ln = float(line[k + 1, mn])
+                    if math.isnan(ln):
+                        target = None
+                    elif math.isinf(ln):  # left the grid: the grid's edge while its cost is finite
+                        c_edge = float(J_next[mn, edge])
+                        target = (float(grid[edge]), c_edge) if math.isfinite(c_edge) else None
+                    else:
+                        target = (ln, float(cost[k + 1, mn]))
+                    if target is None:
+                        found[key] = None
+                    else:
+                        xb, c, _ = model.boundary_state(target[0], k, sense, grid, on, start_W if started else 0.0)
+                        cb = c + (pen if started else 0.0) + target[1] if math.isfinite(xb) else math.nan
+                        found[key] = (xb, cb)
+                res = found[key]
+                if res is None:
                     continue
                 reached = True
-                xb, c, _ = model.boundary_state(tgt[0], k, sense, grid, allowed, start_W if started else 0.0)
-                if np.isnan(xb):
+                xb, cb = res
+                if math.isnan(xb):
                     continue
-                cb = c + (pen if started else 0.0) + float(tgt[1]) if np.isfinite(xb) else np.nan
                 if best is None or sense * xb < sense * best[0] or (xb == best[0] and cb < best[1]):
                     best = (xb, cb)
             if not reached:
@@ -445,11 +473,11 @@ def _band(grid, lo, hi):
     """Index range of the grid points within ``[lo, hi]`` (all where a line is inactive or
     unknown; an empty range where nothing reaches); with lines per engine mode, their
     union."""
-    lo, hi = np.atleast_1d(lo), np.atleast_1d(hi)
-    ok = ~(np.isnan(lo) | np.isnan(hi))
-    if not np.any(ok):
+    pairs = [(a, b) for a, b in zip(np.atleast_1d(lo).tolist(), np.atleast_1d(hi).tolist())
+             if not (math.isnan(a) or math.isnan(b))]
+    if not pairs:
         return 0, -1
-    lo, hi = float(np.min(lo[ok])), float(np.max(hi[ok]))
+    lo, hi = min(a for a, _ in pairs), max(b for _, b in pairs)
     tol = 1e-12
     i_first = int(np.searchsorted(grid, lo - tol, side="left")) if np.isfinite(lo) else 0
     i_last = int(np.searchsorted(grid, hi + tol, side="right")) - 1 if np.isfinite(hi) else grid.size - 1

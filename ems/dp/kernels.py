@@ -100,6 +100,9 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
     n_eval = max(0, i_last - i_first + 1)
     bs = (n_eval + n_blocks - 1) // n_blocks if n_eval > 0 else 1
     starts = n_m > 1 and start_power != 0.0  # a starting transition steps the battery at P + start_power
+    start_on = np.empty(n_u)
+    for q in range(n_u):
+        start_on[q] = start_power if on_c[q] else 0.0
     for blk in prange(n_blocks):
         tt = np.empty(n_u)
         pen = np.empty(n_u)
@@ -135,33 +138,44 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
                 J_out[0, i] = b0 if b0 < BIG_LIMIT else BIG
                 continue
             # engine modes: the SOC window and the battery limits as above, the lines per next mode
-            for q in range(n_u):
-                if starts and on_c[q]:  # the battery step of a start: the start energy on the bus too
-                    p = p_c[q] + start_power
+            if starts:  # the battery step of a start: the start energy on the bus too (branch-free)
+                for q in range(n_u):
+                    p = p_c[q] + start_on[q]
                     cur, deliverable = rint_current(v, rd if p > 0 else rc, p)
                     xn = x + soc_change(cur, eta_c, kk)
                     t = (xn - x0) * inv_dx
                     tt_s[q] = min(max(t, 0.0), t_max)
                     xq_s[q] = xn
                     pen_s[q] = BIG if (not deliverable) | (cur > i_hi) | (cur < i_lo) else 0.0
-                else:
-                    tt_s[q], xq_s[q], pen_s[q] = tt[q], xq[q], pen_b[q]
+            else:
+                tt_s[:], xq_s[:], pen_s[:] = tt, xq, pen_b
             best[:] = BIG
             for q in range(n_u):
-                for m in range(n_m):
-                    mn, started = _next_mode(m, on_c[q], n_on)
-                    if mn < 0:
-                        continue
-                    if started:  # (its own battery step: the start energy on the bus)
-                        t, xn, c = tt_s[q], xq_s[q], f_c[q] + pen_s[q] + start_penalty
-                    else:
-                        t, xn, c = tt[q], xq[q], f_c[q] + pen_b[q]
-                    if xn < lo_lim[mn] or xn > hi_lim[mn]:
-                        continue
-                    idx = int(t)
-                    a = J_next[mn, idx]
-                    c += a + (t - idx) * (J_next[mn, idx + 1] - a)
-                    best[m] = min(best[m], c)
+                t = tt[q]
+                xn = xq[q]
+                idx = int(t)
+                w = t - idx
+                if not on_c[q]:  # off: from the off mode and from the last on mode, to the off mode
+                    if lo_lim[0] <= xn <= hi_lim[0]:
+                        a = J_next[0, idx]
+                        c = f_c[q] + pen_b[q] + a + w * (J_next[0, idx + 1] - a)
+                        best[0] = min(best[0], c)
+                        best[n_on] = min(best[n_on], c)
+                    continue
+                # on, from an on mode m: to min(m + 1, n_on), no start
+                for m in range(1, n_m):
+                    mn = min(m + 1, n_on)
+                    if lo_lim[mn] <= xn <= hi_lim[mn]:
+                        a = J_next[mn, idx]
+                        c = f_c[q] + pen_b[q] + a + w * (J_next[mn, idx + 1] - a)
+                        best[m] = min(best[m], c)
+                # on, from the off mode: a start (its own battery step: the start energy on the bus)
+                t_s, x_s = tt_s[q], xq_s[q]
+                if lo_lim[1] <= x_s <= hi_lim[1]:
+                    i_s = int(t_s)
+                    a = J_next[1, i_s]
+                    c = f_c[q] + pen_s[q] + start_penalty + a + (t_s - i_s) * (J_next[1, i_s + 1] - a)
+                    best[0] = min(best[0], c)
             for m in range(n_m):
                 J_out[m, i] = best[m] if best[m] < BIG_LIMIT else BIG
     return n_eval * n_u * n_m

@@ -294,8 +294,13 @@ class Powertrain(abc.ABC):
         e = self.engine
         p = np.full(dt.shape, e.start_energy_J()) / dt
         if self.holds_unfuelled_engine:
-            off = self.evaluate(steps, {self.power_control: np.zeros(dt.shape)})
-            p = np.where(np.asarray(off.engine_speed_rad_s) >= e.idle_speed_rad_s * (1 - 1e-9), 0.0, p)
+            if dt.size == 1:  # one step (a causal policy's): the scalar operating point
+                w = np.reshape(self.point(float(np.ravel(steps.wheel_speed_rad_s)[0]),
+                                          float(np.ravel(steps.wheel_torque_Nm)[0]), int(np.ravel(steps.gear)[0]),
+                                          {self.power_control: 0.0}).engine_speed_rad_s, dt.shape)
+            else:
+                w = self.evaluate(steps, {self.power_control: np.zeros(dt.shape)}).engine_speed_rad_s
+            p = np.where(np.asarray(w) >= e.idle_speed_rad_s * (1 - 1e-9), 0.0, p)
         return p
 
     # -- demand ------------------------------------------------------------------------
