@@ -437,7 +437,8 @@ def _boundary_step_modes(model, k, grid, bnd, J_next, on_row, n_on, pen, start_W
                 mn, started = (0, False) if on is None else _next_mode(m, on, n_on)
                 if mn < 0 or not present:
                     continue
-                key = (on, mn, started and (start_W != 0 or pen != 0))
+                extra = start_W if started else 0.0
+                key = (on, mn, extra)  # (the search's; a start's penalty only adds to its cost)
                 if key not in found:
                     # where the line must lead (core.boundary_targets, for one mode's scalars)
                     ln = float(line[k + 1, mn])
@@ -451,14 +452,13 @@ def _boundary_step_modes(model, k, grid, bnd, J_next, on_row, n_on, pen, start_W
                     if target is None:
                         found[key] = None
                     else:
-                        xb, c, _ = model.boundary_state(target[0], k, sense, grid, on, start_W if started else 0.0)
-                        cb = c + (pen if started else 0.0) + target[1] if math.isfinite(xb) else math.nan
-                        found[key] = (xb, cb)
+                        xb, c, _ = model.boundary_state(target[0], k, sense, grid, on, extra)
+                        found[key] = (xb, c + target[1] if math.isfinite(xb) else math.nan)
                 res = found[key]
                 if res is None:
                     continue
                 reached = True
-                xb, cb = res
+                xb, cb = res[0], res[1] + (pen if started else 0.0)
                 if math.isnan(xb):
                     continue
                 if best is None or sense * xb < sense * best[0] or (xb == best[0] and cb < best[1]):

@@ -147,8 +147,6 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
                     tt_s[q] = min(max(t, 0.0), t_max)
                     xq_s[q] = xn
                     pen_s[q] = BIG if (not deliverable) | (cur > i_hi) | (cur < i_lo) else 0.0
-            else:
-                tt_s[:], xq_s[:], pen_s[:] = tt, xq, pen_b
             best[:] = BIG
             for q in range(n_u):
                 t = tt[q]
@@ -170,11 +168,14 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
                         c = f_c[q] + pen_b[q] + a + w * (J_next[mn, idx + 1] - a)
                         best[m] = min(best[m], c)
                 # on, from the off mode: a start (its own battery step: the start energy on the bus)
-                t_s, x_s = tt_s[q], xq_s[q]
+                if starts:
+                    t_s, x_s, p_s = tt_s[q], xq_s[q], pen_s[q]
+                else:
+                    t_s, x_s, p_s = t, xn, pen_b[q]
                 if lo_lim[1] <= x_s <= hi_lim[1]:
                     i_s = int(t_s)
                     a = J_next[1, i_s]
-                    c = f_c[q] + pen_s[q] + start_penalty + a + (t_s - i_s) * (J_next[1, i_s + 1] - a)
+                    c = f_c[q] + p_s + start_penalty + a + (t_s - i_s) * (J_next[1, i_s + 1] - a)
                     best[0] = min(best[0], c)
             for m in range(n_m):
                 J_out[m, i] = best[m] if best[m] < BIG_LIMIT else BIG
