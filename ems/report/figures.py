@@ -111,12 +111,13 @@ def energy_flows(results: dict, title: str = ""):
             left = left + v
     handles, labels = ax.get_legend_handles_labels()
     uniq = dict(zip(labels, handles))
-    ax.legend(uniq.values(), uniq.keys(), fontsize=7, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.18))
     ax.set_yticks(y, [f"{r}\nin / out" for r in t["run"]], fontsize=8)
     ax.set_xlabel("energy over the cycle [kJ]")
     ax.set_title(title or "Energy flows: inputs (upper bar) and where they went (lower bar)")
     ax.grid(axis="x", alpha=0.3)
     fig.tight_layout()
+    # below the axis label, whatever the number of runs (the figure is saved with a tight box)
+    fig.legend(uniq.values(), uniq.keys(), fontsize=7, ncol=4, loc="upper center", bbox_to_anchor=(0.5, 0.0))
     return fig, t
 
 
