@@ -169,3 +169,36 @@ def test_coarse_grids_stay_feasible_near_the_soc_window():
     cell_J = 0.4 / 50 * 3600 * b.capacity_Ah * float(b.ocv(0.6))
     assert cell_J == pytest.approx(53e3, rel=0.05)
     assert 0.0 <= coarse.fuel_g - fine.fuel_g < cell_J / 0.29 / p.vehicle.engine.lhv_J_per_g
+
+
+def test_boundary_lines_per_engine_mode_are_where_the_moves_say():
+    """Each engine mode's lower (upper) line is the lowest (highest) SOC from which some
+    control allowed from that mode still reaches the lower (upper) line of the mode it leads
+    to (a start from the off mode with the engine's start energy on the bus): checked with the
+    exact battery step just inside and just outside each line, at every sample where it is
+    active (Prius, ECE)."""
+    p = ems.Problem(vehicle="prius", cycle="ECE", soc_init=0.6)
+    tabs = ems.DynamicProgramming(soc_points=201, control_points=41).backward(p)
+    assert tabs.n_modes == 2
+    t, b, bat = tabs.table, tabs.boundary, p.vehicle.battery
+    start = p.start_power_W
+    checked = 0
+    for k in range(p.n_steps):
+        on = np.asarray(t.engine_on[k], bool)
+        nxt = np.where(on, 1, 0)  # (no minimum on-time: both modes may switch off)
+        for m in range(2):
+            bus = t.bus_power_W[k] + (start[k] * on if m == 0 else 0.0)
+
+            def reaches(x, sense, target):
+                st = bat.step(x, bus, t.dt_s[k])
+                ok = (t.infeasible[k] == 0) & st.feasible
+                return bool(np.any(ok & (sense * (st.soc_next - target[nxt]) >= -1e-10)))
+
+            for sense, line in ((+1, b.lo), (-1, b.hi)):
+                x = line[k, m]
+                if not (np.isfinite(x) and np.isfinite(line[k + 1]).all()):
+                    continue
+                assert reaches(x + sense * 1e-7, sense, line[k + 1]), (k, m, sense)
+                assert not reaches(x - sense * 1e-6, sense, line[k + 1]), (k, m, sense)
+                checked += 1
+    assert checked > 40
