@@ -188,17 +188,20 @@ def test_boundary_lines_per_engine_mode_are_where_the_moves_say():
         nxt = np.where(on, 1, 0)  # (no minimum on-time: both modes may switch off)
         for m in range(2):
             bus = t.bus_power_W[k] + (start[k] * on if m == 0 else 0.0)
-
-            def reaches(x, sense, target):
-                st = bat.step(x, bus, t.dt_s[k])
-                ok = (t.infeasible[k] == 0) & st.feasible
-                return bool(np.any(ok & (sense * (st.soc_next - target[nxt]) >= -1e-10)))
-
             for sense, line in ((+1, b.lo), (-1, b.hi)):
                 x = line[k, m]
                 if not (np.isfinite(x) and np.isfinite(line[k + 1]).all()):
                     continue
-                assert reaches(x + sense * 1e-7, sense, line[k + 1]), (k, m, sense)
-                assert not reaches(x - sense * 1e-6, sense, line[k + 1]), (k, m, sense)
+                target = line[k + 1][nxt]
+                ok = t.infeasible[k] == 0
+                assert _reaches(bat, x + sense * 1e-7, bus, t.dt_s[k], ok, sense, target), (k, m, sense)
+                assert not _reaches(bat, x - sense * 1e-6, bus, t.dt_s[k], ok, sense, target), (k, m, sense)
                 checked += 1
     assert checked > 40
+
+
+def _reaches(battery, x, bus, dt, ok, sense, target):
+    """Whether some control with ``ok`` reaches ``target`` (per control) from SOC ``x``:
+    at or above it (``sense`` +1), at or below it (-1), by the exact battery step."""
+    st = battery.step(x, bus, dt)
+    return bool(np.any(ok & st.feasible & (sense * (st.soc_next - target) >= -1e-10)))
