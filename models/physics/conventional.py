@@ -4,7 +4,7 @@ import numpy as np
 
 from ..jit import noalloc
 from . import engine as E
-from .driveline import stage_in, stage_out
+from .driveline import brake_power, stage_in, stage_out
 from .limits import BRAKE_RTOL, CONTROL_RANGE, DRIVELINE_OPEN, ENGINE_SPEED, ENGINE_TORQUE, TRACTION_ATOL
 from .point import (
     O_AUX,
@@ -66,7 +66,7 @@ def operating_point(c, w_wheel, t_wheel, gear_in, out):
         t_wheel_eff = 0.0
     brake_torque = t_wheel - t_wheel_eff
     p_wheel = t_wheel * w_wheel
-    p_brake = -brake_torque * w_wheel
+    p_brake = brake_power(t_wheel_eff, t_wheel, w_wheel)
     p_gb_in = 0.0 if open_clutch else t_gb_eff * w_gb
     p_fd_in = 0.0 if open_clutch else t_fd_eff * w_fd_in
     p_wheel_drv = t_wheel_eff * w_wheel

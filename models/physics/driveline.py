@@ -3,8 +3,14 @@ efficiency ``eta``, the loss always >= 0:
 
     T_in  = T_out / (r eta)  if T_out >= 0 (power to the wheels),  T_out eta / r  otherwise
     T_out = T_in r eta       if T_in >= 0,                         T_in r / eta   otherwise
+
+Friction brakes at the wheels: ``P_brake = (T_delivered - T_wheel) w_wheel`` [W], >= 0 where the
+drivetrain delivers more wheel torque than the cycle asks (:func:`brake_power`).
 """
 from ..jit import noalloc
+
+#: a friction-brake power this close below 0 is round-off of the torque sum (of 1 + |P_wheel|)
+BRAKE_ROUNDOFF = 1e-12
 
 
 @noalloc
@@ -29,3 +35,13 @@ def stage_in_array(t_out, ratio, eta, out):
 def stage_out_array(t_in, ratio, eta, out):
     for k in range(out.size):
         out[k] = stage_out(t_in[k], ratio[k], eta[k])
+
+
+@noalloc
+def brake_power(t_delivered, t_wheel, w_wheel):
+    """Friction-brake power [W] when the drivetrain delivers ``t_delivered`` [N m] at the
+    wheels that ask ``t_wheel`` [N m] at ``w_wheel`` [rad/s]: round-off below zero (within
+    ``BRAKE_ROUNDOFF`` of the wheel power) is 0; a real shortfall stays negative, for the
+    caller's feasibility flag."""
+    p = (t_delivered - t_wheel) * w_wheel
+    return 0.0 if -BRAKE_ROUNDOFF * (1.0 + abs(t_wheel * w_wheel)) <= p < 0.0 else p

@@ -5,7 +5,7 @@ import numpy as np
 from ..jit import noalloc
 from . import engine as E
 from . import machine as M
-from .driveline import stage_in, stage_out
+from .driveline import brake_power, stage_in, stage_out
 from .limits import (
     BRAKE_RTOL,
     CONTROL_RANGE,
@@ -131,7 +131,7 @@ def operating_point(pr, w_wheel, t_wheel, p_e, x, out, load=False):
     if not engaged:
         t_wh_eff = 0.0
     p_wheel = t_wheel * w_wheel
-    p_brake = (t_wh_eff - t_wheel) * w_wheel
+    p_brake = brake_power(t_wh_eff, t_wheel, w_wheel)
     p_tx_in = t_s_eff * w_tx
     p_fd_in = t_out_eff * w_out * (1.0 if engaged else 0.0)
     p_clutch = t_s_eff * (w_s - w_tx) if (engaged and not stopped_nc) else 0.0

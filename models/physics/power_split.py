@@ -14,7 +14,7 @@ import numpy as np
 from ..jit import njit, noalloc, point_loop
 from . import engine as E
 from . import machine as M
-from .driveline import stage_in, stage_out
+from .driveline import brake_power, stage_in, stage_out
 from .limits import (
     BRAKE_RTOL,
     CONTROL_RANGE,
@@ -108,7 +108,7 @@ def operating_point(ps, w_wheel, t_wheel, p_e, w_e_on, w_e_off, out):
     t_r_eff = t_ring + t_m
     t_wh_eff = stage_out(t_r_eff, ps.fd_ratio, ps.fd_eta)
     p_wheel = t_wheel * w_wheel
-    p_brake = (t_wh_eff - t_wheel) * w_wheel
+    p_brake = brake_power(t_wh_eff, t_wheel, w_wheel)
     p_fuel = fuel * e.lhv
     p_e_b = t_e * w_e
     bad_es, bad_et = E.violations(e, w_e, t_e)

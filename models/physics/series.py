@@ -3,7 +3,7 @@
 from ..jit import noalloc, point_loop
 from . import engine as E
 from . import machine as M
-from .driveline import stage_in, stage_out
+from .driveline import brake_power, stage_in, stage_out
 from .limits import (
     CONTROL_RANGE,
     ENGINE_SPEED,
@@ -117,7 +117,7 @@ def operating_point_with(s, w_wheel, t_wheel, on, w_e, t_e, fuel, p_gen, flags, 
     p_bus = p_m - p_gen + s.aux
     t_wh_eff = stage_out(t_m, s.red_ratio, s.red_eta)
     p_wheel = t_wheel * w_wheel
-    p_brake = (t_wh_eff - t_wheel) * w_wheel
+    p_brake = brake_power(t_wh_eff, t_wheel, w_wheel)
     p_fuel = fuel * e.lhv
     p_e = t_e * w_e
     bad_ms, bad_mt = M.violations(m, w_m, t_m)

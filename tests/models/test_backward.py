@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import cycles
+import ems
 import models
 
 LOSS_TERMS = ("engine_loss_W", "motor_loss_W", "generator_loss_W", "transmission_loss_W", "clutch_loss_W",
@@ -193,3 +194,19 @@ def test_prius_module_pack_and_table_battery_give_identical_results():
     np.testing.assert_array_equal(b.operation.infeasible, a.operation.infeasible)
     # the SOC really moves on this trajectory (the comparison is not vacuous)
     assert np.ptp(a.soc) > 0.05
+
+
+def test_friction_brakes_never_give_energy():
+    """Friction-brake power is (delivered - asked wheel torque) x wheel speed: round-off of the
+    torque sum just below 0 is 0 (it showed as -2e-13 kJ of friction braking in the
+    fuel-SOC report), a real traction shortfall stays negative for the feasibility flags; no
+    shipped vehicle's run books negative friction braking."""
+    from models.physics.driveline import brake_power
+
+    assert brake_power(10.0, 10.0 + 1e-13, 100.0) == 0.0
+    assert brake_power(9.0, 10.0, 100.0) == pytest.approx(-100.0)
+    assert brake_power(-5.0, -20.0, 100.0) == pytest.approx(1500.0)
+    for name in models.vehicle_names():
+        p = ems.Problem(vehicle=name, cycle="ECE", soc_init=0.6)
+        res = ems.Thermostat().solve(p)
+        assert float(np.min(res.trajectory.operation.friction_brake_power_W)) >= 0.0, name
