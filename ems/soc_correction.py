@@ -41,8 +41,10 @@ def fuel_at_battery_energy(result, battery_energy_J: float, efficiency: float | 
     """Fuel [g] of ``result`` corrected to a battery energy change of ``battery_energy_J``
     [J] (> 0 depleted) instead of its own, by the energy method of
     :func:`energy_corrected_fuel` (``battery_energy_J = 0``: that function)."""
-    return energy_corrected_fuel(result, efficiency) - battery_energy_J / (
-        _efficiency(result, efficiency) * result.problem.vehicle.engine.lhv_J_per_g)
+    de = result.battery_energy_J - battery_energy_J
+    if not np.isfinite(de) or de == 0.0:
+        return result.fuel_g
+    return result.fuel_g + de / (_efficiency(result, efficiency) * result.problem.vehicle.engine.lhv_J_per_g)
 
 
 def _efficiency(result, efficiency):
@@ -66,10 +68,7 @@ def energy_corrected_fuel(result, efficiency: float | None = None) -> float:
         Fuel-to-stored-energy efficiency ``eta`` [-]; default: the run's mean engine
         efficiency times 0.9 (0.3 when the engine never ran).
     """
-    de = result.battery_energy_J
-    if not np.isfinite(de) or de == 0.0:
-        return result.fuel_g
-    return result.fuel_g + de / (_efficiency(result, efficiency) * result.problem.vehicle.engine.lhv_J_per_g)
+    return fuel_at_battery_energy(result, 0.0, efficiency)
 
 
 def regression(results) -> dict:

@@ -279,10 +279,9 @@ class ForwardModel:
         self._aero = 0.5 * f.air_density_kgpm3 * f.drag_coefficient * f.frontal_area_m2
         self._roll = f.mass_kg * f.gravity_mps2
         e = vehicle.engine
-        w_idle = float(e.idle_speed_rad_s)
         self.start_time_s = e.crank_time_s if self.s.engine_start_time_s is None else self.s.engine_start_time_s
         t_start = max(self.start_time_s, 1e-9)
-        crank_kinetic_W = e.inertia_kgm2 * w_idle ** 2 / (2 * t_start)
+        crank_kinetic_W = e.idle_rotational_energy_J / t_start
         self.crank_power_W = e.start_energy_J(self.start_time_s) / t_start  # (Engine.start_energy_J over the ramp)
         # a decoupled engine's rotational energy is a state of the books (returned or dissipated
         # at its stop); a geared engine's spin-up is dissipated when it stops, a start loss

@@ -44,6 +44,7 @@ as the HEV engine on/off state, is handled by the HEV client in :mod:`ems.dp.hev
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -265,14 +266,18 @@ def boundary_targets(line_next, cost_next, grid, J_next, edge):
     or, once the line has left the grid, the grid's edge (a state constraint: the SOC
     window) with its grid cost-to-go while that is finite. Returns ``(target, cost)`` or
     ``None`` (the line stays inactive / unreachable: ``line_next`` is returned as is)."""
-    if np.isnan(line_next):
+    line_next = float(line_next)
+    if math.isnan(line_next):
         return None
-    if np.isinf(line_next):
-        edge_values = np.asarray(J_next)[..., edge]  # one value, or one per discrete mode
+    if math.isinf(line_next):
+        if np.ndim(J_next) == 1:  # one value (the scalar path of the per-mode lines)
+            v = float(J_next[edge])
+            return (float(grid[edge]), v) if math.isfinite(v) else None
+        edge_values = np.asarray(J_next)[..., edge]  # one per discrete mode
         if not np.any(np.isfinite(edge_values)):
             return None
         return float(grid[edge]), edge_values
-    return float(line_next), cost_next
+    return line_next, cost_next
 
 
 # -- the solver ------------------------------------------------------------------------

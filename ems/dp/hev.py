@@ -61,12 +61,17 @@ class DPTables:
     extended: np.ndarray | None = None  # compiled path: J_k extended by the boundary lines, BIG for inf
     start_power_W: np.ndarray | None = None  # bus power of a start per step [W] (None: no engine state)
 
-    def start_bus(self, k: int, mode: int, bus, on):
-        """Bus power of each control at step ``k`` from engine mode ``mode``: ``bus`` plus the
-        start energy's power where the control starts the engine."""
-        if self.n_modes == 1 or mode != 0 or self.start_power_W is None or self.start_power_W[k] == 0:
+    def counts_starts(self, mode: int) -> bool:
+        """Whether a control that runs the engine starts it from engine mode ``mode`` (and
+        draws the start energy): the off mode of a DP with an engine state."""
+        return self.n_modes > 1 and mode == 0 and self.start_power_W is not None
+
+    def start_bus(self, mode: int, bus, on, start_W: float):
+        """Bus power of each control from engine mode ``mode``: ``bus`` plus the start power
+        ``start_W`` [W] where the control starts the engine."""
+        if not self.counts_starts(mode) or start_W == 0:
             return bus
-        return np.asarray(bus, float) + self.start_power_W[k] * np.asarray(on, bool)
+        return np.asarray(bus, float) + start_W * np.asarray(on, bool)
 
     @property
     def n_modes(self) -> int:
@@ -260,12 +265,10 @@ class DPPolicy:
         self.mode = 0
 
     def _start_bus(self, demand, bus, on):
-        """``bus`` plus the start energy's power for the controls that start the engine
-        (engine mode 0 with an engine state; the actual demand's start power)."""
-        if self.tabs.n_modes == 1 or self.mode != 0 or self.tabs.start_power_W is None:
+        """``bus`` plus the actual demand's start power for the controls that start the engine."""
+        if not self.tabs.counts_starts(self.mode):
             return bus
-        p = float(np.ravel(self.pt.start_power_W(demand))[0])
-        return bus if p == 0 else np.asarray(bus, float) + p * np.asarray(on, bool)
+        return self.tabs.start_bus(self.mode, bus, on, float(np.ravel(self.pt.start_power_W(demand))[0]))
 
     def _evaluate(self, state, demand):
         """Fuel [g] over the decision interval, next SOC, feasibility, engine on and bus power of
@@ -429,7 +432,7 @@ def _boundary_step_modes(model, k, grid, bnd, J_next, on_row, n_on, pen, start_W
         feas = model.feasible[k]
         groups = {False: bool(np.any(feas & ~on_row)), True: bool(np.any(feas & on_row))}
     for sense, line, cost, edge in ((+1, bnd.lo, bnd.cost_lo, 0), (-1, bnd.hi, bnd.cost_hi, -1)):
-        found = {}  # (group, next mode, started) -> (position, cost) or None (no target)
+        found = {}  # (group, next mode, start energy) -> (position, cost) or None (no target)
         for m in range(n_m):
             best = None  # (position, cost) of the outermost group
             reached = False
@@ -440,20 +443,12 @@ def _boundary_step_modes(model, k, grid, bnd, J_next, on_row, n_on, pen, start_W
                 extra = start_W if started else 0.0
                 key = (on, mn, extra)  # (the search's; a start's penalty only adds to its cost)
                 if key not in found:
-                    # where the line must lead (core.boundary_targets, for one mode's scalars)
-                    ln = float(line[k + 1, mn])
-                    if math.isnan(ln):
-                        target = None
-                    elif math.isinf(ln):  # left the grid: the grid's edge while its cost is finite
-                        c_edge = float(J_next[mn, edge])
-                        target = (float(grid[edge]), c_edge) if math.isfinite(c_edge) else None
-                    else:
-                        target = (ln, float(cost[k + 1, mn]))
+                    target = core.boundary_targets(line[k + 1, mn], cost[k + 1, mn], grid, J_next[mn], edge)
                     if target is None:
                         found[key] = None
                     else:
                         xb, c, _ = model.boundary_state(target[0], k, sense, grid, on, extra)
-                        found[key] = (xb, c + target[1] if math.isfinite(xb) else math.nan)
+                        found[key] = (xb, c + float(target[1]) if math.isfinite(xb) else math.nan)
                 res = found[key]
                 if res is None:
                     continue
@@ -544,7 +539,8 @@ def _forward(problem, tabs: DPTables):
         if step_costs is not None:
             cost, soc_next = step_costs(k, mode, soc[k])
         else:
-            st = b.step(soc[k], tabs.start_bus(k, mode, table.bus_power_W[k], table.engine_on[k]), table.dt_s[k])
+            start_k = tabs.start_power_W[k] if tabs.start_power_W is not None else 0.0
+            st = b.step(soc[k], tabs.start_bus(mode, table.bus_power_W[k], table.engine_on[k], start_k), table.dt_s[k])
             feasible = (table.infeasible[k] == 0) & ~st.power_infeasible & ~st.current_infeasible & ~st.soc_infeasible
             cost = tabs.lookahead(k, mode, st.soc_next, table.fuel_g[k], feasible, table.engine_on[k])
             soc_next = st.soc_next

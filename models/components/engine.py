@@ -169,7 +169,12 @@ class Engine:
         engine's ``crank_time_s`` unless given."""
         t = self.crank_time_s if crank_time_s is None else float(crank_time_s)
         w = float(self.idle_speed_rad_s)
-        return abs(float(self.closed_throttle_torque(w))) * w * t / 2 + self.inertia_kgm2 * w * w / 2
+        return abs(float(self.closed_throttle_torque(w))) * w * t / 2 + self.idle_rotational_energy_J
+
+    @property
+    def idle_rotational_energy_J(self) -> float:
+        """Rotational energy at idle speed ``J_e w_idle^2 / 2`` [J] (the start energy's second term)."""
+        return self.inertia_kgm2 * float(self.idle_speed_rad_s) ** 2 / 2
 
     # -- fuel --------------------------------------------------------------------------
     def fuel_rate(self, speed_rad_s, torque_Nm) -> np.ndarray:

@@ -8,9 +8,7 @@ Friction brakes at the wheels: ``P_brake = (T_delivered - T_wheel) w_wheel`` [W]
 drivetrain delivers more wheel torque than the cycle asks (:func:`brake_power`).
 """
 from ..jit import noalloc
-
-#: a friction-brake power this close below 0 is round-off of the torque sum (of 1 + |P_wheel|)
-BRAKE_ROUNDOFF = 1e-12
+from .limits import BRAKE_ROUNDOFF
 
 
 @noalloc

@@ -53,3 +53,5 @@ SOC_ATOL = 1e-12
 TRACTION_ATOL = 1e-9
 #: relative tolerance of "the friction brakes only absorb" [-] (of 1 + |wheel torque or power|)
 BRAKE_RTOL = 1e-6
+#: a friction-brake power this close below 0 is round-off of the torque sum [-] (of 1 + |P_wheel|)
+BRAKE_ROUNDOFF = 1e-12
