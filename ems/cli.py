@@ -138,18 +138,34 @@ def _report(args) -> int:
 
 
 def _study(args) -> int:
-    from tqdm import tqdm
-
     from . import study
 
+    if args.workers is not None and args.scheduler is not None:
+        raise ValueError(f"--workers {args.workers} and --scheduler {args.scheduler}: give either --workers or "
+                         f"--scheduler (the cluster at the scheduler has its own workers)")
     st = study.load(args.file)  # every key checked before anything runs
     out = args.out or f"out/{st.path.stem}"
-    df, path = study.run(st, out, progress=lambda jobs: tqdm(jobs, desc=st.path.stem, disable=args.quiet))
-    cols = [c for c in ("vehicle", "cycle", "strategy", "status", "setting", "fuel [L/100km]", "soc_final [-]",
-                        "fuel_soc_corrected [L/100km]", "fuel_corrected [L/100km]", "forward_passed") if c in df]
+    df, path = study.run(st, out, progress=not args.quiet, workers=args.workers, scheduler=args.scheduler)
+    cols = [c for c in ("vehicle", "design", "cycle", "strategy", "status", "setting", "fuel [L/100km]",
+                        "soc_final [-]", "fuel_soc_corrected [L/100km]", "fuel_corrected [L/100km]", "forward_passed")
+            if c in df]
     print(df[cols].to_string(index=False, float_format="%.3f"))
+    if "reused" in df and df["reused"].any():
+        print(f"{int(df['reused'].sum())} of {len(df)} runs reused from {out} (same specification); "
+              f"{len(df) - int(df['reused'].sum())} computed")
     print(f"report: {path}")
     return 0
+
+
+def _workers(text: str) -> int:
+    """``--workers N``: a whole number >= 1."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"--workers {text!r}: give a whole number of worker processes >= 1")
+    return n
 
 
 def _check_out(path: str) -> None:
@@ -221,6 +237,11 @@ def build_parser() -> argparse.ArgumentParser:
     sy.add_argument("file", help="the study file, e.g. studies/topology_comparison.toml")
     sy.add_argument("--out", help="output directory (default out/<file stem>)")
     sy.add_argument("--quiet", action="store_true", help="no progress bar")
+    sy.add_argument("--workers", type=_workers, default=None, metavar="N",
+                    help="local worker processes on a Dask cluster (default: one per core); 1 runs in this process, "
+                         "one run after another")
+    sy.add_argument("--scheduler", metavar="ADDRESS",
+                    help="run on an existing Dask cluster, e.g. tcp://host:8786 (see the README)")
     sy.set_defaults(func=_study)
     rp = sub.add_parser("report", help="write a report: fuel-soc")
     rsub = rp.add_subparsers(dest="report", required=True)

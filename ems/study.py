@@ -27,8 +27,21 @@ cycle and strategy (the 2004 thesis's open question)::
     [forward]                                         # optional ForwardSettings fields
     dt_s = 0.1
 
+    [vehicle_sweep]                                   # optional: sizing designs (ems.sweep)
+    "battery.n_series" = [30, 40, 50]
+    "motor.torque_scale" = [0.8, 1.0, 1.2]            # mode = "zip" / "lhs" (samples, seed)
+
 ``kind = "fuel-soc"``: the fuel-versus-SOC report of :mod:`ems.report.fuel_soc` for one
 ``vehicle`` and ``cycle`` (optional ``soc_init``).
+
+Running (:func:`run`, ``ems study FILE --out DIR [--workers N] [--scheduler ADDRESS]``): the
+runs go to :mod:`ems.executor` (in this process, or as tasks on a local or remote Dask
+cluster) and each finished run is stored at once in ``DIR`` (:mod:`ems.runstore`: a record
+per run, its time series as Parquet, every file written atomically). Running the same study
+into the same ``DIR`` again computes only the runs that are missing (a run's identity is the
+hash of its specification), so a study stopped at any moment resumes where it was. At the
+end ``results.parquet`` and ``results.csv`` (one row per run of the study, with its
+specification) and ``report.html`` are written.
 
 Every key is checked before anything runs: an unknown key, vehicle, cycle, strategy or
 setting raises :class:`StudyError` naming the file, the key and the allowed values (with
@@ -42,7 +55,7 @@ import shutil
 import tempfile
 import time
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -53,7 +66,8 @@ from models.settings import SettingsError, check_keys, check_value, closest
 KINDS = ("matrix", "fuel-soc")
 COMMON_KEYS = {"title": str, "description": str, "kind": str}
 MATRIX_KEYS = {"vehicles": list, "cycles": list, "strategies": list, "soc_init": float, "soc_final": float,
-               "soc_tolerance": float, "validate": bool, "timeseries": bool, "forward": dict, "overrides": dict}
+               "soc_tolerance": float, "validate": bool, "timeseries": bool, "forward": dict, "overrides": dict,
+               "vehicle_sweep": dict}
 FUEL_SOC_KEYS = {"vehicle": str, "cycle": str, "soc_init": float}
 STRATEGY_KEYS = {"name": str, "settings": dict, "sweep": dict, "label": str}
 
@@ -64,13 +78,15 @@ class StudyError(SettingsError):
 
 @dataclass(frozen=True)
 class Run:
-    """One (vehicle, cycle, strategy with settings) of a matrix study."""
+    """One (vehicle in one design, cycle, strategy with settings) of a matrix study."""
 
     vehicle: str
     cycle: str
     label: str
     strategy: str
     settings: dict
+    design: str = ""                                   # the sweep's design label ("" without a sweep)
+    overrides: dict = field(default_factory=dict)      # the study's and the design's, the mass included
 
 
 @dataclass(frozen=True)
@@ -89,6 +105,8 @@ class Study:
     timeseries: bool = True
     forward: dict = field(default_factory=dict)
     overrides: dict = field(default_factory=dict)  # vehicle data overrides, 'section.field' = value
+    designs: tuple = ()             # per vehicle: ((Design, overrides, vehicle data), ...) (ems.sweep)
+    sweep_paths: tuple = ()         # the swept 'section.field' paths
 
     def vehicle(self, name: str):
         """The vehicle ``name`` with the study's overrides."""
@@ -115,9 +133,33 @@ class Study:
         return out
 
     def runs(self) -> list[Run]:
-        """Every run of a matrix study, vehicles outermost."""
-        return [Run(v, c, label, name, settings) for v in self.vehicles for c in self.cycles
-                for label, name, settings in self.strategies]
+        """Every run of a matrix study: vehicles outermost, then designs, cycles, strategies."""
+        designs = dict(self.designs)
+        out = []
+        for v in self.vehicles:
+            for d, ov, _ in designs.get(v, ((None, self.overrides, None),)):
+                out += [Run(v, c, label, name, settings, d.label if d else "", ov) for c in self.cycles
+                        for label, name, settings in self.strategies]
+        return out
+
+    def spec(self, run: Run) -> dict:
+        """The full specification of a run (its identity, :func:`ems.runstore.run_id`): the
+        vehicle data after overrides, the cycle and its data's hash, the strategy and its
+        settings, the SOC settings, the forward settings, the package and code versions."""
+        from . import __version__
+        from .runstore import code_stamp
+
+        return {"vehicle": run.vehicle, "vehicle_data": self._vehicle_data(run.vehicle, run.design),
+                "overrides": run.overrides, "cycle": run.cycle, "cycle_data": _cycle_hash(run.cycle),
+                "strategy": run.strategy, "settings": run.settings, "problem": self.problem,
+                "validate": self.validate, "forward": self.forward if self.validate else {},
+                "timeseries": self.timeseries, "version": __version__, "code": code_stamp()}
+
+    def _vehicle_data(self, vehicle: str, design: str) -> dict:
+        for d, _, data in dict(self.designs).get(vehicle, ()):
+            if d.label == design:
+                return data
+        return self.vehicle(vehicle).data
 
 
 def _check_keys(where: str, table: dict, allowed: dict, file) -> None:
@@ -129,6 +171,21 @@ def _check_keys(where: str, table: dict, allowed: dict, file) -> None:
             ok = isinstance(v, (int, float)) and not isinstance(v, bool)
         if not ok:
             raise StudyError(f"study {file}: key {k!r} in {where} = {v!r} must be a {want.__name__}")
+
+
+def _cycle_hash(name: str) -> str:
+    """SHA-256 (16 hex characters) of a cycle's time and speed (a changed CSV is another run)."""
+    import hashlib
+
+    import cycles
+
+    c = cycles.load(name)
+    h = hashlib.sha256(np.ascontiguousarray(c.time_s, float).tobytes())
+    h.update(np.ascontiguousarray(c.speed_mps, float).tobytes())
+    for extra in (c.grade, c.gear):
+        if extra is not None:
+            h.update(np.ascontiguousarray(extra).tobytes())
+    return h.hexdigest()[:16]
 
 
 def _check_name(file, key, value, allowed) -> None:
@@ -245,72 +302,107 @@ def load(path) -> Study:
         raise StudyError(f"study {file}, [forward]: {e}") from None
     problem = {k: float(data[k]) for k in ("soc_init", "soc_final", "soc_tolerance") if k in data}
     problem.setdefault("soc_init", 0.6)
+    overrides = dict(data.get("overrides", {}))
     st = Study(path=file, title=title, kind=kind, description=data.get("description", ""),
                vehicles=tuple(data["vehicles"]), cycles=cyc, strategies=_strategies(file, data["strategies"]),
                problem=problem, validate=bool(data.get("validate", False)),
-               timeseries=bool(data.get("timeseries", True)), forward=fwd, overrides=dict(data.get("overrides", {})))
+               timeseries=bool(data.get("timeseries", True)), forward=fwd, overrides=overrides)
     st.problems()  # every vehicle, override, SOC window and cycle checked before anything runs
+    if "vehicle_sweep" in data:
+        from . import sweep
+
+        where = f"study {file}, [vehicle_sweep]"
+        designs, follow = sweep.parse(data["vehicle_sweep"], where, StudyError)
+        per_vehicle = tuple((v, tuple(sweep.designs_for(v, designs, follow, overrides, where, StudyError)))
+                            for v in st.vehicles)
+        st = replace(st, designs=per_vehicle, sweep_paths=tuple(sweep.design_columns(designs)))
     return st
 
 
 # -- running ---------------------------------------------------------------------------------
 
-def _row(run: Run, res, fwd, problem) -> dict:
-    s = res.summary()
-    row = {"vehicle": run.vehicle, "cycle": problem.cycle.name, "strategy": run.label, "status": res.status,
-           "fuel [L/100km]": s.get("fuel [L/100km]", np.nan), "fuel [g]": s.get("fuel [g]", np.nan),
-           "CO2 [g/km]": s.get("CO2 [g/km]", np.nan), "soc_final [-]": s.get("soc_final [-]", np.nan),
-           "fuel_soc_corrected [L/100km]": s.get("fuel_soc_corrected [L/100km]", np.nan),
-           "engine_starts [-]": s.get("engine_starts [-]", np.nan),
-           "computation_time [s]": res.computation_time_s, "message": res.message}
-    if fwd is not None:
-        f = fwd.summary()
-        row.update({"forward_passed": fwd.passed, "forward_fuel [L/100km]": fwd.fuel_l_per_100km,
-                    "forward_fuel_error [%]": 100 * f["fuel_error [-]"],
-                    "forward_soc_corrected_fuel_error [%]": 100 * f["soc_corrected_fuel_error [-]"],
-                    "forward_fuel_judged": f["fuel_judged"], "forward_soc_final [-]": f["soc_final_forward [-]"],
-                    "forward_soc_error [-]": f["soc_error [-]"], "speed_error_max [km/h]": f["speed_error_max [km/h]"],
-                    "time_outside_band [s]": f["time_outside_band [s]"],
-                    "forward_time [s]": fwd.computation_time_s - res.computation_time_s,
-                    "forward_reasons": f["reasons"], "deficit": f["deficit"]})
-    return row
+def _stem(run: Run, cycle_name: str) -> str:
+    """A readable file stem for a run's time series: vehicle, design, cycle, label."""
+    import re
+
+    text = "_".join(p for p in (run.vehicle, run.design, cycle_name, run.label) if p)
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", text.replace("=", ""))
 
 
-def run_matrix(study: Study, out, progress=None) -> pd.DataFrame:
-    """Run every (vehicle, cycle, strategy) of a matrix study; writes the time series."""
-    from . import registry
-    from .validate import validate
+def _task(study: Study, run: Run, rid: str) -> dict:
+    """What :func:`ems.executor.execute` needs to run ``run`` anywhere (plain data)."""
+    return {"id": rid, "vehicle": run.vehicle, "overrides": run.overrides, "cycle": run.cycle,
+            "problem": study.problem, "strategy": run.strategy, "settings": run.settings, "validate": study.validate,
+            "forward": study.forward, "timeseries": study.timeseries}
+
+
+def run_matrix(study: Study, out, progress: bool = False, workers: int | None = 1, scheduler: str | None = None,
+               warm: bool = True) -> pd.DataFrame:
+    """Run every run of a matrix study that ``out`` does not hold complete yet (resume),
+    storing each as it finishes (:class:`ems.runstore.RunStore`); returns the table of every
+    run of the study, in the study's order. ``workers``, ``scheduler``: :func:`ems.executor.run_tasks`."""
+    import json
+
+    import cycles as cyc
+
+    from . import executor
+    from .runstore import RunStore, run_id
+
+    store = RunStore(out)
+    store.clean()
+    runs = study.runs()
+    names = {c: cyc.load(c).name for c in study.cycles}
+    specs = [study.spec(r) for r in runs]
+    ids = [run_id(s) for s in specs]
+    records = {i: rec for i, rid in enumerate(ids) if (rec := store.record(rid)) is not None}
+    todo = [i for i in range(len(runs)) if i not in records]
+    t_warm = None
+    if todo and warm and scheduler is None:
+        from .warmup import warm_up
+
+        t_warm = warm_up(study.vehicles, study.strategies, study.problem["soc_init"], progress, study.validate)
+
+    def stored(j, output):
+        i = todo[j]
+        if output.get("lost"):  # not a result of the run: kept out of the store, run again on resume
+            records[i] = {"row": output["row"], "timeseries": []}
+            return
+        records[i] = store.save(ids[i], specs[i], output["row"], output["series"], _stem(runs[i], names[runs[i].cycle]))
+
+    t0 = time.perf_counter()
+    desc = study.path.stem + (f" ({len(runs) - len(todo)} of {len(runs)} runs already done)" if records and todo
+                              else "")
+    executor.run_tasks([_task(study, runs[i], ids[i]) for i in todo], stored, workers=workers, scheduler=scheduler,
+                       progress=progress, desc=desc)
+    rows = []
+    for i, r in enumerate(runs):
+        row = {"vehicle": r.vehicle}
+        if study.sweep_paths:
+            row["design"] = r.design
+            row.update({p: r.overrides.get(p) for p in study.sweep_paths})
+        row.update({"cycle": names[r.cycle], "strategy": r.label})
+        row.update({k: v for k, v in records[i]["row"].items() if k not in row})
+        row.update({"run_id": ids[i], "reused": i not in todo, "timeseries": ";".join(records[i]["timeseries"]),
+                    "strategy_name": r.strategy, "settings": json.dumps(r.settings, sort_keys=True),
+                    "overrides": json.dumps(r.overrides, sort_keys=True), "version": specs[i]["version"],
+                    "code": specs[i]["code"]})
+        rows.append(row)
+    df = pd.DataFrame(rows)
+    df.attrs.update(elapsed_s=time.perf_counter() - t0, warm_up_s=t_warm, computed=len(todo),
+                    vehicle_data=[json.dumps(s["vehicle_data"], sort_keys=True) for s in specs])
+    return df
+
+
+def write_results(df: pd.DataFrame, out) -> None:
+    """``results.csv`` and ``results.parquet`` (the latter also with each run's vehicle data
+    after overrides, as JSON), each written atomically."""
+    from .runstore import write_frame
 
     out = Path(out)
-    ts_dir = out / "timeseries"
-    if study.timeseries:
-        ts_dir.mkdir(parents=True, exist_ok=True)
-    runs = study.runs()
-    problems = study.problems()  # checked before the first run
-    rows, last = [], None
-    for run in (progress(runs) if progress else runs):
-        key = (run.vehicle, run.cycle)
-        if last is not None and key != last:
-            problems.pop(last, None)  # done with it (runs are ordered by vehicle and cycle): free its tables
-        problem, last = problems[key], key  # one problem per vehicle and cycle: its demand and tables are cached
-        strat = registry.strategy(run.strategy, **run.settings)
-        try:
-            if study.validate:
-                fwd = validate(strat, problem, **study.forward)
-                res = fwd.backward
-            else:
-                fwd, res = None, strat.solve(problem)
-        except Exception as e:  # recorded with its message; the study goes on
-            rows.append({"vehicle": run.vehicle, "cycle": problem.cycle.name, "strategy": run.label,
-                         "status": "error", "message": f"{type(e).__name__}: {e}"})
-            continue
-        rows.append(_row(run, res, fwd, problem))
-        if study.timeseries and res.trajectory is not None:
-            stem = f"{run.vehicle}_{problem.cycle.name}_{run.label}".replace(" ", "_").replace("=", "")
-            res.timeseries.to_csv(ts_dir / f"{stem}.csv", index=False)
-            if fwd is not None and fwd.run is not None:
-                fwd.timeseries.to_csv(ts_dir / f"{stem}_forward.csv", index=False)
-    return pd.DataFrame(rows)
+    write_frame(out / "results.csv", df)
+    full = df.assign(vehicle_data=df.attrs.get("vehicle_data", [""] * len(df)))
+    full.attrs = {}
+    write_frame(out / "results.parquet", full.convert_dtypes())
 
 
 def fuel_bars(df: pd.DataFrame, cycle: str):
@@ -385,8 +477,14 @@ def report_matrix(study: Study, df: pd.DataFrame, out, elapsed_s: float, warm_up
                 "the +-1 s band, fuel within 3 % and final SOC within 0.01 of the backward run (the rule-based "
                 "strategies, which steer to no final SOC: fuel within 3 % at equal battery energy)."
                 if study.validate else ""))
+    designs = df
+    if study.sweep_paths:  # every design as a vehicle of its own in the generic tables
+        rep.text(f"Sizing sweep over {', '.join(study.sweep_paths)}: {len(dict(study.designs)[study.vehicles[0]])} "
+                 f"design(s) per vehicle; each design's test mass is the vehicle's plus the change of its battery and "
+                 f"machine mass (ems.sweep).")
+        df = df.assign(vehicle=df["vehicle"] + " " + df["design"])
     has_dp = "dp" in set(df["strategy"])
-    if has_dp:
+    if has_dp and df["strategy"].nunique() > 1:
         df = compare.with_gap(df)
         rep.heading("Headline: how far each strategy is from the optimum")
         rep.text(compare.headline(df))
@@ -398,7 +496,9 @@ def report_matrix(study: Study, df: pd.DataFrame, out, elapsed_s: float, warm_up
                             "forward_soc_corrected_fuel_error [%]", "forward_soc_error [-]", "speed_error_max [km/h]",
                             "forward_time [s]") if c in df]
     cycles_in = list(dict.fromkeys(df["cycle"]))
-    for c in cycles_in:
+    if study.sweep_paths:
+        _report_designs(rep, study, designs, cycles_in)
+    for c in cycles_in if not study.sweep_paths else ():
         fig = compare.gap_bars(df, c) if has_dp else fuel_bars(df, c)
         rep.figure(fig, f"fuel_{c}", caption=f"{c}: SOC-corrected fuel above DP's per vehicle" if has_dp
                    else f"SOC-corrected fuel on {c}")
@@ -427,48 +527,87 @@ def report_matrix(study: Study, df: pd.DataFrame, out, elapsed_s: float, warm_up
             rep.table(bad[["vehicle", "cycle", "strategy", "forward_reasons", "deficit"]], caption="why runs failed")
     bad = df[~df["status"].isin(["ok", "soc_target_missed"])]
     if len(bad):
-        rep.heading("Runs without a feasible backward result", 3)
+        rep.heading("Failed runs and runs without a feasible result", 3)
+        rep.text("A run that raised is recorded with its error (status 'error') and the study went on; an "
+                 "infeasible run says which limit the cycle's demand crossed.")
         rep.table(bad[["vehicle", "cycle", "strategy", "status", "message"]])
-    rep.text(f"Total run time {elapsed_s:.1f} s" + (f", after {warm_up_s:.1f} s of compiling (or loading from the "
-                                                   f"cache) the kernels, which the computation times above leave out."
-                                                   if warm_up_s is not None else "."))
+    reused = int(df["reused"].sum()) if "reused" in df else 0
+    rep.text(f"Run time {elapsed_s:.1f} s for {len(df) - reused} run(s)"
+             + (f" ({reused} of {len(df)} runs reused from an earlier run of this study into the same folder: "
+                f"same specification)" if reused else "")
+             + (f", after {warm_up_s:.1f} s of compiling (or loading from the cache) the kernels, which the "
+                f"computation times above leave out." if warm_up_s is not None else "."))
     return rep.write(out)
 
 
-def run(study: Study | str | Path, out, progress=None) -> tuple[pd.DataFrame, Path]:
+def _report_designs(rep, study: Study, df: pd.DataFrame, cycles_in: list) -> None:
+    """The sizing sweep's figures and Pareto table (:mod:`ems.report.sizing`)."""
+    import matplotlib.pyplot as plt
+
+    from .report import sizing
+
+    paths = list(study.sweep_paths)
+    rep.heading("Fuel over the designs")
+    for v in study.vehicles:
+        for c in cycles_in:
+            for make, name, caption in (
+                    (sizing.grid_figure, "grid", f"{v}, {c}: SOC-corrected fuel over the swept parameters"),
+                    (sizing.pareto_figure, "pareto", f"{v}, {c}: SOC-corrected fuel against battery capacity and "
+                                                      f"test mass; the line joins the Pareto front")):
+                fig = make(df, paths, v, c) if name == "grid" else make(df, v, c)
+                if fig is not None:
+                    rep.figure(fig, f"{name}_{v}_{c}", caption=caption)
+                    plt.close(fig)
+    rep.heading("The Pareto front: designs no other beats in both fuel and battery capacity", 3)
+    rep.table(sizing.pareto_table(df, paths))
+
+
+def run(study: Study | str | Path, out, progress: bool = False, workers: int | None = 1,
+        scheduler: str | None = None) -> tuple[pd.DataFrame, Path]:
     """Run a study (a :class:`Study` or a file path) into ``out``; returns its table and the
-    path of ``report.html``."""
+    path of ``report.html``.
+
+    A matrix study's runs are stored in ``out`` as they finish and reused when the same
+    study runs into ``out`` again (module docstring). ``workers``: local processes (1, the
+    default here: in this process; ``None``: one per core, the command line's default);
+    ``scheduler``: the address of a Dask cluster to run on instead.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     if not isinstance(study, Study):
         study = load(study)
     out = Path(out)
-    t0 = time.perf_counter()
-    with staged(out) as stage:
-        if study.kind == "fuel-soc":
-            from .report import fuel_soc
+    if study.kind == "fuel-soc":
+        from tqdm import tqdm
 
+        from .report import fuel_soc
+
+        def bar(jobs):
+            return tqdm(jobs, desc=study.path.stem, disable=not progress)
+
+        with staged(out) as stage:
             df = fuel_soc.build(study.vehicles[0], study.cycles[0], stage, soc_init=study.problem["soc_init"],
-                                progress=progress)
-        else:
-            from .warmup import warm_up
-
-            t_warm = warm_up(study.vehicles, study.strategies, study.problem["soc_init"], progress is not None,
-                             study.validate)
-            t0 = time.perf_counter()
-            df = run_matrix(study, stage, progress)
-            df.to_csv(stage / "results.csv", index=False)
-            report_matrix(study, df, stage, time.perf_counter() - t0, t_warm)
+                                progress=bar)
+        return df, out / "report.html"
+    df = run_matrix(study, out, progress, workers, scheduler)
+    with staged(out, inside=True) as stage:
+        write_results(df, stage)
+        report_matrix(study, df, stage, df.attrs["elapsed_s"], df.attrs["warm_up_s"])
     return df, out / "report.html"
 
 
 @contextlib.contextmanager
-def staged(out: Path):
+def staged(out: Path, inside: bool = False):
     """A fresh folder to write a study's outputs into; on success its contents move into
     ``out`` (replacing files and folders of the same name), on any failure it is removed,
-    so that ``out`` holds either the complete outputs or nothing new."""
-    stage = Path(tempfile.mkdtemp(prefix="hev-ems-study-"))
+    so that ``out`` holds either the complete outputs or nothing new. ``inside``: the folder
+    is made inside ``out`` (a hidden ``.tmp-*`` one), so that each move is a rename."""
+    from .runstore import TMP_PREFIX
+
+    if inside:
+        out.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=TMP_PREFIX + "stage-", dir=out if inside else None))
     try:
         yield stage
         out.mkdir(parents=True, exist_ok=True)

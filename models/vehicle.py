@@ -166,7 +166,7 @@ def build_machine(sec: dict, where: str):
     m = MapMachine(name=name, efficiency_map=eff, curve_speed_rad_s=lim["speed [rad/s]"],
                    max_motor_torque_Nm=lim["max_motor_torque [N m]"],
                    max_generator_torque_Nm=lim["max_generator_torque [N m]"],
-                   inertia_kgm2=float(c.get("inertia_kgm2", 0.0)),
+                   inertia_kgm2=float(c.get("inertia_kgm2", 0.0)), mass_kg=float(c.get("mass_kg", 0.0)),
                    min_speed_rad_s=float(c["min_speed_rpm"]) * RPM if "min_speed_rpm" in c else None,
                    source=c["source"])
     ts = _number(sec, "torque_scale", where, default=1.0, positive=True)
@@ -287,6 +287,16 @@ class Vehicle:
         from .topologies import powertrain_class
 
         return powertrain_class(self.topology)(self)
+
+    @property
+    def component_mass_kg(self) -> float:
+        """Mass of the battery pack and the electric machines [kg], from their data files
+        (module mass x modules; machine mass x torque scale); 0 for a part whose data give no
+        mass (the engines' data give none). Part of ``chassis.mass_kg``, which is the test
+        mass of the whole car: a sizing sweep moves the test mass by the change of this
+        figure (:mod:`ems.sweep`)."""
+        parts = (self.battery, self.motor, self.generator)
+        return float(sum(getattr(p, "mass_kg", 0.0) for p in parts if p is not None))
 
     @property
     def is_hybrid(self) -> bool:

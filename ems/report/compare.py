@@ -58,7 +58,8 @@ def headline(df: pd.DataFrame, dp_label: str = "dp") -> str:
     and the vehicles and cycles where it has no result."""
     g = with_gap(df, dp_label)
     fuel = g[g["status"].isin(FEASIBLE)].groupby(["vehicle", "cycle"])[FUEL]
-    same = fuel.max() - fuel.min() <= 1e-9 * fuel.max()  # nothing to manage (no battery): every strategy alike
+    # nothing to manage (no battery): every strategy alike (where there are several to compare)
+    same = (fuel.max() - fuel.min() <= 1e-9 * fuel.max()) & (fuel.count() > 1)
     alike = sorted({v for (v, _), s in same.items() if s})
     g = g[[not same.get((v, c), False) for v, c in zip(g["vehicle"], g["cycle"])]]
     parts = []

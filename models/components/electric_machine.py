@@ -89,6 +89,9 @@ class MapMachine(ElectricMachine):
         Limit curves over speed; the generator curve holds negative torques.
     inertia_kgm2 : float
         Rotor inertia [kg m^2].
+    mass_kg : float
+        Mass of the machine with its controller [kg] (0 where the data give none); scaled
+        with the torque (:meth:`scaled`, as ADVISOR scales ``mc_mass``).
     min_speed_rad_s : float, optional
         Lowest speed [rad/s]; 0 for a traction motor that does not run backwards, negative
         for a machine that turns both ways (the Prius MG1). Defaults to the map's lowest speed.
@@ -100,6 +103,7 @@ class MapMachine(ElectricMachine):
     max_motor_torque_Nm: np.ndarray
     max_generator_torque_Nm: np.ndarray
     inertia_kgm2: float = 0.0
+    mass_kg: float = 0.0
     min_speed_rad_s: float | None = None
     max_speed_rad_s: float | None = None
     source: str = ""
@@ -160,7 +164,7 @@ class MapMachine(ElectricMachine):
                        max_generator_torque_Nm=self.max_generator_torque_Nm * factor,
                        min_speed_rad_s=self.min_speed_rad_s * speed_factor,
                        max_speed_rad_s=self.max_speed_rad_s * speed_factor,
-                       inertia_kgm2=self.inertia_kgm2 * factor / speed_factor ** 2)
+                       inertia_kgm2=self.inertia_kgm2 * factor / speed_factor ** 2, mass_kg=self.mass_kg * factor)
 
 
 @dataclass(frozen=True)

@@ -108,9 +108,10 @@ def test_a_study_applies_its_overrides_and_records_a_failing_run(tmp_path, monke
     assert "a broken run" in report.read_text()
 
 
-def test_a_study_that_fails_midway_leaves_nothing(tmp_path, monkeypatch):
+def test_a_study_that_fails_midway_keeps_its_finished_runs_and_writes_no_half_report(tmp_path, monkeypatch):
     f = tmp_path / "s.toml"
     f.write_text(STUDY.format(extra=""))
+    real = ems.study.report_matrix
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
@@ -118,4 +119,9 @@ def test_a_study_that_fails_midway_leaves_nothing(tmp_path, monkeypatch):
     monkeypatch.setattr(ems.study, "report_matrix", interrupted)
     with pytest.raises(KeyboardInterrupt):
         ems.study.run(f, tmp_path / "out")
-    assert not (tmp_path / "out").exists()
+    out = tmp_path / "out"
+    assert sorted(p.name for p in out.iterdir()) == ["runs", "timeseries"]  # no results, no report, no temporary
+    assert len(list((out / "runs").glob("*.json"))) == 2
+    monkeypatch.setattr(ems.study, "report_matrix", real)
+    df, report = ems.study.run(f, out)  # resumed: nothing computed again
+    assert df["reused"].all() and report.exists() and (out / "results.parquet").exists()

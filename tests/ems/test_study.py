@@ -117,8 +117,9 @@ def test_small_matrix_end_to_end(tmp_path, capsys):
     assert "Forward validation" in html and "pass / FAIL per run" in html and "<table" in html
     assert "Is the parallel HEV" not in html
     assert (out / "fuel_ECE.png").stat().st_size > 1000
-    ts = sorted(p.name for p in (out / "timeseries").iterdir())
-    assert "prius_ECE_dp.csv" in ts and "prius_ECE_dp_forward.csv" in ts and len(ts) == 8
+    ts = sorted(p.name for p in (out / "timeseries").iterdir())  # NAME.<run id>.parquet
+    assert len(ts) == 8 and all(n.endswith(".parquet") for n in ts)
+    assert any(n.startswith("prius_ECE_dp.") for n in ts) and any(n.startswith("prius_ECE_dp_forward.") for n in ts)
 
 
 def test_parallel_vs_prius_table():

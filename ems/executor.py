@@ -1,0 +1,193 @@
+"""Running a study's runs: in this process, or as tasks on ``dask.distributed``.
+
+Each run is a *task*: a plain dict (vehicle name and overrides, cycle, SOC settings,
+strategy and settings, forward settings) that :func:`execute` turns into a result row and
+time series in whatever process runs it. A run's own failure (an infeasible cycle, a
+strategy that raises) comes back as a row with ``status = "error"`` and the message; the
+study goes on.
+
+Where the runs go (:func:`run_tasks`):
+
+* ``workers=1``: in this process, one run after another (for debugging; the same results).
+* ``workers=N`` (default: one per core): a local Dask cluster of ``N`` worker processes with
+  one thread each.
+* ``scheduler="tcp://host:8786"``: an existing Dask cluster (``dask scheduler`` on one
+  machine, ``dask worker tcp://host:8786 --nworkers auto --nthreads 1`` on each machine, the
+  toolbox installed in the same version on all of them).
+
+Threading: inside a Dask worker each task sets numba's threads to one
+(:func:`numba.set_num_threads`), since the workers already use every core (one process per
+core); in-process runs keep numba's default (every core) for the DP kernels.
+"""
+from __future__ import annotations
+
+import collections
+import json
+import logging
+import os
+import time
+
+import numpy as np
+
+_PROBLEMS: collections.OrderedDict = collections.OrderedDict()  # a few problems per process, demand tables cached
+_KEEP = 2
+
+
+def _problem(task: dict):
+    from .problem import Problem
+
+    key = json.dumps([task["vehicle"], task["overrides"], task["cycle"], task["problem"]], sort_keys=True)
+    if key in _PROBLEMS:
+        _PROBLEMS.move_to_end(key)
+        return _PROBLEMS[key]
+    import models
+
+    veh = models.load_vehicle(task["vehicle"], overrides=task["overrides"] or None)
+    p = Problem(vehicle=veh, cycle=task["cycle"], **task["problem"])
+    _PROBLEMS[key] = p
+    while len(_PROBLEMS) > _KEEP:
+        _PROBLEMS.popitem(last=False)
+    return p
+
+
+def _in_dask_worker() -> bool:
+    try:
+        from distributed import get_worker
+
+        get_worker()
+        return True
+    except (ImportError, ValueError):
+        return False
+
+
+def result_row(res, fwd, problem) -> dict:
+    """The results-table row of one run (units in the column names)."""
+    s = res.summary()
+    veh = problem.vehicle
+    row = {"cycle": problem.cycle.name, "status": res.status,
+           "fuel [L/100km]": s.get("fuel [L/100km]", np.nan), "fuel [g]": s.get("fuel [g]", np.nan),
+           "CO2 [g/km]": s.get("CO2 [g/km]", np.nan), "soc_final [-]": s.get("soc_final [-]", np.nan),
+           "fuel_soc_corrected [L/100km]": s.get("fuel_soc_corrected [L/100km]", np.nan),
+           "engine_starts [-]": s.get("engine_starts [-]", np.nan),
+           "vehicle_mass [kg]": veh.chassis.mass_kg,
+           "battery_capacity [kWh]": veh.battery.energy_capacity_Wh / 1e3 if veh.battery is not None else np.nan,
+           "computation_time [s]": res.computation_time_s, "message": res.message}
+    if fwd is not None:
+        f = fwd.summary()
+        row.update({"forward_passed": fwd.passed, "forward_fuel [L/100km]": fwd.fuel_l_per_100km,
+                    "forward_fuel_error [%]": 100 * f["fuel_error [-]"],
+                    "forward_soc_corrected_fuel_error [%]": 100 * f["soc_corrected_fuel_error [-]"],
+                    "forward_fuel_judged": f["fuel_judged"], "forward_soc_final [-]": f["soc_final_forward [-]"],
+                    "forward_soc_error [-]": f["soc_error [-]"], "speed_error_max [km/h]": f["speed_error_max [km/h]"],
+                    "time_outside_band [s]": f["time_outside_band [s]"],
+                    "forward_time [s]": fwd.computation_time_s - res.computation_time_s,
+                    "forward_reasons": f["reasons"], "deficit": f["deficit"]})
+    return row
+
+
+def execute(task: dict) -> dict:
+    """Run one task in this process: ``{"row": dict, "series": {suffix: DataFrame}}``
+    (``series``: ``""`` the backward time series, ``"forward"`` the closed loop's)."""
+    from . import registry
+    from .validate import validate
+
+    if _in_dask_worker():
+        import numba
+
+        numba.set_num_threads(1)
+    t0 = time.perf_counter()
+    try:
+        problem = _problem(task)
+        strat = registry.strategy(task["strategy"], **task["settings"])
+        if task["validate"]:
+            fwd = validate(strat, problem, **task["forward"])
+            res = fwd.backward
+        else:
+            fwd, res = None, strat.solve(problem)
+    except Exception as e:  # recorded with its message; the study goes on
+        return {"row": {"status": "error", "message": f"{type(e).__name__}: {e}",
+                        "computation_time [s]": time.perf_counter() - t0}, "series": {}}
+    series = {}
+    if task["timeseries"] and res.trajectory is not None:
+        series[""] = res.timeseries
+        if fwd is not None and fwd.run is not None:
+            series["forward"] = fwd.timeseries
+    return {"row": result_row(res, fwd, problem), "series": series}
+
+
+def _lost(e: BaseException) -> dict:
+    """The row of a run whose worker was lost (not a result of the run: not stored, so a
+    resumed study runs it again)."""
+    return {"row": {"status": "error", "message": f"worker lost: {type(e).__name__}: {e}"}, "series": {},
+            "lost": True}
+
+
+def run_tasks(tasks: list[dict], on_result, workers: int | None = None, scheduler: str | None = None,
+              progress: bool = True, desc: str = "runs") -> None:
+    """Run ``tasks`` (module docstring for where) and call ``on_result(index, output)`` in
+    this process as each finishes (in the order they finish), behind a progress bar with
+    the count done and failed and the time left."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(tasks), desc=desc, unit="run", disable=not progress, smoothing=0.1)
+    failed = 0
+
+    def done(i, out):
+        nonlocal failed
+        failed += out["row"].get("status") == "error"
+        on_result(i, out)
+        bar.update()
+        if failed:
+            bar.set_postfix(failed=failed)
+
+    try:
+        if not tasks:
+            return
+        if scheduler is None and (workers == 1 or len(tasks) == 1):
+            for i, t in enumerate(tasks):
+                done(i, execute(t))
+            return
+        with _client(workers, scheduler, len(tasks)) as client:
+            from distributed import as_completed
+
+            futures = client.map(execute, tasks, key=[f"ems-run-{i}-{t['id']}" for i, t in enumerate(tasks)],
+                                 pure=False)
+            index = {f.key: i for i, f in enumerate(futures)}
+            for fut in as_completed(futures):
+                try:
+                    out = fut.result()
+                except Exception as e:  # the worker died (out of memory, killed): the study goes on
+                    out = _lost(e)
+                done(index[fut.key], out)
+                fut.release()
+    finally:
+        bar.close()
+
+
+class _client:
+    """A Dask client on a local cluster of ``workers`` processes (one thread each), or on the
+    cluster at ``scheduler``; closes what it started."""
+
+    def __init__(self, workers, scheduler, n_tasks):
+        self.workers, self.scheduler, self.n_tasks = workers, scheduler, n_tasks
+        self.cluster = self.client = None
+
+    def __enter__(self):
+        from distributed import Client, LocalCluster
+
+        if self.scheduler is not None:
+            self.client = Client(self.scheduler, timeout="30s")
+            return self.client
+        n = min(self.workers or os.cpu_count() or 1, self.n_tasks)
+        env = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+        self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                                    silence_logs=logging.ERROR, env=env)
+        self.client = Client(self.cluster)
+        return self.client
+
+    def __exit__(self, *exc):
+        if self.client is not None:
+            self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+        return False
