@@ -22,8 +22,10 @@ core); in-process runs keep numba's default (every core) for the DP kernels.
 from __future__ import annotations
 
 import collections
+import contextlib
 import json
 import logging
+import math
 import os
 import time
 
@@ -31,6 +33,7 @@ import numpy as np
 
 _PROBLEMS: collections.OrderedDict = collections.OrderedDict()  # a few problems per process, demand tables cached
 _KEEP = 2
+CONNECT_TIMEOUT = "10s"  # to an existing scheduler
 
 
 def _problem(task: dict):
@@ -92,9 +95,9 @@ def execute(task: dict) -> dict:
     from .validate import validate
 
     if _in_dask_worker():
-        import numba
+        from models import jit  # (not "from models.jit import": this module compiles nothing)
 
-        numba.set_num_threads(1)
+        jit.set_threads(1)
     t0 = time.perf_counter()
     try:
         problem = _problem(task)
@@ -115,6 +118,12 @@ def execute(task: dict) -> dict:
     return {"row": result_row(res, fwd, problem), "series": series}
 
 
+def execute_chunk(tasks: list[dict]) -> list[dict]:
+    """:func:`execute` for runs of one problem (vehicle, design, cycle) one after another in
+    one process, so that they share its demand and tables as in-process runs do."""
+    return [execute(t) for t in tasks]
+
+
 def _lost(e: BaseException) -> dict:
     """The row of a run whose worker was lost (not a result of the run: not stored, so a
     resumed study runs it again)."""
@@ -122,46 +131,89 @@ def _lost(e: BaseException) -> dict:
             "lost": True}
 
 
+def _chunks(tasks: list[dict], n_workers: int) -> list[list[int]]:
+    """Indices of ``tasks`` grouped by problem (consecutive runs of one vehicle, design and
+    cycle), each group cut into pieces of at most ``len(tasks) / (3 n_workers)`` runs so that
+    every worker has work to the end (a study of one problem still runs in parallel)."""
+    cap = max(1, math.ceil(len(tasks) / (3 * max(1, n_workers))))
+    out, last = [], None
+    for i, t in enumerate(tasks):
+        key = json.dumps([t["vehicle"], t["overrides"], t["cycle"], t["problem"]], sort_keys=True)
+        if key != last or len(out[-1]) >= cap:
+            out.append([])
+            last = key
+        out[-1].append(i)
+    return out
+
+
 def run_tasks(tasks: list[dict], on_result, workers: int | None = None, scheduler: str | None = None,
-              progress: bool = True, desc: str = "runs") -> None:
+              progress: bool = True, desc: str = "runs", warm=None) -> float | None:
     """Run ``tasks`` (module docstring for where) and call ``on_result(index, output)`` in
     this process as each finishes (in the order they finish), behind a progress bar with
-    the count done and failed and the time left."""
+    the count done and failed and the time left. Runs of one problem go to one worker
+    together (:func:`execute_chunk`). ``warm``: a function run first in every process that
+    runs tasks (compiling or loading the kernels, :mod:`ems.warmup`); returns the seconds
+    the slowest took, or None without ``warm``."""
     from tqdm import tqdm
 
-    bar = tqdm(total=len(tasks), desc=desc, unit="run", disable=not progress, smoothing=0.1)
-    failed = 0
+    if not tasks:
+        return None
+    in_process = scheduler is None and (workers == 1 or len(tasks) == 1)
+    t_warm = None
+    with contextlib.ExitStack() as stack:
+        client = None if in_process else stack.enter_context(_client(workers, scheduler, len(tasks)))
+        if warm is not None:
+            t_warm = _warm_everywhere(client, warm, progress)
+        bar = stack.enter_context(tqdm(total=len(tasks), desc=desc, unit="run", disable=not progress, smoothing=0.1))
+        failed = 0
 
-    def done(i, out):
-        nonlocal failed
-        failed += out["row"].get("status") == "error"
-        on_result(i, out)
-        bar.update()
-        if failed:
-            bar.set_postfix(failed=failed)
+        def done(i, out):
+            nonlocal failed
+            failed += out["row"].get("status") == "error"
+            on_result(i, out)
+            bar.update()
+            if failed:
+                bar.set_postfix(failed=failed)
 
-    try:
-        if not tasks:
-            return
-        if scheduler is None and (workers == 1 or len(tasks) == 1):
+        if client is None:
             for i, t in enumerate(tasks):
                 done(i, execute(t))
-            return
-        with _client(workers, scheduler, len(tasks)) as client:
-            from distributed import as_completed
+            return t_warm
+        from distributed import as_completed
 
-            futures = client.map(execute, tasks, key=[f"ems-run-{i}-{t['id']}" for i, t in enumerate(tasks)],
-                                 pure=False)
-            index = {f.key: i for i, f in enumerate(futures)}
-            for fut in as_completed(futures):
-                try:
-                    out = fut.result()
-                except Exception as e:  # the worker died (out of memory, killed): the study goes on
-                    out = _lost(e)
-                done(index[fut.key], out)
-                fut.release()
-    finally:
-        bar.close()
+        groups = _chunks(tasks, len(client.scheduler_info()["workers"]))
+        futures = client.map(execute_chunk, [[tasks[i] for i in g] for g in groups],
+                             key=[f"ems-runs-{tasks[g[0]]['id']}-{len(g)}" for g in groups], pure=False)
+        index = {f.key: g for f, g in zip(futures, groups)}
+        for fut in as_completed(futures):
+            try:
+                outs = fut.result()
+            except Exception as e:  # the worker died (out of memory, killed): the study goes on
+                outs = [_lost(e)] * len(index[fut.key])
+            for i, out in zip(index[fut.key], outs):
+                done(i, out)
+            fut.release()
+    return t_warm
+
+
+def _warm_everywhere(client, warm, progress: bool) -> float:
+    """Run ``warm`` in this process (no client) or once on every worker of ``client``, behind
+    a progress bar; the seconds the slowest took."""
+    from tqdm import tqdm
+
+    if client is None:
+        return warm()
+    from distributed import as_completed
+
+    workers = list(client.scheduler_info()["workers"])
+    futures = [client.submit(warm, workers=[w], allow_other_workers=False, pure=False) for w in workers]
+    slowest = 0.0
+    with tqdm(total=len(workers), desc=f"compiling or loading the kernels on {len(workers)} workers",
+              disable=not progress, leave=False) as bar:
+        for fut in as_completed(futures):
+            slowest = max(slowest, fut.result())
+            bar.update()
+    return slowest
 
 
 class _client:
@@ -176,7 +228,11 @@ class _client:
         from distributed import Client, LocalCluster
 
         if self.scheduler is not None:
-            self.client = Client(self.scheduler, timeout="30s")
+            try:
+                self.client = Client(self.scheduler, timeout=CONNECT_TIMEOUT)
+            except (OSError, ValueError, TypeError) as e:
+                raise ValueError(f"--scheduler {self.scheduler!r}: no Dask scheduler answers there ({e}); start one "
+                                 f"with 'dask scheduler' and give the address it prints (tcp://host:8786)") from None
             return self.client
         n = min(self.workers or os.cpu_count() or 1, self.n_tasks)
         env = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}

@@ -50,6 +50,7 @@ the closest match), so a typo costs nothing.
 from __future__ import annotations
 
 import contextlib
+import functools
 import itertools
 import shutil
 import tempfile
@@ -159,7 +160,7 @@ class Study:
         for d, _, data in dict(self.designs).get(vehicle, ()):
             if d.label == design:
                 return data
-        return self.vehicle(vehicle).data
+        return _vehicle_data(vehicle, tuple(sorted(self.overrides.items())))
 
 
 def _check_keys(where: str, table: dict, allowed: dict, file) -> None:
@@ -173,6 +174,14 @@ def _check_keys(where: str, table: dict, allowed: dict, file) -> None:
             raise StudyError(f"study {file}: key {k!r} in {where} = {v!r} must be a {want.__name__}")
 
 
+@functools.cache
+def _vehicle_data(vehicle: str, overrides: tuple) -> dict:
+    import models
+
+    return models.load_vehicle(vehicle, overrides=dict(overrides) or None).data
+
+
+@functools.cache
 def _cycle_hash(name: str) -> str:
     """SHA-256 (16 hex characters) of a cycle's time and speed (a changed CSV is another run)."""
     import hashlib
@@ -356,11 +365,12 @@ def run_matrix(study: Study, out, progress: bool = False, workers: int | None = 
     ids = [run_id(s) for s in specs]
     records = {i: rec for i, rid in enumerate(ids) if (rec := store.record(rid)) is not None}
     todo = [i for i in range(len(runs)) if i not in records]
-    t_warm = None
-    if todo and warm and scheduler is None:
+    warm_kernels = None
+    if warm:
         from .warmup import warm_up
 
-        t_warm = warm_up(study.vehicles, study.strategies, study.problem["soc_init"], progress, study.validate)
+        warm_kernels = functools.partial(warm_up, study.vehicles, study.strategies, study.problem["soc_init"],
+                                         progress and workers == 1 and scheduler is None, study.validate)
 
     def stored(j, output):
         i = todo[j]
@@ -372,8 +382,8 @@ def run_matrix(study: Study, out, progress: bool = False, workers: int | None = 
     t0 = time.perf_counter()
     desc = study.path.stem + (f" ({len(runs) - len(todo)} of {len(runs)} runs already done)" if records and todo
                               else "")
-    executor.run_tasks([_task(study, runs[i], ids[i]) for i in todo], stored, workers=workers, scheduler=scheduler,
-                       progress=progress, desc=desc)
+    t_warm = executor.run_tasks([_task(study, runs[i], ids[i]) for i in todo], stored, workers=workers,
+                                scheduler=scheduler, progress=progress, desc=desc, warm=warm_kernels)
     rows = []
     for i, r in enumerate(runs):
         row = {"vehicle": r.vehicle}
@@ -388,7 +398,7 @@ def run_matrix(study: Study, out, progress: bool = False, workers: int | None = 
                     "code": specs[i]["code"]})
         rows.append(row)
     df = pd.DataFrame(rows)
-    df.attrs.update(elapsed_s=time.perf_counter() - t0, warm_up_s=t_warm, computed=len(todo),
+    df.attrs.update(elapsed_s=time.perf_counter() - t0 - (t_warm or 0.0), warm_up_s=t_warm, computed=len(todo),
                     vehicle_data=[json.dumps(s["vehicle_data"], sort_keys=True) for s in specs])
     return df
 
@@ -570,7 +580,9 @@ def run(study: Study | str | Path, out, progress: bool = False, workers: int | N
     A matrix study's runs are stored in ``out`` as they finish and reused when the same
     study runs into ``out`` again (module docstring). ``workers``: local processes (1, the
     default here: in this process; ``None``: one per core, the command line's default);
-    ``scheduler``: the address of a Dask cluster to run on instead.
+    ``scheduler``: the address of a Dask cluster to run on instead. Local workers are new
+    processes that import the calling script's module as Python's ``multiprocessing`` does:
+    call this from a script under ``if __name__ == "__main__":``.
     """
     import matplotlib
 

@@ -101,6 +101,13 @@ def source_stamp() -> str:
     return h.hexdigest()
 
 
+def set_threads(n: int) -> None:
+    """Run the compiled kernels of the calling thread on ``n`` threads (numba's
+    :func:`numba.set_num_threads`, at most the size of its thread pool, ``NUMBA_NUM_THREADS``).
+    A study's Dask workers run with one each (:mod:`ems.executor`)."""
+    numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
+
+
 def _is_toolbox_file(py_file: str) -> bool:
     try:
         rel = Path(py_file).resolve().relative_to(_ROOT)

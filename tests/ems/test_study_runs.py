@@ -244,3 +244,13 @@ def test_cli_workers_must_be_a_whole_number(tmp_path, capsys):
     assert e.value.code == 2 and "--workers '0'" in capsys.readouterr().err
     assert main(["study", str(f), "--workers", "2", "--scheduler", "tcp://localhost:1"]) == 2
     assert "either --workers or --scheduler" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_an_unreachable_scheduler_is_one_line_and_writes_nothing(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(executor, "CONNECT_TIMEOUT", "2s")
+    f = _file(tmp_path, BASE)
+    assert main(["study", str(f), "--out", str(tmp_path / "out"), "--scheduler", "tcp://127.0.0.1:9"]) == 2
+    err = capsys.readouterr().err
+    assert "--scheduler 'tcp://127.0.0.1:9': no Dask scheduler answers there" in err and "dask scheduler" in err
+    assert not (tmp_path / "out").exists()
