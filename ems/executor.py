@@ -206,7 +206,8 @@ def _warm_everywhere(client, warm, progress: bool) -> float:
     from distributed import as_completed
 
     workers = list(client.scheduler_info()["workers"])
-    futures = [client.submit(warm, workers=[w], allow_other_workers=False, pure=False) for w in workers]
+    futures = [client.submit(_single_threaded, warm, workers=[w], allow_other_workers=False, pure=False)
+               for w in workers]
     slowest = 0.0
     with tqdm(total=len(workers), desc=f"compiling or loading the kernels on {len(workers)} workers",
               disable=not progress, leave=False) as bar:
@@ -214,6 +215,30 @@ def _warm_everywhere(client, warm, progress: bool) -> float:
             slowest = max(slowest, fut.result())
             bar.update()
     return slowest
+
+
+@contextlib.contextmanager
+def _environ(values: dict):
+    """``os.environ`` with ``values`` set for the duration (restored after)."""
+    saved = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _single_threaded(warm):
+    """``warm`` with the calling thread's kernels on one thread (as :func:`execute` runs them
+    in a Dask worker)."""
+    from models import jit
+
+    jit.set_threads(1)
+    return warm()
 
 
 class _client:
@@ -234,10 +259,19 @@ class _client:
                 raise ValueError(f"--scheduler {self.scheduler!r}: no Dask scheduler answers there ({e}); start one "
                                  f"with 'dask scheduler' and give the address it prints (tcp://host:8786)") from None
             return self.client
+        import dask
+
         n = min(self.workers or os.cpu_count() or 1, self.n_tasks)
         env = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
-        self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                                    silence_logs=logging.ERROR, env=env)
+        # no dashboard, so none of the sampling that feeds it: the statistical profiler walks the
+        # running task's stack every 10 ms (taking the GIL from it), the system monitor every 0.5 s
+        quiet = {"distributed.worker.profile.enabled": False, "distributed.admin.system-monitor.interval": "60s"}
+        # the workers inherit this process's environment when they are spawned: set there, the
+        # thread counts hold even where a worker imports numba before the nanny's ``env`` applies
+        # (multiprocessing imports the calling script, and so the toolbox, first)
+        with dask.config.set(quiet), _environ(env):
+            self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                                        silence_logs=logging.CRITICAL, env=env)
         self.client = Client(self.cluster)
         return self.client
 
