@@ -254,3 +254,20 @@ def test_an_unreachable_scheduler_is_one_line_and_writes_nothing(tmp_path, capsy
     err = capsys.readouterr().err
     assert "--scheduler 'tcp://127.0.0.1:9': no Dask scheduler answers there" in err and "dask scheduler" in err
     assert not (tmp_path / "out").exists()
+
+
+def _numba_threads():
+    import numba
+
+    return numba.config.NUMBA_NUM_THREADS
+
+
+@pytest.mark.slow
+def test_local_workers_run_the_kernels_on_one_thread_each(monkeypatch):
+    """Two worker processes on two cores: one numba thread each (two each would put four
+    busy threads on two cores). Set in the environment the workers are spawned with, so it
+    holds even where a worker imports the toolbox (and numba) before its nanny's env applies."""
+    monkeypatch.delenv("NUMBA_NUM_THREADS", raising=False)
+    with executor._client(2, None, 2) as client:
+        assert set(client.run(_numba_threads).values()) == {1}
+    assert "NUMBA_NUM_THREADS" not in os.environ  # this process's environment is as it was
