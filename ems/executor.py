@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import functools
 import json
 import logging
 import math
@@ -131,6 +132,20 @@ def _lost(e: BaseException) -> dict:
             "lost": True}
 
 
+@functools.cache
+def _cycle_seconds(name: str) -> float:
+    import cycles
+
+    return float(cycles.load(name).duration_s)
+
+
+def _cost(task: dict) -> float:
+    """A rough relative cost of a run, to order them (not a result): the cycle's length,
+    more for the optimisations (DP, the OCP), twice with a forward validation."""
+    return (_cycle_seconds(task["cycle"]) * (4.0 if task["strategy"] in ("dp", "ocp") else 1.0)
+            * (2.0 if task["validate"] else 1.0))
+
+
 def _chunks(tasks: list[dict], n_workers: int) -> list[list[int]]:
     """Indices of ``tasks`` grouped by problem (consecutive runs of one vehicle, design and
     cycle), each group cut into pieces of at most ``len(tasks) / (3 n_workers)`` runs so that
@@ -181,7 +196,9 @@ def run_tasks(tasks: list[dict], on_result, workers: int | None = None, schedule
             return t_warm
         from distributed import as_completed
 
-        groups = _chunks(tasks, len(client.scheduler_info()["workers"]))
+        # the longest first, so that no worker is left with a long one at the end
+        groups = sorted(_chunks(tasks, len(client.scheduler_info()["workers"])),
+                        key=lambda g: -sum(_cost(tasks[i]) for i in g))
         futures = client.map(execute_chunk, [[tasks[i] for i in g] for g in groups],
                              key=[f"ems-runs-{tasks[g[0]]['id']}-{len(g)}" for g in groups], pure=False)
         index = {f.key: g for f, g in zip(futures, groups)}

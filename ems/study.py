@@ -2,13 +2,15 @@
 
 Two kinds of study:
 
-``kind = "matrix"`` (the default): vehicles x cycles x strategies (x settings sweeps), each
-run on the backward model and, with ``validate = true``, in closed loop on the forward model
-(:func:`ems.validate`). Writes ``results.csv`` (one row per run, units in the column
-names), ``timeseries/VEHICLE_CYCLE_LABEL.csv`` and ``report.html`` with the tables, bar
-charts of fuel per cycle (runs failing their forward validation hatched), the verdicts
-and, where ``parallel_hev`` and ``prius`` are both in the study, their fuel ratio per
-cycle and strategy (the 2004 thesis's open question)::
+``kind = "matrix"`` (the default): vehicles (x designs of a sizing sweep) x cycles x
+strategies (x settings sweeps), each run on the backward model and, with ``validate = true``,
+in closed loop on the forward model (:func:`ems.validate`). Writes ``results.parquet`` and
+``results.csv`` (one row per run, units in the column names), ``timeseries/NAME.ID.parquet``
+(NAME: vehicle, design, cycle and label; ID: the first characters of the run's identity) and
+``report.html`` with the tables, bar charts of fuel per cycle (runs failing their forward
+validation hatched) or, for a sizing sweep, fuel over the designs and the Pareto front
+(:mod:`ems.report.sizing`), the verdicts and, where ``parallel_hev`` and ``prius`` are both
+in the study, their fuel ratio per cycle and strategy (the 2004 thesis's open question)::
 
     title = "Topology comparison"
     kind = "matrix"

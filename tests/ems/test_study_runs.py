@@ -160,7 +160,7 @@ def _same_results(a: pd.DataFrame, b: pd.DataFrame):
 
 
 @pytest.mark.slow
-def test_two_dask_workers_give_the_results_of_one_process(tmp_path):
+def test_two_dask_workers_and_an_existing_cluster_give_the_results_of_one_process(tmp_path):
     f = _file(tmp_path, SMALL)
     one, _ = study.run(f, tmp_path / "one", workers=1)
     two, _ = study.run(f, tmp_path / "two", workers=2)
@@ -168,6 +168,11 @@ def test_two_dask_workers_give_the_results_of_one_process(tmp_path):
     for name in one["timeseries"].str.split(";").explode():
         pd.testing.assert_frame_equal(pd.read_parquet(tmp_path / "one" / "timeseries" / name),
                                       pd.read_parquet(tmp_path / "two" / "timeseries" / name), check_exact=True)
+    from distributed import LocalCluster  # a cluster started elsewhere, given by its address
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=None) as cluster:
+        there, _ = study.run(f, tmp_path / "there", scheduler=cluster.scheduler_address)
+    _same_results(one, there)
 
 
 @pytest.mark.slow
