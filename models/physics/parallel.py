@@ -122,6 +122,8 @@ def operating_point(pr, w_wheel, t_wheel, p_e, x, out, load=False):
     if stopped_nc and not engaged:
         t_m = 0.0
     fuel = E.fuel_rate(e, w_e, t_e) if fuelled else 0.0
+    if dragged and w_e < e.cutoff_speed:  # below the fuel cut-off speed the injection stays on:
+        fuel = E.fuel_rate(e, w_e, t_e)  # the closed-throttle point's fuel (as in the conventional car)
     p_el = M.electric_power(m, w_m, t_m)
     p_bus = p_el + pr.aux
     t_s_eff = t_e + pr.motor_ratio * t_m if engaged else 0.0

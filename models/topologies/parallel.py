@@ -6,8 +6,10 @@ Controls
 --------
 ``engine_power_W`` : brake power of the engine [W], >= 0. ``0`` means unfuelled: the engine
     is declutched and stopped where the vehicle has an engine clutch (``engine_clutch``),
-    otherwise it is dragged at closed throttle with fuel cut-off (or stopped below idle
-    speed, when the driveline clutch is open).
+    otherwise it is dragged at closed throttle, with fuel cut-off at and above the engine's
+    ``fuel_cutoff_speed`` (below it the injection stays on and the engine burns the fuel of
+    its closed-throttle point, as in the conventional car), or stopped below idle speed, when
+    the driveline clutch is open.
 ``engine_load`` (manual, in place of ``engine_power_W``) : fraction 0..1 of the engine's
     full-load torque at its speed (``P_e = u T_max(w_e) w_e``; 0 unfuelled). Dynamic
     programming and ECMS decide on it and on the gear (:meth:`Parallel.decision_grid`), so

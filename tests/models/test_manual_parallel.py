@@ -207,3 +207,32 @@ def test_reference_car_follows_the_rule_gears_in_the_forward_model(cycle):
     fwd = ems.validate(ems.strategy("thermostat"), p)
     assert fwd.time_outside_band_s == 0.0, fwd.reasons
     assert fwd.passed, fwd.reasons
+
+
+def test_dragged_engine_is_fuelled_below_its_cutoff_speed():
+    """No engine clutch: an unfuelled Insight engine is dragged by the wheels at closed throttle.
+    At and above its fuel cut-off speed (1000 rpm) it burns nothing; between idle (900 rpm)
+    and 1000 rpm the injection stays on, so it burns its closed-throttle point's fuel (issue 13,
+    item 7: the cut-off speed was ignored and the engine dragged for free down to idle)."""
+    veh = insight()
+    pt, e = veh.powertrain, veh.engine
+    d = pt.demand(cycles.load("UDDS"))
+    seen = {"band": 0, "above": 0}
+    for k in np.flatnonzero(d.steps.wheel_torque_Nm < 0)[::7]:
+        s = d[int(k)]
+        for g in range(1, 6):
+            w = float(s.wheel_speed_rad_s) * 3.208 * pt.gear_ratios[g - 1]
+            if not 900 * RPM < w < 1300 * RPM:
+                continue
+            op = pt.evaluate(s, {"engine_load": 0.0, "gear": float(g)})
+            assert one(op, "engine_speed_rad_s") == pytest.approx(w, rel=1e-12)
+            fuel = one(op, "fuel_rate_g_s")
+            if w < 1000 * RPM:
+                want = float(e.fuel_rate(w, e.closed_throttle_torque(w)))
+                assert 0 < want < float(e.fuel_rate(w, 0.0))  # some fuel, less than at zero brake torque
+                assert fuel == pytest.approx(want, rel=1e-12)
+                seen["band"] += 1
+            else:
+                assert fuel == 0.0
+                seen["above"] += 1
+    assert seen["band"] >= 3 and seen["above"] >= 3, seen
