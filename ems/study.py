@@ -396,8 +396,10 @@ def run_matrix(study: Study, out, progress: bool = False, workers: int | None = 
         row.update({k: v for k, v in records[i]["row"].items() if k not in row})
         row.update({"run_id": ids[i], "reused": i not in todo, "timeseries": ";".join(records[i]["timeseries"]),
                     "strategy_name": r.strategy, "settings": json.dumps(r.settings, sort_keys=True),
-                    "overrides": json.dumps(r.overrides, sort_keys=True), "version": specs[i]["version"],
-                    "code": specs[i]["code"]})
+                    "overrides": json.dumps(r.overrides, sort_keys=True), "cycle_source": r.cycle,
+                    "cycle_data": specs[i]["cycle_data"], "problem": json.dumps(study.problem, sort_keys=True),
+                    "forward_settings": json.dumps(specs[i]["forward"], sort_keys=True),
+                    "version": specs[i]["version"], "code": specs[i]["code"]})
         rows.append(row)
     df = pd.DataFrame(rows)
     df.attrs.update(elapsed_s=time.perf_counter() - t0 - (t_warm or 0.0), warm_up_s=t_warm, computed=len(todo),

@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import ems
 import models
 from ems import executor, runstore, study, sweep
 from ems.cli import main
@@ -188,6 +189,8 @@ def test_parquet_outputs_and_a_changed_study_computes_only_its_new_runs(tmp_path
     assert p["fuel [L/100km]"].dtype.kind == "f" and p["forward_passed"].dtype == "boolean"
     assert json.loads(p["vehicle_data"].iloc[0])["name"] == "prius"
     assert json.loads(p["settings"].iloc[0]) == {"soc_points": 201, "control_points": 21}
+    assert json.loads(p["problem"].iloc[0]) == {"soc_init": 0.6} and p["cycle_source"].iloc[0] == "ECE"
+    assert p["version"].iloc[0] == ems.__version__ and len(p["cycle_data"].iloc[0]) == 16
     module = pd.read_csv(ROOT / "models" / "data" / "maps" / "ESS_NIMH6_module.csv", comment="#")
     v_half = np.interp(0.5, module["soc [-]"], module["ocv [V]"])  # hand: 40 modules x 6.0 Ah x V_oc(0.5)
     assert p["battery_capacity [kWh]"].iloc[0] == pytest.approx(40 * 6.0 * v_half / 1e3, rel=1e-12)
