@@ -54,6 +54,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import itertools
+import json
 import shutil
 import tempfile
 import time
@@ -162,7 +163,7 @@ class Study:
         for d, _, data in dict(self.designs).get(vehicle, ()):
             if d.label == design:
                 return data
-        return _vehicle_data(vehicle, tuple(sorted(self.overrides.items())))
+        return _vehicle_data(vehicle, json.dumps(self.overrides, sort_keys=True))
 
 
 def _check_keys(where: str, table: dict, allowed: dict, file) -> None:
@@ -177,10 +178,11 @@ def _check_keys(where: str, table: dict, allowed: dict, file) -> None:
 
 
 @functools.cache
-def _vehicle_data(vehicle: str, overrides: tuple) -> dict:
+def _vehicle_data(vehicle: str, overrides: str) -> dict:
+    """The vehicle data after the overrides (given as JSON: values may be lists)."""
     import models
 
-    return models.load_vehicle(vehicle, overrides=dict(overrides) or None).data
+    return models.load_vehicle(vehicle, overrides=json.loads(overrides) or None).data
 
 
 @functools.cache
@@ -352,7 +354,6 @@ def run_matrix(study: Study, out, progress: bool = False, workers: int | None = 
     """Run every run of a matrix study that ``out`` does not hold complete yet (resume),
     storing each as it finishes (:class:`ems.runstore.RunStore`); returns the table of every
     run of the study, in the study's order. ``workers``, ``scheduler``: :func:`ems.executor.run_tasks`."""
-    import json
 
     import cycles as cyc
 

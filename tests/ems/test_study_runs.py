@@ -106,6 +106,14 @@ def test_pareto_front_against_brute_force():
 
 # -- identity and storage --------------------------------------------------------------------
 
+def test_a_list_override_has_an_identity_too(tmp_path):
+    s = study.load(_file(tmp_path, 'overrides = {"drivetrain.gear_ratios" = [3.4, 1.8, 1.1, 0.86, 0.71]}\n'
+                                   + BASE.replace('"prius"', '"insight"')))
+    spec = s.spec(s.runs()[0])
+    assert spec["vehicle_data"]["drivetrain"]["gear_ratios"] == [3.4, 1.8, 1.1, 0.86, 0.71]
+    assert len(runstore.run_id(spec)) == 20
+
+
 def test_a_run_identity_follows_its_specification(tmp_path):
     s = study.load(_file(tmp_path, BASE.replace('name = "thermostat"', 'name = "ecms"\nsweep = {equivalence_factor '
                                                                        '= [2.5, 2.6]}')))
