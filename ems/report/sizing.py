@@ -30,21 +30,22 @@ def grid_figure(df: pd.DataFrame, paths: list[str], vehicle: str, cycle: str):
     one panel per path); None when nothing is feasible."""
     import matplotlib.pyplot as plt
 
-    sub = feasible(df[(df["vehicle"] == vehicle) & (df["cycle"] == cycle)])
+    every = df[(df["vehicle"] == vehicle) & (df["cycle"] == cycle)]
+    sub = feasible(every)
     if not len(sub):
         return None
     labels = list(dict.fromkeys(sub["strategy"]))
-    xs, ys = (sorted(set(sub[p])) for p in paths[:2]) if len(paths) == 2 else ((), ())
-    is_grid = len(paths) == 2 and all(len(sub[sub["strategy"] == s]) == len(xs) * len(ys) for s in labels)
-    if is_grid:
+    xs, ys = (sorted(set(every[p])) for p in paths[:2]) if len(paths) == 2 else ((), ())
+    is_grid = len(paths) == 2 and all(len(every[every["strategy"] == s]) == len(xs) * len(ys) for s in labels)
+    if is_grid:  # a full product of two paths: a map, designs without a feasible result marked
         fig, axes = plt.subplots(1, len(labels), figsize=(4.6 * len(labels) + 1, 3.8), squeeze=False)
         lo, hi = sub[FUEL].min(), sub[FUEL].max()
         for ax, lab in zip(axes[0], labels):
             s = sub[sub["strategy"] == lab].set_index(list(paths))[FUEL]
-            z = np.array([[s[(x, y)] for x in xs] for y in ys])
+            z = np.array([[s.get((x, y), np.nan) for x in xs] for y in ys], dtype=float)
             im = ax.imshow(z, origin="lower", aspect="auto", cmap="viridis_r", vmin=lo, vmax=hi)
             for (j, i), v in np.ndenumerate(z):
-                ax.text(i, j, f"{v:.2f}", ha="center", va="center", fontsize=8,
+                ax.text(i, j, "no result" if v != v else f"{v:.2f}", ha="center", va="center", fontsize=8,
                         color="w" if v > lo + 0.5 * (hi - lo) else "k")
             ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs])
             ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys])

@@ -287,3 +287,23 @@ def test_local_workers_run_the_kernels_on_one_thread_each(monkeypatch):
     with executor._client(2, None, 2) as client:
         assert set(client.run(_numba_threads).values()) == {1}
     assert "NUMBA_NUM_THREADS" not in os.environ  # this process's environment is as it was
+
+
+def test_the_design_map_marks_a_design_without_a_result():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from ems.report import sizing
+
+    rows = [{"vehicle": "prius", "cycle": "UDDS", "strategy": "dp", "battery.n_series": n, "motor.torque_scale": k,
+             "status": "cycle_infeasible" if (n, k) == (20, 0.7) else "ok",
+             "fuel_soc_corrected [L/100km]": np.nan if (n, k) == (20, 0.7) else 4.0 - n / 100 + k / 10,
+             "battery_capacity [kWh]": n * 0.046, "vehicle_mass [kg]": 1330 + n}
+            for n in (20, 40) for k in (0.7, 1.0)]
+    df = pd.DataFrame(rows)
+    fig = sizing.grid_figure(df, ["battery.n_series", "motor.torque_scale"], "prius", "UDDS")
+    texts = sorted(t.get_text() for t in fig.axes[0].texts)
+    assert texts == sorted(["3.90", "3.67", "3.70", "no result"])  # 4.0 - n/100 + k/10, and the infeasible one
+    front = sizing.pareto_table(df, ["battery.n_series", "motor.torque_scale"])
+    # feasible designs: (20, 1.0) 3.90 at 0.92 kWh; (40, 0.7) 3.67 and (40, 1.0) 3.70 at 1.84 kWh
+    assert list(zip(front["battery.n_series"], front["motor.torque_scale"])) == [(20, 1.0), (40, 0.7)]
