@@ -37,10 +37,15 @@ _KEEP = 2
 CONNECT_TIMEOUT = "10s"  # to an existing scheduler
 
 
+def _problem_key(task: dict) -> str:
+    """Which problem a task runs on: its vehicle, overrides (the design), cycle and SOC settings."""
+    return json.dumps([task["vehicle"], task["overrides"], task["cycle"], task["problem"]], sort_keys=True)
+
+
 def _problem(task: dict):
     from .problem import Problem
 
-    key = json.dumps([task["vehicle"], task["overrides"], task["cycle"], task["problem"]], sort_keys=True)
+    key = _problem_key(task)
     if key in _PROBLEMS:
         _PROBLEMS.move_to_end(key)
         return _PROBLEMS[key]
@@ -153,7 +158,7 @@ def _chunks(tasks: list[dict], n_workers: int) -> list[list[int]]:
     cap = max(1, math.ceil(len(tasks) / (3 * max(1, n_workers))))
     out, last = [], None
     for i, t in enumerate(tasks):
-        key = json.dumps([t["vehicle"], t["overrides"], t["cycle"], t["problem"]], sort_keys=True)
+        key = _problem_key(t)
         if key != last or len(out[-1]) >= cap:
             out.append([])
             last = key

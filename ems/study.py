@@ -163,7 +163,7 @@ class Study:
         for d, _, data in dict(self.designs).get(vehicle, ()):
             if d.label == design:
                 return data
-        return _vehicle_data(vehicle, json.dumps(self.overrides, sort_keys=True))
+        return _loaded_vehicle_data(vehicle, json.dumps(self.overrides, sort_keys=True))
 
 
 def _check_keys(where: str, table: dict, allowed: dict, file) -> None:
@@ -178,7 +178,7 @@ def _check_keys(where: str, table: dict, allowed: dict, file) -> None:
 
 
 @functools.cache
-def _vehicle_data(vehicle: str, overrides: str) -> dict:
+def _loaded_vehicle_data(vehicle: str, overrides: str) -> dict:
     """The vehicle data after the overrides (given as JSON: values may be lists)."""
     import models
 
@@ -565,11 +565,12 @@ def _report_designs(rep, study: Study, df: pd.DataFrame, cycles_in: list) -> Non
     rep.heading("Fuel over the designs")
     for v in study.vehicles:
         for c in cycles_in:
-            for make, name, caption in (
-                    (sizing.grid_figure, "grid", f"{v}, {c}: SOC-corrected fuel over the swept parameters"),
-                    (sizing.pareto_figure, "pareto", f"{v}, {c}: SOC-corrected fuel against battery capacity and "
-                                                      f"test mass; the line joins the Pareto front")):
-                fig = make(df, paths, v, c) if name == "grid" else make(df, v, c)
+            for fig, name, caption in (
+                    (sizing.grid_figure(df, paths, v, c), "grid",
+                     f"{v}, {c}: SOC-corrected fuel over the swept parameters"),
+                    (sizing.pareto_figure(df, v, c), "pareto",
+                     f"{v}, {c}: SOC-corrected fuel against battery capacity and test mass; the line joins the "
+                     f"Pareto front")):
                 if fig is not None:
                     rep.figure(fig, f"{name}_{v}_{c}", caption=caption)
                     plt.close(fig)

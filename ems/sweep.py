@@ -47,9 +47,6 @@ class Design:
         return dict(self.values)
 
 
-NO_SWEEP = (Design(""),)
-
-
 def _flatten(table: dict, prefix: str = "") -> dict:
     """``{"battery": {"n_series": [..]}}`` (unquoted dotted keys in TOML) -> ``{"battery.n_series": [..]}``."""
     out = {}
@@ -146,7 +143,7 @@ def designs_for(vehicle: str, designs, follow_mass: bool, overrides: dict, where
     naming the design)."""
     import models
 
-    base = models.load_vehicle(vehicle, overrides=overrides or None)
+    base = models.load_vehicle(vehicle, overrides=overrides or None) if follow_mass else None
     out = []
     for d in designs:
         ov = {**overrides, **d.overrides}

@@ -24,12 +24,6 @@ name = "thermostat"
 """
 
 
-def _file(tmp_path, text, name="s.toml"):
-    f = tmp_path / name
-    f.write_text(text)
-    return f
-
-
 @pytest.mark.parametrize("text, words", [
     ('title = "t"\nvehicle = ["prius"]\n',
      ["unknown key 'vehicle'", "the top level", "did you mean 'vehicles'", "'cycles'"]),
@@ -55,8 +49,8 @@ def _file(tmp_path, text, name="s.toml"):
     ('kind = "fuel-soc"\nvehicle = "prius"\n', ["needs 'cycle'"]),
     ('title = "t\n', ["not valid TOML", "line 1"]),
 ])
-def test_a_typo_is_named_with_the_allowed_values(tmp_path, text, words):
-    f = _file(tmp_path, text)
+def test_a_typo_is_named_with_the_allowed_values(text, words, study_file):
+    f = study_file(text)
     with pytest.raises(study.StudyError) as e:
         study.load(f)
     msg = str(e.value)
@@ -65,16 +59,16 @@ def test_a_typo_is_named_with_the_allowed_values(tmp_path, text, words):
         assert w in msg, (w, msg)
 
 
-def test_cli_study_bad_file_exit_code_2_and_one_line(tmp_path, capsys):
-    f = _file(tmp_path, 'vehicles = ["prius"]\ncycles = ["ECE"]\n[[strategies]]\nname = "ecms"\nsetting = {}\n')
+def test_cli_study_bad_file_exit_code_2_and_one_line(tmp_path, capsys, study_file):
+    f = study_file('vehicles = ["prius"]\ncycles = ["ECE"]\n[[strategies]]\nname = "ecms"\nsetting = {}\n')
     assert main(["study", str(f), "--out", str(tmp_path / "o"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "unknown key 'setting'" in err and "did you mean 'settings'" in err
     assert not (tmp_path / "o").exists()  # nothing ran
 
 
-def test_sweep_expands_and_labels(tmp_path):
-    f = _file(tmp_path, 'vehicles = ["prius", "insight"]\ncycles = ["ECE", "EUDC"]\n[[strategies]]\nname = "dp"\n'
+def test_sweep_expands_and_labels(study_file):
+    f = study_file('vehicles = ["prius", "insight"]\ncycles = ["ECE", "EUDC"]\n[[strategies]]\nname = "dp"\n'
                         'sweep = {soc_points = [101, 201], control_points = [51]}\n[[strategies]]\nname = "rules"\n')
     runs = study.load(f).runs()
     assert len(runs) == 2 * 2 * 3
@@ -83,17 +77,17 @@ def test_sweep_expands_and_labels(tmp_path):
     assert runs[1].settings == {"soc_points": 201, "control_points": 51}
 
 
-def test_a_cycle_csv_relative_to_the_study_file(tmp_path):
+def test_a_cycle_csv_relative_to_the_study_file(tmp_path, study_file):
     import cycles
 
     cycles.write_csv(cycles.load("ECE"), tmp_path / "my_cycle.csv")
-    f = _file(tmp_path, 'vehicles = ["prius"]\ncycles = ["my_cycle.csv"]\n[[strategies]]\nname = "dp"\n')
+    f = study_file('vehicles = ["prius"]\ncycles = ["my_cycle.csv"]\n[[strategies]]\nname = "dp"\n')
     assert study.load(f).cycles == (str(tmp_path / "my_cycle.csv"),)
 
 
 @pytest.mark.slow
-def test_small_matrix_end_to_end(tmp_path, capsys):
-    f = _file(tmp_path, SMALL)
+def test_small_matrix_end_to_end(tmp_path, capsys, study_file):
+    f = study_file(SMALL)
     out = tmp_path / "out"
     assert main(["study", str(f), "--out", str(out), "--quiet"]) == 0
     assert "report:" in capsys.readouterr().out
@@ -131,7 +125,7 @@ def test_parallel_vs_prius_table():
     assert study.parallel_vs_prius(df[df["vehicle"] != "prius"]) is None
 
 
-def test_fuel_soc_kind(tmp_path, monkeypatch):
+def test_fuel_soc_kind(tmp_path, monkeypatch, study_file):
     calls = {}
     from ems.report import fuel_soc
 
@@ -140,7 +134,7 @@ def test_fuel_soc_kind(tmp_path, monkeypatch):
         return pd.DataFrame()
 
     monkeypatch.setattr(fuel_soc, "build", fake_build)
-    f = _file(tmp_path, 'kind = "fuel-soc"\nvehicle = "prius"\ncycle = "ECE"\nsoc_init = 0.55\n')
+    f = study_file('kind = "fuel-soc"\nvehicle = "prius"\ncycle = "ECE"\nsoc_init = 0.55\n')
     study.run(f, tmp_path / "o")
     assert calls == {"vehicle": "prius", "cycle": "ECE", "soc_init": 0.55}
 

@@ -28,12 +28,6 @@ name = "thermostat"
 """
 
 
-def _file(tmp_path, text, name="s.toml"):
-    f = tmp_path / name
-    f.write_text(text)
-    return f
-
-
 # -- sweeps ----------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("table, words", [
@@ -53,8 +47,8 @@ def _file(tmp_path, text, name="s.toml"):
     ('mode = "product"', ["sweeps nothing"]),
     ('n_series = [30]', ["'n_series' is not a 'section.field' path"]),
 ])
-def test_a_bad_sweep_is_named_before_anything_runs(tmp_path, table, words):
-    f = _file(tmp_path, BASE + "[vehicle_sweep]\n" + table + "\n")
+def test_a_bad_sweep_is_named_before_anything_runs(tmp_path, table, words, study_file):
+    f = study_file(BASE + "[vehicle_sweep]\n" + table + "\n")
     with pytest.raises(study.StudyError) as e:
         study.run(f, tmp_path / "out")
     for w in words:
@@ -62,8 +56,8 @@ def test_a_bad_sweep_is_named_before_anything_runs(tmp_path, table, words):
     assert not (tmp_path / "out").exists()
 
 
-def test_product_and_zip_designs_and_the_mass_that_follows_the_components(tmp_path):
-    f = _file(tmp_path, BASE + '[vehicle_sweep]\nbattery.n_series = [30, 40]\n"motor.torque_scale" = [1.0, 1.2]\n')
+def test_product_and_zip_designs_and_the_mass_that_follows_the_components(study_file):
+    f = study_file(BASE + '[vehicle_sweep]\nbattery.n_series = [30, 40]\n"motor.torque_scale" = [1.0, 1.2]\n')
     s = study.load(f)  # an unquoted dotted key (a TOML table) is read as the path too
     runs = s.runs()
     assert [r.design for r in runs] == ["n_series=30 torque_scale=1", "n_series=30 torque_scale=1.2",
@@ -72,16 +66,16 @@ def test_product_and_zip_designs_and_the_mass_that_follows_the_components(tmp_pa
     # hand: 10 modules fewer at 0.998 kg (ESS_NIMH6), MG2 56.75 kg x 0.2 more (MC_PRIUS_JPN)
     assert runs[1].overrides["chassis.mass_kg"] == pytest.approx(base.chassis.mass_kg - 10 * 0.998 + 0.2 * 56.75)
     assert runs[2].overrides["chassis.mass_kg"] == pytest.approx(base.chassis.mass_kg)
-    z = study.load(_file(tmp_path, BASE + '[vehicle_sweep]\nmode = "zip"\nmass_follows_components = false\n'
+    z = study.load(study_file(BASE + '[vehicle_sweep]\nmode = "zip"\nmass_follows_components = false\n'
                                           '"battery.n_series" = [30, 40]\n"motor.torque_scale" = [1.0, 1.2]\n'))
     assert [r.overrides for r in z.runs()] == [{"battery.n_series": 30, "motor.torque_scale": 1.0},
                                                {"battery.n_series": 40, "motor.torque_scale": 1.2}]
 
 
-def test_latin_hypercube_designs_fill_each_stratum_once(tmp_path):
+def test_latin_hypercube_designs_fill_each_stratum_once(study_file):
     text = (BASE + '[vehicle_sweep]\nmode = "lhs"\nsamples = 8\nseed = 3\n"battery.n_series" = [20, 60]\n'
             '"motor.torque_scale" = [0.6, 1.4]\n')
-    s = study.load(_file(tmp_path, text))
+    s = study.load(study_file(text))
     vals = [r.overrides for r in s.runs()]
     assert len(vals) == 8
     n = np.array([v["battery.n_series"] for v in vals])
@@ -89,7 +83,7 @@ def test_latin_hypercube_designs_fill_each_stratum_once(tmp_path):
     assert n.dtype.kind == "i" and n.min() >= 20 and n.max() <= 60  # whole modules from a whole range
     # the Latin hypercube's defining property: one sample in each of the 8 equal strata
     assert sorted(np.floor((k - 0.6) / 0.8 * 8).astype(int)) == list(range(8))
-    assert [r.overrides for r in study.load(_file(tmp_path, text, "again.toml")).runs()] == vals  # the seed
+    assert [r.overrides for r in study.load(study_file(text, "again.toml")).runs()] == vals  # the seed
 
 
 def test_pareto_front_against_brute_force():
@@ -106,23 +100,23 @@ def test_pareto_front_against_brute_force():
 
 # -- identity and storage --------------------------------------------------------------------
 
-def test_a_list_override_has_an_identity_too(tmp_path):
-    s = study.load(_file(tmp_path, 'overrides = {"drivetrain.gear_ratios" = [3.4, 1.8, 1.1, 0.86, 0.71]}\n'
+def test_a_list_override_has_an_identity_too(study_file):
+    s = study.load(study_file('overrides = {"drivetrain.gear_ratios" = [3.4, 1.8, 1.1, 0.86, 0.71]}\n'
                                    + BASE.replace('"prius"', '"insight"')))
     spec = s.spec(s.runs()[0])
     assert spec["vehicle_data"]["drivetrain"]["gear_ratios"] == [3.4, 1.8, 1.1, 0.86, 0.71]
     assert len(runstore.run_id(spec)) == 20
 
 
-def test_a_run_identity_follows_its_specification(tmp_path):
-    s = study.load(_file(tmp_path, BASE.replace('name = "thermostat"', 'name = "ecms"\nsweep = {equivalence_factor '
+def test_a_run_identity_follows_its_specification(study_file):
+    s = study.load(study_file(BASE.replace('name = "thermostat"', 'name = "ecms"\nsweep = {equivalence_factor '
                                                                        '= [2.5, 2.6]}')))
     a, b = (s.spec(r) for r in s.runs())
     assert runstore.run_id(a) != runstore.run_id(b)  # another setting
     assert runstore.run_id(a) == runstore.run_id(dict(reversed(list(a.items()))))  # order does not matter
-    heavier = study.load(_file(tmp_path, 'overrides = {"chassis.mass_kg" = 1400.0}\n' + BASE, "h.toml"))
+    heavier = study.load(study_file('overrides = {"chassis.mass_kg" = 1400.0}\n' + BASE, "h.toml"))
     c = heavier.spec(heavier.runs()[0])
-    base = study.load(_file(tmp_path, BASE, "b.toml"))
+    base = study.load(study_file(BASE, "b.toml"))
     d = base.spec(base.runs()[0])
     assert c["vehicle_data"]["chassis"]["mass_kg"] == 1400.0 and d["vehicle_data"]["chassis"]["mass_kg"] == 1368.0
     assert runstore.run_id(c) != runstore.run_id(d)
@@ -169,8 +163,8 @@ def _same_results(a: pd.DataFrame, b: pd.DataFrame):
 
 
 @pytest.mark.slow
-def test_two_dask_workers_and_an_existing_cluster_give_the_results_of_one_process(tmp_path):
-    f = _file(tmp_path, SMALL)
+def test_two_dask_workers_and_an_existing_cluster_give_the_results_of_one_process(tmp_path, study_file):
+    f = study_file(SMALL)
     one, _ = study.run(f, tmp_path / "one", workers=1)
     two, _ = study.run(f, tmp_path / "two", workers=2)
     _same_results(one, two)
@@ -185,8 +179,8 @@ def test_two_dask_workers_and_an_existing_cluster_give_the_results_of_one_proces
 
 
 @pytest.mark.slow
-def test_parquet_outputs_and_a_changed_study_computes_only_its_new_runs(tmp_path):
-    f = _file(tmp_path, SMALL)
+def test_parquet_outputs_and_a_changed_study_computes_only_its_new_runs(tmp_path, study_file):
+    f = study_file(SMALL)
     out = tmp_path / "out"
     df, report = study.run(f, out)
     assert df.attrs["computed"] == 4 and not df["reused"].any()
@@ -207,7 +201,7 @@ def test_parquet_outputs_and_a_changed_study_computes_only_its_new_runs(tmp_path
     csv = pd.read_csv(out / "results.csv")
     assert list(csv["fuel [g]"]) == list(df["fuel [g]"])
     # a changed study (one more setting) computes its new runs only and keeps the rest
-    _file(tmp_path, SMALL + "sweep = {equivalence_factor = [2.5, 2.7]}\n")
+    study_file(SMALL + "sweep = {equivalence_factor = [2.5, 2.7]}\n")
     again, _ = study.run(f, out)
     assert again.attrs["computed"] == 4 and len(again) == 6
     assert list(again["reused"]) == [True, False, False, True, False, False]
@@ -226,8 +220,8 @@ sweep = {soc_points = [201, 251, 301, 351, 401, 451, 501, 551]}
 
 
 @pytest.mark.slow
-def test_a_study_killed_midway_resumes_to_the_results_of_an_uninterrupted_one(tmp_path):
-    f = _file(tmp_path, KILL)
+def test_a_study_killed_midway_resumes_to_the_results_of_an_uninterrupted_one(tmp_path, study_file):
+    f = study_file(KILL)
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "ems.cli", "study", str(f), "--out", str(out), "--workers", "1",
                              "--quiet"], cwd=ROOT, start_new_session=True, stdout=subprocess.DEVNULL,
@@ -253,8 +247,8 @@ def test_a_study_killed_midway_resumes_to_the_results_of_an_uninterrupted_one(tm
     assert not list(out.glob(runstore.TMP_PREFIX + "*")) and not list((out / "timeseries").glob(".*"))
 
 
-def test_cli_workers_must_be_a_whole_number(tmp_path, capsys):
-    f = _file(tmp_path, BASE)
+def test_cli_workers_must_be_a_whole_number(capsys, study_file):
+    f = study_file(BASE)
     with pytest.raises(SystemExit) as e:
         main(["study", str(f), "--workers", "0"])
     assert e.value.code == 2 and "--workers '0'" in capsys.readouterr().err
@@ -263,9 +257,9 @@ def test_cli_workers_must_be_a_whole_number(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_an_unreachable_scheduler_is_one_line_and_writes_nothing(tmp_path, capsys, monkeypatch):
+def test_an_unreachable_scheduler_is_one_line_and_writes_nothing(tmp_path, capsys, monkeypatch, study_file):
     monkeypatch.setattr(executor, "CONNECT_TIMEOUT", "2s")
-    f = _file(tmp_path, BASE)
+    f = study_file(BASE)
     assert main(["study", str(f), "--out", str(tmp_path / "out"), "--scheduler", "tcp://127.0.0.1:9"]) == 2
     err = capsys.readouterr().err
     assert "--scheduler 'tcp://127.0.0.1:9': no Dask scheduler answers there" in err and "dask scheduler" in err
