@@ -46,7 +46,7 @@ import warnings
 from pathlib import Path
 
 import numba
-from numba.core import caching
+from numba.core import caching, types
 
 ENV_VAR = "EMS_CACHE_DIR"
 _PACKAGES = ("cycles", "models", "ems")
@@ -187,6 +187,18 @@ class _ToolboxFunctionCache(caching.FunctionCache):
             return None
 
 
+def _unliteral_calls(get_call_template):
+    """A compiled caller's constant argument (``f(x, False)``, ``row(rec, 0, ...)``) types as
+    its plain type (``bool``, ``int64``), not as a literal: numba would otherwise compile one
+    more specialisation of the callee per constant value (first-run compile time)."""
+
+    def unliteral_template(args, kws):
+        return get_call_template(tuple(types.unliteral(a) for a in args),
+                                 {k: types.unliteral(v) for k, v in kws.items()})
+
+    return unliteral_template
+
+
 def njit(*args, noalloc=False, **kwargs):
     """:func:`numba.njit` with ``cache=True`` (cache location and rules: module docstring).
 
@@ -205,6 +217,8 @@ def njit(*args, noalloc=False, **kwargs):
         dispatcher = numba.njit(**kwargs)(func)
         if isinstance(getattr(dispatcher, "_cache", None), caching.FunctionCache):
             dispatcher._cache = _ToolboxFunctionCache(dispatcher.py_func)
+        if hasattr(dispatcher, "get_call_template"):  # (not with NUMBA_DISABLE_JIT: a plain function)
+            dispatcher.get_call_template = _unliteral_calls(dispatcher.get_call_template)
         return dispatcher
 
     if args and callable(args[0]):

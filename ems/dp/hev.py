@@ -338,7 +338,10 @@ class _BoundaryModel:
             self._k, self._dt = k, float(t.dt_s[k])
             self._groups = {None: self.feasible[k], True: np.ascontiguousarray(self.feasible[k] & engine),
                             False: np.ascontiguousarray(self.feasible[k] & ~engine)}
-        power = t.bus_power_W[k] if extra_W == 0 else np.ascontiguousarray(t.bus_power_W[k] + extra_W)
+        power = t.bus_power_W[k]
+        if extra_W != 0:  # read-only like the table's rows: one compiled signature
+            power = power + extra_W
+            power.flags.writeable = False
         return boundary_state(float(target), float(sense), float(grid[0]), float(grid[-1]), power,
                               t.fuel_g[k], self._groups[on], self.battery, self._dt)
 

@@ -53,7 +53,7 @@ ParallelRecord = record("ParallelRecord", "engine motor is_cvt ratio_min ratio_m
 
 
 @noalloc
-def operating_point(pr, w_wheel, t_wheel, p_e, x, out, load=False):
+def operating_point(pr, w_wheel, t_wheel, p_e, x, out, load):
     """The operating point at engine power ``p_e`` [W] and CVT ratio or gear ``x`` into ``out``;
     with ``load``, ``p_e`` is the engine load instead: the fraction (0..1) of the full-load
     torque at the engine's speed (manual gearbox only)."""
@@ -175,15 +175,15 @@ def default_cvt_point(pr, w_wheel, t_wheel, p_e, out):
     if not (r_on - r_on == 0.0):  # not finite
         r_on = pr.ratio_max
     if not p_e <= 0:
-        operating_point(pr, w_wheel, t_wheel, p_e, r_on, out)
+        operating_point(pr, w_wheel, t_wheel, p_e, r_on, out, False)
         return
     best, jb = np.inf, 0
     for j in range(pr.off_ratios.size):
-        operating_point(pr, w_wheel, t_wheel, p_e, pr.off_ratios[j], out)
+        operating_point(pr, w_wheel, t_wheel, p_e, pr.off_ratios[j], out, False)
         s = out[O_BUS] if out[O_FLAGS] == 0 else np.inf
         if s < best:
             best, jb = s, j
-    operating_point(pr, w_wheel, t_wheel, p_e, pr.off_ratios[jb], out)
+    operating_point(pr, w_wheel, t_wheel, p_e, pr.off_ratios[jb], out, False)
 
 
 @noalloc
