@@ -91,3 +91,19 @@ def test_source_stamp_covers_every_source_compiled_code_can_depend_on():
     for name in ("ems/report/html.py", "ems/cli.py", "ems/study.py", "cycles/io.py"):
         assert jit._ROOT / name not in stamped, name
     assert len(jit.source_stamp()) == 64
+
+
+def test_a_constant_argument_of_a_compiled_call_compiles_no_specialisation_of_its_own():
+    """``f(x, False)`` and ``f(x, flag)`` from compiled code: one signature of ``f`` (bool),
+    not one for the literal ``False`` besides (first-run compile time)."""
+
+    @jit.njit(cache=False)
+    def callee(x, flag, n):
+        return x * n if flag else -x
+
+    @jit.njit(cache=False)
+    def caller(x, flag):
+        return callee(x, False, 2) + callee(x, flag, len("ab"))
+
+    assert caller(1.5, True) == -1.5 + 3.0
+    assert [tuple(str(t) for t in s) for s in callee.signatures] == [("float64", "bool", "int64")]
