@@ -131,12 +131,28 @@ class Problem:
         return self.demand.n_steps
 
     @property
+    def starts_from_rest(self) -> np.ndarray:
+        """Where turning on an engine that was off is a start from rest, per interval (cached;
+        see :meth:`models.topologies.Powertrain.starts_from_rest`): only there does a start
+        draw the start energy and the start fuel."""
+        if "from_rest" not in self._tables:
+            self._tables["from_rest"] = np.ascontiguousarray(
+                self.vehicle.powertrain.starts_from_rest(self.demand.steps), dtype=np.bool_)
+        return self._tables["from_rest"]
+
+    @property
+    def start_fuel_g(self) -> np.ndarray:
+        """Fuel an engine start costs in each interval [g]: ``engine.start_fuel_g`` where it
+        is a start from rest (:attr:`starts_from_rest`), 0 where the engine already turns."""
+        return np.where(self.starts_from_rest, float(self.vehicle.engine.start_fuel_g), 0.0)
+
+    @property
     def start_power_W(self) -> np.ndarray:
         """Bus power an engine start adds in each interval [W] (cached; see
         :meth:`models.topologies.Powertrain.start_power_W`)."""
         if "start_power" not in self._tables:
             self._tables["start_power"] = np.ascontiguousarray(
-                self.vehicle.powertrain.start_power_W(self.demand.steps), dtype=float)
+                self.vehicle.powertrain.start_power_W(self.demand.steps, self.starts_from_rest), dtype=float)
         return self._tables["start_power"]
 
     def check(self) -> None:

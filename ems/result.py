@@ -2,8 +2,10 @@
 
 Every strategy's controls are evaluated on the exact backward model
 (:func:`models.evaluate_trajectory`), so all results are comparable: the same physics, the
-same books. Fuel includes ``start_fuel_g`` of the engine data per engine start (an engine
-that is off before the cycle and switches on counts one start).
+same books. Fuel includes ``start_fuel_g`` of the engine data per engine start: an interval
+where the engine turns on after an interval off (it is off before the cycle) and was at rest
+(:meth:`models.topologies.Powertrain.starts_from_rest`); refuelling an engine that already
+turns (the Insight's after a fuel cut while it moves) is no start.
 
 Units and signs: the time series names its unit in every column; battery power is
 ``battery_discharge_power [W]`` (> 0 discharging); machine torques > 0 motoring.
@@ -105,10 +107,11 @@ class Result:
 
     @property
     def engine_starts(self) -> int:
+        """Engine starts from rest (module docstring)."""
         if self.trajectory is None:
             return 0
         on = np.asarray(self.trajectory.operation.engine_on, bool)
-        return int(np.count_nonzero(on & ~np.concatenate([[False], on[:-1]])))
+        return int(np.count_nonzero(on & ~np.concatenate([[False], on[:-1]]) & self.problem.starts_from_rest))
 
     @property
     def engine_on_time_s(self) -> float:
@@ -118,7 +121,7 @@ class Result:
 
     @property
     def start_fuel_g(self) -> float:
-        """Fuel booked for engine starts [g] (``engine.start_fuel_g`` per start)."""
+        """Fuel booked for engine starts [g] (``engine.start_fuel_g`` per start from rest)."""
         return self.engine_starts * self._engine.start_fuel_g
 
     @property

@@ -27,7 +27,9 @@ causally. At every time step ``h`` (default 0.1 s):
    ``|T_ct(w_idle)| w_idle / 2 + J_e w_idle^2 / (2 t_start)``, from the battery, the first
    term booked as ``engine_start_loss``, the second as engine kinetic energy where the engine
    is decoupled, else as start loss too; the backward model books the same energy), then
-   ignites (the engine data's ``start_fuel_g``); where the engine is decoupled from the wheels
+   ignites (the engine data's ``start_fuel_g``, charged only to a start from rest: an engine
+   that already turns, with the wheels or spun by MG1, is refuelled for nothing, as
+   :meth:`models.topologies.Powertrain.starts_from_rest` has it); where the engine is decoupled from the wheels
    (series genset, power split) its speed is a state following the operating point's speed
    with ``tau_w`` from idle, the inertia power ``J_e w dw/dt`` being supplied through the
    generator (booked on the bus and as engine kinetic energy; a falling speed falls at most as
@@ -903,8 +905,9 @@ class _Engine:
         start_W = 0.0
         if self.state == "off":
             spun = self.w >= m.vehicle.engine.idle_speed_rad_s  # (the power split's, held by MG1 at speed)
-            if (m.no_clutch and v > 0.5) or spun or m.start_time_s <= 0:
-                self._ignite(count, books, h)  # already turning (with the wheels, or spun): fuel it
+            turning = (m.no_clutch and v > 0.5) or spun
+            if turning or m.start_time_s <= 0:
+                self._ignite(count, books, h, from_rest=not turning)  # already turning: only fuel it
                 return 0.0
             self.state, self.crank_left = "cranking", m.start_time_s
         if self.state == "cranking":
@@ -919,15 +922,18 @@ class _Engine:
                                                                           s.engine_time_constant_s)
         return 0.0
 
-    def _ignite(self, count, books, h=None):
-        """Ignition: on, the start fuel booked, power rising through the lag from 0 (so a
-        decoupled engine runs from idle speed in this very step)."""
+    def _ignite(self, count, books, h=None, from_rest=True):
+        """Ignition: on, power rising through the lag from 0 (so a decoupled engine runs from
+        idle speed in this very step); for a start from rest (not an engine that already
+        turns, with the wheels or spun by MG1: it is only refuelled) one start counted and
+        its start fuel booked."""
         e = self.m.vehicle.engine
         self.state = "on"
         self.power = 0.0 if h is None else _lag(0.0, self.command, h, self.m.s.engine_time_constant_s)
-        count["starts"] += 1
-        count["fuel"] += e.start_fuel_g
-        books["start_fuel_J"] += e.start_fuel_g * e.lhv_J_per_g
+        if from_rest:
+            count["starts"] += 1
+            count["fuel"] += e.start_fuel_g
+            books["start_fuel_J"] += e.start_fuel_g * e.lhv_J_per_g
 
     def stop_if_off(self, controls):
         """A re-decision may cut the engine's fuel at once (a start waits for the next step)."""

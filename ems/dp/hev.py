@@ -4,10 +4,12 @@ State: the battery SOC on a uniform grid over the battery's SOC window (``soc_po
 plus, where engine starts cost fuel or energy or a minimum on-time is set, the engine mode
 (off, or on for 1..n_on steps). Controls: the topology's control grid (``control_points``
 values per control, :meth:`models.topologies.Powertrain.control_grid`). Stage cost: fuel [g]
-over the step, plus ``start_penalty_g`` per engine start; a start also draws the engine's
-start energy from the battery in its step (:meth:`models.topologies.Powertrain.start_power_W`,
-as the result's books have it). Final constraint: the problem's final SOC window, treated
-with boundary lines (:mod:`ems.dp.core`), one pair per engine mode: from the off mode the
+over the step, plus ``start_penalty_g`` per engine start from rest (where the unfuelled
+engine already turns, turning it on only refuels it: :attr:`ems.Problem.starts_from_rest`);
+a start also draws the engine's start energy from the battery in its step
+(:meth:`models.topologies.Powertrain.start_power_W`), as the result's books have both.
+Final constraint: the problem's final SOC window, treated with boundary lines
+(:mod:`ems.dp.core`), one pair per engine mode: from the off mode the
 extreme move that starts the engine pays the start energy, from an on mode it does not, and
 a mode that may not switch off (the minimum on-time) has only the engine's controls.
 
@@ -56,7 +58,7 @@ class DPTables:
     cost_to_go: np.ndarray  # (n_steps + 1, n_modes, n_soc), +inf where infeasible
     boundary: core.Boundary | None
     n_on: int
-    start_penalty_g: float
+    start_penalty_g: np.ndarray  # fuel per start in each step [g] (0 where the engine already turns)
     cells: int
     extended: np.ndarray | None = None  # compiled path: J_k extended by the boundary lines, BIG for inf
     start_power_W: np.ndarray | None = None  # bus power of a start per step [W] (None: no engine state)
@@ -120,7 +122,7 @@ class DPTables:
                                           b.cost_lo[k + 1, m], b.hi[k + 1, m], b.cost_hi[k + 1, m])
             else:
                 jn = core.interp_inf(soc_next[sel], self.soc_grid, self.cost_to_go[k + 1, m])
-            cost[sel] = fuel_g[sel] + np.where(started[sel], self.start_penalty_g, 0.0) + jn
+            cost[sel] = fuel_g[sel] + np.where(started[sel], self.start_penalty_g[k], 0.0) + jn
         return cost
 
 
@@ -140,7 +142,7 @@ class DynamicProgramming(Strategy):
         or the minimum on-time is non-zero. Without it DP does not see what a start costs
         (the result's books still have it).
     start_penalty_g : float or None
-        Fuel per engine start [g]; None: the engine data's ``start_fuel_g``.
+        Fuel per engine start from rest [g]; None: the engine data's ``start_fuel_g``.
     min_on_time_s : float
         Minimum time the engine stays on once started [s] (default 0). The engine must then
         be able to run at every step that follows a start: a topology whose control grid has
@@ -205,7 +207,7 @@ class DynamicProgramming(Strategy):
             raise SettingsError(f"vehicle '{problem.vehicle.name}' has no battery: there is no SOC to optimise")
         grid = np.linspace(b.soc_min, b.soc_max, s["soc_points"])
         n_on = self._n_on(problem)
-        pen = self._start_penalty(problem) if n_on else 0.0
+        pen = self._start_penalty(problem) * problem.starts_from_rest if n_on else np.zeros(problem.n_steps)
         start = problem.start_power_W if n_on else None
         if s["backend"] == "numpy":
             tabs = _backward_numpy(problem, table, grid, n_on, pen, s["boundary"], start)
@@ -402,7 +404,7 @@ def _backward_numba(problem, table, grid, n_on, pen, boundary, start) -> DPTable
                 J_next[m] = core.extend_with_boundary(grid, J[k + 1, m], l1[m], bnd.cost_lo[k + 1, m], h1[m],
                                                       bnd.cost_hi[k + 1, m])
             # the lines at k: only states between them can reach the final window
-            _boundary_step_modes(model, k, grid, bnd, J[k + 1], on[k], max(n_on, 1), pen, start_k)
+            _boundary_step_modes(model, k, grid, bnd, J[k + 1], on[k], max(n_on, 1), float(pen[k]), start_k)
             i_first, i_last = _band(grid, bnd.lo[k], bnd.hi[k])
         else:
             l1, h1 = np.full(n_m, -np.inf), np.full(n_m, np.inf)
@@ -410,7 +412,7 @@ def _backward_numba(problem, table, grid, n_on, pen, boundary, start) -> DPTable
             i_first, i_last = 0, n_x - 1
         np.copyto(J_next, BIG, where=~np.isfinite(J_next))
         cells += stage(J_out, J_next, grid, ocv, rd, rc, power[k], fuel[k], feasible[k], on[k], float(table.dt_s[k]),
-                       b.record, np.maximum(l1, -1e300), np.minimum(h1, 1e300), x0, inv_dx, max(n_on, 1), float(pen),
+                       b.record, np.maximum(l1, -1e300), np.minimum(h1, 1e300), x0, inv_dx, max(n_on, 1), float(pen[k]),
                        start_k, i_first, i_last, n_blocks)
         J[k] = np.where(J_out >= BIG_LIMIT, np.inf, J_out)
     return DPTables(table=table, soc_grid=grid, cost_to_go=J, boundary=bnd, n_on=n_on, start_penalty_g=pen,
@@ -497,7 +499,7 @@ def _backward_numpy(problem, table, grid, n_on, pen, boundary, start=None) -> DP
         bnd = None if b is None else core.Boundary(b.lo[:, None], b.hi[:, None], b.cost_lo[:, None],
                                                    b.cost_hi[:, None])
         return DPTables(table=table, soc_grid=grid, cost_to_go=sol.cost_to_go[:, None, :], boundary=bnd,
-                        n_on=0, start_penalty_g=0.0, cells=sol.cells)
+                        n_on=0, start_penalty_g=np.zeros(n), cells=sol.cells)
     if boundary != "none":
         raise SettingsError("backend='numpy' carries the engine state only with boundary='none' "
                             "(the generic two-state core has no boundary lines)")
@@ -516,7 +518,7 @@ def _backward_numpy(problem, table, grid, n_on, pen, boundary, start=None) -> DP
             xn = np.where(starting, st.soc_next, xn)
             bad = np.where(starting, s_bad, bad)
         nxt = np.where(on_k, np.where(m == 0, 1, np.minimum(m + 1, n_on)), np.where((m == 0) | (m == n_on), 0, -1))
-        cost = cost + np.where(on_k & (m == 0), pen, 0.0)
+        cost = cost + np.where(on_k & (m == 0), pen[k], 0.0)
         return (xn, np.maximum(nxt, 0).astype(float)), cost, bad | (nxt < 0)
 
     modes = np.arange(n_on + 1, dtype=float)
@@ -566,7 +568,7 @@ def _forward(problem, tabs: DPTables):
                                        f"(SOC {soc[k]:.4f}) that reaches the final SOC window [{lo:.4f}, {hi:.4f}]"
                                        f"{reach}")
         nxt, started = tabs.next_mode(mode, table.engine_on[k])
-        total += float(table.fuel_g[k, j]) + (tabs.start_penalty_g if started[j] else 0.0)
+        total += float(table.fuel_g[k, j]) + (tabs.start_penalty_g[k] if started[j] else 0.0)
         mode = int(nxt[j])
         j_traj[k] = j
         soc[k + 1] = float(soc_next[j])
@@ -594,7 +596,7 @@ def _compiled_lookahead(problem, tabs: DPTables):
         hi = np.minimum(bnd.hi[k + 1], 1e300) if bnd is not None else no_hi
         c, xn = point_costs(float(soc), b.record, int(mode), table.bus_power_W[k], table.fuel_g[k], feasible[k],
                             table.engine_on[k], tabs.extended[k + 1], float(table.dt_s[k]), lo, hi, x0, inv_dx, n_on,
-                            float(tabs.start_penalty_g), 0.0 if start is None else float(start[k]))
+                            float(tabs.start_penalty_g[k]), 0.0 if start is None else float(start[k]))
         return np.where(c >= BIG_LIMIT, np.inf, c), xn
 
     return costs

@@ -13,8 +13,9 @@ discharging (the toolbox's sign convention), from the battery's Rint model at th
 measured SOC for the control's terminal (bus) power. A discharging control is charged
 ``s p P_b dt / LHV`` grams of future fuel, a charging one (``P_b < 0``) credited as much.
 With the setting ``start_fuel`` (a fraction ``f`` in [0, 1]) a control that starts the
-engine (off in the previous interval) also pays ``f`` times the engine's ``start_fuel_g``,
-the fuel the result books per start. It is a hysteresis against on/off chatter.
+engine from rest (off in the previous interval and not turning:
+:meth:`models.topologies.Powertrain.starts_from_rest`) also pays ``f`` times the engine's
+``start_fuel_g``, the fuel the result books per start. It is a hysteresis against on/off chatter.
 The full charge (f = 1) is too greedy: ECMS cannot see that the engine then stays on and
 amortises its start; the default is f = 0.25 (measured: ``docs/defaults.md``).
 

@@ -176,7 +176,7 @@ def _arr(a, dtype):
 
 
 def decide(m: EcmsModel, fuel_g, bus_power_W, infeasible, soc, dt_s: float, s, engine_on=None,
-           was_on=False, start_power_W: float = 0.0) -> Decision:
+           was_on=False, start_power_W: float = 0.0, from_rest: bool = True) -> Decision:
     """The ECMS choice over one row of controls: the one decision function of every path.
 
     Parameters
@@ -199,11 +199,15 @@ def decide(m: EcmsModel, fuel_g, bus_power_W, infeasible, soc, dt_s: float, s, e
         Whether each control runs the engine (None: none does).
     was_on : bool or numpy.ndarray of bool, shape (K,)
         Whether the engine ran in the previous interval: where it did not, a control that
-        runs it is charged the start fuel ``m.start_fuel_g``, and its battery step has
-        ``start_power_W`` more on the bus.
+        runs it is charged the start fuel ``m.start_fuel_g`` (where ``from_rest``), and its
+        battery step has ``start_power_W`` more on the bus.
     start_power_W : float
         Bus power of an engine start in this interval [W]
         (:meth:`models.topologies.Powertrain.start_power_W`).
+    from_rest : bool
+        Whether an engine off before this interval is at rest, so that turning it on is a
+        start (:meth:`models.topologies.Powertrain.starts_from_rest`); False: it already
+        turns, and turning it on costs no start fuel.
 
     Returns
     -------
@@ -221,8 +225,9 @@ def decide(m: EcmsModel, fuel_g, bus_power_W, infeasible, soc, dt_s: float, s, e
     on = np.zeros(n_u, np.bool_) if engine_on is None else _arr(engine_on, np.bool_)
     was = _arr(np.broadcast_to(np.asarray(was_on, dtype=np.bool_), x.shape), np.bool_)
     idx, ok, cost, pb, nxt = _decide_kernel(
-        _arr(fuel_g, float), _arr(bus_power_W, float), _arr(infeasible, np.int64), on, x, was, m.start_fuel_g,
-        float(start_power_W), w, float(dt_s), b.record, m.soc_half_window, m.stored)
+        _arr(fuel_g, float), _arr(bus_power_W, float), _arr(infeasible, np.int64), on, x, was,
+        m.start_fuel_g if from_rest else 0.0, float(start_power_W), w, float(dt_s), b.record, m.soc_half_window,
+        m.stored)
     if scalar:
         return Decision(int(idx[0]), bool(ok[0]), float(cost[0]), float(pb[0]), float(nxt[0]), float(pen[0]))
     return Decision(idx, ok, cost, pb, nxt, pen)

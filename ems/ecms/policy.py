@@ -125,13 +125,13 @@ class EcmsPolicy:
         return s
 
     def choose(self, t, soc, fuel_g, bus_power_W, infeasible, dt_s, speed_mps: float = 0.0, engine_on=None,
-               was_on=False, start_power_W: float = 0.0) -> Decision:
+               was_on=False, start_power_W: float = 0.0, from_rest: bool = True) -> Decision:
         """``s`` at the measured SOC and speed, then :func:`decide` on one row of controls
-        (fuel [g], bus power [W], infeasibility mask, engine on) with the engine's state and
-        the bus power of a start."""
+        (fuel [g], bus power [W], infeasibility mask, engine on) with the engine's state, the
+        bus power of a start and whether the engine is at rest."""
         s = self.equivalence_factor(t, soc, speed_mps)
         self.last = decide(self.model, fuel_g, bus_power_W, infeasible, soc, dt_s, s, engine_on, was_on,
-                           start_power_W)
+                           start_power_W, from_rest)
         return self.last
 
     def _power_grid(self):
@@ -165,9 +165,12 @@ class EcmsPolicy:
         fuel, bus, inf, on = self._evaluate(demand)
         dt = float(demand.dt_s)
         was_on = bool(state.get("engine_on", False))
-        start = 0.0 if was_on else float(np.ravel(self.powertrain.start_power_W(demand))[0])
+        rest, start = True, 0.0
+        if not was_on:
+            rest = bool(np.ravel(self.powertrain.starts_from_rest(demand))[0])
+            start = float(np.ravel(self.powertrain.start_power_W(demand, rest))[0])
         j = self.choose(float(t), float(state["soc"]), fuel, bus, inf, dt, float(demand.speed_mps), on, was_on,
-                        start).index
+                        start, rest).index
         return {k: float(v[j]) for k, v in self.grid.items()}
 
 
@@ -216,7 +219,7 @@ def _run_constant(fuel, bus, infeasible, engine_on, dt, start_W, soc0, s, lhv, t
         for k in range(n):
             p = penalty(x, target, half_window, k_p)
             w = s[lane] * p * (dt[k] / lhv)
-            j, feasible, c, _, x = decide_lane(fuel[k], bus[k], infeasible[k], engine_on[k], x, was_on, start_g,
+            j, feasible, c, _, x = decide_lane(fuel[k], bus[k], infeasible[k], engine_on[k], x, was_on, start_g[k],
                                                start_W[k], w, dt[k], battery, half_window, stored)
             idx[k, lane], ok[k, lane], eq[k, lane], pen[k, lane] = j, feasible, c, p
             soc[k + 1, lane] = x
@@ -245,7 +248,7 @@ def _run_pi(fuel, bus, infeasible, engine_on, dt, start_W, t, v, soc0, s0, kp, k
         has_prev, t_prev, e_prev = True, t[k], e
         p = penalty(x, target, half_window, k_p)
         w = s * p * (dt[k] / lhv)
-        j, feasible, c, _, x = decide_lane(fuel[k], bus[k], infeasible[k], engine_on[k], x, was_on, start_g,
+        j, feasible, c, _, x = decide_lane(fuel[k], bus[k], infeasible[k], engine_on[k], x, was_on, start_g[k],
                                            start_W[k], w, dt[k], battery, half_window, stored)
         idx[k], ok[k], eq[k], pen[k], s_out[k], ref[k] = j, feasible, c, p, s, r
         soc[k + 1] = x
@@ -272,8 +275,8 @@ def run_table(problem, table, policy: EcmsPolicy) -> BackwardRun:
     engine_on = np.array(table.engine_on, dtype=np.bool_)
     start_W = np.array(problem.start_power_W, dtype=float)
     m = policy.model
-    common = (m.lhv_J_per_g, m.soc_target, m.soc_half_window, m.soc_penalty, m.start_fuel_g, m.battery.record,
-              m.stored)
+    start_g = np.where(problem.starts_from_rest, m.start_fuel_g, 0.0)  # per step: only a start from rest
+    common = (m.lhv_J_per_g, m.soc_target, m.soc_half_window, m.soc_penalty, start_g, m.battery.record, m.stored)
     if policy.constant:
         s_lanes = np.array(np.atleast_1d(policy.last_s), dtype=float)
         out = _run_constant(fuel, bus, inf, engine_on, dt, start_W, float(problem.soc_init), s_lanes, *common)

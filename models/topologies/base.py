@@ -276,32 +276,52 @@ class Powertrain(abc.ABC):
         return float(min(max_regen_power_W, accept))
 
     # -- engine starts ---------------------------------------------------------------
-    def start_power_W(self, steps) -> np.ndarray:
-        """Bus power [W] that an engine start in each interval of ``steps`` adds to it: the
-        engine's start energy (:meth:`~models.components.engine.Engine.start_energy_J`,
-        cranking from rest to idle speed) spread over the interval, ``E_start / dt``.
+    def starts_from_rest(self, steps) -> np.ndarray:
+        """Where an engine that was off before the interval is at rest (bool per interval of
+        ``steps``): fuelling it there is a **start**, cranked from rest to idle speed (the
+        start energy, :meth:`start_power_W`) with the start's fuel (``engine.start_fuel_g``,
+        first firings and the run-up to idle). Elsewhere the unfuelled engine already turns,
+        and turning it on only refuels it (no start energy, no start fuel):
 
-        0 where a start cranks nothing: without an engine clutch (the Insight's engine turns
-        with the wheels and is fuelled where it starts), without a power control (the
-        conventional car's engine runs all the time), and in the power split where the
-        unfuelled engine already turns at idle speed or faster (MG1 holds it there at high
-        vehicle speed). Every path books it in the interval where the engine goes from off to
-        on: the backward model, DP, ECMS, the rules (the forward model draws the same energy
-        over the cranking time)."""
+        * without an engine clutch (the Insight: the engine turns with the wheels, dragged
+          with its fuel cut while the vehicle moves) the engine is at rest only where the
+          vehicle stands at the interval's start, ``v_k = v_mean - a dt / 2 = 0``;
+        * in the power split, where MG1 holds the unfuelled engine at idle speed or faster
+          (at high vehicle speed);
+        * else (an engine clutch that opens and lets the off engine stop: the series HEV,
+          the parallel HEV with its CVT) everywhere.
+        """
         dt = np.asarray(steps.dt_s, dtype=float)
-        if self.power_control is None or not self.engine_clutch:
-            return np.zeros(dt.shape)
-        e = self.engine
-        p = np.full(dt.shape, e.start_energy_J()) / dt
-        if self.holds_unfuelled_engine:
+        if not self.engine_clutch:
+            v0 = np.asarray(steps.speed_mps, float) - 0.5 * np.asarray(steps.acceleration_mps2, float) * dt
+            return np.reshape(v0 <= 1e-6, dt.shape)
+        if self.holds_unfuelled_engine and self.power_control is not None:
             if dt.size == 1:  # one step (a causal policy's): the scalar operating point
                 w = np.reshape(self.point(float(np.ravel(steps.wheel_speed_rad_s)[0]),
                                           float(np.ravel(steps.wheel_torque_Nm)[0]), int(np.ravel(steps.gear)[0]),
                                           {self.power_control: 0.0}).engine_speed_rad_s, dt.shape)
             else:
                 w = self.evaluate(steps, {self.power_control: np.zeros(dt.shape)}).engine_speed_rad_s
-            p = np.where(np.asarray(w) >= e.idle_speed_rad_s * (1 - 1e-9), 0.0, p)
-        return p
+            return np.asarray(w) < self.engine.idle_speed_rad_s * (1 - 1e-9)
+        return np.ones(dt.shape, bool)
+
+    def start_power_W(self, steps, from_rest=None) -> np.ndarray:
+        """Bus power [W] that an engine start in each interval of ``steps`` adds to it: the
+        engine's start energy (:meth:`~models.components.engine.Engine.start_energy_J`,
+        cranking from rest to idle speed) spread over the interval, ``E_start / dt``, where
+        the engine is at rest (:meth:`starts_from_rest`, or ``from_rest`` if given).
+
+        0 where a start cranks nothing from the bus: without an engine clutch (the Insight's
+        engine turns with the wheels; from standstill its cranking is not modelled), without
+        a power control (the conventional car's engine runs all the time), and where the
+        unfuelled engine already turns. Every path books it in the interval where the engine
+        goes from off to on: the backward model, DP, ECMS, the rules (the forward model draws
+        the same energy over the cranking time)."""
+        dt = np.asarray(steps.dt_s, dtype=float)
+        if self.power_control is None or not self.engine_clutch:
+            return np.zeros(dt.shape)
+        rest = self.starts_from_rest(steps) if from_rest is None else np.asarray(from_rest, bool)
+        return np.where(rest, self.engine.start_energy_J() / dt, 0.0)
 
     # -- demand ------------------------------------------------------------------------
     def demand(self, cycle, check: bool = False) -> Demand:

@@ -84,8 +84,9 @@ def test_untunable_bracket_returns_closest_with_message(ece):
 
 
 # -- the decision against brute force --------------------------------------------------------
-def brute_force(pt, step, grid, soc, s, m, battery_power, was_on, start_W=0.0):
-    """Every control on the exact model (a start's energy on the bus where it starts the engine)."""
+def brute_force(pt, step, grid, soc, s, m, battery_power, was_on, start_W=0.0, from_rest=True):
+    """Every control on the exact model (a start's energy on the bus where it starts the engine,
+    its start fuel where the engine is at rest)."""
     op = pt.evaluate(step, grid)
     op = pt.step_battery(replace(op, bus_power_W=op.bus_power_W + np.where(op.engine_on & (not was_on), start_W, 0.0)),
                          soc, step.dt_s)
@@ -93,7 +94,7 @@ def brute_force(pt, step, grid, soc, s, m, battery_power, was_on, start_W=0.0):
     dt = float(step.dt_s)
     x = (soc - m.soc_target) / m.soc_half_window
     cost = op.fuel_rate_g_s * dt + s * max(0.0, 1 - m.soc_penalty * x ** 3) * pb * dt / m.lhv_J_per_g
-    cost = cost + np.where(op.engine_on & (not was_on), m.start_fuel_g, 0.0)
+    cost = cost + np.where(op.engine_on & (not was_on) & from_rest, m.start_fuel_g, 0.0)
     cost = np.where(op.infeasible == 0, cost, np.inf)
     return int(np.argmin(cost)), op
 
@@ -113,9 +114,10 @@ def test_decide_equals_brute_force(ece, vehicle, battery_power, start_fuel):
         step = p.demand[k]
         for soc, s, was_on in ((0.45, 2.6, False), (0.6, 1.5, False), (0.6, 2.6, True), (0.7, 4.0, False),
                                (0.7, 2.6, False)):
-            j, op = brute_force(pt, step, grid, soc, s, m, battery_power, was_on, p.start_power_W[k])
+            rest = bool(p.starts_from_rest[k])
+            j, op = brute_force(pt, step, grid, soc, s, m, battery_power, was_on, p.start_power_W[k], rest)
             d = decide(m, tab.fuel_g[k], tab.bus_power_W[k], tab.infeasible[k], soc, float(step.dt_s), s,
-                       tab.engine_on[k], was_on, p.start_power_W[k])
+                       tab.engine_on[k], was_on, p.start_power_W[k], rest)
             assert d.feasible and d.index == j, (k, soc, s)
             assert d.soc_next == float(op.soc_next[j])  # the battery arithmetic of Battery.step, exactly
             # the causal path: the powertrain evaluated at the measured demand, the same decision

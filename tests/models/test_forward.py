@@ -503,8 +503,9 @@ def test_braked_stop_the_battery_cannot_take_at_once_takes_longer():
 def test_a_spun_power_split_engine_is_fuelled_without_cranking():
     """The Prius at 30 m/s: with its fuel cut MG1 holds the engine at the speed its own speed
     limit needs (above idle speed); asked to run at 6 s, the engine is fuelled at once: no
-    cranking step, no start loss, one start (regression: it was cranked from the battery, on
-    top of the drive, beyond the battery's voltage window, WLTC 3b t = 1632 s)."""
+    cranking step, no start loss, and no start (it turns already: refuelled without the start
+    fuel, as the backward model has it) (regression: it was cranked from the battery, on top
+    of the drive, beyond the battery's voltage window, WLTC 3b t = 1632 s)."""
     veh = vehicle("prius")
     cyc = cycles.Cycle(name="fast", time_s=np.array([0.0, 12.0]), speed_mps=np.array([30.0, 30.0]))
     policy = lambda t, state, demand: {"engine_power_W": 20e3 if t >= 6.0 - 1e-9 else 0.0}
@@ -514,7 +515,9 @@ def test_a_spun_power_split_engine_is_fuelled_without_cranking():
     assert st[k - 1] == "off" and w[k - 1] > veh.engine.idle_speed_rad_s
     assert st[k] == "on" and "cranking" not in set(st[k - 5:k + 5])
     assert "cranking" not in set(st) and run.books["engine_start_loss_J"] == 0.0
-    assert run.engine_starts == 1 and run.infeasible_steps == 0
+    assert run.engine_starts == 0 and run.books["start_fuel_J"] == 0.0 and run.infeasible_steps == 0
+    demand = veh.powertrain.demand(cyc)
+    assert not np.any(veh.powertrain.starts_from_rest(demand.steps))
 
 
 def test_genset_slows_down_as_fast_as_the_battery_takes_its_rotational_energy():

@@ -61,6 +61,61 @@ def test_which_starts_crank():
     assert np.allclose(p, np.where(spun, 0.0, veh.engine.start_energy_J()))
 
 
+def test_which_engines_are_at_rest_before_a_start():
+    """Where turning an off engine on is a start from rest (start energy and start fuel):
+    series and parallel HEV (the engine clutch opens, the off engine stops) everywhere; the
+    Insight (no engine clutch: the engine turns with the wheels) only where the vehicle
+    stands at the interval's start (the cycle's sample there is 0); the Prius where MG1
+    holds the unfuelled engine below idle speed."""
+    v = np.array([0, 0, 4, 10, 30, 30, 10, 0, 0.0])
+    cyc = cycles.Cycle(name="stop and go", time_s=np.arange(v.size, dtype=float), speed_mps=v)
+    for name in ("series_hev", "parallel_hev"):
+        pt = models.load_vehicle(name).powertrain
+        assert np.all(pt.starts_from_rest(pt.demand(cyc).steps))
+    pt = models.load_vehicle("insight").powertrain
+    assert list(pt.starts_from_rest(pt.demand(cyc).steps)) == list(v[:-1] == 0)
+    veh = models.load_vehicle("prius")
+    steps = veh.powertrain.demand(cyc).steps
+    off = veh.powertrain.evaluate(steps, {"engine_power_W": np.zeros(v.size - 1)})
+    below_idle = np.asarray(off.engine_speed_rad_s) < veh.engine.idle_speed_rad_s
+    assert below_idle.any() and not below_idle.all()
+    assert list(veh.powertrain.starts_from_rest(steps)) == list(below_idle)
+    one = veh.powertrain.demand(cyc)[4]  # one step (a causal policy's): the same answer
+    assert bool(np.ravel(veh.powertrain.starts_from_rest(one))[0]) == bool(below_idle[4])
+
+
+@pytest.mark.parametrize("strategy", ["dp", "ecms", "thermostat"])
+def test_start_fuel_is_booked_for_starts_from_rest_only(strategy):
+    """The Insight on the NEDC: its engine is switched on again while the car moves (after a
+    fuel cut with the engine dragged by the wheels) and from standstill. Only the latter are
+    starts: the result's starts are the switch-ons where the cycle's speed sample at the
+    interval's start is 0, each with the engine's 0.2 g of start fuel in the fuel."""
+    p = ems.Problem(vehicle="insight", cycle="NEDC", soc_init=0.6)
+    settings = {"soc_points": 101, "control_points": 21} if strategy == "dp" else {}
+    r = ems.strategy(strategy, **settings).solve(p)
+    on = np.asarray(r.trajectory.operation.engine_on, bool)
+    switch_on = on & ~np.concatenate([[False], on[:-1]])
+    standing = np.asarray(p.cycle.speed_mps[:-1]) == 0
+    assert np.count_nonzero(switch_on & ~standing) > 0  # refuelled while moving: no start
+    assert r.engine_starts == np.count_nonzero(switch_on & standing) > 0
+    assert r.start_fuel_g == pytest.approx(0.2 * r.engine_starts, rel=1e-12)
+    assert r.fuel_g == pytest.approx(r.trajectory.fuel_g + 0.2 * r.engine_starts, rel=1e-12)
+
+
+def test_forward_refuels_a_turning_engine_without_a_start():
+    """At a steady 15 m/s the engine is switched on at 6 s. The Insight's turns with the
+    wheels (fuel cut): refuelled, no start, no start fuel. The parallel HEV's has stopped
+    behind its open clutch: one start, cranked, with its 0.3 g of start fuel."""
+    cyc = cycles.Cycle(name="steady", time_s=np.array([0.0, 12.0]), speed_mps=np.array([15.0, 15.0]))
+    policy = lambda t, state, demand: {"engine_power_W": 8e3 if t >= 6.0 - 1e-9 else 0.0}  # noqa: E731
+    for name, starts in (("insight", 0), ("parallel_hev", 1)):
+        veh = models.load_vehicle(name)
+        run = ForwardModel(veh, cyc, ForwardSettings(decision_interval_s=0.1)).simulate(policy, 0.6)
+        assert "on" in set(run.data["engine_state"]) and run.infeasible_steps == 0
+        assert run.engine_starts == starts
+        assert run.books["start_fuel_J"] == pytest.approx(starts * veh.engine.start_fuel_g * veh.engine.lhv_J_per_g)
+
+
 def test_the_backward_books_each_start_from_the_battery():
     """A plan with two starts on the series HEV: the run's bus power is the powertrain's
     plus E / dt in exactly the two intervals where the engine goes from off to on, the SOC
