@@ -911,7 +911,7 @@ class _Engine:
                 return 0.0
             self.state, self.crank_left = "cranking", m.start_time_s
         if self.state == "cranking":
-            start_W = 0.0 if m.no_clutch else m.crank_power_W
+            start_W = m.crank_power_W  # (from rest: the Insight's only at standstill)
             self.crank_left -= h
             self.power = 0.0
             if self.crank_left <= 1e-9:

@@ -311,14 +311,14 @@ class Powertrain(abc.ABC):
         cranking from rest to idle speed) spread over the interval, ``E_start / dt``, where
         the engine is at rest (:meth:`starts_from_rest`, or ``from_rest`` if given).
 
-        0 where a start cranks nothing from the bus: without an engine clutch (the Insight's
-        engine turns with the wheels; from standstill its cranking is not modelled), without
-        a power control (the conventional car's engine runs all the time), and where the
-        unfuelled engine already turns. Every path books it in the interval where the engine
-        goes from off to on: the backward model, DP, ECMS, the rules (the forward model draws
-        the same energy over the cranking time)."""
+        0 where a start cranks nothing from the bus: without a power control (the
+        conventional car's engine runs all the time, started before the cycle) and where the
+        unfuelled engine already turns (the Insight's while the car moves: it turns with the
+        wheels; from standstill its IMA motor on the crankshaft cranks it). Every path books it
+        in the interval where the engine goes from off to on: the backward model, DP, ECMS,
+        the rules (the forward model draws the same energy over the cranking time)."""
         dt = np.asarray(steps.dt_s, dtype=float)
-        if self.power_control is None or not self.engine_clutch:
+        if self.power_control is None:
             return np.zeros(dt.shape)
         rest = self.starts_from_rest(steps) if from_rest is None else np.asarray(from_rest, bool)
         return np.where(rest, self.engine.start_energy_J() / dt, 0.0)

@@ -97,9 +97,13 @@ def test_dp_is_the_lower_bound(problems, results, vehicle):
 @pytest.mark.parametrize("cycle", ["NEDC", "WLTC3b"])
 @pytest.mark.parametrize("vehicle", [v for v in VEHICLES if v != "reference_car"])
 def test_tuned_ecms_within_3_percent_of_dp(vehicle, cycle):
-    """Full cycles, both charge-sustaining to SOC 0.6 +- 0.001 (default problem)."""
+    """Full cycles, both charge-sustaining to SOC 0.6 +- 0.001 (default problem). The
+    Insight's DP on 1601 SOC points: its 0.94 kWh pack moves the SOC by less than one of the
+    default grid's 401 cells in most seconds, and the interpolated cost-to-go then costs DP
+    0.3 % on the NEDC (223.0 g at 401 points, 222.7 at 801, 222.3 at 1601)."""
     p = ems.Problem(vehicle=vehicle, cycle=cycle, soc_init=0.6)
-    dp, ecms = ems.DynamicProgramming().solve(p), ems.ECMS().solve(p)
+    dp = ems.DynamicProgramming(soc_points=1601 if vehicle == "insight" else 401).solve(p)
+    ecms = ems.ECMS().solve(p)
     if vehicle == "series_hev" and cycle == "WLTC3b":
         # at t = 1540 s (35.2 kW at the wheels) the motor asks more of the bus than the genset's
         # 25.8 kW and the battery's 14.7 kW (at its best SOC, within its voltage window) give

@@ -41,9 +41,12 @@ def test_crank_time_is_engine_data_with_a_checked_value():
 
 
 def test_which_starts_crank():
-    """Series and parallel (engine clutch): every start cranks. The Insight (no engine
-    clutch) and the conventional car: none. The Prius: not where MG1 already holds the
-    unfuelled engine at idle speed or faster (30 m/s), but at 10 m/s."""
+    """Series and parallel (engine clutch): every start cranks. The conventional car: none
+    (it runs all the time). The Insight (no engine clutch: its engine turns with the wheels)
+    only from standstill, 7.97 N m of drag at 900 rpm over 0.3 s and 0.08 kg m^2:
+    7.97 x 94.25 x 0.3 / 2 + 0.08 x 94.25^2 / 2 = 112.7 + 355.3 = 468.0 J. The Prius: not
+    where MG1 already holds the unfuelled engine at idle speed or faster (30 m/s), but at
+    10 m/s."""
     cyc = cycles.Cycle(name="two speeds", time_s=np.arange(5.0), speed_mps=np.array([10, 10, 10, 30, 30.0]))
     for name in ("series_hev", "parallel_hev"):
         veh = models.load_vehicle(name)
@@ -52,6 +55,11 @@ def test_which_starts_crank():
     for name in ("insight", "reference_car"):
         veh = models.load_vehicle(name)
         assert not np.any(veh.powertrain.start_power_W(veh.powertrain.demand(cyc).steps))
+    insight = models.load_vehicle("insight")
+    assert insight.engine.start_energy_J() == pytest.approx(468.0, abs=0.1)
+    launch = cycles.Cycle(name="launch", time_s=np.arange(4.0), speed_mps=np.array([0, 0, 3, 6.0]))
+    p = insight.powertrain.start_power_W(insight.powertrain.demand(launch).steps)
+    assert np.allclose(p, [468.0 / 1.0, 468.0, 0.0], atol=0.1)
     veh = models.load_vehicle("prius")
     steps = veh.powertrain.demand(cyc).steps
     p = veh.powertrain.start_power_W(steps)
@@ -114,6 +122,20 @@ def test_forward_refuels_a_turning_engine_without_a_start():
         assert "on" in set(run.data["engine_state"]) and run.infeasible_steps == 0
         assert run.engine_starts == starts
         assert run.books["start_fuel_J"] == pytest.approx(starts * veh.engine.start_fuel_g * veh.engine.lhv_J_per_g)
+
+
+def test_forward_cranks_the_insight_from_standstill():
+    """Standing, the Insight's engine is at rest: switched on at 1 s, its IMA motor cranks it
+    (0.3 s) with the 468 J of its start energy from the battery, booked as start loss (the
+    engine is not decoupled), and the start fuel is charged; the books close."""
+    veh = models.load_vehicle("insight")
+    cyc = cycles.Cycle(name="standing", time_s=np.array([0.0, 4.0, 10.0]), speed_mps=np.array([0.0, 0.0, 8.0]))
+    policy = lambda t, state, demand: {"engine_power_W": 3e3 if t >= 1.0 - 1e-9 else 0.0}  # noqa: E731
+    run = ForwardModel(veh, cyc, ForwardSettings(decision_interval_s=0.1)).simulate(policy, 0.6)
+    assert "cranking" in set(run.data["engine_state"]) and run.engine_starts == 1
+    assert run.books["engine_start_loss_J"] == pytest.approx(veh.engine.start_energy_J(), rel=1e-9)
+    assert run.books["start_fuel_J"] == pytest.approx(0.2 * veh.engine.lhv_J_per_g)
+    assert abs(run.books["relative_residual"]) < 1e-12
 
 
 def test_the_backward_books_each_start_from_the_battery():
