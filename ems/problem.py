@@ -141,12 +141,6 @@ class Problem:
         return self._tables["from_rest"]
 
     @property
-    def start_fuel_g(self) -> np.ndarray:
-        """Fuel an engine start costs in each interval [g]: ``engine.start_fuel_g`` where it
-        is a start from rest (:attr:`starts_from_rest`), 0 where the engine already turns."""
-        return np.where(self.starts_from_rest, float(self.vehicle.engine.start_fuel_g), 0.0)
-
-    @property
     def start_power_W(self) -> np.ndarray:
         """Bus power an engine start adds in each interval [W] (cached; see
         :meth:`models.topologies.Powertrain.start_power_W`)."""
