@@ -58,6 +58,11 @@ class Strategy(abc.ABC):
     #: the strategy steers to the problem's final SOC window (its final SOC is a prediction
     #: the forward validation checks, :func:`ems.validate`); False for rule-based controllers
     targets_final_soc: bool = True
+    #: a causal strategy whose run takes a control within every limit at each step has shown
+    #: that the vehicle can follow the cycle: ``solve`` then checks the cycle
+    #: (:meth:`ems.Problem.check`) only after a run with an infeasible step, and reports
+    #: ``cycle_infeasible`` where the check fails (the others check before they start)
+    checks_by_running: bool = False
 
     def __init__(self, **settings):
         check_keys(settings, self.defaults, f"strategy '{self.name}'", "setting", error=SettingsError)
@@ -82,11 +87,18 @@ class Strategy(abc.ABC):
         if not isinstance(problem, Problem):
             raise TypeError(f"solve() takes an ems.Problem, got {type(problem).__name__}")
         t0 = time.perf_counter()
-        try:
-            problem.check()
-        except CycleInfeasibleError as e:
-            return self._result(problem, Plan(None, "cycle_infeasible", str(e)), t0)
-        return self._result(problem, self._solve(problem), t0)
+        if not self.checks_by_running:
+            try:
+                problem.check()
+            except CycleInfeasibleError as e:
+                return self._result(problem, Plan(None, "cycle_infeasible", str(e)), t0)
+        res = self._result(problem, self._solve(problem), t0)
+        if self.checks_by_running and not res.success:
+            try:  # a step the run could not make feasible: can the vehicle follow the cycle at all?
+                problem.check()
+            except CycleInfeasibleError as e:
+                return self._result(problem, Plan(None, "cycle_infeasible", str(e)), t0)
+        return res
 
     @abc.abstractmethod
     def _solve(self, problem: Problem) -> Plan:

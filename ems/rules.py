@@ -70,8 +70,11 @@ The conventional car has nothing to decide (mode ``"engine"``).
 
 Signs: battery power > 0 discharging. Columns: ``mode_rule``, ``mode_requested`` (the
 rule's request before the feasibility check), ``charge_state [-]`` and
-``engine_alone_power [W]`` (parallel, power split) or ``genset_state [-]`` and
-``genset_request [W]`` (series). Info: every threshold in SI units.
+``engine_alone_power [W]`` (parallel, power split; found only where the rule reads it, in
+traction when charging or at or above the electric speed, or for the fallback of an
+infeasible request; NaN elsewhere) or ``genset_state [-]`` and ``genset_request [W]``
+(series). Info: every threshold in SI units. The rules and their feasibility check run as
+one compiled step (:mod:`ems.rule_kernels`).
 
 Examples
 --------
@@ -91,10 +94,12 @@ from .base import check_setting
 from .errors import SettingsError
 from .registry import register
 from .rule_based import DEFAULT_SOC_INSET, RulePolicy, RuleStrategy, check_control_points, check_soc_pair, soc_band
+from .rule_kernels import FOLLOWER, MODES, crossing
 
 
 def engine_alone_power(power, bus, infeasible, target_W: float = 0.0) -> np.ndarray:
-    """Per row, the power where ``bus`` first falls to ``target_W`` among feasible points.
+    """Per row, the power where ``bus`` first falls to ``target_W`` among feasible points
+    (:func:`ems.rule_kernels.crossing`, what the mode rules start from at each step).
 
     ``power`` (increasing along the last axis), ``bus`` [W] and ``infeasible`` are
     ``(n, m)``; the crossing is interpolated linearly between the last feasible point above
@@ -106,30 +111,17 @@ def engine_alone_power(power, bus, infeasible, target_W: float = 0.0) -> np.ndar
     >>> engine_alone_power(np.array([[0.0, 10.0, 20.0]]), np.array([[8.0, 3.0, -2.0]]), np.zeros((1, 3)))
     array([16.])
     """
-    return _crossing(power, bus, infeasible, target_W)[0]
-
-
-def _crossing(power, bus, infeasible, target_W=0.0):
-    """:func:`engine_alone_power` and its bracket ``(p_a, f_a, p_b, f_b, bracketed)``."""
-    p = np.broadcast_to(power, bus.shape)
-    ok = np.asarray(infeasible) == 0
-    f = np.asarray(bus, dtype=float) - target_W
-    below = ok & (f <= 0)
-    has = below.any(axis=1)
-    jb = np.argmax(below, axis=1)
-    m = bus.shape[1]
-    prev = ok & (np.arange(m)[None, :] < jb[:, None])
-    has_prev = prev.any(axis=1)
-    ja = m - 1 - np.argmax(prev[:, ::-1], axis=1)
-    rows = np.arange(bus.shape[0])
-    pa, pb, fa, fb = p[rows, ja], p[rows, jb], f[rows, ja], f[rows, jb]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x = np.where(has_prev, pa + fa * (pb - pa) / (fa - fb), pb)
-    return np.where(has, x, np.inf), (pa, fa, pb, fb, has & has_prev)
+    bus = np.asarray(bus, dtype=float) - target_W
+    p = np.broadcast_to(np.asarray(power, dtype=float), bus.shape)
+    f = np.broadcast_to(np.asarray(infeasible, dtype=float), bus.shape)
+    return np.array([crossing(np.ascontiguousarray(p[i]), np.ascontiguousarray(bus[i]), np.ascontiguousarray(f[i]),
+                              bus.shape[1])[0] for i in range(bus.shape[0])])
 
 
 class _ModePolicy(RulePolicy):
     """Parallel and power split: the thesis's mode rules."""
+
+    rule = MODES
 
     def setup(self):
         s, e, b = self.s, self.engine, self.battery
@@ -142,50 +134,19 @@ class _ModePolicy(RulePolicy):
         self.p_el = float(s["electric_power_fraction"]) * self.p_max
         self.p_as = float(s["assist_power_fraction"]) * self.p_max
         self.p_ch = float(s["charge_power_fraction"]) * self.p_max
-        self.c = False
 
-    def special_columns(self, steps, power, bus, infeasible, extra):
-        x, (pa, fa, pb, fb, bracket) = _crossing(power, bus, infeasible)
-        # one secant step on the exact model inside the bracket
-        p1 = np.where(np.isfinite(x), x, self.p_max)
-        op = self.evaluate(steps, {self.control_name: p1.copy()})
-        f1 = np.asarray(op.bus_power_W, dtype=float)
-        good = bracket & (np.asarray(op.infeasible) == 0) & (pb > pa)
-        lo_p, lo_f = np.where(f1 > 0, p1, pa), np.where(f1 > 0, f1, fa)
-        hi_p, hi_f = np.where(f1 > 0, pb, p1), np.where(f1 > 0, fb, f1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            p2 = lo_p + lo_f * (hi_p - lo_p) / (lo_f - hi_f)
-        p2 = np.where(good & np.isfinite(p2) & (hi_p > lo_p), np.clip(p2, lo_p, hi_p), x)
-        extra["alone"] = p2
-        pa_col = np.where(np.isfinite(p2), p2, self.p_max)
-        return {"alone": {self.control_name: pa_col},
-                "charge": {self.control_name: np.minimum(pa_col + self.p_ch, self.p_max)},
-                "assist": {self.control_name: np.full(pa_col.shape, self.p_as)}}
+    def parameters(self):
+        return [self.soc_charge_on, self.soc_charge_off, self.v_el, self.p_el, self.p_as, self.p_ch, self.p_max]
 
-    def request(self, c, i, soc, speed, wheel_power):
-        if soc < self.soc_charge_on:
-            self.c = True
-        elif soc > self.soc_charge_off:
-            self.c = False
-        cols = c.columns
-        p_alone = float(c.extra["alone"][i])
-        if wheel_power < 0:
-            return 0.0, 0, "regen"
-        if speed <= 0:
-            return 0.0, 0, "standstill"
-        if self.c:
-            return float(c.power[i, cols["charge"]]), cols["charge"], "charge"
-        if speed < self.v_el or p_alone < self.p_el:
-            return 0.0, 0, "electric"
-        if p_alone > self.p_as:
-            return self.p_as, cols["assist"], "assist"
-        return p_alone, cols["alone"], "engine"
+    def own_candidates(self):  # engine alone and charge: set at each step; assist
+        p = np.array([0.0, 0.0, self.p_as])
+        return p, np.zeros(3), p
 
-    def state_columns(self):
-        return {"charge_state [-]": self.c}
+    def state_columns(self, state):
+        return {"charge_state [-]": state[:, 0] > 0}
 
-    def extra_columns(self, c):
-        return {"engine_alone_power [W]": np.asarray(c.extra["alone"], dtype=float)}
+    def extra_columns(self, state):
+        return {"engine_alone_power [W]": state[:, 1].copy()}
 
     def info(self):
         return {"electric_speed [km/h]": float(self.s["electric_speed_kmh"]), "electric_power [W]": self.p_el,
@@ -195,6 +156,8 @@ class _ModePolicy(RulePolicy):
 
 class _FollowerPolicy(RulePolicy):
     """Series HEV: genset power follower with SOC correction."""
+
+    rule = FOLLOWER
 
     def setup(self):
         s, b = self.s, self.battery
@@ -212,27 +175,12 @@ class _FollowerPolicy(RulePolicy):
         self.soc_target = tgt
         self.k_soc = (self.pg_max / (DEFAULT_SOC_INSET * (b.soc_max - b.soc_min)) if s["soc_gain_W"] is None
                       else float(s["soc_gain_W"]))
-        self.on = False
-        self.p_req = 0.0
 
-    def request(self, c, i, soc, speed, wheel_power):
-        p_dem = float(c.bus_W[i, 0])  # genset off: motor + auxiliaries
-        p_req = p_dem + self.k_soc * (self.soc_target - soc)
-        self.p_req = p_req
-        if self.on and p_req < self.p_off:
-            self.on = False
-        elif not self.on and p_req >= self.p_lo:
-            self.on = True
-        if not self.on:
-            return 0.0, 0, ("regen" if wheel_power < 0 else "standstill" if speed <= 0 else "electric")
-        if p_req <= self.p_lo:
-            return self.p_lo, None, "follow_min"
-        if p_req >= self.p_hi:
-            return self.p_hi, None, "follow_max"
-        return p_req, None, "follow"
+    def parameters(self):
+        return [self.soc_target, self.k_soc, self.p_lo, self.p_hi, self.p_off]
 
-    def state_columns(self):
-        return {"genset_state [-]": self.on, "genset_request [W]": self.p_req}
+    def state_columns(self, state):
+        return {"genset_state [-]": state[:, 0] > 0, "genset_request [W]": state[:, 1].copy()}
 
     def info(self):
         return {"genset_max_power [W]": self.pg_max, "follow_min_power [W]": self.p_lo,

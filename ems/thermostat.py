@@ -43,6 +43,10 @@ working point):
 * nothing feasible: the candidate with the least battery-limit violation, mode ``"infeasible"``
   (the result then reports the violation).
 
+The rule and this check are one compiled step (:mod:`ems.rule_kernels`): the backward run
+over a cycle is one compiled loop over it, the forward model's controller calls it once per
+interval.
+
 Defaults per vehicle (``soc_on`` / ``soc_off`` = None). The thesis switched at 20 % / 80 %
 for the series HEV, but that is exactly its battery window [0.2, 0.8] here: a threshold on
 the window's edge would only act once the SOC has already left it. The defaults therefore
@@ -112,6 +116,7 @@ from .base import check_setting
 from .errors import SettingsError
 from .registry import register
 from .rule_based import DEFAULT_SOC_INSET, RulePolicy, RuleStrategy, check_control_points, check_soc_pair, soc_band
+from .rule_kernels import THERMOSTAT
 
 
 def best_efficiency_power(engine, n: int = 300) -> tuple:
@@ -128,6 +133,8 @@ def best_efficiency_power(engine, n: int = 300) -> tuple:
 # the thermostat
 # ---------------------------------------------------------------------------------------
 class _ThermostatPolicy(RulePolicy):
+    rule = THERMOSTAT
+
     def setup(self):
         s, e, pt = self.s, self.engine, self.pt
         b = self.battery
@@ -135,7 +142,6 @@ class _ThermostatPolicy(RulePolicy):
         self.soc_on, self.soc_off = soc_band(b, "soc_on", s["soc_on"], "soc_off", s["soc_off"],
                                               b.soc_min + DEFAULT_SOC_INSET * width,
                                               b.soc_max - DEFAULT_SOC_INSET * width)
-        self.h = False
         self.clipped = False
         self.explicit = None  # (w, T) of an explicit series working point
         wp = s["working_point"]
@@ -159,6 +165,7 @@ class _ThermostatPolicy(RulePolicy):
                 self._grid_w = np.asarray(g.engine_speed_rad_s, dtype=float)
                 self._grid_t = np.asarray(g.engine_torque_Nm, dtype=float)
                 self.control_keys = ("engine_speed_rad_s", "engine_torque_Nm")
+                self.control_mode = 1
             else:
                 self.p_wp = self._genset_power_for_brake(p_e)
         else:
@@ -219,34 +226,21 @@ class _ThermostatPolicy(RulePolicy):
             return float(pl[0])
         return float(np.interp(p_e, br[j - 1:j + 1], pl[j - 1:j + 1]))
 
-    def grid_controls(self):
+    def parameters(self):
+        return [self.soc_on, self.soc_off, float(self.series), self.p_wp]
+
+    def grid_candidates(self):
         if self.explicit is not None:
-            return {"engine_speed_rad_s": self._grid_w, "engine_torque_Nm": self._grid_t}
-        return {self.control_name: self.grid}
+            return self._grid_w, self._grid_t, self.grid
+        return super().grid_candidates()
 
-    def special_columns(self, steps, power, bus, infeasible, extra):
+    def own_candidates(self):
         if self.explicit is not None:
-            return {"working_point": {"engine_speed_rad_s": self.explicit[0], "engine_torque_Nm": self.explicit[1]}}
-        return {"working_point": {self.control_name: self.p_wp}}
+            return np.array([self.explicit[0]]), np.array([self.explicit[1]]), np.array([self.p_wp])
+        return np.array([self.p_wp]), np.zeros(1), np.array([self.p_wp])
 
-    def column_power(self, controls, op):
-        if self.explicit is not None:
-            return -np.asarray(op.generator_electric_power_W, dtype=float)
-        return np.asarray(controls[self.control_name], dtype=float)
-
-    def request(self, c, i, soc, speed, wheel_power):
-        if soc < self.soc_on:
-            self.h = True
-        elif soc > self.soc_off:
-            self.h = False
-        if not self.h:
-            return 0.0, 0, "off"
-        if wheel_power < 0 and not self.series:
-            return 0.0, 0, "brake_off"
-        return self.p_wp, c.columns["working_point"], "on"
-
-    def state_columns(self):
-        return {"thermostat_state [-]": self.h}
+    def state_columns(self, state):
+        return {"thermostat_state [-]": state[:, 0] > 0}
 
     def info(self):
         out = {"soc_on [-]": self.soc_on, "soc_off [-]": self.soc_off, "working_point": self.kind,

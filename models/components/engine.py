@@ -212,15 +212,24 @@ class Engine:
         -------
         power_W, speed_rad_s, torque_Nm, fuel_g_s : numpy.ndarray
             ``n_power`` powers from 0 to :attr:`max_power_W` and, for each, the speed and
-            torque of least fuel rate on a grid of ``n_speed`` speeds, and that fuel rate.
+            torque of least fuel rate on a grid of ``n_speed`` speeds, and that fuel rate
+            (read-only: computed once per engine and grid, then shared).
         """
-        speeds = np.linspace(self.min_speed_rad_s, self.max_speed_rad_s, n_speed)
-        power = np.linspace(0.0, self.max_power_W, n_power)
-        def point(w, p):
-            t = p / w
-            return t, self.fuel_rate(w, t), t <= self.max_torque(w) + ENGINE_TORQUE_ATOL
+        memo = self.__dict__.setdefault("_optimal_lines", {})  # the engine is immutable
+        key = (int(n_power), int(n_speed))
+        if key not in memo:
+            speeds = np.linspace(self.min_speed_rad_s, self.max_speed_rad_s, n_speed)
+            power = np.linspace(0.0, self.max_power_W, n_power)
 
-        return optimal_line(power, speeds, point)
+            def point(w, p):
+                t = p / w
+                return t, self.fuel_rate(w, t), t <= self.max_torque(w) + ENGINE_TORQUE_ATOL
+
+            line = optimal_line(power, speeds, point)
+            for a in line:
+                a.flags.writeable = False
+            memo[key] = line
+        return memo[key]
 
     # -- scaling -----------------------------------------------------------------------
     def scaled(self, factor: float) -> Engine:

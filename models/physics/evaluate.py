@@ -19,17 +19,63 @@ from .driveline import book_brake_share, brake_split
 _POINTS = {}
 
 
-def register_topology(record_class, point):
-    """Register the compiled point function of a topology's record type (module docstring)."""
-    _POINTS[record_class] = point
+@noalloc
+def _no_tables(rec, a, fuel, order, ok):
+    pass
 
 
-def _point_of(rec):
+def register_topology(record_class, point, prepare=None, point_tabled=None, table_width=None):
+    """Register the compiled point function of a topology's record type (module docstring),
+    and, for a topology whose point searches an inner choice over candidates (the power
+    split's engine speed), the search's tables per control: ``prepare(rec, a, fuel, order,
+    ok)`` fills them for control ``a``, ``point_tabled(rec, mode, w_wheel, t_wheel, a, b,
+    gear, fuel, order, ok, out)`` is ``point`` with them, ``table_width(rec)`` their length
+    (:func:`prepared_point`)."""
+    _POINTS[record_class] = (point, prepare or _no_tables, point_tabled or _untabled, table_width or _one)
+
+
+def _registered(rec):
     cls = getattr(rec, "instance_class", None) or type(rec)
     if cls not in _POINTS:
         raise TypeError(f"no topology registered for record type {cls.__name__} "
                         f"(models.physics.evaluate.register_topology)")
     return _POINTS[cls]
+
+
+def _point_of(rec):
+    return _registered(rec)[0]
+
+
+def table_width(rec) -> int:
+    """Length of a row of the candidate tables of :func:`prepare_point` for record ``rec``."""
+    return _registered(rec)[3](rec)
+
+
+def prepare_point(rec, a, fuel, order, ok):
+    """Fill the candidate tables (``fuel`` float, ``order`` int64, ``ok`` bool, each
+    :func:`table_width` long) of control ``a`` (an engine or genset power): what
+    :func:`prepared_point` needs to evaluate it at any step without searching its candidates
+    again (nothing to fill for a topology without such a search)."""
+    return _registered(rec)[1](rec, a, fuel, order, ok)
+
+
+def prepared_point(rec, mode, w_wheel, t_wheel, a, b, gear, fuel, order, ok, out):
+    """:func:`operating_point` with the candidate tables of ``a`` from :func:`prepare_point`
+    (the same point to the bit)."""
+    return _registered(rec)[2](rec, mode, w_wheel, t_wheel, a, b, gear, fuel, order, ok, out)
+
+
+@overload(prepare_point)
+def _prepare_point(rec, a, fuel, order, ok):
+    fn = _registered(rec)[1]
+    return lambda rec, a, fuel, order, ok: fn(rec, a, fuel, order, ok)
+
+
+@overload(prepared_point)
+def _prepared_point(rec, mode, w_wheel, t_wheel, a, b, gear, fuel, order, ok, out):
+    fn = _registered(rec)[2]
+    return lambda rec, mode, w_wheel, t_wheel, a, b, gear, fuel, order, ok, out: fn(
+        rec, mode, w_wheel, t_wheel, a, b, gear, fuel, order, ok, out)
 
 
 def operating_point(rec, mode, w_wheel, t_wheel, a, b, gear, out):
@@ -43,10 +89,20 @@ def _operating_point(rec, mode, w_wheel, t_wheel, a, b, gear, out):
     return lambda rec, mode, w_wheel, t_wheel, a, b, gear, out: fn(rec, mode, w_wheel, t_wheel, a, b, gear, out)
 
 
+@noalloc
+def _untabled(rec, mode, w_wheel, t_wheel, a, b, gear, fuel, order, ok, out):
+    operating_point(rec, mode, w_wheel, t_wheel, a, b, gear, out)
+
+
+def _one(rec) -> int:
+    return 1
+
+
 register_topology(conventional.ConventionalRecord, conventional.point)
 register_topology(parallel.ParallelRecord, parallel.point)
 register_topology(series.SeriesRecord, series.point)
-register_topology(power_split.PowerSplitRecord, power_split.point)
+register_topology(power_split.PowerSplitRecord, power_split.point, power_split.prepare, power_split.point_tabled,
+                  power_split.table_width)
 
 
 @point_loop

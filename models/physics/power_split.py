@@ -172,7 +172,7 @@ def least_cost_point(ps, w_wheel, t_wheel, p_e, fuel, order, ok, weight, out):
     :func:`candidates` at the same power."""
     cand = ps.speed_candidates
     w_r = w_wheel * ps.fd_ratio
-    best, kb = np.inf, 0
+    best, kb, last = np.inf, 0, -1
     if not M.speed_violated(ps.motor, w_r):  # else every candidate is infeasible (MG2 speed): the first
         for a in range(cand.size):
             k = order[a]
@@ -183,10 +183,37 @@ def least_cost_point(ps, w_wheel, t_wheel, p_e, fuel, order, ok, weight, out):
             if M.speed_violated(ps.generator, sun_speed(ps, cand[k], w_r)):
                 continue  # MG1 out of its speed range: infeasible
             operating_point(ps, w_wheel, t_wheel, p_e, cand[k], np.nan, out)
+            last = k
             c = out[O_FUEL] + weight * out[O_BUS] if out[O_FLAGS] == 0 else np.inf
             if c < best or (c == best and k < kb):
                 best, kb = c, k
-    operating_point(ps, w_wheel, t_wheel, p_e, cand[kb], np.nan, out)
+    if last != kb:  # (``out`` holds the last candidate evaluated)
+        operating_point(ps, w_wheel, t_wheel, p_e, cand[kb], np.nan, out)
+
+
+@noalloc
+def point_tabled(ps, mode, w_wheel, t_wheel, a, b, gear, fuel, order, ok, out):
+    """:func:`point` with the candidate tables of engine power ``a`` given (:func:`prepare`)."""
+    cand = ps.speed_candidates
+    if mode == 1:
+        operating_point(ps, w_wheel, t_wheel, a, b, b, out)
+    elif not a > 0:  # unfuelled: the candidate does not matter, the first
+        operating_point(ps, w_wheel, t_wheel, a, cand[0], np.nan, out)
+    else:
+        weight = equivalence_weight(ps.engine.lhv, b if mode == MODE_EQUIVALENT else 0.0)
+        least_cost_point(ps, w_wheel, t_wheel, a, fuel, order, ok, weight, out)
+
+
+@noalloc
+def prepare(ps, a, fuel, order, ok):
+    """The candidate tables (:func:`candidates`) of engine power ``a`` where it is fuelled."""
+    if a > 0:
+        candidates(ps, a, fuel, order, ok)
+
+
+def table_width(ps) -> int:
+    """Entries per row of the candidate tables: one per candidate speed."""
+    return int(ps.speed_candidates.size)
 
 
 @njit  # allocates the candidate tables
@@ -194,18 +221,11 @@ def point(ps, mode, w_wheel, t_wheel, a, b, gear, out):
     """Generic operating point: engine power ``a``; ``mode`` 1: at engine speed ``b`` (also
     the unfuelled engine's, held by MG1); ``MODE_EQUIVALENT``: at the least-cost candidate
     speed at equivalence factor ``b``; else at the least-fuel candidate speed."""
-    if mode == 1:
-        operating_point(ps, w_wheel, t_wheel, a, b, b, out)
-        return
-    cand = ps.speed_candidates
-    if not a > 0:  # unfuelled: the candidate does not matter, the first
-        operating_point(ps, w_wheel, t_wheel, a, cand[0], np.nan, out)
-        return
-    n = cand.size
+    n = ps.speed_candidates.size
     fuel, order, ok = np.empty(n), np.empty(n, np.int64), np.empty(n, np.bool_)
-    candidates(ps, a, fuel, order, ok)
-    weight = equivalence_weight(ps.engine.lhv, b if mode == MODE_EQUIVALENT else 0.0)
-    least_cost_point(ps, w_wheel, t_wheel, a, fuel, order, ok, weight, out)
+    if mode != 1:
+        prepare(ps, a, fuel, order, ok)
+    point_tabled(ps, mode, w_wheel, t_wheel, a, b, gear, fuel, order, ok, out)
 
 
 @noalloc

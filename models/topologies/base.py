@@ -608,16 +608,31 @@ class Powertrain(abc.ABC):
         (:meth:`decision_grid`: for a manual parallel hybrid full load included, in every gear
         where ``choose_gear``) feasible with the battery at its most powerful SOC (window and
         charge limits ignored)?"""
-        grid = self.decision_grid(n, choose_gear)
-        grid = {k: np.asarray(v)[None, ...] for k, v in grid.items()}
-        step_b = StepDemand(**{f.name: np.asarray(getattr(step, f.name))[:, None] for f in fields(StepDemand)})
-        op = self._evaluate(step_b, grid)
-        ok = op.infeasible == 0
+        grid = {k: np.ravel(np.asarray(v, dtype=float)) for k, v in self.decision_grid(n, choose_gear).items()}
+        pmax = np.inf
         if self.battery is not None:
             socs = np.linspace(self.battery.soc_min, self.battery.soc_max, 11)
             pmax = float(np.max(self.battery.max_discharge_power(socs)))
-            ok &= op.bus_power_W <= pmax
-        return np.any(ok.reshape(ok.shape[0], -1), axis=1)
+
+        def any_ok(steps, columns):
+            cols = {k: v[columns][None, :] for k, v in grid.items()}
+            s = StepDemand(**{f.name: np.asarray(getattr(steps, f.name))[:, None] for f in fields(StepDemand)})
+            op = self._evaluate(s, cols)
+            ok = (op.infeasible == 0) & (op.bus_power_W <= pmax)
+            return np.any(np.broadcast_to(ok, (int(np.size(steps.time_s)), max(1, columns.size))), axis=1)
+
+        if not grid:
+            return any_ok(step, np.zeros(0, dtype=np.int64))
+        # first the columns with the first control (the engine's power or load) at an end of
+        # its range (engine off, full power): most steps are done there; the rest on the grid
+        first = next(iter(grid.values()))
+        ends = np.flatnonzero((first == first.min()) | (first == first.max()))
+        ok = any_ok(step, ends)
+        rest = np.flatnonzero(~ok)
+        if rest.size and ends.size < first.size:
+            sub = StepDemand(**{f.name: np.asarray(getattr(step, f.name))[rest] for f in fields(StepDemand)})
+            ok[rest] = any_ok(sub, np.arange(first.size))
+        return ok
 
     def check_cycle(self, demand: Demand, n: int = 41) -> None:
         """Raise :class:`~models.errors.CycleInfeasibleError` if some interval of the cycle

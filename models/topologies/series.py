@@ -51,6 +51,7 @@ class Series(Powertrain):
         self.reduction = d["reduction"]
         self.max_regen_power_W = self.regen_power_limit(float(d.get("max_regen_power_W", np.inf)))
         self.aux_elec_W = vehicle.aux_electrical_W
+        self._line = None
         self._line = self.genset_operating_line()
 
     def genset_output(self, speed_rad_s, engine_torque_Nm) -> np.ndarray:
@@ -61,8 +62,10 @@ class Series(Powertrain):
         """Least-fuel engine point for each genset electrical output power.
 
         Returns ``(power_W, speed_rad_s, torque_Nm, fuel_g_s)``, from 0 to the largest
-        output the engine and generator limits allow.
+        output the engine and generator limits allow (read-only: computed once per grid).
         """
+        if (n_power, n_speed) == (300, 200) and getattr(self, "_line", None) is not None:
+            return self._line
         e, g = self.engine, self.generator
         w_lo = max(e.min_speed_rad_s, g.min_speed_rad_s)
         w_hi = min(e.max_speed_rad_s, g.max_speed_rad_s)
@@ -75,7 +78,10 @@ class Series(Powertrain):
             ok = (t <= e.max_torque(w) + ENGINE_TORQUE_ATOL) & (-t >= g.min_torque(w) - ENGINE_TORQUE_ATOL)
             return t, e.fuel_rate(w, t), ok
 
-        return optimal_line(np.linspace(0.0, p_max, n_power), speeds, point)
+        line = optimal_line(np.linspace(0.0, p_max, n_power), speeds, point)
+        for a in line:
+            a.flags.writeable = False
+        return line
 
     @property
     def traction_stage(self):

@@ -404,23 +404,57 @@ def test_controller_on_intervals_of_another_run(strategy):
     assert np.allclose(got, plan.controls["engine_power_W"][:n], rtol=1e-12, atol=1e-9)
 
 
-@pytest.mark.parametrize("vehicle", ["series_hev", "parallel_hev", "prius", "insight"])
-@pytest.mark.parametrize("name", ["thermostat", "rules"])
-@pytest.mark.slow
-def test_row_in_the_loop_equals_evaluate(vehicle, name, assert_same_run):
-    """The forward model's calls evaluate the grid by ``Powertrain.row``; evaluating it by
-    ``Powertrain.evaluate`` instead gives the same run to the last bit."""
-    from models.forward import ForwardModel, ForwardSettings
+@pytest.mark.parametrize("vehicle", ["prius", "insight", "series_hev"])
+def test_infeasible_request_takes_the_nearest_feasible_candidate(vehicle):
+    """Where the thermostat's request fails (modes ``forced`` / ``limited``), the compiled step
+    takes the feasible candidate (the grid and the working point, evaluated here by
+    ``Powertrain.evaluate`` and the battery step at the run's SOC, an engine start's energy
+    on the bus) whose power is nearest to the request, the lower one on equal distance."""
+    p = problem(vehicle, "UDDS", 0.6)
+    st = Thermostat()
+    res = st.solve(p)
+    controls = st._solve(p).controls
+    pol = st._policy(p)
+    pt, b = p.vehicle.powertrain, p.vehicle.battery
+    name = pt.power_control
+    cand = np.append(pol.grid, pol.p_wp)
+    modes, req = res.columns["mode_rule"], res.columns["mode_requested"]
+    on = np.asarray(res.trajectory.operation.engine_on, bool)
+    start = p.start_power_W
+    checked = 0
+    for k in np.flatnonzero(np.isin(modes, ["forced", "limited"])):
+        step = p.demand[k]
+        op = pt.evaluate(step, {name: cand})
+        bus = np.asarray(op.bus_power_W) + (0.0 if k and on[k - 1] else start[k]) * np.asarray(op.engine_on)
+        _, flags = b.step_row(float(res.soc[k]), bus, float(step.dt_s))
+        ok = (np.asarray(op.infeasible) == 0) & (flags == 0)
+        target = pol.p_wp if req[k] == "on" else 0.0
+        idx = np.flatnonzero(ok)
+        j = idx[np.lexsort((cand[idx], np.abs(cand[idx] - target)))[0]]
+        assert controls[name][k] == cand[j], (k, modes[k], req[k])
+        checked += 1
+    assert checked > 20
 
-    p = ems.Problem(vehicle=vehicle, cycle="ECE", soc_init=0.6)
-    runs, policies = [], []
-    for by_row in (True, False):
-        pol = ems.strategy(name).controller(p)
-        pol.by_row = by_row
-        assert (pol._one_step(p.demand[5]) is not None) == by_row
-        runs.append(ForwardModel(p.vehicle, p.cycle, ForwardSettings()).simulate(pol, soc_init=0.6))
-        policies.append(pol)
-    assert_same_run(*runs)
+
+def test_prepared_point_is_the_point():
+    """The power split's operating point with its candidate tables prepared once per power
+    (what the rule step evaluates its fixed candidates with) is the point itself, to the bit."""
+    from models.physics import evaluate
+
+    pt = models.load_vehicle("prius").powertrain
+    rec = pt.record
+    n = evaluate.table_width(rec)
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        w, t, a = rng.uniform(0, 120), rng.uniform(-800, 1500), rng.choice([0.0, rng.uniform(0, 45e3)])
+        mode, s = (4, rng.uniform(0, 5)) if rng.random() < 0.5 else (0, 0.0)
+        tabs = np.zeros(n), np.zeros(n, np.int64), np.zeros(n, np.bool_)
+        evaluate.prepare_point(rec, a, *tabs)
+        out = np.empty(len(models.physics.point.POINT_FIELDS))
+        evaluate.prepared_point(rec, mode, w, t, a, s, -1, *tabs, out)
+        ctrl = {"engine_power_W": a} if mode == 0 else {"engine_power_W": a, "speed_equivalence": s}
+        ref = np.array(pt.point(w, t, -1, ctrl), dtype=float)
+        assert np.array_equal(out, ref, equal_nan=True)
 
 
 @pytest.mark.parametrize("name", ["thermostat", "rules"])
