@@ -8,7 +8,7 @@ cost), or the first candidate where none is feasible; ``w`` [g/J] is
 candidates are visited by increasing fuel (which depends on the engine power and speed
 alone) and the search stops once no further candidate can cost as little (its cost is at
 least ``fuel + w P_bus,floor``, ``P_bus,floor`` a bound below the bus power of any feasible
-point, ``w >= 0``).
+point at the step and engine power, :func:`bus_floor`, ``w >= 0``).
 """
 
 import numpy as np
@@ -166,17 +166,32 @@ def candidates(ps, p_e, fuel, order, ok):
 
 
 @noalloc
+def bus_floor(ps, w_r, t_r_req, p_e):
+    """A bound [W] below the bus power of every feasible point of a fuelled engine power
+    ``p_e`` [W] at ring speed ``w_r`` [rad/s] and ring torque demand ``t_r_req`` [N m],
+    whatever the engine speed: the machines' mechanical powers add up to
+    ``t_r_req w_r - p_e`` (the planetary's power balance, Willis) and each machine's
+    electrical power is at least its mechanical power (losses >= 0), so
+    ``P_bus >= t_r_req w_r - p_e + P_aux``; with the record's constant bound where the ring
+    turns backwards (MG2's torque is then cut to 0 at standstill, which can lower its power)."""
+    if w_r >= 0:
+        return max(ps.bus_floor, t_r_req * w_r - p_e + ps.aux)
+    return ps.bus_floor
+
+
+@noalloc
 def least_cost_point(ps, w_wheel, t_wheel, p_e, fuel, order, ok, weight, out):
     """The operating point at the least-cost candidate speed (module docstring; ``weight``
     [g/J] >= 0 on the bus power) into ``out``; ``fuel``, ``order``, ``ok`` from
     :func:`candidates` at the same power."""
     cand = ps.speed_candidates
     w_r = w_wheel * ps.fd_ratio
+    floor = bus_floor(ps, w_r, stage_in(t_wheel, ps.fd_ratio, ps.fd_eta), p_e)
     best, kb, last = np.inf, 0, -1
     if not M.speed_violated(ps.motor, w_r):  # else every candidate is infeasible (MG2 speed): the first
         for a in range(cand.size):
             k = order[a]
-            if best < np.inf and fuel[k] + weight * ps.bus_floor > best + COST_ROUNDING * (1.0 + abs(best)):
+            if best < np.inf and fuel[k] + weight * floor > best + COST_ROUNDING * (1.0 + abs(best)):
                 break  # this and every later candidate costs more than the best
             if not ok[k]:
                 continue
