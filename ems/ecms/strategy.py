@@ -165,14 +165,25 @@ class ECMS(Strategy):
 
     def _tracking_policy(self, problem, s, table, model, run):
         """A factory of the causal policy at factor ``s`` tracking the backward ``run``'s SOC
-        (:meth:`controller`), from a solve's own work."""
-        tau = self._settings["tracking_time_constant_s"]
-        b = plant_gain(problem, table, model, s)[1] if tau is not None else 0.0
-        if tau is None or not b > 0:
-            return functools.partial(EcmsPolicy, problem, model, table.controls, s)
-        steps = problem.demand.steps
-        t = np.append(np.asarray(steps.time_s, float), float(steps.time_s[-1] + steps.dt_s[-1]))
+        (:meth:`controller`), from a solve's own work; its loop gain is found when the
+        policy is first made (:func:`_tracking`), not by the solve."""
         st = self._settings
-        return functools.partial(EcmsPolicy, problem, model, table.controls, s, kp=1.0 / (b * tau),
-                                 s_min=st["equivalence_factor_min"], s_max=st["equivalence_factor_max"],
-                                 soc_trajectory=(t, run.soc))
+        tau = st["tracking_time_constant_s"]
+        if tau is None:
+            return functools.partial(EcmsPolicy, problem, model, table.controls, s)
+        return functools.partial(_tracking, problem, model, st["control_points"], s, tau, run.soc,
+                                 st["equivalence_factor_min"], st["equivalence_factor_max"])
+
+
+def _tracking(problem, model, control_points, s, tau, soc_plan, s_min, s_max) -> EcmsPolicy:
+    """The ECMS policy at factor ``s`` with the proportional correction towards the planned
+    SOC ``soc_plan`` (per sample) of time constant ``tau`` [s], ``K_p = 1 / (b tau)``
+    (:meth:`ECMS.controller`; constant ``s`` where the plant gain ``b`` is not positive)."""
+    table = problem.table(control_points)
+    b = plant_gain(problem, table, model, s)[1]
+    if not b > 0:
+        return EcmsPolicy(problem, model, table.controls, s)
+    steps = problem.demand.steps
+    t = np.append(np.asarray(steps.time_s, float), float(steps.time_s[-1] + steps.dt_s[-1]))
+    return EcmsPolicy(problem, model, table.controls, s, kp=1.0 / (b * tau), s_min=s_min, s_max=s_max,
+                      soc_trajectory=(t, soc_plan))
