@@ -2,6 +2,7 @@
 
     python benchmarks/dp_throughput.py [--vehicle parallel_hev] [--cycle NEDC]
                                        [--soc-points 1001] [--control-points 201] [--repeat 3]
+                                       [--skip-numpy] [--scaling-only]
 
 Prints, for the backward recursion of ``ems.DynamicProgramming`` (one SOC state, no engine
 state, so that cells = steps x SOC points x controls as the issue defines them):
@@ -15,7 +16,10 @@ state, so that cells = steps x SOC points x controls as the issue defines them):
 * the same for the plain vectorised numpy DP (the generic core, :func:`ems.dp.solve`, on
   the same tables) and the ratio of the two;
 * the whole solve (table, backward, forward, backward-model evaluation of the result) with
-  default settings and at the benchmark grid, for every shipped hybrid.
+  default settings and at the benchmark grid, for every shipped hybrid;
+* how the backward time grows with the SOC points, the control points and the cycle's
+  length (the cycle repeated): a table of times and the log-log slope between neighbours
+  (1 = linear; a hidden quadratic term shows as a slope towards 2).
 
 Timings are best of ``--repeat`` runs after a warm-up (numba compilation excluded).
 """
@@ -52,7 +56,11 @@ def main(argv=None):
     ap.add_argument("--control-points", type=int, default=201)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--skip-numpy", action="store_true", help="do not run the (slow) numpy reference")
+    ap.add_argument("--scaling-only", action="store_true", help="only the scaling table")
     a = ap.parse_args(argv)
+    if a.scaling_only:
+        scaling(a.vehicle, a.cycle, a.repeat)
+        return
     import numba
 
     p = ems.Problem(vehicle=a.vehicle, cycle=a.cycle, soc_init=0.6)
@@ -83,6 +91,7 @@ def main(argv=None):
                            np.nan_to_num(tabs_np.cost_to_go, posinf=1e300), rtol=1e-9, atol=1e-9)
         print(f"  numpy backward: {t_slow:.3f} s   {nominal / t_slow:.3e} cells/s   "
               f"ratio numba/numpy = {t_slow / t_fast:.1f}x   cost-to-go identical: {same}")
+    scaling(a.vehicle, a.cycle, a.repeat)
     print("whole solve (table cached per problem, forward pass, backward-model result):")
     for veh in [v for v in models.vehicle_names() if models.load_vehicle(v).battery is not None]:
         for cyc in ("NEDC", "WLTC3b"):
@@ -97,6 +106,41 @@ def main(argv=None):
             print(f"  {veh:13s} {cyc:7s} defaults (401 x 101, engine state): table {t_tab:.3f} s + solve {t_def:.3f} s "
                   f"-> {r.fuel_l_per_100km:.3f} L/100km, SOC end {r.soc_final:.4f}, "
                   f"{r.summary()['grid_cells']:.2e} cells")
+
+
+def repeated(cycle, times: int):
+    """The cycle driven ``times`` times in a row (one sample per time, no gap)."""
+    from cycles.cycle import Cycle
+
+    t, v = np.asarray(cycle.time_s, float), np.asarray(cycle.speed_mps, float)
+    span = t[-1] - t[0] + (t[1] - t[0])
+    tt = np.concatenate([t + k * span for k in range(times)])
+    return Cycle(name=f"{cycle.name} x{times}", time_s=tt, speed_mps=np.tile(v, times))
+
+
+def scaling(vehicle, cycle, repeat):
+    """Backward time against SOC points, control points and cycle length (module docstring)."""
+    import cycles
+
+    base = {"soc": 401, "controls": 101, "repeats": 1}
+    axes = {"soc": (201, 401, 801, 1601), "controls": (51, 101, 201, 401), "repeats": (1, 2, 4)}
+    cyc = cycles.load(cycle)
+    print(f"scaling of the numba backward ({vehicle}, {cycle}; one axis varied from {base['soc']} SOC x "
+          f"{base['controls']} controls x 1 cycle; single state; log-log slope to the previous row):")
+    print(f"  {'axis':9s} {'value':>6s} {'time [s]':>9s} {'cells':>10s} {'cells/s':>10s} {'slope':>6s}")
+    for axis, values in axes.items():
+        prev = None
+        for val in values:
+            x = {**base, axis: val}
+            p = ems.Problem(vehicle=vehicle, cycle=repeated(cyc, x["repeats"]), soc_init=0.6)
+            p.table(x["controls"])
+            dp = ems.DynamicProgramming(backend="numba", soc_points=x["soc"], control_points=x["controls"],
+                                        engine_state=False)
+            t, _ = best_of(lambda dp=dp, p=p: dp.backward(p), repeat)
+            cells = p.n_steps * x["soc"] * x["controls"]
+            slope = "" if prev is None else f"{np.log(t / prev[1]) / np.log(val / prev[0]):6.2f}"
+            print(f"  {axis:9s} {val:6d} {t:9.3f} {cells:10.3e} {cells / t:10.3e} {slope:>6s}")
+            prev = (val, t)
 
 
 if __name__ == "__main__":

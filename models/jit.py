@@ -32,6 +32,17 @@ machine model, :func:`models.physics.machine.register_machine`) is not written t
 cache (the cache index would then name a class that another process may not be able to
 import); it compiles in each process. A cache entry that cannot be read is a cache miss.
 ``python -m models.jit`` prints the cache directory; deleting it is always safe.
+
+Threads. The parallel kernels (dynamic programming's stage) run on numba's OpenMP threads,
+the grid evaluations on a pool of Python threads (:func:`run_threaded`), both on every core
+by default. ``EMS_NUM_THREADS`` (environment variable, a whole number from 1 to the cores
+numba sees) sets both, in the process that imports the toolbox; :func:`set_threads` sets the
+kernels' count of the calling thread. Under load (another busy process on one of the cores)
+OpenMP's spinning threads fight that process for the core: this module sets
+``OMP_WAIT_POLICY=PASSIVE`` unless the environment already sets it (waiting threads sleep),
+which keeps dynamic programming within 2x of its quiet time with one core busy (about 5 %
+slower when quiet; ``benchmarks/under_load.py``), and the grid evaluations are cut into
+more pieces than threads, so that a thread slowed by the other process does less of them.
 """
 from __future__ import annotations
 
@@ -49,6 +60,8 @@ import numba
 from numba.core import caching, types
 
 ENV_VAR = "EMS_CACHE_DIR"
+THREADS_VAR = "EMS_NUM_THREADS"
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before numba starts its OpenMP threads (module docstring)
 _PACKAGES = ("cycles", "models", "ems")
 _ROOT = Path(__file__).resolve().parent.parent  # the folder that holds the packages
 
@@ -106,6 +119,37 @@ def set_threads(n: int) -> None:
     :func:`numba.set_num_threads`, at most the size of its thread pool, ``NUMBA_NUM_THREADS``).
     A study's Dask workers run with one each (:mod:`ems.executor`)."""
     numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
+
+
+def env_threads() -> int | None:
+    """The thread count ``EMS_NUM_THREADS`` asks for (module docstring), None where unset;
+    raises ValueError naming the variable, its value and the range where it is not a whole
+    number from 1 to the cores numba sees."""
+    raw = os.environ.get(THREADS_VAR, "").strip()
+    if not raw:
+        return None
+    top = numba.config.NUMBA_NUM_THREADS
+    try:
+        n = int(raw)
+    except ValueError:
+        n = 0
+    if not 1 <= n <= top:
+        raise ValueError(f"environment variable {THREADS_VAR} = {raw!r} must be a whole number from 1 to {top} "
+                         f"(the cores numba sees, NUMBA_NUM_THREADS)")
+    return n
+
+
+def pool_threads() -> int:
+    """Threads of the grid evaluations (:func:`run_threaded`): ``EMS_NUM_THREADS``, else the
+    cores this process may run on (at most 8)."""
+    n = env_threads()
+    if n is not None:
+        return n
+    return min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1, 8)
+
+
+if env_threads() is not None:
+    set_threads(env_threads())
 
 
 def _is_toolbox_file(py_file: str) -> bool:
@@ -233,6 +277,8 @@ def noalloc(func):
 
 #: grid evaluations of at least this many points run on every core (:func:`run_threaded`)
 PARALLEL_MIN_POINTS = 20_000
+#: slices of a grid evaluation per thread (:func:`run_threaded`)
+PIECES_PER_THREAD = 4
 
 _POOL = None
 
@@ -247,18 +293,20 @@ def run_threaded(loop, args: tuple, per_point: tuple) -> None:
     """``loop(*args)`` (a :func:`point_loop`) over every point: ``per_point`` are the
     positions of the per-point arrays among ``args`` (first axis the points); from
     :data:`PARALLEL_MIN_POINTS` points on, they are cut into one contiguous slice per core,
-    each run by a thread of a shared pool (the loop releases the GIL)."""
+    each run by a thread of a shared pool (the loop releases the GIL): :data:`PIECES_PER_THREAD`
+    slices per thread, taken in turn, so that a thread slowed by another process does fewer."""
     global _POOL
     n = len(args[per_point[0]])
-    workers = min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1, 8)
+    workers = pool_threads()
     if n < PARALLEL_MIN_POINTS or workers < 2:
         loop(*args)
         return
-    if _POOL is None:
+    if _POOL is None or _POOL._max_workers != workers:
         from concurrent.futures import ThreadPoolExecutor
 
         _POOL = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="hev-ems")
-    cuts = [n * i // workers for i in range(workers + 1)]
+    pieces = workers * PIECES_PER_THREAD
+    cuts = [n * i // pieces for i in range(pieces + 1)]
     jobs = [_POOL.submit(loop, *(a[lo:hi] if i in per_point else a for i, a in enumerate(args)))
             for lo, hi in zip(cuts[:-1], cuts[1:])]
     for j in jobs:
