@@ -394,7 +394,7 @@ def _final_boundary(grid, window):
 
 
 def _backward_numba(problem, table, grid, n_on, pen, boundary, start) -> DPTables:
-    from .kernels import BIG, BIG_LIMIT, stage
+    from .kernels import BIG, BIG_LIMIT, PARALLEL_STAGE_CELLS, stage, stage_serial
 
     b = problem.vehicle.battery
     n, n_x = problem.n_steps, grid.size
@@ -421,6 +421,8 @@ def _backward_numba(problem, table, grid, n_on, pen, boundary, start) -> DPTable
     ext = np.empty((n + 1, n_m, n_x))
     J_out = np.empty((n_m, n_x))
     n_blocks = 4 * max(1, numba.get_num_threads())  # a few blocks per thread: the work per SOC point varies
+    threads = numba.get_num_threads() > 1 and n_x * table.n_controls * n_m >= PARALLEL_STAGE_CELLS
+    kernel = stage if threads else stage_serial
     cells = 0
     for k in range(n - 1, -1, -1):
         J_next = ext[k + 1]
@@ -438,7 +440,7 @@ def _backward_numba(problem, table, grid, n_on, pen, boundary, start) -> DPTable
             J_next[:] = J[k + 1]
             i_first, i_last = 0, n_x - 1
         np.copyto(J_next, BIG, where=~np.isfinite(J_next))
-        cells += stage(J_out, J_next, grid, ocv, rd, rc, power[k], fuel[k], feasible[k], on[k], float(table.dt_s[k]),
+        cells += kernel(J_out, J_next, grid, ocv, rd, rc, power[k], fuel[k], feasible[k], on[k], float(table.dt_s[k]),
                        b.record, np.maximum(l1, -1e300), np.minimum(h1, 1e300), x0, inv_dx, max(n_on, 1), float(pen[k]),
                        start_k, i_first, i_last, n_blocks)
         J[k] = np.where(J_out >= BIG_LIMIT, np.inf, J_out)

@@ -23,6 +23,8 @@ only from ``n_on`` (the minimum on-time). With ``n_modes == 1`` there is no engi
 """
 from __future__ import annotations
 
+import types
+
 import numpy as np
 from numba import prange
 
@@ -181,6 +183,22 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
             for m in range(n_m):
                 J_out[m, i] = best[m] if best[m] < BIG_LIMIT else BIG
     return n_eval * n_u * n_m
+
+
+def _serial_twin(dispatcher, name: str):
+    """The function of ``dispatcher`` compiled without threads, under its own ``name`` (so that
+    its cache entry is not the threaded one's)."""
+    f = dispatcher.py_func
+    g = types.FunctionType(f.__code__, f.__globals__, name, f.__defaults__, f.__closure__)
+    g.__qualname__, g.__doc__, g.__module__ = name, f.__doc__, f.__module__
+    return njit(cache=True, fastmath=FASTMATH)(g)
+
+
+#: :func:`stage` on the calling thread alone (the same source, compiled without threads): for
+#: stages too small to pay for waking the other threads (:data:`PARALLEL_STAGE_CELLS`)
+stage_serial = _serial_twin(stage, "stage_serial")
+#: (SOC points x controls x engine modes) of a stage from which it runs on every thread
+PARALLEL_STAGE_CELLS = 100_000
 
 
 @njit(cache=True)

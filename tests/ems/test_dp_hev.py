@@ -47,6 +47,20 @@ def test_compiled_engine_state_equals_two_state_core(prius_ece):
     assert np.allclose(a.cost_to_go[fa], b.cost_to_go[fb], rtol=1e-9, atol=1e-9)
 
 
+@pytest.mark.parametrize("engine_state", [False, True])
+def test_threaded_and_serial_stages_agree_to_the_bit(prius_ece, monkeypatch, engine_state):
+    """Small stages run on the calling thread alone, large ones on every thread
+    (:data:`ems.dp.kernels.PARALLEL_STAGE_CELLS`): the same cost-to-go either way."""
+    from ems.dp import kernels
+
+    kw = dict(soc_points=81, control_points=21, engine_state=engine_state)
+    runs = []
+    for cells in (0, 10**12):  # every stage threaded, then none
+        monkeypatch.setattr(kernels, "PARALLEL_STAGE_CELLS", cells)
+        runs.append(ems.DynamicProgramming(backend="numba", **kw).backward(prius_ece).cost_to_go)
+    assert np.array_equal(runs[0], runs[1])
+
+
 def test_dp_equals_brute_force_on_a_few_steps():
     """Every control sequence of a 6-step problem (8 controls: 262144 sequences) through
     the exact battery model; DP at a fine SOC grid finds the same optimum (the optimum ends
