@@ -40,11 +40,10 @@ numba sees) sets both, in the process that imports the toolbox; :func:`set_threa
 kernels' count of the calling thread. Under load (another busy process on one of the cores)
 OpenMP's spinning threads fight that process for the core: this module sets
 ``OMP_WAIT_POLICY=PASSIVE`` unless the environment already sets it (waiting threads sleep),
-which keeps dynamic programming within 2x of its quiet time with one core busy (1.6x, where
-spinning threads give 2.8x), at a cost when the machine is quiet: each stage wakes the
-sleeping threads (dynamic programming's default solve 0.50 s instead of 0.42 s on the NEDC,
-5 % at 1001 x 201; ``benchmarks/under_load.py``; set ``OMP_WAIT_POLICY=ACTIVE`` on a machine
-of one's own). Stages too small to pay for waking threads run on the calling thread alone
+which keeps dynamic programming within 2x of its quiet time with one core busy (spinning
+threads give nearly 3x; ``benchmarks/under_load.py``), at a cost when the machine is quiet:
+each stage wakes the sleeping threads (tens of microseconds; set ``OMP_WAIT_POLICY=ACTIVE``
+on a machine of one's own). Stages too small to pay for that run on the calling thread alone
 (:data:`ems.dp.kernels.PARALLEL_STAGE_CELLS`). The grid evaluations are cut into more
 pieces than threads, so that a thread slowed by the other process does fewer of them.
 """

@@ -49,6 +49,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from models.jit import noalloc
+
 
 @dataclass(frozen=True)
 class Boundary:
@@ -261,23 +263,25 @@ def _boundary_state(model, U, k, target, sense, grid, iters=30):
     return b, cb, jb
 
 
-def boundary_targets(line_next, cost_next, grid, J_next, edge):
-    """Where the boundary line at step ``k`` must lead: the line at ``k + 1`` with its cost,
-    or, once the line has left the grid, the grid's edge (a state constraint: the SOC
-    window) with its grid cost-to-go while that is finite. Returns ``(target, cost)`` or
-    ``None`` (the line stays inactive / unreachable: ``line_next`` is returned as is)."""
-    line_next = float(line_next)
-    if math.isnan(line_next):
-        return None
+@noalloc
+def boundary_target(line_next, cost_next, grid_edge, value_edge):
+    """Where the boundary line at step ``k`` must lead: the line at ``k + 1`` (``line_next``)
+    with its cost, or, once the line has left the grid (``line_next`` infinite), the grid's
+    edge ``grid_edge`` (a state constraint: the SOC window) with its grid cost-to-go
+    ``value_edge`` while that is finite. Returns ``(found, target, cost)``; not found: the
+    line stays inactive / unreachable (``line_next`` is kept as is)."""
+    if line_next != line_next:
+        return False, line_next, cost_next
     if math.isinf(line_next):
-        if np.ndim(J_next) == 1:  # one value (the scalar path of the per-mode lines)
-            v = float(J_next[edge])
-            return (float(grid[edge]), v) if math.isfinite(v) else None
-        edge_values = np.asarray(J_next)[..., edge]  # one per discrete mode
-        if not np.any(np.isfinite(edge_values)):
-            return None
-        return float(grid[edge]), edge_values
-    return line_next, cost_next
+        return math.isfinite(value_edge), grid_edge, value_edge
+    return True, line_next, cost_next
+
+
+def boundary_targets(line_next, cost_next, grid, J_next, edge):
+    """:func:`boundary_target` at the edge ``edge`` (0 or -1) of ``grid`` with the values
+    ``J_next`` there: ``(target, cost)`` or ``None``."""
+    found, x, c = boundary_target(float(line_next), float(cost_next), float(grid[edge]), float(J_next[edge]))
+    return (x, c) if found else None
 
 
 # -- the solver ------------------------------------------------------------------------

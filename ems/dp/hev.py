@@ -332,49 +332,6 @@ class DPPolicy:
 
 
 # -- backward passes -------------------------------------------------------------------
-class _BoundaryModel:
-    """Model over the table's controls at one scalar SOC, through the compiled battery row,
-    with the compiled ``extreme`` move (for the boundary-line root search)."""
-
-    def __init__(self, problem, table, feasible):
-        self.battery = problem.vehicle.battery.record
-        self.table, self.feasible = table, feasible
-        self._k, self._groups, self._dt = -1, {}, 0.0
-
-    def __call__(self, x, U, k):
-        from .kernels import battery_row
-
-        t = self.table
-        xn = battery_row(self.battery, float(x), t.bus_power_W[k], self.feasible[k], float(t.dt_s[k]))
-        return xn, t.fuel_g[k], np.isnan(xn)
-
-    def extreme(self, x, k, sense):
-        from .kernels import extreme_move
-
-        t = self.table
-        return extreme_move(x, float(sense), t.bus_power_W[k], t.fuel_g[k], self.feasible[k], self.battery,
-                            float(t.dt_s[k]))
-
-    def boundary_state(self, target, k, sense, grid, on=None, extra_W=0.0):
-        """Compiled :func:`ems.dp.core._boundary_state` (same algorithm, same results), over
-        the controls that run the engine (``on`` True), leave it off (False) or all (None),
-        with ``extra_W`` more on the bus."""
-        from .kernels import boundary_state
-
-        t = self.table
-        if self._k != k:  # the step's rows and control groups, once
-            engine = np.asarray(t.engine_on[k], bool)
-            self._k, self._dt = k, float(t.dt_s[k])
-            self._groups = {None: self.feasible[k], True: np.ascontiguousarray(self.feasible[k] & engine),
-                            False: np.ascontiguousarray(self.feasible[k] & ~engine)}
-        power = t.bus_power_W[k]
-        if extra_W != 0:  # read-only like the table's rows: one compiled signature
-            power = power + extra_W
-            power.flags.writeable = False
-        return boundary_state(float(target), float(sense), float(grid[0]), float(grid[-1]), power,
-                              t.fuel_g[k], self._groups[on], self.battery, self._dt)
-
-
 def _boundary_model_numpy(problem, table):
     """The same model with :meth:`models.Battery.step` (reference)."""
     b = problem.vehicle.battery
@@ -394,7 +351,7 @@ def _final_boundary(grid, window):
 
 
 def _backward_numba(problem, table, grid, n_on, pen, boundary, start) -> DPTables:
-    from .kernels import BIG, BIG_LIMIT, PARALLEL_STAGE_CELLS, stage, stage_serial
+    from .kernels import BIG, BIG_LIMIT, PARALLEL_STAGE_CELLS, boundary_lines, stage, stage_serial
 
     b = problem.vehicle.battery
     n, n_x = problem.n_steps, grid.size
@@ -416,7 +373,6 @@ def _backward_numba(problem, table, grid, n_on, pen, boundary, start) -> DPTable
                             np.full((n + 1, n_m), np.nan), np.full((n + 1, n_m), np.nan))
         bnd.lo[n], bnd.hi[n] = _final_boundary(grid, (lo, hi))
         bnd.cost_lo[n] = bnd.cost_hi[n] = 0.0
-        model = _BoundaryModel(problem, table, feasible)
     x0, inv_dx = float(grid[0]), float((n_x - 1) / (grid[-1] - grid[0]))
     ext = np.empty((n + 1, n_m, n_x))
     J_out = np.empty((n_m, n_x))
@@ -433,7 +389,8 @@ def _backward_numba(problem, table, grid, n_on, pen, boundary, start) -> DPTable
                 J_next[m] = core.extend_with_boundary(grid, J[k + 1, m], l1[m], bnd.cost_lo[k + 1, m], h1[m],
                                                       bnd.cost_hi[k + 1, m])
             # the lines at k: only states between them can reach the final window
-            _boundary_step_modes(model, k, grid, bnd, J[k + 1], on[k], max(n_on, 1), float(pen[k]), start_k)
+            boundary_lines(k, grid, bnd.lo, bnd.hi, bnd.cost_lo, bnd.cost_hi, J[k + 1], power[k], fuel[k],
+                           feasible[k], on[k], max(n_on, 1), float(pen[k]), start_k, b.record, float(table.dt_s[k]))
             i_first, i_last = _band(grid, bnd.lo[k], bnd.hi[k])
         else:
             l1, h1 = np.full(n_m, -np.inf), np.full(n_m, np.inf)
@@ -446,56 +403,6 @@ def _backward_numba(problem, table, grid, n_on, pen, boundary, start) -> DPTable
         J[k] = np.where(J_out >= BIG_LIMIT, np.inf, J_out)
     return DPTables(table=table, soc_grid=grid, cost_to_go=J, boundary=bnd, n_on=n_on, start_penalty_g=pen,
                     cells=int(cells), extended=ext)
-
-
-def _boundary_step_modes(model, k, grid, bnd, J_next, on_row, n_on, pen, start_W) -> None:
-    """Boundary lines at sample ``k`` (in place), one pair per engine mode ``m``: as in
-    :func:`ems.dp.core._boundary_step`, over the controls allowed from ``m``, split by the
-    mode each leads to (engine on or off): each group's extreme move must reach the line of
-    its next mode, a start from the off mode with the start energy ``start_W`` on the bus
-    and the start penalty in its cost. The line of ``m`` is the outermost of its groups'
-    (the lowest for the lower line), with that group's cost. (Modes that share a group's
-    move, e.g. switching off from the off mode and from the last on mode, share its search.)"""
-    from .kernels import _next_mode
-
-    n_m = J_next.shape[0]
-    if n_m == 1:
-        groups = {None: True}
-    else:
-        on_row = np.asarray(on_row, bool)
-        feas = model.feasible[k]
-        groups = {False: bool(np.any(feas & ~on_row)), True: bool(np.any(feas & on_row))}
-    for sense, line, cost, edge in ((+1, bnd.lo, bnd.cost_lo, 0), (-1, bnd.hi, bnd.cost_hi, -1)):
-        found = {}  # (group, next mode, start energy) -> (position, cost) or None (no target)
-        for m in range(n_m):
-            best = None  # (position, cost) of the outermost group
-            reached = False
-            for on, present in groups.items():
-                mn, started = (0, False) if on is None else _next_mode(m, on, n_on)
-                if mn < 0 or not present:
-                    continue
-                extra = start_W if started else 0.0
-                key = (on, mn, extra)  # (the search's; a start's penalty only adds to its cost)
-                if key not in found:
-                    target = core.boundary_targets(line[k + 1, mn], cost[k + 1, mn], grid, J_next[mn], edge)
-                    if target is None:
-                        found[key] = None
-                    else:
-                        xb, c, _ = model.boundary_state(target[0], k, sense, grid, on, extra)
-                        found[key] = (xb, c + float(target[1]) if math.isfinite(xb) else math.nan)
-                res = found[key]
-                if res is None:
-                    continue
-                reached = True
-                xb, cb = res[0], res[1] + (pen if started else 0.0)
-                if math.isnan(xb):
-                    continue
-                if best is None or sense * xb < sense * best[0] or (xb == best[0] and cb < best[1]):
-                    best = (xb, cb)
-            if not reached:
-                line[k, m] = line[k + 1, m]
-                continue
-            line[k, m], cost[k, m] = best if best is not None else (np.nan, np.nan)
 
 
 def _band(grid, lo, hi):

@@ -39,6 +39,8 @@ from models.physics.battery import (
     step_at,
 )
 
+from .core import boundary_target
+
 BIG = 1e200
 BIG_LIMIT = 1e100
 FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}  # no 'nnan'/'ninf': limits are compared
@@ -188,7 +190,7 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
 def _serial_twin(dispatcher, name: str):
     """The function of ``dispatcher`` compiled without threads, under its own ``name`` (so that
     its cache entry is not the threaded one's)."""
-    f = dispatcher.py_func
+    f = getattr(dispatcher, "py_func", dispatcher)  # (a plain function with NUMBA_DISABLE_JIT)
     g = types.FunctionType(f.__code__, f.__globals__, name, f.__defaults__, f.__closure__)
     g.__qualname__, g.__doc__, g.__module__ = name, f.__doc__, f.__module__
     return njit(cache=True, fastmath=FASTMATH)(g)
@@ -198,7 +200,7 @@ def _serial_twin(dispatcher, name: str):
 #: stages too small to pay for waking the other threads (:data:`PARALLEL_STAGE_CELLS`)
 stage_serial = _serial_twin(stage, "stage_serial")
 #: (SOC points x controls x engine modes) of a stage from which it runs on every thread
-PARALLEL_STAGE_CELLS = 100_000
+PARALLEL_STAGE_CELLS = 20_000  # (the two break even there on two cores: 0.12 s per NEDC either way)
 
 
 @njit(cache=True)
@@ -320,3 +322,77 @@ def boundary_state(target, sense, grid_lo, grid_hi, power, fuel, feasible, batte
         else:
             a, ha = x, hx
     return b, cb, jb
+
+
+@njit(cache=True)
+def boundary_lines(k, grid, lo, hi, cost_lo, cost_hi, J_next, power, fuel, feasible, on_row, n_on, pen, start_power,
+                   battery, dt):
+    """Boundary lines at sample ``k`` (in place in ``lo``, ``hi``, ``cost_lo``, ``cost_hi``,
+    each ``(n_steps + 1, n_modes)``), one pair per engine mode ``m``, from those at ``k + 1``
+    and the grid cost-to-go ``J_next`` there: as in :func:`ems.dp.core._boundary_step`, over
+    the controls allowed from ``m`` (``feasible``; ``power``, ``fuel``, ``on_row``: the
+    table's row), split by the mode each leads to (engine on or off): each group's extreme
+    move (:func:`boundary_state`) must reach the line of its next mode (or the grid's edge,
+    :func:`ems.dp.core.boundary_target`), a start from the off mode with the start energy
+    ``start_power`` on the bus and the start penalty ``pen`` in its cost. The line of ``m``
+    is the outermost of its groups' (the lowest for the lower line), with that group's cost;
+    a mode none of whose groups has a target keeps its line. Groups: every feasible control
+    without an engine state (one mode), else those that leave the engine off, then those
+    that run it."""
+    n_m = J_next.shape[0]
+    n_x = grid.size
+    groups = np.zeros((3, power.size), np.bool_)  # all, off, on
+    present = np.zeros(3, np.bool_)
+    for j in range(power.size):
+        groups[0, j] = feasible[j]
+        groups[1, j] = feasible[j] and not on_row[j]
+        groups[2, j] = feasible[j] and on_row[j]
+        for g in range(3):
+            present[g] = present[g] or groups[g, j]
+    started_power = power + start_power
+    g_first, g_last = (0, 1) if n_m == 1 else (1, 3)
+    for side in range(2):
+        sense = 1.0 if side == 0 else -1.0
+        edge = 0 if side == 0 else n_x - 1
+        line = lo if side == 0 else hi
+        cost = cost_lo if side == 0 else cost_hi
+        # the searches, shared by the modes that need the same: (group, next mode, started)
+        status = np.zeros((3, n_m, 2), np.int64)  # 0 not yet, 1 no target, 2 found
+        found_x = np.zeros((3, n_m, 2))
+        found_c = np.zeros((3, n_m, 2))
+        for m in range(n_m):
+            has_best, reached = False, False
+            best_x, best_c = np.nan, np.nan
+            for g in range(g_first, g_last):
+                if n_m == 1:
+                    mn, started = 0, False
+                else:
+                    mn, started = _next_mode(m, g == 2, n_on)
+                if mn < 0 or not present[g]:
+                    continue
+                s_i = 1 if (started and start_power != 0.0) else 0
+                if status[g, mn, s_i] == 0:
+                    ok, target, c_target = boundary_target(line[k + 1, mn], cost[k + 1, mn], grid[edge],
+                                                           J_next[mn, edge])
+                    if not ok:
+                        status[g, mn, s_i] = 1
+                    else:
+                        xb, c, _ = boundary_state(target, sense, grid[0], grid[n_x - 1],
+                                                  started_power if s_i else power, fuel, groups[g], battery, dt)
+                        status[g, mn, s_i] = 2
+                        found_x[g, mn, s_i] = xb
+                        found_c[g, mn, s_i] = c + c_target if np.isfinite(xb) else np.nan
+                if status[g, mn, s_i] == 1:
+                    continue
+                reached = True
+                xb = found_x[g, mn, s_i]
+                cb = found_c[g, mn, s_i] + (pen if started else 0.0)
+                if xb != xb:
+                    continue
+                if not has_best or sense * xb < sense * best_x or (xb == best_x and cb < best_c):
+                    has_best, best_x, best_c = True, xb, cb
+            if not reached:
+                line[k, m] = line[k + 1, m]
+                continue
+            line[k, m] = best_x
+            cost[k, m] = best_c
