@@ -128,24 +128,36 @@ def extend_with_boundary(grid, values, lo, cost_lo, hi, cost_hi) -> np.ndarray:
     calling states outside ``[lo, hi]`` infeasible) is the boundary-line interpolation.
     Inactive boundaries (``-inf`` / ``+inf``) change nothing.
     """
-    out = np.array(values, dtype=float)
+    out = np.empty(np.shape(values))
+    extend_into(np.asarray(grid, dtype=float), np.asarray(values, dtype=float), float(lo), float(cost_lo), float(hi),
+                float(cost_hi), out)
+    return out
+
+
+@noalloc
+def extend_into(grid, values, lo, cost_lo, hi, cost_hi, out):
+    """:func:`extend_with_boundary` into ``out`` (compiled: dynamic programming's stages)."""
     n = grid.size
-    il = int(np.searchsorted(grid, lo, side="left")) if np.isfinite(lo) else 0  # first grid point >= lo
-    ih = int(np.searchsorted(grid, hi, side="right")) - 1 if np.isfinite(hi) else n - 1  # last <= hi
-    if np.isfinite(lo) and np.isfinite(hi) and il > ih:  # both boundaries inside one cell
+    for i in range(n):
+        out[i] = values[i]
+    lo_on, hi_on = math.isfinite(lo), math.isfinite(hi)
+    il = np.searchsorted(grid, lo, side="left") if lo_on else 0  # first grid point >= lo
+    ih = np.searchsorted(grid, hi, side="right") - 1 if hi_on else n - 1  # last <= hi
+    if lo_on and hi_on and il > ih:  # both boundaries inside one cell
         c = ih
         if 0 <= c < n - 1:
             slope = 0.0 if hi - lo < 1e-15 else (cost_hi - cost_lo) / (hi - lo)
             out[c] = cost_lo + slope * (grid[c] - lo)
             out[c + 1] = cost_lo + slope * (grid[c + 1] - lo)
-        return out
-    if np.isfinite(lo) and 0 < il < n and grid[il] > lo:
+        return
+    if lo_on and 0 < il < n and grid[il] > lo:
         b = values[il]
-        out[il - 1] = np.inf if not np.isfinite(b) else b + (cost_lo - b) * (grid[il] - grid[il - 1]) / (grid[il] - lo)
-    if np.isfinite(hi) and 0 <= ih < n - 1 and grid[ih] < hi:
+        out[il - 1] = (np.inf if not math.isfinite(b) else
+                       b + (cost_lo - b) * (grid[il] - grid[il - 1]) / (grid[il] - lo))
+    if hi_on and 0 <= ih < n - 1 and grid[ih] < hi:
         a = values[ih]
-        out[ih + 1] = np.inf if not np.isfinite(a) else a + (cost_hi - a) * (grid[ih + 1] - grid[ih]) / (hi - grid[ih])
-    return out
+        out[ih + 1] = (np.inf if not math.isfinite(a) else
+                       a + (cost_hi - a) * (grid[ih + 1] - grid[ih]) / (hi - grid[ih]))
 
 
 def interp_boundary(xq, grid, values, lo, cost_lo, hi, cost_hi) -> np.ndarray:

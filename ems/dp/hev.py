@@ -351,7 +351,7 @@ def _final_boundary(grid, window):
 
 
 def _backward_numba(problem, table, grid, n_on, pen, boundary, start) -> DPTables:
-    from .kernels import BIG, BIG_LIMIT, PARALLEL_STAGE_CELLS, boundary_lines, stage, stage_serial
+    from .kernels import PARALLEL_STAGE_CELLS, backward
 
     b = problem.vehicle.battery
     n, n_x = problem.n_steps, grid.size
@@ -373,51 +373,17 @@ def _backward_numba(problem, table, grid, n_on, pen, boundary, start) -> DPTable
                             np.full((n + 1, n_m), np.nan), np.full((n + 1, n_m), np.nan))
         bnd.lo[n], bnd.hi[n] = _final_boundary(grid, (lo, hi))
         bnd.cost_lo[n] = bnd.cost_hi[n] = 0.0
-    x0, inv_dx = float(grid[0]), float((n_x - 1) / (grid[-1] - grid[0]))
     ext = np.empty((n + 1, n_m, n_x))
-    J_out = np.empty((n_m, n_x))
     n_blocks = 4 * max(1, numba.get_num_threads())  # a few blocks per thread: the work per SOC point varies
     threads = numba.get_num_threads() > 1 and n_x * table.n_controls * n_m >= PARALLEL_STAGE_CELLS
-    kernel = stage if threads else stage_serial
-    cells = 0
-    for k in range(n - 1, -1, -1):
-        J_next = ext[k + 1]
-        start_k = 0.0 if start is None else float(start[k])
-        if bnd is not None:
-            l1, h1 = bnd.lo[k + 1], bnd.hi[k + 1]
-            for m in range(n_m):
-                J_next[m] = core.extend_with_boundary(grid, J[k + 1, m], l1[m], bnd.cost_lo[k + 1, m], h1[m],
-                                                      bnd.cost_hi[k + 1, m])
-            # the lines at k: only states between them can reach the final window
-            boundary_lines(k, grid, bnd.lo, bnd.hi, bnd.cost_lo, bnd.cost_hi, J[k + 1], power[k], fuel[k],
-                           feasible[k], on[k], max(n_on, 1), float(pen[k]), start_k, b.record, float(table.dt_s[k]))
-            i_first, i_last = _band(grid, bnd.lo[k], bnd.hi[k])
-        else:
-            l1, h1 = np.full(n_m, -np.inf), np.full(n_m, np.inf)
-            J_next[:] = J[k + 1]
-            i_first, i_last = 0, n_x - 1
-        np.copyto(J_next, BIG, where=~np.isfinite(J_next))
-        cells += kernel(J_out, J_next, grid, ocv, rd, rc, power[k], fuel[k], feasible[k], on[k], float(table.dt_s[k]),
-                       b.record, np.maximum(l1, -1e300), np.minimum(h1, 1e300), x0, inv_dx, max(n_on, 1), float(pen[k]),
-                       start_k, i_first, i_last, n_blocks)
-        J[k] = np.where(J_out >= BIG_LIMIT, np.inf, J_out)
+    no_lines = np.zeros((1, n_m))
+    lines = (bnd.lo, bnd.hi, bnd.cost_lo, bnd.cost_hi) if bnd is not None else (no_lines,) * 4
+    cells = backward(J, ext, *lines, bnd is not None, grid, ocv, rd, rc, power, fuel, feasible, on,
+                     np.ascontiguousarray(table.dt_s, dtype=float), b.record, max(n_on, 1),
+                     np.ascontiguousarray(pen, dtype=float),
+                     np.zeros(n) if start is None else np.ascontiguousarray(start, dtype=float), threads, n_blocks)
     return DPTables(table=table, soc_grid=grid, cost_to_go=J, boundary=bnd, n_on=n_on, start_penalty_g=pen,
                     cells=int(cells), extended=ext)
-
-
-def _band(grid, lo, hi):
-    """Index range of the grid points within ``[lo, hi]`` (all where a line is inactive or
-    unknown; an empty range where nothing reaches); with lines per engine mode, their
-    union."""
-    pairs = [(a, b) for a, b in zip(np.atleast_1d(lo).tolist(), np.atleast_1d(hi).tolist())
-             if not (math.isnan(a) or math.isnan(b))]
-    if not pairs:
-        return 0, -1
-    lo, hi = min(a for a, _ in pairs), max(b for _, b in pairs)
-    tol = 1e-12
-    i_first = int(np.searchsorted(grid, lo - tol, side="left")) if np.isfinite(lo) else 0
-    i_last = int(np.searchsorted(grid, hi + tol, side="right")) - 1 if np.isfinite(hi) else grid.size - 1
-    return i_first, i_last
 
 
 def _backward_numpy(problem, table, grid, n_on, pen, boundary, start=None) -> DPTables:

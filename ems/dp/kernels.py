@@ -28,7 +28,7 @@ import types
 import numpy as np
 from numba import prange
 
-from models.jit import njit
+from models.jit import njit, noalloc
 from models.physics.battery import (
     at_soc,
     current_window,
@@ -39,7 +39,7 @@ from models.physics.battery import (
     step_at,
 )
 
-from .core import boundary_target
+from .core import boundary_target, extend_into
 
 BIG = 1e200
 BIG_LIMIT = 1e100
@@ -396,3 +396,73 @@ def boundary_lines(k, grid, lo, hi, cost_lo, cost_hi, J_next, power, fuel, feasi
                 continue
             line[k, m] = best_x
             cost[k, m] = best_c
+
+
+@noalloc
+def band(grid, lo, hi):
+    """Index range ``(first, last)`` of the grid points within ``[lo[m], hi[m]]`` (the lines of
+    the engine modes at one sample), their union over the modes; all where a line is
+    inactive, an empty range where no mode's lines are known (NaN: nothing reaches)."""
+    tol = 1e-12
+    any_pair = False
+    a, b = np.inf, -np.inf
+    for m in range(lo.size):
+        if lo[m] != lo[m] or hi[m] != hi[m]:
+            continue
+        any_pair = True
+        a, b = min(a, lo[m]), max(b, hi[m])
+    if not any_pair:
+        return 0, -1
+    first = np.searchsorted(grid, a - tol, side="left") if np.isfinite(a) else 0
+    last = np.searchsorted(grid, b + tol, side="right") - 1 if np.isfinite(b) else grid.size - 1
+    return first, last
+
+
+@njit(cache=True)
+def backward(J, ext, lo, hi, cost_lo, cost_hi, lines, grid, ocv, r_dis, r_chg, power, fuel, feasible, engine_on, dt,
+             battery, n_on, pen, start, threaded, n_blocks):
+    """The backward recursion (module docstring) over every stage ``k = n - 1 .. 0``, in place:
+    ``J[k]`` (``(n + 1, n_modes, n_x)``, ``J[n]`` given, ``inf`` where infeasible) from
+    ``J[k + 1]`` by :func:`stage` (``threaded``) or :func:`stage_serial`, with the boundary
+    lines (``lines``: ``lo``, ``hi``, ``cost_lo``, ``cost_hi``, ``(n + 1, n_modes)``, given at
+    ``n``, found at each ``k`` by :func:`boundary_lines`) and ``ext[k + 1]`` the cost-to-go
+    extended by them (:func:`ems.dp.core.extend_with_boundary`, ``BIG`` for ``inf``).
+    ``power``, ``fuel``, ``feasible``, ``engine_on`` are the control table's rows, ``pen``
+    and ``start`` the start penalty [g] and the start's bus power [W] per step. Returns the
+    cells evaluated."""
+    n = power.shape[0]
+    n_m, n_x = J.shape[1], J.shape[2]
+    x0 = grid[0]
+    inv_dx = (n_x - 1) / (grid[n_x - 1] - grid[0])
+    J_out = np.empty((n_m, n_x))
+    l1 = np.empty(n_m)
+    h1 = np.empty(n_m)
+    cells = 0
+    for k in range(n - 1, -1, -1):
+        J_next = ext[k + 1]
+        if lines:
+            for m in range(n_m):
+                extend_into(grid, J[k + 1, m], lo[k + 1, m], cost_lo[k + 1, m], hi[k + 1, m], cost_hi[k + 1, m],
+                            J_next[m])
+                l1[m], h1[m] = max(lo[k + 1, m], -1e300), min(hi[k + 1, m], 1e300)
+            # the lines at k: only states between them can reach the final window
+            boundary_lines(k, grid, lo, hi, cost_lo, cost_hi, J[k + 1], power[k], fuel[k], feasible[k],
+                           engine_on[k], n_on, pen[k], start[k], battery, dt[k])
+            i_first, i_last = band(grid, lo[k], hi[k])
+        else:
+            for m in range(n_m):
+                for i in range(n_x):
+                    J_next[m, i] = J[k + 1, m, i]
+                l1[m], h1[m] = -1e300, 1e300
+            i_first, i_last = 0, n_x - 1
+        for m in range(n_m):
+            for i in range(n_x):
+                if not np.isfinite(J_next[m, i]):
+                    J_next[m, i] = BIG
+        args = (J_out, J_next, grid, ocv, r_dis, r_chg, power[k], fuel[k], feasible[k], engine_on[k], dt[k], battery,
+                l1, h1, x0, inv_dx, n_on, pen[k], start[k], i_first, i_last, n_blocks)
+        cells += stage(*args) if threaded else stage_serial(*args)
+        for m in range(n_m):
+            for i in range(n_x):
+                J[k, m, i] = np.inf if J_out[m, i] >= BIG_LIMIT else J_out[m, i]
+    return cells
