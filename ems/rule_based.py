@@ -111,7 +111,8 @@ class RulePolicy(abc.ABC):
         ca, cb, cp = (np.array(x) for x in self._cand)
         rec = self.pt.record
         n_c, width = ca.size, table_width(rec)
-        tabs = (np.zeros((n_c, width)), np.zeros((n_c, width), np.int64), np.zeros((n_c, width), np.bool_))
+        tabs = (np.zeros((n_c, width)), np.zeros((n_c, width), np.int64), np.zeros((n_c, width), np.bool_),
+                np.zeros(n_c, np.bool_))
         K.prepare(rec, ca, 0, n_c, tabs)
         return rec, self.battery.record, int(self.control_mode), ca, cb, cp, int(self.grid.size), tabs
 

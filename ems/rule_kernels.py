@@ -128,18 +128,23 @@ def _eval(rec, mode, ca, cb, j, w, t, gear, tabs, rows, have):
     """Candidate ``j``'s operating point into ``rows[j]`` (once per step: ``have``), with its
     candidate tables ``tabs`` (:func:`prepare`)."""
     if not have[j]:
-        fuel, order, ok = tabs
+        fuel, order, ok, ready = tabs
+        if not ready[j]:
+            prepare_point(rec, ca[j], fuel[j], order[j], ok[j])
+            ready[j] = True
         prepared_point(rec, mode, w, t, ca[j], cb[j], gear, fuel[j], order[j], ok[j], rows[j])
         have[j] = True
 
 
 @noalloc
 def prepare(rec, ca, j0, j1, tabs):
-    """The candidate tables of candidates ``j0..j1-1``
-    (:func:`models.physics.evaluate.prepare_point`)."""
-    fuel, order, ok = tabs
+    """The candidate tables ``tabs`` (``fuel``, ``order``, ``ok``,
+    :func:`models.physics.evaluate.prepare_point`, and ``ready``: whether they are filled) of
+    candidates ``j0..j1-1``."""
+    fuel, order, ok, ready = tabs
     for j in range(j0, j1):
         prepare_point(rec, ca[j], fuel[j], order[j], ok[j])
+        ready[j] = True
 
 
 @noalloc
@@ -176,9 +181,9 @@ def crossing(power, bus, flags, n):
 @njit  # the power split's operating point allocates its candidate tables
 def engine_alone(rec, cp, n_grid, rows, w, t, gear, tmp, p_max):
     """The engine-alone power [W] at this step: :func:`crossing` of the grid's bus power
-    (``rows``, every grid column evaluated, powers ``cp``), then one secant step on the exact
-    model (``tmp``: a row buffer) inside that bracket; ``inf`` where no feasible column
-    reaches zero."""
+    (``rows``, the first ``n_grid`` grid columns evaluated, powers ``cp``), then one secant
+    step on the exact model (``tmp``: a row buffer) inside that bracket; ``inf`` where no
+    feasible column reaches zero."""
     x, pa, fa, pb, fb, bracketed = crossing(cp, rows[:, O_BUS], rows[:, O_FLAGS], n_grid)
     p1 = x if np.isfinite(x) else p_max
     operating_point(rec, 0, w, t, p1, 0.0, gear, tmp)
@@ -199,15 +204,19 @@ def engine_alone(rec, cp, n_grid, rows, w, t, gear, tmp, p_max):
 def _mode_candidates(par, st, rec, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w, t, gear):
     """The mode rules' own candidates at this step: the engine-alone power (:func:`engine_alone`,
     into ``st[1]``), the charge power, the assist power (columns ``n_grid..n_grid + 2``)."""
+    n = n_grid  # the grid up to its first feasible column at or below zero bus power: all the crossing reads
     for j in range(n_grid):
         _eval(rec, mode, ca, cb, j, w, t, gear, tabs, rows, have)
-    alone = engine_alone(rec, cp, n_grid, rows, w, t, gear, tmp, par[6])
+        if rows[j, O_FLAGS] == 0 and rows[j, O_BUS] <= 0:
+            n = j + 1
+            break
+    alone = engine_alone(rec, cp, n, rows, w, t, gear, tmp, par[6])
     st[1] = alone
     col_alone = alone if np.isfinite(alone) else par[6]
     ca[n_grid], ca[n_grid + 1], ca[n_grid + 2] = col_alone, min(col_alone + par[5], par[6]), par[4]
     for k in range(3):
         cp[n_grid + k] = ca[n_grid + k]
-    prepare(rec, ca, n_grid, n_grid + 2, tabs)  # (the assist power is fixed: prepared once)
+    tabs[3][n_grid] = tabs[3][n_grid + 1] = False  # prepared where evaluated (the assist power is fixed)
 
 
 @njit  # the power split's operating point allocates its candidate tables
@@ -271,23 +280,27 @@ def step(kind, par, st, rec, battery, mode, ca, cb, cp, n_grid, tabs, rows, have
     # the request is infeasible: every candidate
     if not ready:
         _mode_candidates(par, st, rec, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w, t, gear)
-    best, best_d, best_p = -1, np.inf, np.inf
+    # the feasible one nearest to the request (then the lower power, then the first column):
+    # visited in that order, so that the first feasible one is it
+    order, dist = np.empty(n_c, np.int64), np.empty(n_c)
     for j in range(n_c):
+        dist[j] = abs(cp[j] - target)
+        a = j
+        while a > 0 and (dist[order[a - 1]] > dist[j] or (dist[order[a - 1]] == dist[j] and cp[order[a - 1]] > cp[j])):
+            order[a] = order[a - 1]
+            a -= 1
+        order[a] = j
+    for a in range(n_c):
+        j = order[a]
         _eval(rec, mode, ca, cb, j, w, t, gear, tabs, rows, have)
         if rows[j, O_FLAGS] != 0:
             continue
-        ok, _ = _battery_ok(battery, soc, v, r_dis, r_chg, rows[j, O_BUS] + (start if rows[j, O_ON] > 0 else 0.0), dt)
-        if not ok:
-            continue
-        d = abs(cp[j] - target)
-        if d < best_d or (d == best_d and cp[j] < best_p):
-            best, best_d, best_p = j, d, cp[j]
-    if best >= 0:
-        j = best
-        ok, nxt = _battery_ok(battery, soc, v, r_dis, r_chg, rows[j, O_BUS] + (start if rows[j, O_ON] > 0 else 0.0), dt)
-        res[0], res[1], res[2], res[3], res[4], res[5] = (ca[j], cb[j], nxt, LIMITED if target > 0 else FORCED, req,
-                                                          rows[j, O_ON])
-        return
+        ok, nxt = _battery_ok(battery, soc, v, r_dis, r_chg, rows[j, O_BUS] + (start if rows[j, O_ON] > 0 else 0.0),
+                              dt)
+        if ok:
+            res[0], res[1], res[2], res[3], res[4], res[5] = (ca[j], cb[j], nxt, LIMITED if target > 0 else FORCED,
+                                                              req, rows[j, O_ON])
+            return
     hi = max_discharge_power(battery, soc)
     lo = max_charge_power(battery, soc)
     j, best_v = -1, np.inf
