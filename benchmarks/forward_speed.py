@@ -5,7 +5,8 @@
 
 Per run: the best of ``--repeat`` closed-loop simulations (``ForwardModel.simulate`` with the
 strategy's controller; the backward solve, the controller's set-up and the first, compiling
-run excluded) and its ratio to the 1 s target of issue 4 (``x target`` < 1: faster). Timings
+run excluded) and its ratio to the 0.12 s target of issue 17 (10,000x real time on the NEDC;
+``x target`` < 1: faster; issue 4 asked for 1 s). Timings
 are noisy on a shared machine: compare numbers of one invocation, or of two commits run one
 after the other on a quiet machine.
 """
@@ -22,7 +23,7 @@ import ems  # noqa: E402
 import models  # noqa: E402
 from models.forward import ForwardModel  # noqa: E402
 
-TARGET_S = 1.0
+TARGET_S = 0.12
 
 
 def loop_time(problem, strat, repeat):
