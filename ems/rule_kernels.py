@@ -11,15 +11,18 @@ and torque, gear, ``dt``, vehicle speed, wheel power, the bus power of an engine
    operating point, :func:`models.physics.evaluate.operating_point`, and the battery step
    :func:`models.physics.battery.step_at` at ``s`` with the start energy's power on the bus
    where the candidate starts the engine); within every limit, it is taken;
-3. otherwise every candidate is evaluated and the feasible one whose power is nearest to
-   the request is taken (the lower power on equal distance; mode ``forced`` where the rule
-   asked for the engine off, ``limited`` otherwise); where none is feasible, the one with the
-   least battery-power violation among those the powertrain allows, else (more traction
-   asked than any candidate gives) the most engine power, else the request (mode
-   ``infeasible``).
+3. otherwise the feasible candidate whose power is nearest to the request is taken (the lower
+   power on equal distance, then the first column; mode ``forced`` where the rule asked for
+   the engine off, ``limited`` otherwise): the candidates are visited in that order and the
+   first feasible one is it; where none is feasible, the one with the least battery-power
+   violation among those the powertrain allows, else (more traction asked than any
+   candidate gives) the most engine power, else the request (mode ``infeasible``).
 
 Candidates are evaluated only when needed (step 3, or a rule that reads the grid), so a step
-whose request is feasible costs one operating point and one battery step.
+whose request is feasible costs one operating point and one battery step. Fixed candidates
+have their candidate tables (:func:`models.physics.evaluate.prepare_point`: the power
+split's engine speeds by fuel) filled once per run, the mode rules' per-step ones where
+they are evaluated.
 
 Candidates: ``n_grid`` grid columns (column 0: engine off) and the rule's own, each a control
 ``(a, b)`` of the policy's compiled control mode (engine or genset power ``a`` in mode 0; an
