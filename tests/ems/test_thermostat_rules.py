@@ -478,3 +478,17 @@ def test_more_traction_than_any_candidate_gives_takes_the_most_engine_power(name
     policy = ems.strategy(name).controller(p)
     u = policy(180.0, {"soc": 0.46, "engine_on": False, "speed_mps": v, "time_s": 180.0}, d)
     assert u["engine_power_W"] == pytest.approx(float(np.max(grid)))
+
+
+@pytest.mark.parametrize("strategy", STRATEGIES)
+def test_cycle_checked_after_a_run_with_an_infeasible_step(strategy, monkeypatch):
+    """A rule strategy checks the cycle only after a run with an infeasible step: the series
+    HEV cannot follow the WLTC 3b at t = 1540 s (as DP and ECMS report before they start);
+    a run whose every step is feasible has shown the cycle can be followed, unchecked."""
+    p = ems.Problem(vehicle="series_hev", cycle="WLTC3b", soc_init=0.6)
+    res = STRATEGIES[strategy]().solve(p)
+    assert res.status == "cycle_infeasible" and "at t = 1540 s" in res.message and not res.success
+    calls = []
+    monkeypatch.setattr(ems.Problem, "check", lambda self: calls.append(self))
+    ok = STRATEGIES[strategy]().solve(problem("prius", "ECE"))
+    assert ok.success and calls == []
