@@ -81,11 +81,25 @@ class ControlTable:
         (:func:`models.topologies.base.parent_columns`)."""
         return parent_columns(self.controls, INNER_CHOICES)
 
-    @property
+    @functools.cached_property
     def skip_flags(self) -> np.ndarray:
         """``infeasible`` with :data:`REPEATED` set where a column repeats an earlier one of its
-        step (:attr:`distinct`): what a loop over the controls may skip (ECMS)."""
-        return np.where(self.distinct, self.infeasible, self.infeasible | REPEATED)
+        step (:attr:`distinct`): what a loop over the controls may skip (ECMS); read-only."""
+        out = np.where(self.distinct, self.infeasible, self.infeasible | REPEATED)
+        out.flags.writeable = False
+        return out
+
+    @functools.cached_property
+    def kernel_inputs(self) -> tuple:
+        """``(fuel_g, bus_power_W, skip_flags, engine_on)`` as contiguous writeable copies,
+        made once per table: what the compiled ECMS loops read (one compiled signature for
+        every table; the loops do not write into them)."""
+        return (np.array(self.fuel_g, dtype=float), np.array(self.bus_power_W, dtype=float),
+                np.array(self.skip_flags, dtype=np.int64), np.array(self.engine_on, dtype=np.bool_))
+
+    def __getstate__(self):  # the derived arrays are rebuilt on demand, not pickled
+        return {k: v for k, v in self.__dict__.items() if k not in ("distinct", "parents", "skip_flags",
+                                                                     "kernel_inputs")}
 
     def control(self, j) -> dict:
         """Control values of column(s) ``j``."""

@@ -261,10 +261,7 @@ def run_table(problem, table, policy: EcmsPolicy) -> BackwardRun:
     lanes = np.shape(policy.last_s)
     n = table.fuel_g.shape[0]
     dt = np.array(table.dt_s, dtype=float)
-    fuel = np.array(table.fuel_g, dtype=float)  # writable contiguous copies: one compiled signature
-    bus = np.array(table.bus_power_W, dtype=float)
-    inf = np.array(table.skip_flags, dtype=np.int64)  # repeated columns skipped like infeasible ones
-    engine_on = np.array(table.engine_on, dtype=np.bool_)
+    fuel, bus, inf, engine_on = table.kernel_inputs  # repeated columns skipped like infeasible ones
     start_W = np.array(problem.start_power_W, dtype=float)
     m = policy.model
     start_g = np.where(problem.starts_from_rest, m.start_fuel_g, 0.0)  # per step: only a start from rest
