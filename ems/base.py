@@ -87,17 +87,19 @@ class Strategy(abc.ABC):
         if not isinstance(problem, Problem):
             raise TypeError(f"solve() takes an ems.Problem, got {type(problem).__name__}")
         t0 = time.perf_counter()
-        if not self.checks_by_running:
+
+        def cycle_infeasible():
             try:
                 problem.check()
             except CycleInfeasibleError as e:
                 return self._result(problem, Plan(None, "cycle_infeasible", str(e)), t0)
+            return None
+
+        if not self.checks_by_running and (bad := cycle_infeasible()) is not None:
+            return bad
         res = self._result(problem, self._solve(problem), t0)
-        if self.checks_by_running and not res.success:
-            try:  # a step the run could not make feasible: can the vehicle follow the cycle at all?
-                problem.check()
-            except CycleInfeasibleError as e:
-                return self._result(problem, Plan(None, "cycle_infeasible", str(e)), t0)
+        if self.checks_by_running and not res.success:  # can the vehicle follow the cycle at all?
+            return cycle_infeasible() or res
         return res
 
     @abc.abstractmethod

@@ -151,8 +151,9 @@ def pool_threads() -> int:
     return min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1, 8)
 
 
-if env_threads() is not None:
-    set_threads(env_threads())
+_ENV_THREADS = env_threads()  # (checked at import: a bad value stops it, naming the variable)
+if _ENV_THREADS is not None:
+    set_threads(_ENV_THREADS)
 
 
 def _is_toolbox_file(py_file: str) -> bool:

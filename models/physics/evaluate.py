@@ -12,7 +12,7 @@ serve every registered topology.
 """
 from numba.extending import overload
 
-from ..jit import njit, noalloc, point_loop
+from ..jit import noalloc, point_loop
 from . import conventional, parallel, power_split, series
 from .driveline import book_brake_share, brake_split
 
@@ -125,11 +125,19 @@ def row(rec, w_wheel, t_wheel, gear, powers, out):
         operating_point(rec, 0, w_wheel, t_wheel, powers[j], 0.0, gear, out[j])
 
 
-@njit  # the power split's least-cost search allocates its candidate tables
-def decision_row(rec, mode, w_wheel, t_wheel, a, b, gear, share, parent, out):
-    """Every column ``j`` of a decision grid at one step into ``out[j]``: :func:`operating_point`
-    at ``a[j]``, ``b[j]``, ``gear[j]`` with the friction brakes taking the share ``share[j]``
-    of a braking wheel torque (:func:`.driveline.brake_split`; the wheel power stays
+@noalloc
+def prepare_rows(rec, a, fuel, order, ok):
+    """:func:`prepare_point` for each control of ``a`` into row ``j`` of the tables."""
+    for j in range(a.size):
+        prepare_point(rec, a[j], fuel[j], order[j], ok[j])
+
+
+@noalloc
+def decision_row(rec, mode, w_wheel, t_wheel, a, b, gear, share, parent, index, fuel, order, ok, out):
+    """Every column ``j`` of a decision grid at one step into ``out[j]``: :func:`prepared_point`
+    at ``a[j]``, ``b[j]``, ``gear[j]`` with the candidate tables of row ``index[j]`` (those of
+    ``a[j]``, :func:`prepare_rows`) and the friction brakes taking the share ``share[j]`` of a
+    braking wheel torque (:func:`.driveline.brake_split`; the wheel power stays
     ``t_wheel w_wheel``, the brakes' part is added to the friction-brake power). Where the
     wheels do not brake a share column repeats its column at share 0, ``parent[j]`` (an
     earlier one): copied."""
@@ -139,5 +147,6 @@ def decision_row(rec, mode, w_wheel, t_wheel, a, b, gear, share, parent, out):
                 out[j, c] = out[parent[j], c]
             continue
         t, extra = brake_split(t_wheel, w_wheel, share[j])
-        operating_point(rec, mode, w_wheel, t, a[j], b[j], gear[j], out[j])
+        i = index[j]
+        prepared_point(rec, mode, w_wheel, t, a[j], b[j], gear[j], fuel[i], order[i], ok[i], out[j])
         book_brake_share(out[j], t_wheel, w_wheel, extra)

@@ -16,7 +16,7 @@ import numpy as np
 from ..jit import njit, noalloc, point_loop
 from . import engine as E
 from . import machine as M
-from .driveline import book_brake_share, brake_power, brake_split, stage_in, stage_out
+from .driveline import brake_power, stage_in, stage_out
 from .limits import (
     BRAKE_RTOL,
     CONTROL_RANGE,
@@ -278,27 +278,3 @@ def points_tabled(ps, w_wheel, t_wheel, power_index, powers, s, fuel, order, ok,
             least_cost_point(ps, w_wheel[k], t_wheel[k], powers[j], fuel[j], order[j], ok[j], weight, out[k])
         else:
             operating_point(ps, w_wheel[k], t_wheel[k], powers[j], cand[0], np.nan, out[k])
-
-
-@noalloc
-def decision_row_tabled(ps, w_wheel, t_wheel, power_index, powers, s, share, parent, fuel, order, ok, out):
-    """Every column ``j`` of a decision grid at one step into ``out[j]``: engine power
-    ``powers[power_index[j]]`` at the least-cost speed of equivalence factor ``s[j]``, the
-    friction brakes taking the share ``share[j]`` of a braking wheel torque
-    (:func:`.driveline.brake_split`), with the candidate tables of :func:`candidate_tables`
-    for ``powers`` (:func:`.evaluate.decision_row` without re-sorting the candidates; a share
-    column where the wheels do not brake copies its column at share 0, ``parent[j]``)."""
-    cand = ps.speed_candidates
-    for j in range(power_index.size):
-        if share[j] != 0 and not t_wheel < 0 and parent[j] < j:  # not braking: the share changes nothing
-            for c in range(out.shape[1]):
-                out[j, c] = out[parent[j], c]
-            continue
-        t, extra = brake_split(t_wheel, w_wheel, share[j])
-        i = power_index[j]
-        if powers[i] > 0:
-            least_cost_point(ps, w_wheel, t, powers[i], fuel[i], order[i], ok[i],
-                             equivalence_weight(ps.engine.lhv, s[j]), out[j])
-        else:
-            operating_point(ps, w_wheel, t, powers[i], cand[0], np.nan, out[j])
-        book_brake_share(out[j], t_wheel, w_wheel, extra)

@@ -544,10 +544,26 @@ class Powertrain(abc.ABC):
                           for x, d in ((a, float), (b, float), (g, np.int64), (share, float)))
         if np.any(~((share >= 0) & (share <= 1))):
             brake_split(0.0, 0.0, share)  # raises, naming the control
+        index, tabs = self._decision_tables(a)
         out = np.empty((n, N_OUT))
         kernels.decision_row(self.record, int(mode), float(w_wheel), float(t_wheel), a, b, g, share,
-                             self.brake_parents(grid), out)
+                             self.brake_parents(grid), index, *tabs, out)
         return out
+
+    def _decision_tables(self, a):
+        """Per column, the row of its control ``a`` (flat) in the candidate tables of ``a``'s
+        distinct values (:func:`models.physics.evaluate.prepare_rows`), kept for the last
+        control values (a policy's fixed decision grid)."""
+        cached = getattr(self, "_decision_tabs", None)
+        if cached is None or not np.array_equal(cached[0], a):
+            values, index = np.unique(a, return_inverse=True)
+            width = kernels.table_width(self.record)
+            tabs = (np.zeros((values.size, width)), np.zeros((values.size, width), np.int64),
+                    np.zeros((values.size, width), np.bool_))
+            kernels.prepare_rows(self.record, values, *tabs)
+            cached = (a.copy(), np.ascontiguousarray(index, dtype=np.int64), tabs)
+            self._decision_tabs = cached
+        return cached[1], cached[2]
 
     def brake_parents(self, grid: dict) -> np.ndarray:
         """Per column of a decision grid, its column at brake share 0 (:func:`parent_columns`;

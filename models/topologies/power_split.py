@@ -45,7 +45,7 @@ from ..physics import power_split as physics
 from ..physics.point import MODE_EQUIVALENT, N_OUT
 from ..physics.power_split import PowerSplitRecord
 from ..physics.vector import flat, record_array
-from .base import BRAKE_SHARE, Powertrain, operation_from_rows, speed_equivalence_grid
+from .base import Powertrain, operation_from_rows, speed_equivalence_grid
 
 
 class PowerSplit(Powertrain):
@@ -74,7 +74,6 @@ class PowerSplit(Powertrain):
         # no feasible operating point draws less than this from the bus [W]
         self._bus_floor_W = self.aux_elec_W - _shaft_power_bound_W(self.generator) - _shaft_power_bound_W(self.motor)
         self._tables = None  # least-fuel candidate tables of the last row's powers
-        self._row_tables = None  # the same for the last decision row's grid
         self._n_speed = n_speed
 
     def with_speed_candidates(self, n: int) -> PowerSplit:
@@ -122,6 +121,7 @@ class PowerSplit(Powertrain):
                 raise KeyError(f"{self.kind} powertrain: give engine_speed_rad_s or speed_equivalence, not both")
             return 1, p, controls["engine_speed_rad_s"], 0
         if "speed_equivalence" in controls:
+            _check_equivalence(controls["speed_equivalence"])
             return MODE_EQUIVALENT, p, controls["speed_equivalence"], 0
         return 0, p, 0.0, 0
 
@@ -148,7 +148,6 @@ class PowerSplit(Powertrain):
         if mode == 1:
             return super()._evaluate(step, controls)
         s = np.asarray(b, dtype=float) if mode == MODE_EQUIVALENT else np.zeros(())
-        _check_equivalence(s)
         w, t, p, s = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (w, t, p, s)))
         powers, index = np.unique(flat(p), return_inverse=True)
         tabs = self._candidate_tables(powers)
@@ -173,27 +172,6 @@ class PowerSplit(Powertrain):
             self._tables = (powers.copy(),) + self._candidate_tables(powers)
         out = np.empty((powers.size, N_OUT))
         physics.row(self.record, float(w_wheel), float(t_wheel), powers, *self._tables[1:], out)
-        return out
-
-    def decision_row(self, w_wheel: float, t_wheel: float, gear: int, grid: dict) -> np.ndarray:
-        """:meth:`Powertrain.decision_row`, with the candidate tables of the grid's powers
-        kept for the next call with the same grid (a policy's fixed decision grid)."""
-        if "engine_speed_rad_s" in grid:
-            return super().decision_row(w_wheel, t_wheel, gear, grid)
-        p = grid["engine_power_W"]
-        if self._row_tables is None or self._row_tables[0] is not p:
-            powers, index = np.unique(p, return_inverse=True)
-            self._row_tables = (p, powers, flat(index, np.int64)) + self._candidate_tables(powers)
-        _, powers, index, *tabs = self._row_tables
-        n = index.size
-        s = flat(np.broadcast_to(grid.get("speed_equivalence", 0.0), (n,)))
-        share = flat(np.broadcast_to(grid.get(BRAKE_SHARE, 0.0), (n,)))
-        _check_equivalence(s)
-        if np.any(~((share >= 0) & (share <= 1))):
-            return super().decision_row(w_wheel, t_wheel, gear, grid)  # raises, naming the control
-        out = np.empty((n, N_OUT))
-        physics.decision_row_tabled(self.record, float(w_wheel), float(t_wheel), index, powers, s, share,
-                                    self.brake_parents(grid), *tabs, out)
         return out
 
 
