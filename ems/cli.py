@@ -1,5 +1,5 @@
-"""The ``ems`` command line: ``ems run``, ``ems study``, ``ems report fuel-soc``, ``ems cycles``,
-``ems vehicles``, ``ems strategies`` (``ems --help``).
+"""The ``ems`` command line: ``ems run``, ``ems study``, ``ems report fuel-soc``, ``ems lab``,
+``ems cycles``, ``ems vehicles``, ``ems strategies`` (``ems --help``).
 
 Exit codes: 0 success, 1 no feasible result or a failed validation (``ems run``), 2 bad input
 (the message, one line, says what to fix).
@@ -207,6 +207,13 @@ def _write_timeseries(df, path: str) -> None:
     print(f"time series: {out}")
 
 
+def _lab(args) -> int:
+    from . import lab
+
+    lab.serve(port=args.port, host=args.host, open_browser=not args.no_browser)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ems",
                                 description="HEV energy management toolbox: drive cycles, vehicles, backward model.")
@@ -253,6 +260,13 @@ def build_parser() -> argparse.ArgumentParser:
     fs.add_argument("--out", required=True, help="output directory (report.html, fuel_soc.csv, PNG)")
     fs.add_argument("--quiet", action="store_true", help="no progress bar")
     fs.set_defaults(func=_report)
+    lb = sub.add_parser("lab", help="start the teaching lab, a local web app, and open it in the browser",
+                        description="Pick a vehicle, a cycle and a strategy, run, look at the results, compare "
+                                    "runs, follow the lessons. Serves on this machine only; Ctrl+C stops it.")
+    lb.add_argument("--port", type=int, default=8050, help="the port to serve on (default 8050; 0: any free port)")
+    lb.add_argument("--host", default="127.0.0.1", help="the address to listen on (default 127.0.0.1, this machine)")
+    lb.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    lb.set_defaults(func=_lab)
     return p
 
 
