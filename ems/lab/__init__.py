@@ -48,7 +48,10 @@ def check_port(host: str, port: int) -> int:
 def serve(port: int = DEFAULT_PORT, host: str = "127.0.0.1", open_browser: bool = True) -> None:
     """Start the lab on ``host:port`` (checked first) and open it in the default browser;
     runs until interrupted (Ctrl+C)."""
+    import logging
+
     port = check_port(host, port)
+    logging.getLogger("werkzeug").setLevel(logging.WARNING)  # no line per request; errors still show
     app = create_app(warm_up=True)
     url = f"http://{host}:{port}/"
     print(f"hev-ems lab: {url}  (Ctrl+C stops it)", flush=True)

@@ -255,9 +255,14 @@ def build(lab: Lab) -> Dash:
                "SOC-corrected fuel with the best DP run of the same vehicle, cycle and initial SOC.", className="note"),
         dcc.Checklist(id="compare-runs", options=[], value=[], labelStyle={"display": "block", "fontSize": "13px"}),
         html.Div(id="compare-table"),
-        html.Div([dcc.Dropdown(id="download-run", options=[], placeholder="a run to download"),
+        html.Div([dcc.Dropdown(id="download-run", options=[], placeholder="a run to download",
+                               style={"minWidth": "380px"}),
+                  dcc.RadioItems(id="download-model", options=[{"label": " backward model", "value": "backward"},
+                                                               {"label": " forward model", "value": "forward"}],
+                                 value="backward", inline=True),
                   html.Button("Download its time series (CSV)", id="download", n_clicks=0)],
-                 style={"display": "flex", "gap": "8px", "maxWidth": "720px"}),
+                 style={"display": "flex", "gap": "12px", "alignItems": "center"}),
+        html.Div(id="download-msg", className="msg"),
         dcc.Download(id="download-csv"),
         dcc.Graph(id="fig-compare", figure=figures.empty("Runs compared", "tick two runs or more")),
         dcc.Graph(id="fig-compare-energy", figure=figures.empty("Energy flows")),
@@ -477,13 +482,17 @@ def build(lab: Lab) -> Dash:
                 figures.empty("Energy flows")
         return _table(lab.compare_table(ids)), figures.run_screens(runs), figures.energy_flows(runs)
 
-    @app.callback(Output("download-csv", "data"), Input("download", "n_clicks"), State("download-run", "value"),
-                  prevent_initial_call=True)
-    def download(_, run_id):
+    @app.callback(Output("download-csv", "data"), Output("download-msg", "children"), Input("download", "n_clicks"),
+                  State("download-run", "value"), State("download-model", "value"), prevent_initial_call=True)
+    def download(_, run_id, model):
         run = lab.runs.get(run_id)
         if run is None:
-            return no_update
-        name = f"run{run.id}_{run.strategy}_{run.vehicle}_{run.cycle}.csv"
-        return dcc.send_data_frame(run.download().to_csv, name, index=False)
+            return no_update, "pick a run to download"
+        try:
+            df = run.download(model)
+        except ValueError as e:
+            return no_update, str(e)
+        name = f"run{run.id}_{run.strategy}_{run.vehicle}_{run.cycle}_{model}.csv"
+        return dcc.send_data_frame(df.to_csv, name, index=False), ""
 
     return app

@@ -95,16 +95,14 @@ class LabRun:
             k["forward verdict"] = "passed" if self.forward.passed else "failed: " + "; ".join(self.forward.reasons)
         return k
 
-    def download(self) -> pd.DataFrame:
-        """The run's time series for download: the backward run, and the forward run's
-        columns prefixed ``forward `` when validated."""
-        ts = self.timeseries.copy()
-        if self.forward is not None and self.forward.run is not None:
-            f = self.forward.timeseries
-            for c in f.columns:
-                if c != "time [s]" and len(f) == len(ts):
-                    ts[f"forward {c}"] = f[c].to_numpy()
-        return ts
+    def download(self, model: str = "backward") -> pd.DataFrame:
+        """The run's time series for download: the backward run's (one row per cycle step)
+        or, for a validated run, the forward model's (one row per forward time step)."""
+        if model == "forward":
+            if self.forward is None or self.forward.run is None:
+                raise ValueError(f"run {self.label}: no forward run (tick 'validate on the forward model' and run)")
+            return self.forward.timeseries
+        return self.timeseries
 
 
 @dataclass
@@ -140,6 +138,7 @@ class Lab:
         self._ids = itertools.count(1)
         self._dp_rate = DP_CELLS_PER_S
         self._upload_dir = Path(upload_dir or tempfile.mkdtemp(prefix="ems-lab-"))
+        self._names: dict[str, str] = {}  # uploaded file's path -> the name the user gave it
         self.warming = False
 
     # -- inputs --------------------------------------------------------------------------
@@ -153,7 +152,18 @@ class Lab:
             tmp = path.with_suffix(path.suffix + ".part")
             tmp.write_bytes(data)
             tmp.replace(path)
+        self._names[str(path)] = str(filename)
         return str(path)
+
+    def _load(self, loader, source: str, *args):
+        """``loader(source, *args)``; an error about an uploaded file names the file as the
+        user named it, not the lab's copy."""
+        try:
+            return loader(source, *args)
+        except ValueError as e:
+            if source in self._names:
+                raise type(e)(str(e).replace(source, self._names[source])) from None
+            raise
 
     def vehicle(self, source: str, overrides: dict | None = None):
         """``models.load_vehicle(source, overrides)``, cached (a vehicle is immutable)."""
@@ -164,7 +174,7 @@ class Lab:
             if key in self._vehicles:
                 self._vehicles.move_to_end(key)
                 return self._vehicles[key]
-        v = models.load_vehicle(source, overrides=dict(overrides or {}) or None)
+        v = self._load(models.load_vehicle, source, dict(overrides or {}) or None)
         with self._lock:
             self._vehicles[key] = v
             while len(self._vehicles) > 24:
@@ -176,7 +186,7 @@ class Lab:
         import cycles
 
         if source not in self._cycles:
-            self._cycles[source] = cycles.load(source)
+            self._cycles[source] = self._load(cycles.load, source)
         return self._cycles[source]
 
     def problem(self, vehicle_source: str, overrides: dict, cycle_source: str, soc_init: float):
