@@ -11,6 +11,7 @@ CLI's message in the page and the lab goes on.
 from __future__ import annotations
 
 import ast
+import re
 
 import numpy as np
 from dash import ALL, Dash, Input, Output, State, ctx, dcc, html, no_update
@@ -341,6 +342,7 @@ def build(lab: Lab) -> Dash:
         return overrides_for(base, {i["key"]: v for i, v in zip(ids, values)})
 
     @app.callback(Output("vehicle-title", "children"), Output("overrides", "children"), Output("sketch", "srcDoc"),
+                  Output("sketch", "style"),
                   Output("vehicle-data", "children"), Output("fig-bsfc", "figure"), Output("fig-battery", "figure"),
                   Output("fig-motor", "figure"), Output("fig-generator", "figure"),
                   Output("vehicle-msg", "children", allow_duplicate=True),
@@ -351,7 +353,7 @@ def build(lab: Lab) -> Dash:
             ov = _overrides(source, ids, values) if any(v is not None for v in values) else {}
             v = lab.vehicle(source, ov)
         except ValueError as e:
-            return (no_update,) * 8 + (str(e),)
+            return (no_update,) * 9 + (str(e),)
         rows = [("topology", v.topology), ("mass [kg]", v.chassis.mass_kg),
                 ("CdA [m²]", v.chassis.drag_coefficient * v.chassis.frontal_area_m2),
                 ("engine", f"{v.engine.name}, {v.engine.max_power_W / 1e3:.1f} kW")]
@@ -366,13 +368,16 @@ def build(lab: Lab) -> Dash:
         data = html.Table([html.Tr([html.Th(k), html.Td(_fmt(k, x))]) for k, x in rows], className="t")
         ov_text = ("overrides: " + ", ".join(f"{k} = {x:g}" if isinstance(x, float) else f"{k} = {x}"
                                               for k, x in ov.items())) if ov else "no overrides: the vehicle as shipped"
-        svg = f"<html><body style='margin:0'>{topology_svg(v)}</body></html>"
+        svg = topology_svg(v)
+        height = int(re.search(r'height="(\d+)"', svg).group(1)) + 8
+        page = f"<html><body style='margin:0'>{svg}</body></html>"
         motor = figures.machine_map(v.motor, "Motor") if v.motor is not None else figures.empty("Motor", "no motor")
         gen = (figures.machine_map(v.generator, "Generator") if v.generator is not None
                else figures.empty("Generator", "no generator"))
         batt = figures.battery_curves(v.battery) if v.battery is not None else figures.empty("Battery", "no battery")
         title = html.Div([html.H3(v.name), html.P(v.description, className="note")])
-        return title, ov_text, svg, data, figures.bsfc_map(v.engine), batt, motor, gen, ""
+        return (title, ov_text, page, {"border": "0", "width": "100%", "height": f"{height}px"}, data,
+                figures.bsfc_map(v.engine), batt, motor, gen, "")
 
     # -- cycle ------------------------------------------------------------------------------
     @app.callback(Output("fig-cycle", "figure"), Output("cycle-stats", "children"),
