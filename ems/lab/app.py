@@ -189,6 +189,9 @@ def _read_settings(strategy, s_ids, s_vals, a_ids, a_vals, b_ids, b_vals, t_ids,
     return {k: v for k, v in out.items() if not same(v, defaults[k])}
 
 
+_NO_FORWARD = figures.empty("Forward model: speed error", "tick 'validate on the forward model' and run")
+
+
 def build(lab: Lab) -> Dash:
     """The Dash app of ``lab``."""
     import cycles
@@ -232,8 +235,7 @@ def build(lab: Lab) -> Dash:
         html.Div(id="kpis", className="kpis"),
         dcc.Graph(id="fig-screens", figure=figures.empty("Run", "no run yet")),
         html.Div([dcc.Graph(id="fig-points", figure=figures.empty("Engine operating points")),
-                  dcc.Graph(id="fig-speed-error", figure=figures.empty(
-                      "Forward model: speed error", "tick 'validate on the forward model' and run"))],
+                  dcc.Graph(id="fig-speed-error", figure=_NO_FORWARD)],
                  className="grid2"),
         dcc.Graph(id="fig-energy", figure=figures.empty("Energy flows")),
     ], id="tab-results")
@@ -280,7 +282,7 @@ def build(lab: Lab) -> Dash:
         dcc.Interval(id="warm-poll", interval=2000, disabled=not lab.warming),
         dcc.Store(id="job"), dcc.Store(id="current-run"), dcc.Store(id="history", data=[]),
         dcc.Store(id="preset", data={}), dcc.Store(id="uploads", data={"vehicles": [], "cycles": []}),
-        dcc.Interval(id="poll", interval=200, disabled=True),
+        dcc.Interval(id="poll", interval=100, disabled=True),
         html.Div([side, html.Div([dcc.Tabs(id="tabs", value="results", children=[
             dcc.Tab(label=t.capitalize(), value=t, id=f"tab-button-{t}") for t in tabs]),
             results, vehicle_tab, cycle_tab, compare_tab, lessons_tab], className="content")], className="main"),
@@ -447,25 +449,28 @@ def build(lab: Lab) -> Dash:
         took = run.summary.get("computation_time [s]", 0.0)
         return 1, f"done: {run.label} in {took:.2f} s", True, run.id, [*history, run.id], ""
 
-    @app.callback(Output("run-title", "children"), Output("kpis", "children"), Output("fig-screens", "figure"),
-                  Output("fig-points", "figure"), Output("fig-energy", "figure"), Output("fig-speed-error", "figure"),
-                  Input("current-run", "data"), prevent_initial_call=True)
-    def show_run(run_id):
+    @app.callback(Output("run-title", "children"), Output("kpis", "children"), Input("current-run", "data"),
+                  prevent_initial_call=True)
+    def show_kpis(run_id):
         run = lab.runs.get(run_id)
         if run is None:
-            return (no_update,) * 6
-        k = run.kpis()
+            return no_update, no_update
         extra = {key: run.summary[key] for key in ("equivalence_factor", "soc_on [-]", "soc_off [-]")
                  if key in run.summary}
-        cards = [html.Div([html.Small(key), html.B(_fmt(key, v))], className="kpi",
-                          id=f"kpi-{i}") for i, (key, v) in enumerate({**k, **extra}.items())]
+        cards = [html.Div([html.Small(key), html.B(_fmt(key, v))], className="kpi")
+                 for key, v in {**run.kpis(), **extra}.items()]
         status = run.result.status + ("" if run.result.status == "ok" else f": {run.result.message}")
-        title = html.Div([html.H3(run.label), html.P(f"status: {status}", className="note")])
-        speed = (figures.speed_error([run]) if run.forward is not None else
-                 figures.empty("Forward model: speed error", "tick 'validate on the forward model' and run"))
+        return html.Div([html.H3(run.label), html.P(f"status: {status}", className="note")]), cards
+
+    @app.callback(Output("fig-screens", "figure"), Output("fig-points", "figure"), Output("fig-energy", "figure"),
+                  Output("fig-speed-error", "figure"), Input("current-run", "data"), prevent_initial_call=True)
+    def show_figures(run_id):  # a callback of its own: the numbers above are on the page before the figures
+        run = lab.runs.get(run_id)
+        if run is None:
+            return (no_update,) * 4
         engine = lab.vehicle(run.vehicle_key[0], dict(run.vehicle_key[1])).engine
-        return (title, cards, figures.run_screens([run]), figures.operating_points(engine, [run]),
-                figures.energy_flows([run]), speed)
+        speed = figures.speed_error([run]) if run.forward is not None else _NO_FORWARD
+        return figures.run_screens([run]), figures.operating_points(engine, [run]), figures.energy_flows([run]), speed
 
     # -- compare ----------------------------------------------------------------------------
     @app.callback(Output("compare-runs", "options"), Output("compare-runs", "value"), Output("download-run", "options"),
@@ -479,8 +484,10 @@ def build(lab: Lab) -> Dash:
             (history[-1] if history else None)
 
     @app.callback(Output("compare-table", "children"), Output("fig-compare", "figure"),
-                  Output("fig-compare-energy", "figure"), Input("compare-runs", "value"))
-    def compare(ids):
+                  Output("fig-compare-energy", "figure"), Input("compare-runs", "value"), Input("tabs", "value"))
+    def compare(ids, tab):
+        if tab != "compare":  # drawn when shown: a run on the results tab does not wait for it
+            return no_update, no_update, no_update
         runs = [lab.runs[i] for i in (ids or []) if i in lab.runs]
         if not runs:
             return html.P("no runs ticked", className="note"), figures.empty("Runs compared", "tick runs"), \

@@ -40,13 +40,42 @@ def empty(title: str, text: str = "no data") -> go.Figure:
 def bsfc_map(engine, points: dict | None = None, title: str = "") -> go.Figure:
     """BSFC [g/kWh] contours over speed [rpm] and torque [N m] below the full-load curve, the
     optimal operating line, and ``points`` ``{label: (speed_rad_s, torque_Nm, strategy)}``."""
+    fig = go.Figure(_engine_map(engine))
+    if title:
+        fig.update_layout(title_text=title)
+    if points:  # the contour labels cost the browser about a third of a second to place: hover shows the values
+        fig.update_traces(contours_showlabels=False, selector=dict(type="contour"))
+    for i, (label, (speed, torque, strategy)) in enumerate((points or {}).items()):
+        fig.add_trace(go.Scatter(x=np.asarray(speed) * RPM, y=torque, mode="markers", name=label,
+                                 marker=dict(size=5, color=strategy_color(strategy), opacity=0.6,
+                                             symbol=("circle-open", "x-thin-open", "diamond-open")[i % 3],
+                                             line=dict(width=1, color=strategy_color(strategy)))))
+    return fig
+
+
+_MAPS: dict = {}  # id(engine) -> (engine, figure dict); the engine is kept so that its id stays its own
+
+
+def _engine_map(engine) -> dict:
+    """The engine's map, full load and optimal line as a figure dict, made once per engine (an
+    engine is immutable, and every run's operating points are drawn on the same map)."""
+    hit = _MAPS.get(id(engine))
+    if hit is not None and hit[0] is engine:
+        return hit[1]
+    if len(_MAPS) > 32:
+        _MAPS.clear()
+    _MAPS[id(engine)] = (engine, _draw_engine_map(engine))
+    return _MAPS[id(engine)][1]
+
+
+def _draw_engine_map(engine) -> dict:
     e = engine
     w = np.linspace(e.min_speed_rad_s, e.max_speed_rad_s, 90)
     tq = np.linspace(1.0, float(np.max(e.max_torque_Nm)), 90)
     W, T = np.meshgrid(w, tq)
     b = np.where(T <= e.max_torque(W), e.bsfc(W, T), np.nan)
     best = float(np.nanmin(b))
-    fig = _fig(title or f"Engine {e.name}: BSFC [g/kWh] (best {best:.0f} g/kWh)", height=420)
+    fig = _fig(f"Engine {e.name}: BSFC [g/kWh] (best {best:.0f} g/kWh)", height=420)
     fig.add_trace(go.Contour(x=w * RPM, y=tq, z=np.minimum(b, 2.0 * best), colorscale="Viridis", reversescale=True,
                              contours=dict(start=np.ceil(best / 10) * 10, end=2.0 * best, size=10,
                                            showlabels=True, labelfont=dict(size=9, color="white")),
@@ -57,15 +86,10 @@ def bsfc_map(engine, points: dict | None = None, title: str = "") -> go.Figure:
     _, ws, ts, _ = e.optimal_operating_line()
     fig.add_trace(go.Scatter(x=ws * RPM, y=ts, mode="lines", line=dict(color="white", width=2, dash="dash"),
                              name="optimal operating line"))
-    for i, (label, (speed, torque, strategy)) in enumerate((points or {}).items()):
-        fig.add_trace(go.Scatter(x=np.asarray(speed) * RPM, y=torque, mode="markers", name=label,
-                                 marker=dict(size=5, color=strategy_color(strategy), opacity=0.6,
-                                             symbol=("circle-open", "x-thin-open", "diamond-open")[i % 3],
-                                             line=dict(width=1, color=strategy_color(strategy)))))
     fig.update_xaxes(title="engine speed [rpm]")
     fig.update_yaxes(title="engine torque [N m]", range=[0, float(np.max(e.max_torque_Nm)) * 1.05])
     fig.update_layout(legend=dict(orientation="h", y=-0.2))
-    return fig
+    return fig.to_dict()
 
 
 def machine_map(machine, title: str) -> go.Figure:
