@@ -86,6 +86,19 @@ def test_uploads_are_checked_by_name_and_content(tmp_path):
     assert np.max(c.speed_mps) * 3.6 == pytest.approx(30.0)
 
 
+def test_an_uploaded_vehicle_file_is_loaded_and_checked_as_a_file(tmp_path):
+    from pathlib import Path
+
+    text = (Path(models.__file__).parent / "data" / "vehicles" / "prius.toml").read_text()
+    mine = text.replace('name = "prius"', 'name = "my_prius"').replace("mass_kg = 1368.0", "mass_kg = 1500.0")
+    lab = Lab(upload_dir=tmp_path)
+    v = lab.vehicle(lab.upload(_data_url(mine), "my_prius.toml", (".toml",)))
+    assert (v.name, v.chassis.mass_kg, v.topology) == ("my_prius", 1500.0, "power_split")
+    bad = mine.replace("mass_kg = 1500.0", "mass_kg = 'heavy'")
+    with pytest.raises(ValueError, match="chassis.mass_kg = 'heavy' must be a finite number"):
+        lab.vehicle(lab.upload(_data_url(bad), "bad_prius.toml", (".toml",)))
+
+
 # -- runs ---------------------------------------------------------------------------------------
 def test_bad_input_is_refused_before_any_job_starts():
     lab = Lab()
