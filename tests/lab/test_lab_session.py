@@ -224,3 +224,42 @@ def test_the_cli_has_the_lab():
 
     args = build_parser().parse_args(["lab", "--port", "8123", "--no-browser"])
     assert (args.port, args.no_browser, args.host) == (8123, True, "127.0.0.1")
+
+
+def _controls(component, found=None):
+    """The settings controls of a Dash layout: ``{type: [(id, value), ...]}``."""
+    found = {"set-slider": [], "set-auto": [], "set-bool": [], "set-text": []} if found is None else found
+    cid = getattr(component, "id", None)
+    if isinstance(cid, dict) and cid.get("type") in found:
+        found[cid["type"]].append((cid, component.value))
+    children = getattr(component, "children", None)
+    for c in children if isinstance(children, (list, tuple)) else [children] if children is not None else []:
+        if hasattr(c, "to_plotly_json"):
+            _controls(c, found)
+    return found
+
+
+@pytest.mark.parametrize("name", ems.strategy_names())
+def test_a_settings_panel_left_alone_asks_for_the_defaults(name):
+    from dash import html
+
+    from ems.lab.app import SLIDERS, _read_settings, _settings_panel
+
+    def read(preset):
+        found = _controls(html.Div(_settings_panel(name, preset)))
+        args = [x for kind in ("set-slider", "set-auto", "set-bool", "set-text")
+                for x in ([i for i, _ in found[kind]], [v for _, v in found[kind]])]
+        return found, _read_settings(name, *args)
+
+    found, got = read(None)
+    assert got == {}
+    # every setting has its control
+    keys = {i["key"] for kind in found.values() for i, _ in kind}
+    assert keys == set(ems.strategy_class(name).defaults)
+    # a preset shows its value, and is read back as the setting
+    sliders = [i["key"] for i, _ in found["set-slider"]]
+    if sliders:
+        k = sliders[0]
+        lo, hi, step, _ = SLIDERS[k]
+        value = lo + step * round((hi - lo) / step / 3)
+        assert read({k: value})[1] == {k: pytest.approx(value)}
