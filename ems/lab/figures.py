@@ -56,9 +56,9 @@ def bsfc_map(engine, points: dict | None = None, title: str = "") -> go.Figure:
 _MAPS: dict = {}  # id(engine) -> (engine, figure dict); the engine is kept so that its id stays its own
 
 
-def _engine_map(engine) -> dict:
-    """The engine's map, full load and optimal line as a figure dict, made once per engine (an
-    engine is immutable, and every run's operating points are drawn on the same map)."""
+def _engine_map(engine) -> go.Figure:
+    """The engine's map, full load and optimal line, made once per engine (an engine is
+    immutable, and every run's operating points are drawn on the same map)."""
     hit = _MAPS.get(id(engine))
     if hit is not None and hit[0] is engine:
         return hit[1]
@@ -68,7 +68,7 @@ def _engine_map(engine) -> dict:
     return _MAPS[id(engine)][1]
 
 
-def _draw_engine_map(engine) -> dict:
+def _draw_engine_map(engine) -> go.Figure:
     e = engine
     w = np.linspace(e.min_speed_rad_s, e.max_speed_rad_s, 90)
     tq = np.linspace(1.0, float(np.max(e.max_torque_Nm)), 90)
@@ -89,7 +89,7 @@ def _draw_engine_map(engine) -> dict:
     fig.update_xaxes(title="engine speed [rpm]")
     fig.update_yaxes(title="engine torque [N m]", range=[0, float(np.max(e.max_torque_Nm)) * 1.05])
     fig.update_layout(legend=dict(orientation="h", y=-0.2))
-    return fig.to_dict()
+    return fig
 
 
 def machine_map(machine, title: str) -> go.Figure:
