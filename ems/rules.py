@@ -192,8 +192,10 @@ class _FollowerPolicy(RulePolicy):
 class RuleBased(RuleStrategy):
     """Rule-based mode logic per topology (see the module docstring for the rules).
 
-    Parameters
-    ----------
+    The settings of the other topology are ignored (series vs parallel / power split).
+
+    Settings
+    --------
     electric_speed_kmh : float
         Electric drive below this speed [km/h] (thesis section 6.1: 30 km/h).
     electric_power_fraction : float
@@ -217,8 +219,6 @@ class RuleBased(RuleStrategy):
         quarter of the SOC window).
     control_points : int
         Values of the control grid (for ``P_alone`` and the feasibility fallback; 21).
-
-    Settings of the other topology are ignored (series vs parallel / power split).
     """
 
     name = "rules"

@@ -258,8 +258,8 @@ class _ThermostatPolicy(RulePolicy):
 class Thermostat(RuleStrategy):
     """Thermostat SOC controller (see the module docstring for the rule and its sources).
 
-    Parameters
-    ----------
+    Settings
+    --------
     soc_on, soc_off : float or None
         Engine on below ``soc_on``, off above ``soc_off`` [-]; inside the battery's SOC
         window. None: a quarter of the window inside each edge (series_hev, insight 0.35 /

@@ -169,7 +169,7 @@ def run_screens(runs) -> go.Figure:
     rows = 4 if one else 3
     titles = ["speed [km/h]", "SOC [-]", "cumulative fuel [g]"] + (["power split [kW]"] if one else [])
     fig = make_subplots(rows=rows, cols=1, shared_xaxes=True, vertical_spacing=0.05, subplot_titles=titles)
-    _fig("Run" if one else "Runs compared", height=230 * rows, fig=fig)
+    _fig("" if one else "Runs compared", height=230 * rows, fig=fig)
     traces, at = [], []
 
     def add(row, **kw):

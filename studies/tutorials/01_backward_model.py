@@ -1,6 +1,21 @@
 # %% [markdown]
 # # Lesson 1: the backward (quasi-static) model
 #
+# **What you will learn**
+#
+# * how a drive cycle is loaded (`cycles.load`) and which road-load forces and energies it
+#   asks of a car (`models.road_load`), with the energy identity that closes them;
+# * how the backward model turns the cycle into a demand at the wheels
+#   (`Powertrain.demand`) and evaluates a whole grid of controls and SOC values in one call
+#   (`Powertrain.evaluate`): fuel rate, battery power, and the reasons a control is
+#   infeasible (`models.reasons`);
+# * how to read an engine's fuel map (BSFC) and its optimal operating line;
+# * how to evaluate a whole control trajectory (`models.evaluate_trajectory`) and check
+#   that its energy books close.
+#
+# *Before*: Python with numpy and matplotlib, and the forces on a moving car. No lesson
+# before this one; every later lesson builds on it.
+#
 # Every energy-management strategy in this toolbox (dynamic programming, ECMS, the
 # thermostat, the rules) asks one question over and over: *if the vehicle follows the drive
 # cycle exactly during this one interval, and the controller chooses u, how much fuel does
@@ -23,9 +38,11 @@
 # torque is > 0 when it motors, < 0 when it generates; the wheel force is > 0 when it
 # propels the car. SI units inside, units in every name (`mass_kg`, `"fuel_rate [g/s]"`).
 #
-# Run it as a script (`python studies/tutorials/01_backward_model.py`) or open it as a
-# notebook (the `# %%` lines are cell markers). Figures go to `$EMS_TUTORIAL_OUT`
-# (default `out/tutorials/01_backward_model`).
+# Run it as a script (`python studies/tutorials/01_backward_model.py`) or open the notebook
+# `studies/tutorials/01_backward_model.ipynb` (the same cells: Jupytext pairs the two files;
+# in the script the `# %%` lines are the cell markers). Figures are shown in a notebook and
+# written to `$EMS_TUTORIAL_OUT` (default `out/tutorials/01_backward_model`, relative to the
+# folder the script or the kernel runs in: start it from the repository root).
 
 # %%
 from collections import Counter

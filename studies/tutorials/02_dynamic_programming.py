@@ -1,6 +1,20 @@
 # %% [markdown]
 # # Lesson 2: dynamic programming, the global optimum
 #
+# **What you will learn**
+#
+# * Bellman's principle and the backward recursion of the cost-to-go, on a toy problem
+#   solved by the generic solver `ems.dp.solve` and checked against brute force;
+# * how to solve the HEV problem with `ems.DynamicProgramming` and read its result (fuel,
+#   SOC, engine starts, grid cells, computation time);
+# * what the cost-to-go and the boundary lines of the final-SOC constraint look like, and
+#   why the boundary lines are needed;
+# * what carrying the engine's on/off mode as a second state buys, and how the fuel
+#   converges as the SOC grid gets finer;
+# * that the same call solves another topology (the parallel HEV).
+#
+# *Before*: lesson 1 (the backward model).
+#
 # The energy-management problem over a whole drive cycle is an optimal control problem:
 #
 # $$\min_{u_0 \dots u_{N-1}} \sum_{k=0}^{N-1} \dot m_f(u_k, k)\,\Delta t

@@ -1,6 +1,19 @@
 # %% [markdown]
 # # Lesson 3: ECMS, the equivalence factor
 #
+# **What you will learn**
+#
+# * ECMS's equivalent fuel, and one decision made by hand from it;
+# * how the equivalence factor `s` sets the charge balance: a sweep of `s` (final SOC
+#   against `s`; fuel against SOC change, with DP as the lower envelope);
+# * how `ems.ECMS` tunes `s` to be charge-sustaining, and how close it comes to DP;
+# * how to read DP's own equivalence factor off the slope of its cost-to-go (Pontryagin's
+#   co-state);
+# * how the adaptive ECMS (`ems.AdaptiveECMS`) sets `s` causally from the measured SOC, and
+#   how `ems.run_policy` runs a causal policy step by step.
+#
+# *Before*: lessons 1 and 2.
+#
 # Dynamic programming (lesson 2) needs the whole cycle in advance. The **equivalent
 # consumption minimisation strategy** (ECMS, Paganelli et al. 2002) decides each second on
 # its own, by minimising an *equivalent* fuel that prices the battery energy in grams of

@@ -1,6 +1,17 @@
 # %% [markdown]
 # # Lesson 4: the thermostat, rule-based mode logic and SOC-corrected fuel
 #
+# **What you will learn**
+#
+# * how the thermostat's SOC hysteresis and the rule-based mode logic decide, and what
+#   their SOC trajectories look like against DP's;
+# * why runs that end at different states of charge cannot be compared on their raw fuel;
+# * how to correct them: the energy method, the regression method (`ems.soc_correction`)
+#   and, with no assumption at all, DP solved to the same final SOC; and where each
+#   correction can mislead.
+#
+# *Before*: lessons 1 and 2 (lesson 3 helps).
+#
 # Before DP and ECMS, and still in many production cars, energy management is a set of
 # **rules**: simple, causal, easy to calibrate and to certify. This lesson looks at the two
 # rule-based strategies of the toolbox, against the DP optimum of lesson 2, and at the

@@ -1,6 +1,16 @@
 # %% [markdown]
 # # Lesson 5: forward validation in closed loop
 #
+# **What you will learn**
+#
+# * how `ems.validate` runs a strategy's causal controller in closed loop on the forward
+#   dynamic model, with a driver following the cycle;
+# * how to read its verdict (speed band, fuel, final SOC) and its reasons;
+# * how to compare the backward prediction with the closed loop fairly (fuel at equal
+#   battery energy, with one efficiency for both) and check the forward energy books.
+#
+# *Before*: lessons 1 to 3 (lesson 4 for the SOC correction).
+#
 # Everything so far ran on the **backward** model: the car follows the cycle exactly, by
 # construction, and each second is a quasi-static snapshot. That is what makes DP and ECMS
 # fast, but it hides dynamics: a driver who cannot follow the trace perfectly, an engine
@@ -85,8 +95,10 @@ save(fig, "speed_tracking")
 #
 # ## 2. Backward against forward, for three strategies
 #
-# The tuned ECMS keeps its constant factor in the loop (tuned on the backward model);
-# the adaptive ECMS corrects its factor on the measured SOC; DP uses its cost-to-go.
+# The tuned ECMS starts from its factor tuned on the backward model and, by default,
+# corrects it in proportion to how far the measured SOC is from the SOC it planned (setting
+# `tracking_time_constant_s`, 200 s; `None` keeps `s` constant); the adaptive ECMS corrects
+# its factor with a PI law on the SOC error; DP uses its cost-to-go.
 
 # %%
 runs = {"dp": fwd_dp, "ecms": ems.validate(ems.ECMS(), problem), "aecms": ems.validate(ems.AdaptiveECMS(), problem)}
@@ -145,11 +157,13 @@ save(fig, "backward_vs_forward")
 #
 # * **speed**: a failure means the vehicle (or the strategy's torque) cannot follow the
 #   cycle: the backward model may have been optimistic about a limit;
-# * **fuel and SOC**: a constant-factor ECMS is an open-loop calibration: in the loop, small
-#   differences (the engine's lag and cranking, the driver's slightly different torque)
-#   change some decisions, and nothing pulls the SOC back, so it may drift away from the
-#   prediction. DP's cost-to-go and the adaptive ECMS's PI law are feedback on the SOC and
-#   correct for it. Compare the corrected fuel before concluding that a strategy burns
+# * **fuel and SOC**: a constant-factor ECMS (`tracking_time_constant_s=None`) is an
+#   open-loop calibration: in the loop, small differences (the engine's lag and cranking,
+#   the driver's slightly different torque) change some decisions, and nothing pulls the
+#   SOC back, so it may drift away from the prediction. The default ECMS controller pulls
+#   its SOC slowly back towards its plan (a proportional correction of `s`), DP's
+#   cost-to-go and the adaptive ECMS's PI law are feedback on the SOC; all three correct
+#   for it. Compare the corrected fuel before concluding that a strategy burns
 #   more or less in the loop;
 # * the **books**: a forward run whose energy books do not close would point to a bug in
 #   the model, not in the strategy.
