@@ -87,6 +87,11 @@ def _run(page, timeout_ms=180_000):
     page.click("#run")
     page.wait_for_function(f"document.querySelector('#status').innerText.includes('#{n} ')", timeout=timeout_ms)
     page.wait_for_function(f"document.querySelector('#run-title').innerText.includes('#{n} ')", timeout=10_000)
+    # the figures come in a callback of their own, after the KPIs: wait until the run's SOC is drawn
+    page.wait_for_function("""(run) => {
+        const g = document.querySelector('#fig-screens .js-plotly-plot');
+        return g && g._fullData && g._fullData.some(t => t.yaxis === 'y2' && String(t.name).startsWith(run));
+    }""", arg=f"#{n} ", timeout=30_000)
     return page.inner_text("#kpis")
 
 
