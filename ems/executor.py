@@ -78,6 +78,8 @@ def result_row(res, fwd, problem) -> dict:
            "CO2 [g/km]": s.get("CO2 [g/km]", np.nan), "soc_final [-]": s.get("soc_final [-]", np.nan),
            "fuel_soc_corrected [L/100km]": s.get("fuel_soc_corrected [L/100km]", np.nan),
            "engine_starts [-]": s.get("engine_starts [-]", np.nan),
+           "engine_on_time [s]": s.get("engine_on_time [s]", np.nan),
+           "battery_throughput [Ah]": s.get("battery_throughput [Ah]", np.nan),
            "vehicle_mass [kg]": veh.chassis.mass_kg,
            "battery_capacity [kWh]": veh.battery.energy_capacity_Wh / 1e3 if veh.battery is not None else np.nan,
            "computation_time [s]": res.computation_time_s, "message": res.message}

@@ -183,6 +183,17 @@ class Result:
         braking = np.asarray(op.wheel_power_W) < 0
         return float(np.sum(np.maximum(-np.asarray(op.bus_power_W), 0.0)[braking] * self.trajectory.dt_s[braking]))
 
+    @property
+    def battery_throughput_Ah(self) -> float:
+        """Charge throughput of the battery [Ah]: ``sum |I_k| dt_k / 3600``, discharge and charge
+        alike (the duty a battery's wear is usually counted in); 0 without a battery."""
+        if self.trajectory is None:
+            return float("nan")
+        current = getattr(self.trajectory.operation, "battery_current_A", None)
+        if not self.problem.has_battery or current is None:
+            return 0.0
+        return float(np.sum(np.abs(np.asarray(current, float)) * self.trajectory.dt_s)) / 3600.0
+
     def soc_corrected_fuel(self, efficiency: float | None = None) -> float:
         """Fuel [g] corrected to zero battery energy change (energy method, see
         :func:`ems.soc_correction.energy_corrected_fuel`)."""
@@ -239,6 +250,7 @@ class Result:
             "fuel_soc_corrected [L/100km]": self._per_100km(self.soc_corrected_fuel()) if ok else float("nan"),
             "engine_starts [-]": self.engine_starts, "engine_on_time [s]": self.engine_on_time_s,
             "start_fuel [g]": self.start_fuel_g, "regenerated_energy [kJ]": self.regenerated_energy_J / 1e3,
+            "battery_throughput [Ah]": self.battery_throughput_Ah,
             "energy_balance_residual [-]": self.energy().get("relative_residual", float("nan")),
             "computation_time [s]": self.computation_time_s,
         }

@@ -67,6 +67,19 @@ def test_kpis_against_hand_calculation(dp_prius):
 
 
 @pytest.mark.slow
+def test_battery_throughput_by_coulomb_counting(dp_prius):
+    r = dp_prius
+    b = r.problem.vehicle.battery
+    dsoc = np.diff(r.soc)
+    # dSOC = -I dt / (3600 Q) discharging, -eta_c I dt / (3600 Q) charging: the charge moved
+    # is Q sum|dSOC| on discharge and Q sum|dSOC| / eta_c on charge
+    expected = b.capacity_Ah * (np.sum(dsoc[dsoc < 0] * -1.0) + np.sum(dsoc[dsoc > 0]) / b.coulombic_efficiency)
+    assert r.battery_throughput_Ah == pytest.approx(expected, rel=1e-6)
+    assert r.summary()["battery_throughput [Ah]"] == r.battery_throughput_Ah
+    assert r.battery_throughput_Ah > b.capacity_Ah * abs(r.soc_change)  # a charge-sustaining run still cycles
+
+
+@pytest.mark.slow
 def test_timeseries_has_units_and_modes(dp_prius):
     df = dp_prius.timeseries
     assert len(df) == dp_prius.problem.n_steps
