@@ -8,7 +8,13 @@ A :class:`Problem` is what every strategy solves (``strategy.solve(problem) -> R
                 every component limit and the battery's SOC window at every step.
 
 The final window is ``soc_window`` when given, else ``soc_final +- soc_tolerance`` with
-``soc_final`` defaulting to ``soc_init`` (charge-sustaining). A vehicle without a battery
+``soc_final`` defaulting to ``soc_init`` (charge-sustaining).
+
+``electric_request`` is the driver's electric-mode button (:mod:`ems.electric`): where it
+is pressed, the engine stays off unless electric drive cannot give the demand. It is a
+constraint of the problem, so every strategy keeps it: DP and ECMS through their control
+table, the thermostat and the rules in their compiled step, and their controllers in closed
+loop. A vehicle without a battery
 (the conventional reference car) has nothing to sustain; its SOC conditions are ignored.
 
 Examples
@@ -48,6 +54,10 @@ class Problem:
         Final-SOC window [-]; replaces ``soc_final +- soc_tolerance``.
     soc_tolerance : float
         Half width of the final window around ``soc_final`` [-] (default 0.001).
+    electric_request : dict, optional
+        Where the driver asks for electric drive (:func:`ems.electric.requested_steps`):
+        ``{"time_s": [[t0, t1], ...]}``, ``{"distance_km": [[d0, d1], ...]}`` or
+        ``{"below_kmh": v}``.
     """
 
     vehicle: object
@@ -56,6 +66,7 @@ class Problem:
     soc_final: float | None = None
     soc_window: tuple | None = None
     soc_tolerance: float = 0.001
+    electric_request: dict | None = None
     _tables: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self):
@@ -72,6 +83,12 @@ class Problem:
         if self.soc_window is not None:
             object.__setattr__(self, "soc_window", tuple(float(s) for s in self.soc_window))
         self._check()
+        if self.electric_request is not None:
+            from .electric import requested_steps, reserve_soc
+
+            requested_steps(self.electric_request, self.cycle)  # checked before any work
+            if self.vehicle.battery is not None:
+                reserve_soc(self.electric_request, self.vehicle.battery)
 
     def _check(self):
         b = self.vehicle.battery
@@ -159,6 +176,38 @@ class Problem:
                 self.vehicle.powertrain.start_power_W(self.demand.steps, self.starts_from_rest), dtype=float)
         return self._tables["start_power"]
 
+    @property
+    def electric_steps(self) -> np.ndarray | None:
+        """Per interval, whether the driver's electric-mode button is pressed (None: never;
+        cached), see :func:`ems.electric.requested_steps`."""
+        if self.electric_request is None:
+            return None
+        if "electric" not in self._tables:
+            from .electric import requested_steps
+
+            self._tables["electric"] = requested_steps(self.electric_request, self.cycle)
+        return self._tables["electric"]
+
+    @property
+    def electric_reserve_soc(self) -> float:
+        """The SOC [-] below which a causal controller does not honour the button
+        (:func:`ems.electric.reserve_soc`; 0 without a request or a battery)."""
+        if self.electric_request is None or self.vehicle.battery is None:
+            return 0.0
+        from .electric import reserve_soc
+
+        return reserve_soc(self.electric_request, self.vehicle.battery)
+
+    def electric_requested_at(self, t: float, soc: float | None = None) -> bool:
+        """Whether the button is pressed in the interval that holds time ``t`` [s] (the
+        forward model's controllers ask by time) and, given the measured ``soc``, honoured
+        (at or above :attr:`electric_reserve_soc`)."""
+        steps = self.electric_steps
+        if steps is None or (soc is not None and soc < self.electric_reserve_soc):
+            return False
+        k = int(np.searchsorted(self.cycle.time_s, float(t) + 1e-9, side="right")) - 1
+        return bool(steps[min(max(k, 0), steps.size - 1)])
+
     def check(self) -> None:
         """Raise :class:`models.CycleInfeasibleError` where the vehicle cannot follow the cycle."""
         if "_checked" not in self._tables:
@@ -180,7 +229,8 @@ class Problem:
 
     def describe(self) -> str:
         lo, hi = self.final_window
-        return (f"{self.vehicle.name} on {self.cycle.name}, SOC {self.soc_init:.3f} -> [{lo:.3f}, {hi:.3f}]"
+        ev = "" if self.electric_request is None else f", electric request {self.electric_request}"
+        return (f"{self.vehicle.name} on {self.cycle.name}, SOC {self.soc_init:.3f} -> [{lo:.3f}, {hi:.3f}]{ev}"
                 if self.has_battery else f"{self.vehicle.name} on {self.cycle.name}")
 
     def __repr__(self) -> str:

@@ -139,7 +139,8 @@ class RulePolicy(abc.ABC):
         start = float(np.ravel(self.pt.start_power_W(demand))[0])
         K.step(self.rule, self._par, self._st, *self._step_args, w, tq, gear, float(np.asarray(demand.dt_s)),
                float(np.asarray(demand.speed_mps)), w * tq, start, float(state["soc"]),
-               bool(state.get("engine_on", False)), self._res)
+               bool(state.get("engine_on", False)), self.problem.electric_requested_at(t),
+               self.problem.electric_reserve_soc, self._res)
         self.engine_on = bool(self._res[5] > 0)
         self.last_mode = K.MODE_NAMES[int(self._res[3])]
         return self._controls(float(self._res[0]), float(self._res[1]))
@@ -151,14 +152,16 @@ class RulePolicy(abc.ABC):
         w, t, dt = f(steps.wheel_speed_rad_s), f(steps.wheel_torque_Nm), f(steps.dt_s)
         n = dt.size
         res, state = np.empty((n, K.N_RES)), np.empty((n, K.N_STATE))
+        ev = self.problem.electric_steps
         K.run(self.rule, self._par, *self._args(), w, t, f(steps.gear, np.int64), dt, f(steps.speed_mps), w * t,
-              f(self.problem.start_power_W), float(self.problem.soc_init), res, state)
+              f(self.problem.start_power_W), np.zeros(n, np.bool_) if ev is None else f(ev, np.bool_),
+              self.problem.electric_reserve_soc, float(self.problem.soc_init), res, state)
         names = np.array(K.MODE_NAMES, dtype=object)
         modes, requested = names[res[:, 3].astype(np.int64)], names[res[:, 4].astype(np.int64)]
         columns = {"mode_rule": modes, "mode_requested": requested, **self.state_columns(state),
                    **self.extra_columns(state)}
         info = {"control_points": self.control_points, **self.info()}
-        for name in ("forced", "limited", "infeasible"):
+        for name in ("forced", "limited", "infeasible") + (("electric_request",) if ev is not None else ()):
             info[f"steps_{name} [-]"] = int(np.count_nonzero(modes == name))
         return Plan(controls=self._controls(res[:, 0].copy(), res[:, 1].copy()), columns=columns, info=info,
                     message=self.message)

@@ -123,7 +123,7 @@ class ControlTable:
         dt = np.asarray(demand.steps.dt_s, dtype=float)
         base = _evaluate_rows(pt, demand, np.arange(n), grid, n_b)
         if not (decisions and problem.vehicle.battery is not None and grid):
-            return cls._frozen(grid, dt, base)
+            return cls._frozen(grid, dt, _electric_request(problem, base))
         full = with_brake_shares(grid)
         reps = full[BRAKE_SHARE].size // n_b
         out = {k: np.tile(v, (1, reps)) for k, v in base.items()}
@@ -133,13 +133,29 @@ class ControlTable:
             part = _evaluate_rows(pt, demand, braking, {k: v[cols] for k, v in full.items()}, n_b)
             for k, v in part.items():
                 out[k][braking, cols] = v
-        return cls._frozen(full, dt, out)
+        return cls._frozen(full, dt, _electric_request(problem, out))
 
     @classmethod
     def _frozen(cls, grid, dt, out) -> ControlTable:
         for v in out.values():
             v.flags.writeable = False
         return cls(controls=grid, dt_s=dt, **out)
+
+
+def _electric_request(problem, out: dict) -> dict:
+    """``out`` with the controls the driver's electric-mode button forbids flagged
+    :data:`ems.electric.ELECTRIC_REQUEST` in the steps where it is pressed
+    (:func:`ems.electric.forbidden` at the battery's table limits)."""
+    steps = problem.electric_steps
+    if steps is None or problem.vehicle.battery is None or not np.any(steps):
+        return out
+    from .electric import ELECTRIC_REQUEST, forbidden, table_limits
+
+    k = np.flatnonzero(steps)
+    ban = forbidden(out["engine_on"][k], out["infeasible"][k], out["bus_power_W"][k],
+                    *table_limits(problem.vehicle.battery))
+    out["infeasible"][k] = np.where(ban, out["infeasible"][k] | ELECTRIC_REQUEST, out["infeasible"][k])
+    return out
 
 
 def _evaluate_rows(pt, demand, steps, grid, n_u) -> dict:

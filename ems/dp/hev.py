@@ -47,6 +47,7 @@ from models.physics.point import O_BUS, O_FLAGS, O_FUEL, O_ON
 from models.settings import check_value
 
 from ..base import Plan, Strategy, check_setting, fixed_policy, no_control
+from ..electric import forbidden
 from ..errors import SettingsError
 from ..registry import register
 from . import core
@@ -320,6 +321,8 @@ class DPPolicy:
     def __call__(self, t, state, demand):
         k = int(np.clip(np.searchsorted(self.times, t + 1e-9, side="right") - 1, 0, self.times.size - 1))
         fuel, soc_next, feasible, engine_on, bus = self._evaluate(state, demand)
+        if self.problem.electric_requested_at(t, float(state["soc"])):  # the electric-mode button (at this SOC)
+            feasible = feasible & ~forbidden(engine_on, ~np.asarray(feasible), bus, np.inf, -np.inf)
         cost = self.tabs.lookahead(k, self.mode, soc_next, fuel, feasible, engine_on)
         if not np.any(np.isfinite(cost)):  # outside what the cost-to-go knows: back towards it
             cost = self.tabs.recovery(k, self.mode, soc_next, fuel, feasible, engine_on)
@@ -333,12 +336,14 @@ class DPPolicy:
 
 # -- backward passes -------------------------------------------------------------------
 def _boundary_model_numpy(problem, table):
-    """The same model with :meth:`models.Battery.step` (reference)."""
+    """The same model with :meth:`models.Battery.step` (reference); the electric-mode button's
+    bans hold from its reserve SOC up (:func:`_allowed_at`)."""
     b = problem.vehicle.battery
+    allowed, banned, reserve = _button(problem, table)
 
     def model(x, U, k):
         st = b.step(x, table.bus_power_W[k], table.dt_s[k])
-        bad = (table.infeasible[k] != 0) | ~st.feasible
+        bad = ~_allowed_at(k, x, allowed, banned, reserve) | ~st.feasible
         return st.soc_next, np.broadcast_to(table.fuel_g[k], bad.shape), bad
 
     return model
@@ -350,13 +355,34 @@ def _final_boundary(grid, window):
     return (lo if lo > grid[0] + 1e-15 else -np.inf), (hi if hi < grid[-1] - 1e-15 else np.inf)
 
 
+def _button(problem, table):
+    """``(allowed, banned, reserve)``: the table's controls allowed by the powertrain (the
+    electric-mode button's bans aside), those the button bans (:mod:`ems.electric`), and the
+    SOC from which it holds (``inf`` without a request: never)."""
+    from ..electric import ELECTRIC_REQUEST
+
+    inf = np.asarray(table.infeasible)
+    if problem.electric_steps is None:
+        return inf == 0, np.zeros(inf.shape, np.bool_), np.inf
+    return ((inf & ~np.int64(ELECTRIC_REQUEST)) == 0, (inf & np.int64(ELECTRIC_REQUEST)) != 0,
+            float(problem.electric_reserve_soc))
+
+
+def _allowed_at(k, soc, allowed, banned, reserve):
+    """The controls of step ``k`` allowed at the SOC ``soc`` (a scalar, or an array that
+    broadcasts against a row of controls): the button's bans hold from ``reserve`` up."""
+    return allowed[k] & ~(banned[k] & (np.asarray(soc) >= reserve))
+
+
 def _backward_numba(problem, table, grid, n_on, pen, boundary, start) -> DPTables:
     from .kernels import PARALLEL_STAGE_CELLS, backward
 
     b = problem.vehicle.battery
     n, n_x = problem.n_steps, grid.size
     n_m = 1 + n_on if n_on else 1
-    feasible = np.ascontiguousarray((table.infeasible == 0) & table.distinct)  # duplicates skipped
+    allowed, banned, reserve = _button(problem, table)
+    feasible = np.ascontiguousarray(allowed & table.distinct)  # duplicates skipped
+    banned = np.ascontiguousarray(banned & feasible)
     power = np.ascontiguousarray(table.bus_power_W)
     fuel = np.ascontiguousarray(table.fuel_g)
     on = np.ascontiguousarray(table.engine_on)
@@ -378,7 +404,7 @@ def _backward_numba(problem, table, grid, n_on, pen, boundary, start) -> DPTable
     threads = numba.get_num_threads() > 1 and n_x * table.n_controls * n_m >= PARALLEL_STAGE_CELLS
     no_lines = np.zeros((1, n_m))
     lines = (bnd.lo, bnd.hi, bnd.cost_lo, bnd.cost_hi) if bnd is not None else (no_lines,) * 4
-    cells = backward(J, ext, *lines, bnd is not None, grid, ocv, rd, rc, power, fuel, feasible, on,
+    cells = backward(J, ext, *lines, bnd is not None, grid, ocv, rd, rc, power, fuel, feasible, on, banned, reserve,
                      np.ascontiguousarray(table.dt_s, dtype=float), b.record, max(n_on, 1),
                      np.ascontiguousarray(pen, dtype=float),
                      np.zeros(n) if start is None else np.ascontiguousarray(start, dtype=float), threads, n_blocks)
@@ -407,6 +433,7 @@ def _backward_numpy(problem, table, grid, n_on, pen, boundary, start=None) -> DP
                             "(the generic two-state core has no boundary lines)")
     on = table.engine_on
     b = problem.vehicle.battery
+    button = _button(problem, table)
 
     def model2(x, u, k):
         soc, mode = x
@@ -415,7 +442,7 @@ def _backward_numpy(problem, table, grid, n_on, pen, boundary, start=None) -> DP
         m = np.rint(np.broadcast_to(mode, xn.shape)).astype(int)
         if start is not None and start[k] != 0:  # a start steps the battery with its energy on the bus
             st = b.step(soc, table.bus_power_W[k] + start[k], table.dt_s[k])
-            s_bad = (table.infeasible[k] != 0) | ~st.feasible
+            s_bad = ~_allowed_at(k, soc, *button) | ~st.feasible
             starting = on_k & (m == 0)
             xn = np.where(starting, st.soc_next, xn)
             bad = np.where(starting, s_bad, bad)
@@ -442,13 +469,15 @@ def _forward(problem, tabs: DPTables):
     mode, total = 0, 0.0
     lo, hi = problem.final_window
     step_costs = _compiled_lookahead(problem, tabs) if tabs.extended is not None else None
+    button = _button(problem, table)
     for k in range(n):
         if step_costs is not None:
             cost, soc_next = step_costs(k, mode, soc[k])
         else:
             start_k = tabs.start_power_W[k] if tabs.start_power_W is not None else 0.0
             st = b.step(soc[k], tabs.start_bus(mode, table.bus_power_W[k], table.engine_on[k], start_k), table.dt_s[k])
-            feasible = (table.infeasible[k] == 0) & ~st.power_infeasible & ~st.current_infeasible & ~st.soc_infeasible
+            feasible = (_allowed_at(k, soc[k], *button) & ~st.power_infeasible & ~st.current_infeasible
+                        & ~st.soc_infeasible)
             cost = tabs.lookahead(k, mode, st.soc_next, table.fuel_g[k], feasible, table.engine_on[k])
             soc_next = st.soc_next
         j = int(np.argmin(cost))
@@ -483,7 +512,7 @@ def _compiled_lookahead(problem, tabs: DPTables):
     from .kernels import BIG_LIMIT, point_costs
 
     b, table = problem.vehicle.battery, tabs.table
-    feasible = np.ascontiguousarray(table.infeasible == 0)
+    allowed, banned, reserve = _button(problem, table)
     grid = tabs.soc_grid
     x0, inv_dx = float(grid[0]), float((grid.size - 1) / (grid[-1] - grid[0]))
     bnd = tabs.boundary
@@ -496,7 +525,8 @@ def _compiled_lookahead(problem, tabs: DPTables):
     def costs(k, mode, soc):
         lo = np.maximum(bnd.lo[k + 1], -1e300) if bnd is not None else no_lo
         hi = np.minimum(bnd.hi[k + 1], 1e300) if bnd is not None else no_hi
-        c, xn = point_costs(float(soc), b.record, int(mode), table.bus_power_W[k], table.fuel_g[k], feasible[k],
+        ok = np.ascontiguousarray(_allowed_at(k, float(soc), allowed, banned, reserve))
+        c, xn = point_costs(float(soc), b.record, int(mode), table.bus_power_W[k], table.fuel_g[k], ok,
                             table.engine_on[k], tabs.extended[k + 1], float(table.dt_s[k]), lo, hi, x0, inv_dx, n_on,
                             float(tabs.start_penalty_g[k]), 0.0 if start is None else float(start[k]))
         return np.where(c >= BIG_LIMIT, np.inf, c), xn

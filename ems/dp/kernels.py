@@ -59,14 +59,16 @@ def _next_mode(m, on, n_on):
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
-def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_on, dt, battery, lo, hi, x0, inv_dx,
-          n_on, start_penalty, start_power, i_first, i_last, n_blocks):
+def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_on, banned, reserve, dt, battery, lo,
+          hi, x0, inv_dx, n_on, start_penalty, start_power, i_first, i_last, n_blocks):
     """One backward stage: fill ``J_out[m, i]`` from ``J_next[m, i]`` (both ``BIG`` where
     infeasible). ``power``, ``fuel``, ``feasible``, ``engine_on`` are the control table's
     row of this step; ``battery`` the battery's record (:class:`models.physics.battery.RintRecord`),
     ``ocv``, ``r_dis``, ``r_chg`` its tables at the grid's SOC values; ``lo``/``hi`` the
     boundary lines at the next sample, one per engine mode (or -/+inf): a transition must
-    land between the lines of the mode it leads to.
+    land between the lines of the mode it leads to. ``banned`` marks the controls the
+    driver's electric-mode button forbids at this step (:mod:`ems.electric`), from the SOC
+    points at or above ``reserve`` (below it the button gives way).
     Only grid points ``i_first..i_last`` are evaluated (the others are ``BIG``: outside the
     boundary lines of this sample nothing reaches the final window).
 
@@ -100,6 +102,7 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
     p_c = power[cols]
     f_c = fuel[cols]
     on_c = engine_on[cols]
+    ban_c = banned[cols]
     J_out[:, :] = BIG
     n_eval = max(0, i_last - i_first + 1)
     bs = (n_eval + n_blocks - 1) // n_blocks if n_eval > 0 else 1
@@ -122,6 +125,7 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
             rd = r_dis[i]
             rc = r_chg[i]
             i_lo, i_hi = current_window(battery, v, rd, rc)  # current limits and voltage window
+            held = x >= reserve  # the electric-mode button holds at this SOC
             for q in range(n_u):
                 p = p_c[q]
                 cur, deliverable = rint_current(v, rd if p > 0 else rc, p)
@@ -129,7 +133,7 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
                 t = (xn - x0) * inv_dx
                 tt[q] = min(max(t, 0.0), t_max)
                 xq[q] = xn
-                limit = (not deliverable) | (cur > i_hi) | (cur < i_lo)
+                limit = (not deliverable) | (cur > i_hi) | (cur < i_lo) | (ban_c[q] & held)
                 pen_b[q] = BIG if limit else 0.0  # the battery's limits (the lines per mode below)
                 pen[q] = BIG if limit | (xn < lo_lim[0]) | (xn > hi_lim[0]) else 0.0
             if n_m == 1:
@@ -151,7 +155,7 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
                     t = (xn - x0) * inv_dx
                     tt_s[q] = min(max(t, 0.0), t_max)
                     xq_s[q] = xn
-                    pen_s[q] = BIG if (not deliverable) | (cur > i_hi) | (cur < i_lo) else 0.0
+                    pen_s[q] = BIG if (not deliverable) | (cur > i_hi) | (cur < i_lo) | (ban_c[q] & held) else 0.0
             best[:] = BIG
             for q in range(n_u):
                 t = tt[q]
@@ -419,17 +423,18 @@ def band(grid, lo, hi):
 
 
 @njit(cache=True)
-def backward(J, ext, lo, hi, cost_lo, cost_hi, lines, grid, ocv, r_dis, r_chg, power, fuel, feasible, engine_on, dt,
-             battery, n_on, pen, start, threaded, n_blocks):
+def backward(J, ext, lo, hi, cost_lo, cost_hi, lines, grid, ocv, r_dis, r_chg, power, fuel, feasible, engine_on,
+             banned, reserve, dt, battery, n_on, pen, start, threaded, n_blocks):
     """The backward recursion (module docstring) over every stage ``k = n - 1 .. 0``, in place:
     ``J[k]`` (``(n + 1, n_modes, n_x)``, ``J[n]`` given, ``inf`` where infeasible) from
     ``J[k + 1]`` by :func:`stage` (``threaded``) or :func:`stage_serial`, with the boundary
     lines (``lines``: ``lo``, ``hi``, ``cost_lo``, ``cost_hi``, ``(n + 1, n_modes)``, given at
     ``n``, found at each ``k`` by :func:`boundary_lines`) and ``ext[k + 1]`` the cost-to-go
     extended by them (:func:`ems.dp.core.extend_with_boundary`, ``BIG`` for ``inf``).
-    ``power``, ``fuel``, ``feasible``, ``engine_on`` are the control table's rows, ``pen``
-    and ``start`` the start penalty [g] and the start's bus power [W] per step. Returns the
-    cells evaluated."""
+    ``power``, ``fuel``, ``feasible``, ``engine_on`` are the control table's rows, ``banned``
+    the electric-mode button's bans from the SOC ``reserve`` up (:func:`stage`; the boundary
+    lines ignore them, a wider band than the button allows), ``pen`` and ``start`` the start
+    penalty [g] and the start's bus power [W] per step. Returns the cells evaluated."""
     n = power.shape[0]
     n_m, n_x = J.shape[1], J.shape[2]
     x0 = grid[0]
@@ -459,8 +464,8 @@ def backward(J, ext, lo, hi, cost_lo, cost_hi, lines, grid, ocv, r_dis, r_chg, p
             for i in range(n_x):
                 if not np.isfinite(J_next[m, i]):
                     J_next[m, i] = BIG
-        args = (J_out, J_next, grid, ocv, r_dis, r_chg, power[k], fuel[k], feasible[k], engine_on[k], dt[k], battery,
-                l1, h1, x0, inv_dx, n_on, pen[k], start[k], i_first, i_last, n_blocks)
+        args = (J_out, J_next, grid, ocv, r_dis, r_chg, power[k], fuel[k], feasible[k], engine_on[k], banned[k],
+                reserve, dt[k], battery, l1, h1, x0, inv_dx, n_on, pen[k], start[k], i_first, i_last, n_blocks)
         cells += stage(*args) if threaded else stage_serial(*args)
         for m in range(n_m):
             for i in range(n_x):

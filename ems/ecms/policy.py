@@ -9,6 +9,7 @@ from models.jit import njit, noalloc
 from models.physics.point import O_BUS, O_FLAGS, O_FUEL, O_ON
 from models.physics.tables import interp
 
+from ..electric import electric_button, electric_relaxed
 from .decision import Decision, EcmsModel, decide, decide_lane, penalty
 
 #: the kinds of SOC reference of :class:`EcmsPolicy`
@@ -75,6 +76,7 @@ class EcmsPolicy:
                  s_min: float = 0.0, s_max: float = np.inf, soc_ref: float | None = None, regen=None,
                  soc_trajectory=None):
         self.powertrain = problem.vehicle.powertrain
+        self.problem = problem
         self.model = model
         self.grid = {k: np.asarray(v, dtype=float) for k, v in grid.items()}
         self.kp, self.ki = float(kp), float(ki)
@@ -155,6 +157,8 @@ class EcmsPolicy:
 
     def __call__(self, t, state, demand) -> dict:
         fuel, bus, inf, on = self._evaluate(demand)
+        if self.problem.electric_requested_at(t, float(state["soc"])):  # the electric-mode button
+            inf = electric_button(inf, on, bus, self.problem.vehicle.battery, float(state["soc"]))
         dt = float(demand.dt_s)
         was_on = bool(state.get("engine_on", False))
         rest, start = True, 0.0
@@ -195,10 +199,12 @@ class BackwardRun:
 
 
 @njit
-def _run_constant(fuel, bus, infeasible, engine_on, dt, start_W, soc0, s, lhv, target, half_window, k_p, start_g,
-                  battery, stored):
+def _run_constant(fuel, bus, infeasible, relaxed, reserve, engine_on, dt, start_W, soc0, s, lhv, target, half_window,
+                  k_p, start_g, battery, stored):
     """:func:`run_table` at constant factors ``s`` (one lane each), compiled: per lane and
-    step, :func:`~ems.ecms.decision.decide_lane` with ``w = s p(SOC) dt / LHV``."""
+    step, :func:`~ems.ecms.decision.decide_lane` with ``w = s p(SOC) dt / LHV`` on the row of
+    ``infeasible``, or of ``relaxed`` (the electric-mode button's bans lifted) where the SOC
+    is below the button's ``reserve``."""
     n, n_l = fuel.shape[0], s.size
     idx = np.empty((n, n_l), np.int64)
     soc = np.empty((n + 1, n_l))
@@ -211,7 +217,8 @@ def _run_constant(fuel, bus, infeasible, engine_on, dt, start_W, soc0, s, lhv, t
         for k in range(n):
             p = penalty(x, target, half_window, k_p)
             w = s[lane] * p * (dt[k] / lhv)
-            j, feasible, c, _, x = decide_lane(fuel[k], bus[k], infeasible[k], engine_on[k], x, was_on, start_g[k],
+            row = infeasible[k] if x >= reserve else relaxed[k]
+            j, feasible, c, _, x = decide_lane(fuel[k], bus[k], row, engine_on[k], x, was_on, start_g[k],
                                                start_W[k], w, dt[k], battery, half_window, stored)
             idx[k, lane], ok[k, lane], eq[k, lane], pen[k, lane] = j, feasible, c, p
             soc[k + 1, lane] = x
@@ -220,10 +227,11 @@ def _run_constant(fuel, bus, infeasible, engine_on, dt, start_W, soc0, s, lhv, t
 
 
 @njit
-def _run_pi(fuel, bus, infeasible, engine_on, dt, start_W, t, v, soc0, s0, kp, ki, s_min, s_max, kind, soc_ref, xs,
-            ys, lhv, target, half_window, k_p, start_g, battery, stored):
+def _run_pi(fuel, bus, infeasible, relaxed, reserve, engine_on, dt, start_W, t, v, soc0, s0, kp, ki, s_min, s_max, kind,
+            soc_ref, xs, ys, lhv, target, half_window, k_p, start_g, battery, stored):
     """:func:`run_table` with the PI law (one lane), compiled: per step the reference
-    (:func:`soc_reference`), the factor (:func:`pi_factor`) and the decision."""
+    (:func:`soc_reference`), the factor (:func:`pi_factor`) and the decision (on the rows
+    of ``infeasible`` or ``relaxed`` as :func:`_run_constant`)."""
     n = fuel.shape[0]
     idx = np.empty(n, np.int64)
     soc = np.empty(n + 1)
@@ -240,7 +248,8 @@ def _run_pi(fuel, bus, infeasible, engine_on, dt, start_W, t, v, soc0, s0, kp, k
         has_prev, t_prev, e_prev = True, t[k], e
         p = penalty(x, target, half_window, k_p)
         w = s * p * (dt[k] / lhv)
-        j, feasible, c, _, x = decide_lane(fuel[k], bus[k], infeasible[k], engine_on[k], x, was_on, start_g[k],
+        row = infeasible[k] if x >= reserve else relaxed[k]
+        j, feasible, c, _, x = decide_lane(fuel[k], bus[k], row, engine_on[k], x, was_on, start_g[k],
                                            start_W[k], w, dt[k], battery, half_window, stored)
         idx[k], ok[k], eq[k], pen[k], s_out[k], ref[k] = j, feasible, c, p, s, r
         soc[k + 1] = x
@@ -262,13 +271,15 @@ def run_table(problem, table, policy: EcmsPolicy) -> BackwardRun:
     n = table.fuel_g.shape[0]
     dt = np.array(table.dt_s, dtype=float)
     fuel, bus, inf, engine_on = table.kernel_inputs  # repeated columns skipped like infeasible ones
+    relaxed, reserve = electric_relaxed(problem, inf)
     start_W = np.array(problem.start_power_W, dtype=float)
     m = policy.model
     start_g = np.where(problem.starts_from_rest, m.start_fuel_g, 0.0)  # per step: only a start from rest
     common = (m.lhv_J_per_g, m.soc_target, m.soc_half_window, m.soc_penalty, start_g, m.battery.record, m.stored)
     if policy.constant:
         s_lanes = np.array(np.atleast_1d(policy.last_s), dtype=float)
-        out = _run_constant(fuel, bus, inf, engine_on, dt, start_W, float(problem.soc_init), s_lanes, *common)
+        out = _run_constant(fuel, bus, inf, relaxed, reserve, engine_on, dt, start_W, float(problem.soc_init), s_lanes,
+                            *common)
         idx, soc, eq, pen, ok = (a if lanes else a[:, 0] for a in out)
         s = np.broadcast_to(np.asarray(policy.last_s, dtype=float), (n,) + lanes).copy()
         return BackwardRun(idx, soc, s, eq, pen, ok, np.full(n, policy.last_reference))
@@ -276,7 +287,8 @@ def run_table(problem, table, policy: EcmsPolicy) -> BackwardRun:
     t = np.array(steps.time_s, dtype=float)
     v = np.array(steps.speed_mps, dtype=float)
     kind, xs, ys = policy._reference
-    idx, soc, s, eq, pen, ok, ref = _run_pi(fuel, bus, inf, engine_on, dt, start_W, t, v, float(problem.soc_init),
+    idx, soc, s, eq, pen, ok, ref = _run_pi(fuel, bus, inf, relaxed, reserve, engine_on, dt, start_W, t, v,
+                                            float(problem.soc_init),
                                             float(policy.s0), policy.kp, policy.ki, policy.s_min, policy.s_max,
                                             kind, policy.soc_ref, xs, ys, *common)
     policy.last_s, policy.last_reference = float(s[-1]), float(ref[-1])

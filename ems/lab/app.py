@@ -280,7 +280,7 @@ def build(lab: Lab) -> Dash:
                                                     "compare")], className="top"),
         html.Div(id="banner", className="banner"),
         dcc.Interval(id="warm-poll", interval=2000, disabled=not lab.warming),
-        dcc.Store(id="job"), dcc.Store(id="current-run"), dcc.Store(id="history", data=[]),
+        dcc.Store(id="job"), dcc.Store(id="current-run"), dcc.Store(id="history", data=[], storage_type="session"),
         dcc.Store(id="preset", data={}), dcc.Store(id="uploads", data={"vehicles": [], "cycles": []}),
         dcc.Interval(id="poll", interval=100, disabled=True),
         html.Div([side, html.Div([dcc.Tabs(id="tabs", value="results", children=[
