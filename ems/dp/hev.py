@@ -495,6 +495,9 @@ def _forward(problem, tabs: DPTables):
                 else:
                     reach = (f"; the window is reachable only from an initial SOC in "
                              f"[{max(lo0, tabs.soc_grid[0]):.4f}, {min(hi0, tabs.soc_grid[-1]):.4f}]")
+                    if problem.electric_request is not None:
+                        reach += (" if the electric-mode button's bans are left aside (its window may leave too "
+                                  "little time to put the charge back; a finer SOC grid resolves a tight one)")
             return None, soc, np.inf, (f"no feasible control at t = {float(problem.demand.steps.time_s[k]):g} s "
                                        f"(SOC {soc[k]:.4f}) that reaches the final SOC window [{lo:.4f}, {hi:.4f}]"
                                        f"{reach}")

@@ -217,6 +217,13 @@ def build(lab: Lab) -> Dash:
         html.Div(id="cycle-msg", className="msg"),
         html.H3("Initial SOC [-]"),
         dcc.Slider(id="soc-init", min=0.3, max=0.9, step=0.01, value=0.6, marks=None, allow_direct_input=True),
+        html.H3("Electric-mode button"),
+        html.Div([dcc.Input(id="ev-from", type="number", placeholder="from [s]", debounce=True,
+                            style={"width": "45%"}),
+                  dcc.Input(id="ev-to", type="number", placeholder="to [s]", debounce=True, style={"width": "45%"})],
+                 style={"display": "flex", "gap": "6px"}),
+        html.P("Pressed from .. to (empty: not pressed): the engine stays off there unless electric drive cannot "
+               "give the demand or the battery is at its reserve.", className="note"),
         html.H3("Strategy"),
         dcc.RadioItems(id="strategy", options=[{"label": f" {n}: {_summary_line(n)}", "value": n}
                                                for n in ems.strategy_names()], value="ecms",
@@ -401,14 +408,15 @@ def build(lab: Lab) -> Dash:
 
     @app.callback(Output("vehicle", "value", allow_duplicate=True), Output("cycle", "value", allow_duplicate=True),
                   Output("strategy", "value"), Output("preset", "data"), Output("validate", "value"),
-                  Output("tabs", "value"),
+                  Output("ev-from", "value"), Output("ev-to", "value"), Output("tabs", "value"),
                   Input({"type": "lesson", "index": ALL}, "n_clicks"), prevent_initial_call=True)
     def lesson(clicks):
         if not ctx.triggered_id or not any(clicks):
-            return (no_update,) * 6
+            return (no_update,) * 8
         s = LESSONS[ctx.triggered_id["index"]]["setup"]
+        ev = s.get("electric") or (None, None)
         return (s["vehicle"], s["cycle"], s["strategy"], {"strategy": s["strategy"], "settings": s["settings"]},
-                ["on"] if s.get("validate") else [], "lessons")
+                ["on"] if s.get("validate") else [], ev[0], ev[1], "lessons")
 
     # -- run --------------------------------------------------------------------------------
     @app.callback(Output("job", "data"), Output("poll", "disabled"), Output("run-msg", "children"),
@@ -416,17 +424,22 @@ def build(lab: Lab) -> Dash:
                   Input("run", "n_clicks"),
                   State("vehicle", "value"), State({"type": "param", "key": ALL}, "value"),
                   State({"type": "param", "key": ALL}, "id"), State("cycle", "value"), State("soc-init", "value"),
-                  State("strategy", "value"), State("validate", "value"),
+                  State("strategy", "value"), State("validate", "value"), State("ev-from", "value"),
+                  State("ev-to", "value"),
                   State({"type": "set-slider", "key": ALL}, "id"), State({"type": "set-slider", "key": ALL}, "value"),
                   State({"type": "set-auto", "key": ALL}, "id"), State({"type": "set-auto", "key": ALL}, "value"),
                   State({"type": "set-bool", "key": ALL}, "id"), State({"type": "set-bool", "key": ALL}, "value"),
                   State({"type": "set-text", "key": ALL}, "id"), State({"type": "set-text", "key": ALL}, "value"),
                   prevent_initial_call=True)
-    def start(_, source, pvals, pids, cycle, soc_init, strategy, validate, *settings):
+    def start(_, source, pvals, pids, cycle, soc_init, strategy, validate, ev_from, ev_to, *settings):
         try:
             ov = _overrides(source, pids, pvals) if any(v is not None for v in pvals) else {}
             sets = _read_settings(strategy, *settings)
-            job = lab.start(source, ov, cycle, strategy, sets, soc_init=float(soc_init), validate=bool(validate))
+            if (ev_from is None) != (ev_to is None):
+                raise ValueError("electric-mode button: give both 'from' and 'to' [s], or neither")
+            electric = None if ev_from is None else (ev_from, ev_to)
+            job = lab.start(source, ov, cycle, strategy, sets, soc_init=float(soc_init), validate=bool(validate),
+                            electric=electric)
         except ValueError as e:
             return no_update, True, str(e), ""
         return job.id, False, "", f"running {job.what} ..."

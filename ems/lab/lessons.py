@@ -105,4 +105,27 @@ forward model* ticked. Run it.
 3. Try the thermostat and DP with the same tick: which strategies validate?
 """,
     },
+    {
+        "title": "5. What does an electric-mode button cost?",
+        "setup": {"vehicle": "prius", "cycle": "UDDS", "strategy": "dp", "settings": {}, "electric": (0, 505)},
+        "text": """
+Many hybrids have an **EV button**: while it is pressed the engine stays off, unless the
+motor or the battery cannot give what the driver asks, or the battery runs low. Drivers press
+it in town. What does it cost over the whole trip?
+
+**Try it.** The button sets the Prius on the UDDS with DP and the electric-mode button
+pressed over the first 505 s (the FTP-75's transient phase). Run it; then empty the two
+button fields and run DP again without it.
+
+1. In *Compare*, the SOC-corrected fuel of both runs: the difference is the least any
+   strategy pays for the button (DP plans the charge the window needs).
+2. In the power split of the run with the button: where does the engine still run inside the
+   window, and why (more power than the motor gives, or the battery at its reserve)?
+3. Try ECMS and the thermostat with and without the button: does a causal controller pay more?
+
+**Why.** The energy driven electrically in the window does not come for free: the engine must
+put it back elsewhere, through the generator, the battery and the motor, each with its
+losses, and inside the window it cannot run where its efficiency would be best.
+""",
+    },
 )

@@ -73,6 +73,7 @@ class LabRun:
     result: object                       # ems.Result
     forward: object = None               # ems.ForwardResult when validated
     summary: dict = field(default_factory=dict)
+    electric: tuple | None = None        # the electric-mode button's window [s], or None
 
     @property
     def short(self) -> str:
@@ -189,17 +190,21 @@ class Lab:
             self._cycles[source] = self._load(cycles.load, source)
         return self._cycles[source]
 
-    def problem(self, vehicle_source: str, overrides: dict, cycle_source: str, soc_init: float):
-        """The problem (cached with its demand and control tables, which every strategy shares)."""
+    def problem(self, vehicle_source: str, overrides: dict, cycle_source: str, soc_init: float,
+                electric: tuple | None = None):
+        """The problem (cached with its demand and control tables, which every strategy shares);
+        ``electric``: the time window ``(t0, t1)`` [s] of the driver's electric-mode button
+        (:mod:`ems.electric`), or None."""
         import ems
 
-        key = (vehicle_source, tuple(sorted((overrides or {}).items())), cycle_source, float(soc_init))
+        electric = None if electric is None else (float(electric[0]), float(electric[1]))
+        key = (vehicle_source, tuple(sorted((overrides or {}).items())), cycle_source, float(soc_init), electric)
         with self._lock:
             if key in self._problems:
                 self._problems.move_to_end(key)
                 return self._problems[key], key[:2]
         p = ems.Problem(vehicle=self.vehicle(vehicle_source, overrides), cycle=self.cycle(cycle_source),
-                        soc_init=soc_init)
+                        soc_init=soc_init, electric_request=None if electric is None else {"time_s": [list(electric)]})
         with self._lock:
             self._problems[key] = p
             while len(self._problems) > 12:
@@ -208,14 +213,14 @@ class Lab:
 
     # -- runs ----------------------------------------------------------------------------
     def start(self, vehicle_source: str, overrides: dict, cycle_source: str, strategy: str, settings: dict,
-              soc_init: float = 0.6, validate: bool = False) -> Job:
+              soc_init: float = 0.6, validate: bool = False, electric: tuple | None = None) -> Job:
         """Check everything, then solve in a worker thread; returns the job to poll.
 
         Raises ``ValueError`` (the toolbox's message) for a bad vehicle, cycle, SOC or
         setting before any work starts."""
         import ems
 
-        problem, vkey = self.problem(vehicle_source, overrides, cycle_source, soc_init)
+        problem, vkey = self.problem(vehicle_source, overrides, cycle_source, soc_init, electric)
         strat = ems.strategy(strategy, **settings)  # SettingsError before the thread starts
         estimate = self._estimate(problem, strat)
         job = Job(id=next(self._ids), what=f"{strategy} on {problem.vehicle.name} / {problem.cycle.name}",
@@ -240,7 +245,7 @@ class Lab:
                 run = LabRun(id=job.id, label=self._label(job.id, strategy, settings, problem),
                              vehicle=problem.vehicle.name, vehicle_key=vkey, cycle=problem.cycle.name,
                              strategy=strategy, settings=dict(settings), soc_init=float(soc_init), result=res,
-                             forward=fwd, summary=summary)
+                             forward=fwd, summary=summary, electric=problem_electric(problem))
                 with self._lock:
                     self.runs[run.id] = run
                     while len(self.runs) > MAX_RUNS:
@@ -270,17 +275,20 @@ class Lab:
     @staticmethod
     def _label(n: int, strategy: str, settings: dict, problem) -> str:
         extra = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in settings.items())
-        return f"#{n} {strategy} · {problem.vehicle.name} · {problem.cycle.name}" + (f" ({extra})" if extra else "")
+        ev = problem_electric(problem)
+        button = "" if ev is None else f" · electric button {ev[0]:g}-{ev[1]:g} s"
+        return (f"#{n} {strategy} · {problem.vehicle.name} · {problem.cycle.name}{button}"
+                + (f" ({extra})" if extra else ""))
 
     def compare_table(self, ids) -> pd.DataFrame:
         """Fuel, SOC-corrected fuel and the gap to DP of runs ``ids`` (DP: the best DP run of
-        the same vehicle, overrides, cycle and initial SOC in the history)."""
+        the same vehicle, overrides, cycle, initial SOC and electric-mode button in the history)."""
         rows = []
         runs = [self.runs[i] for i in ids if i in self.runs]
         for r in runs:
             dps = [d.summary["fuel_soc_corrected [L/100km]"] for d in self.runs.values()
                    if d.strategy == "dp" and d.vehicle_key == r.vehicle_key and d.cycle == r.cycle
-                   and d.soc_init == r.soc_init]
+                   and d.soc_init == r.soc_init and d.electric == r.electric]
             fc = r.summary.get("fuel_soc_corrected [L/100km]", np.nan)
             best = min(dps) if dps else np.nan
             rows.append({"run": r.label, "strategy": r.strategy, "vehicle": r.vehicle, "cycle": r.cycle,
@@ -311,6 +319,12 @@ class Lab:
                 self.warming = False
 
         threading.Thread(target=work, daemon=True, name="ems-lab-warm-up").start()
+
+
+def problem_electric(problem) -> tuple | None:
+    """The electric-mode button's time window ``(t0, t1)`` [s] of a lab problem, or None."""
+    req = problem.electric_request
+    return None if req is None else tuple(float(x) for x in req["time_s"][0])
 
 
 def parameter_values(vehicle) -> dict:

@@ -263,3 +263,24 @@ def test_a_settings_panel_left_alone_asks_for_the_defaults(name):
         lo, hi, step, _ = SLIDERS[k]
         value = lo + step * round((hi - lo) / step / 3)
         assert read({k: value})[1] == {k: pytest.approx(value)}
+
+
+@pytest.mark.slow
+def test_the_electric_button_is_part_of_a_run_and_of_its_comparison():
+    lab = Lab()
+    with pytest.raises(ValueError, match="start < end"):
+        lab.start("prius", {}, "ECE", "thermostat", {}, electric=(100.0, 50.0))
+    assert lab.jobs == {}
+    dp = {"soc_points": 201, "control_points": 41}
+    jobs = [lab.start("prius", {}, "ECE", "dp", dp), lab.start("prius", {}, "ECE", "dp", dp, electric=(40.0, 120.0)),
+            lab.start("prius", {}, "ECE", "ecms", {}, electric=(40.0, 120.0))]
+    for j in jobs:
+        assert _wait(j).error is None, j.error
+    runs = [lab.runs[j.run_id] for j in jobs]
+    assert [r.electric for r in runs] == [None, (40.0, 120.0), (40.0, 120.0)]
+    assert "electric button 40-120 s" in runs[2].label
+    table = lab.compare_table([r.id for r in runs]).set_index("run")
+    fc = [r.summary["fuel_soc_corrected [L/100km]"] for r in runs]
+    # ECMS with the button is compared with DP with the button, not with DP without it
+    assert table.loc[runs[2].label, "above DP [%]"] == pytest.approx(100 * (fc[2] - fc[1]) / fc[1], rel=1e-12)
+    assert fc[1] >= fc[0] * (1 - 2e-3)  # the button is a constraint: it cannot save fuel
