@@ -11,6 +11,7 @@ CLI's message in the page and the lab goes on.
 from __future__ import annotations
 
 import ast
+import functools
 import re
 
 import numpy as np
@@ -308,33 +309,23 @@ def build(lab: Lab) -> Dash:
         return "", True
 
     # -- uploads ----------------------------------------------------------------------------
-    @app.callback(Output("vehicle", "options"), Output("vehicle", "value"), Output("vehicle-msg", "children"),
-                  Output("uploads", "data", allow_duplicate=True),
-                  Input("vehicle-upload", "contents"), State("vehicle-upload", "filename"), State("uploads", "data"),
-                  prevent_initial_call=True)
-    def vehicle_upload(contents, filename, uploads):
+    def uploaded(kind, suffix, load, shipped, contents, filename, uploads):
+        """A file dropped on an upload box, kept and loaded (checked as the CLI checks it): the
+        options with it, it chosen, no message, the uploads' store; or the message alone."""
         try:
-            path = lab.upload(contents, filename, (".toml",))
-            lab.vehicle(path)  # checked as the CLI checks it
+            path = lab.upload(contents, filename, (suffix,))
+            load(path)
         except ValueError as e:
-            return no_update, no_update, f"{e}", no_update
-        uploads = dict(uploads)
-        uploads["vehicles"] = [*uploads["vehicles"], {"label": f"{filename} (uploaded)", "value": path}]
-        return [*vehicles, *uploads["vehicles"]], path, "", uploads
+            return no_update, no_update, str(e), no_update
+        uploads = {**uploads, kind: [*uploads[kind], {"label": f"{filename} (uploaded)", "value": path}]}
+        return [*shipped, *uploads[kind]], path, "", uploads
 
-    @app.callback(Output("cycle", "options"), Output("cycle", "value"), Output("cycle-msg", "children"),
-                  Output("uploads", "data", allow_duplicate=True),
-                  Input("cycle-upload", "contents"), State("cycle-upload", "filename"), State("uploads", "data"),
-                  prevent_initial_call=True)
-    def cycle_upload(contents, filename, uploads):
-        try:
-            path = lab.upload(contents, filename, (".csv",))
-            lab.cycle(path)
-        except ValueError as e:
-            return no_update, no_update, f"{e}", no_update
-        uploads = dict(uploads)
-        uploads["cycles"] = [*uploads["cycles"], {"label": f"{filename} (uploaded)", "value": path}]
-        return [*cycles.names(), *uploads["cycles"]], path, "", uploads
+    for kind, box, suffix, load, shipped in (("vehicles", "vehicle", ".toml", lab.vehicle, vehicles),
+                                             ("cycles", "cycle", ".csv", lab.cycle, cycles.names())):
+        app.callback(Output(box, "options"), Output(box, "value"), Output(f"{box}-msg", "children"),
+                     Output("uploads", "data", allow_duplicate=True),
+                     Input(f"{box}-upload", "contents"), State(f"{box}-upload", "filename"), State("uploads", "data"),
+                     prevent_initial_call=True)(functools.partial(uploaded, kind, suffix, load, shipped))
 
     # -- vehicle ----------------------------------------------------------------------------
     @app.callback(Output({"type": "param", "key": ALL}, "value"), Output({"type": "param", "key": ALL}, "disabled"),
