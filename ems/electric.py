@@ -120,10 +120,15 @@ def electric_button(infeasible, engine_on, bus_power_W, battery, soc: float) -> 
     return np.where(forbidden(engine_on, inf, bus_power_W, *lim), inf | ELECTRIC_REQUEST, inf)
 
 
-def electric_relaxed(problem, infeasible):
-    """``(relaxed, reserve)`` for the compiled loops over a control table: ``infeasible`` with
-    the button's bans lifted (the rows a controller decides on below the reserve SOC), and
-    that reserve [-]; without a request, ``infeasible`` itself and a reserve never reached."""
+def bans(problem, infeasible) -> tuple:
+    """``(relaxed, banned, reserve)`` of a control table's flags ``infeasible`` for the
+    compiled loops over it: the flags with the button's bans lifted (what a controller
+    decides on below the reserve SOC), where the button bans (bool), and the reserve SOC [-]
+    from which the bans hold; without a request, ``infeasible`` itself, nothing banned and a
+    reserve never reached (``inf``)."""
+    inf = np.asarray(infeasible)
     if problem.electric_steps is None or problem.vehicle.battery is None:
-        return infeasible, -np.inf
-    return np.ascontiguousarray(infeasible & ~np.int64(ELECTRIC_REQUEST)), problem.electric_reserve_soc
+        return inf, np.zeros(inf.shape, np.bool_), np.inf
+    bit = np.int64(ELECTRIC_REQUEST)
+    return (np.ascontiguousarray(inf & ~bit), np.ascontiguousarray((inf & bit) != 0),
+            float(problem.electric_reserve_soc))

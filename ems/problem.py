@@ -8,14 +8,14 @@ A :class:`Problem` is what every strategy solves (``strategy.solve(problem) -> R
                 every component limit and the battery's SOC window at every step.
 
 The final window is ``soc_window`` when given, else ``soc_final +- soc_tolerance`` with
-``soc_final`` defaulting to ``soc_init`` (charge-sustaining).
+``soc_final`` defaulting to ``soc_init`` (charge-sustaining). A vehicle without a battery
+(the conventional reference car) has nothing to sustain; its SOC conditions are ignored.
 
 ``electric_request`` is the driver's electric-mode button (:mod:`ems.electric`): where it
 is pressed, the engine stays off unless electric drive cannot give the demand. It is a
 constraint of the problem, so every strategy keeps it: DP and ECMS through their control
 table, the thermostat and the rules in their compiled step, and their controllers in closed
-loop. A vehicle without a battery
-(the conventional reference car) has nothing to sustain; its SOC conditions are ignored.
+loop.
 
 Examples
 --------
@@ -194,9 +194,11 @@ class Problem:
         (:func:`ems.electric.reserve_soc`; 0 without a request or a battery)."""
         if self.electric_request is None or self.vehicle.battery is None:
             return 0.0
-        from .electric import reserve_soc
+        if "electric_reserve" not in self._tables:  # asked at every step of a closed loop
+            from .electric import reserve_soc
 
-        return reserve_soc(self.electric_request, self.vehicle.battery)
+            self._tables["electric_reserve"] = reserve_soc(self.electric_request, self.vehicle.battery)
+        return self._tables["electric_reserve"]
 
     def electric_requested_at(self, t: float, soc: float | None = None) -> bool:
         """Whether the button is pressed in the interval that holds time ``t`` [s] (the

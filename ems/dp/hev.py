@@ -47,7 +47,7 @@ from models.physics.point import O_BUS, O_FLAGS, O_FUEL, O_ON
 from models.settings import check_value
 
 from ..base import Plan, Strategy, check_setting, fixed_policy, no_control
-from ..electric import forbidden
+from ..electric import bans, forbidden
 from ..errors import SettingsError
 from ..registry import register
 from . import core
@@ -357,15 +357,10 @@ def _final_boundary(grid, window):
 
 def _button(problem, table):
     """``(allowed, banned, reserve)``: the table's controls allowed by the powertrain (the
-    electric-mode button's bans aside), those the button bans (:mod:`ems.electric`), and the
-    SOC from which it holds (``inf`` without a request: never)."""
-    from ..electric import ELECTRIC_REQUEST
-
-    inf = np.asarray(table.infeasible)
-    if problem.electric_steps is None:
-        return inf == 0, np.zeros(inf.shape, np.bool_), np.inf
-    return ((inf & ~np.int64(ELECTRIC_REQUEST)) == 0, (inf & np.int64(ELECTRIC_REQUEST)) != 0,
-            float(problem.electric_reserve_soc))
+    electric-mode button's bans aside), those the button bans, and the SOC from which it
+    holds (:func:`ems.electric.bans`)."""
+    relaxed, banned, reserve = bans(problem, table.infeasible)
+    return relaxed == 0, banned, reserve
 
 
 def _allowed_at(k, soc, allowed, banned, reserve):

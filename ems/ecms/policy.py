@@ -9,7 +9,7 @@ from models.jit import njit, noalloc
 from models.physics.point import O_BUS, O_FLAGS, O_FUEL, O_ON
 from models.physics.tables import interp
 
-from ..electric import electric_button, electric_relaxed
+from ..electric import bans, electric_button
 from .decision import Decision, EcmsModel, decide, decide_lane, penalty
 
 #: the kinds of SOC reference of :class:`EcmsPolicy`
@@ -271,7 +271,7 @@ def run_table(problem, table, policy: EcmsPolicy) -> BackwardRun:
     n = table.fuel_g.shape[0]
     dt = np.array(table.dt_s, dtype=float)
     fuel, bus, inf, engine_on = table.kernel_inputs  # repeated columns skipped like infeasible ones
-    relaxed, reserve = electric_relaxed(problem, inf)
+    relaxed, _, reserve = bans(problem, inf)
     start_W = np.array(problem.start_power_W, dtype=float)
     m = policy.model
     start_g = np.where(problem.starts_from_rest, m.start_fuel_g, 0.0)  # per step: only a start from rest
