@@ -1,6 +1,6 @@
 """The topology's sketch: the vehicle's parts as boxes, mechanical links as solid lines and
-electrical links as dashed blue lines, drawn as SVG from the vehicle's topology name and
-the parts it has (a series HEV's generator, a parallel HEV's CVT or gearbox ...)."""
+electrical links as dashed blue lines, drawn as SVG from the parts the vehicle has (battery,
+generator, whether the engine drives the wheels, a CVT or a gearbox ...)."""
 from __future__ import annotations
 
 from html import escape
@@ -13,23 +13,25 @@ def _layout(vehicle) -> tuple[dict, list]:
     d = vehicle.data.get("drivetrain", {})
     gearbox = ("CVT" if "cvt_ratio_min" in d else
                f"gearbox ({len(d['gear_ratios'])} speeds)" if "gear_ratios" in d else "reduction gear")
-    top = vehicle.topology
-    if top == "conventional":
+    # by the parts the vehicle has: no battery (conventional), an engine that drives no wheel
+    # (series genset), an engine and a generator both on the wheels' side (power split)
+    drives = vehicle.powertrain.engine_drives_wheels
+    if vehicle.battery is None:
         boxes = {"fuel": (0, 0, "fuel tank"), "eng": (1, 0, "engine"), "gb": (2, 0, gearbox),
                  "fd": (3, 0, "final drive"), "wh": (4, 0, "wheels")}
         links = [("fuel", "eng", "fuel"), ("eng", "gb", "mech"), ("gb", "fd", "mech"), ("fd", "wh", "mech")]
-    elif top == "series":
+    elif not drives:
         boxes = {"fuel": (0, 0, "fuel tank"), "eng": (1, 0, "engine"), "gen": (2, 0, "generator"),
                  "bat": (2, 1, "battery"), "mot": (3, 0, "motor"), "fd": (4, 0, gearbox), "wh": (5, 0, "wheels")}
         links = [("fuel", "eng", "fuel"), ("eng", "gen", "mech"), ("gen", "mot", "elec"), ("bat", "mot", "elec"),
                  ("bat", "gen", "elec"), ("mot", "fd", "mech"), ("fd", "wh", "mech")]
-    elif top == "power_split":
+    elif vehicle.generator is not None:
         boxes = {"fuel": (0, 0, "fuel tank"), "eng": (1, 0, "engine"), "pg": (2, 0, "planetary gear"),
                  "gen": (2, 1, "generator (MG1)"), "mot": (3, 1, "motor (MG2)"), "bat": (2.5, 2, "battery"),
                  "fd": (3, 0, "final drive"), "wh": (4, 0, "wheels")}
         links = [("fuel", "eng", "fuel"), ("eng", "pg", "mech"), ("pg", "gen", "mech"), ("pg", "fd", "mech"),
                  ("mot", "fd", "mech"), ("fd", "wh", "mech"), ("gen", "bat", "elec"), ("mot", "bat", "elec")]
-    else:  # parallel
+    else:  # parallel: engine and motor on one shaft
         clutch = "clutch" if d.get("engine_clutch", True) else "(no clutch)"
         boxes = {"fuel": (0, 0, "fuel tank"), "eng": (1, 0, "engine"), "cl": (2, 0, clutch),
                  "mot": (3, 1, "motor"), "bat": (2, 1, "battery"), "gb": (3, 0, gearbox),
