@@ -82,13 +82,15 @@ def requested_steps(request: dict, cycle) -> np.ndarray:
     return np.ascontiguousarray(out)
 
 
-def reserve_soc(request: dict, battery) -> float:
+def reserve_soc(request: dict, battery, name: str = "electric_request") -> float:
     """The SOC [-] below which a causal controller does not honour the button (module
-    docstring); a ``soc_reserve`` outside the battery's SOC window raises ``ProblemError``."""
+    docstring), or the engine restart restriction (``name``, :mod:`ems.restart`); a
+    ``soc_reserve`` outside the battery's SOC window raises ``ProblemError``."""
     lo, hi = battery.soc_min, battery.soc_max
-    r = request.get("soc_reserve", lo + RESERVE * (hi - lo))
+    r = request.get("soc_reserve")
+    r = lo + RESERVE * (hi - lo) if r is None else r
     if isinstance(r, bool) or not isinstance(r, (int, float)) or not lo <= r <= hi:
-        raise ProblemError(f"electric_request soc_reserve = {r!r} must lie in the SOC window [{lo}, {hi}] of "
+        raise ProblemError(f"{name} soc_reserve = {r!r} must lie in the SOC window [{lo}, {hi}] of "
                            f"battery {battery.name}")
     return float(r)
 

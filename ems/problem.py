@@ -15,7 +15,9 @@ The final window is ``soc_window`` when given, else ``soc_final +- soc_tolerance
 is pressed, the engine stays off unless electric drive cannot give the demand. It is a
 constraint of the problem, so every strategy keeps it: DP and ECMS through their control
 table, the thermostat and the rules in their compiled step, and their controllers in closed
-loop.
+loop. ``engine_restart`` restricts the engine's starts from rest (:mod:`ems.restart`): a
+minimum off-time before a start, and starts per km; DP keeps it exactly (engine modes, a
+price per start), the causal strategies as a hold.
 
 Examples
 --------
@@ -58,6 +60,9 @@ class Problem:
         Where the driver asks for electric drive (:func:`ems.electric.requested_steps`):
         ``{"time_s": [[t0, t1], ...]}``, ``{"distance_km": [[d0, d1], ...]}`` or
         ``{"below_kmh": v}``.
+    engine_restart : dict, optional
+        The engine restart restriction (:func:`ems.restart.parse`): ``{"min_off_s": t}``
+        [s] and/or ``{"starts_per_km": n}`` [1/km], optionally ``"soc_reserve"`` [-].
     """
 
     vehicle: object
@@ -67,6 +72,7 @@ class Problem:
     soc_window: tuple | None = None
     soc_tolerance: float = 0.001
     electric_request: dict | None = None
+    engine_restart: dict | None = None
     _tables: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self):
@@ -89,6 +95,8 @@ class Problem:
             requested_steps(self.electric_request, self.cycle)  # checked before any work
             if self.vehicle.battery is not None:
                 reserve_soc(self.electric_request, self.vehicle.battery)
+        if self.engine_restart is not None:
+            _ = self.restart  # checked before any work
 
     def _check(self):
         b = self.vehicle.battery
@@ -200,6 +208,29 @@ class Problem:
             self._tables["electric_reserve"] = reserve_soc(self.electric_request, self.vehicle.battery)
         return self._tables["electric_reserve"]
 
+    @property
+    def restart(self) -> dict | None:
+        """The engine restart restriction, checked (:func:`ems.restart.parse`; its reserve
+        SOC resolved), or None."""
+        if self.engine_restart is None:
+            return None
+        if "restart" not in self._tables:  # (the caches of a copy are rebuilt)
+            from .electric import reserve_soc
+            from .restart import parse
+
+            r = parse(self.engine_restart)
+            if self.vehicle.battery is not None:
+                r["soc_reserve"] = reserve_soc(r, self.vehicle.battery, "engine_restart")
+            self._tables["restart"] = r
+        return self._tables["restart"]
+
+    @property
+    def restart_reserve_soc(self) -> float:
+        """The SOC [-] below which a causal controller's restart hold gives way (inf without
+        a restriction)."""
+        r = self.restart
+        return np.inf if r is None or r["soc_reserve"] is None else float(r["soc_reserve"])
+
     def electric_requested_at(self, t: float, soc: float | None = None) -> bool:
         """Whether the button is pressed in the interval that holds time ``t`` [s] (the
         forward model's controllers ask by time) and, given the measured ``soc``, honoured
@@ -232,6 +263,8 @@ class Problem:
     def describe(self) -> str:
         lo, hi = self.final_window
         ev = "" if self.electric_request is None else f", electric request {self.electric_request}"
+        if self.engine_restart is not None:
+            ev += f", engine restart {self.engine_restart}"
         return (f"{self.vehicle.name} on {self.cycle.name}, SOC {self.soc_init:.3f} -> [{lo:.3f}, {hi:.3f}]{ev}"
                 if self.has_battery else f"{self.vehicle.name} on {self.cycle.name}")
 

@@ -114,6 +114,19 @@ class Result:
         return int(np.count_nonzero(on & ~np.concatenate([[False], on[:-1]]) & self.problem.starts_from_rest))
 
     @property
+    def shortest_off_before_start_s(self) -> float:
+        """The shortest time [s] the engine was off before a start from rest (``inf`` where it
+        starts at most once, off since before the cycle; NaN when nothing was computed):
+        what the engine restart restriction's ``min_off_s`` bounds (:mod:`ems.restart`)."""
+        if self.trajectory is None:
+            return float("nan")
+        from .restart import off_before_starts
+
+        off = off_before_starts(self.trajectory.operation.engine_on, self.problem.starts_from_rest,
+                                self.trajectory.dt_s)
+        return float(np.min(off)) if off.size else float("inf")
+
+    @property
     def engine_on_time_s(self) -> float:
         if self.trajectory is None:
             return 0.0
@@ -254,6 +267,10 @@ class Result:
             "energy_balance_residual [-]": self.energy().get("relative_residual", float("nan")),
             "computation_time [s]": self.computation_time_s,
         }
+        if self.problem.engine_restart is not None:
+            dist = float(self.problem.cycle.distance_km)
+            out["engine_starts_per_km [1/km]"] = self.engine_starts / dist if dist > 0 else float("nan")
+            out["shortest_off_before_start [s]"] = self.shortest_off_before_start_s
         out.update(self.info)
         return out
 

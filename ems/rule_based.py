@@ -19,6 +19,7 @@ import numpy as np
 
 from models.physics.evaluate import table_width
 
+from . import restart
 from . import rule_kernels as K
 from .base import Plan, Strategy, check_setting
 from .errors import SettingsError
@@ -128,6 +129,7 @@ class RulePolicy(abc.ABC):
         self._step_args = (*args, np.empty((n_c, K.N_OUT)), np.zeros(n_c, np.bool_), np.empty(K.N_OUT))
         self._st = np.zeros(K.N_STATE)
         self._res = np.zeros(K.N_RES)
+        self._hold = restart.Hold(self.problem)
         self.engine_on = False  # whether the last decision runs the engine
         self.last_mode = ""
 
@@ -137,11 +139,13 @@ class RulePolicy(abc.ABC):
         w, tq, gear = (float(np.asarray(demand.wheel_speed_rad_s)), float(np.asarray(demand.wheel_torque_Nm)),
                        int(np.ravel(np.asarray(demand.gear))[0]))
         start = float(np.ravel(self.pt.start_power_W(demand))[0])
-        K.step(self.rule, self._par, self._st, *self._step_args, w, tq, gear, float(np.asarray(demand.dt_s)),
-               float(np.asarray(demand.speed_mps)), w * tq, start, float(state["soc"]),
-               bool(state.get("engine_on", False)), self.problem.electric_requested_at(t),
-               self.problem.electric_reserve_soc, self._res)
+        soc, was_on, dt = float(state["soc"]), bool(state.get("engine_on", False)), float(np.asarray(demand.dt_s))
+        rest = bool(np.ravel(self.pt.starts_from_rest(demand))[0]) if self._hold.active else True
+        K.step(self.rule, self._par, self._st, *self._step_args, w, tq, gear, dt, float(np.asarray(demand.speed_mps)),
+               w * tq, start, soc, was_on, self.problem.electric_requested_at(t), self.problem.electric_reserve_soc,
+               self._hold(t, soc, rest), self._res)
         self.engine_on = bool(self._res[5] > 0)
+        self._hold.record(t, self.engine_on, rest)
         self.last_mode = K.MODE_NAMES[int(self._res[3])]
         return self._controls(float(self._res[0]), float(self._res[1]))
 
@@ -155,13 +159,17 @@ class RulePolicy(abc.ABC):
         ev = self.problem.electric_steps
         K.run(self.rule, self._par, *self._args(), w, t, f(steps.gear, np.int64), dt, f(steps.speed_mps), w * t,
               f(self.problem.start_power_W), np.zeros(n, np.bool_) if ev is None else f(ev, np.bool_),
-              self.problem.electric_reserve_soc, float(self.problem.soc_init), res, state)
+              self.problem.electric_reserve_soc, restart.parameters(self.problem),
+              f(self.problem.starts_from_rest, np.bool_), restart.distance_km(self.problem),
+              float(self.problem.soc_init), res, state)
         names = np.array(K.MODE_NAMES, dtype=object)
         modes, requested = names[res[:, 3].astype(np.int64)], names[res[:, 4].astype(np.int64)]
         columns = {"mode_rule": modes, "mode_requested": requested, **self.state_columns(state),
                    **self.extra_columns(state)}
         info = {"control_points": self.control_points, **self.info()}
-        for name in ("forced", "limited", "infeasible") + (("electric_request",) if ev is not None else ()):
+        extra = (("electric_request",) if ev is not None else ()) + (
+            ("restart_hold",) if self.problem.restart is not None else ())
+        for name in ("forced", "limited", "infeasible") + extra:
             info[f"steps_{name} [-]"] = int(np.count_nonzero(modes == name))
         return Plan(controls=self._controls(res[:, 0].copy(), res[:, 1].copy()), columns=columns, info=info,
                     message=self.message)

@@ -41,13 +41,15 @@ from models.physics.battery import at_soc, max_charge_power, max_discharge_power
 from models.physics.evaluate import operating_point, prepare_point, prepared_point
 from models.physics.point import N_OUT, O_BUS, O_FLAGS, O_ON
 
+from .restart import advance, held
+
 #: the rules (``kind``)
 THERMOSTAT, MODES, FOLLOWER = 0, 1, 2
 #: a step's mode (``mode_rule``, ``mode_requested``): the code is the index
 MODE_NAMES = ("off", "on", "brake_off", "forced", "limited", "infeasible", "regen", "standstill", "charge",
-              "electric", "assist", "engine", "follow", "follow_min", "follow_max", "electric_request")
+              "electric", "assist", "engine", "follow", "follow_min", "follow_max", "electric_request", "restart_hold")
 (OFF, ON, BRAKE_OFF, FORCED, LIMITED, INFEASIBLE, REGEN, STANDSTILL, CHARGE, ELECTRIC, ASSIST, ENGINE, FOLLOW,
- FOLLOW_MIN, FOLLOW_MAX, ELECTRIC_REQUEST) = range(len(MODE_NAMES))
+ FOLLOW_MIN, FOLLOW_MAX, ELECTRIC_REQUEST, RESTART_HOLD) = range(len(MODE_NAMES))
 #: the rule's state (``st``) and its parameters (``par``), by rule
 N_STATE = 2
 #: the thermostat: st = [h]; par = [soc_on, soc_off, series (0/1), working-point power]
@@ -224,16 +226,16 @@ def _mode_candidates(par, st, rec, mode, ca, cb, cp, n_grid, tabs, rows, have, t
 
 @njit  # the power split's operating point allocates its candidate tables
 def step(kind, par, st, rec, battery, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w, t, gear, dt, speed,
-         wheel_power, start_w, soc, was_on, electric, reserve, res):
+         wheel_power, start_w, soc, was_on, electric, reserve, hold, res):
     """One step of rule ``kind`` (module docstring): the chosen control ``(a, b)``, the next
     SOC, the mode and the requested mode, and whether it runs the engine, into ``res``. Where
     the driver's electric-mode button is pressed (``electric``, :mod:`ems.electric`) and the
     SOC is at or above its ``reserve``, the request is the engine off (column 0) whatever the
     rule asks, within the same fallback when it is infeasible (the rule's state still follows
-    the SOC). The
-    rule's own candidates (columns ``n_grid..``) of ``ca``, ``cb``, ``cp`` are set here for
-    the mode rules (their candidate tables too, ``tabs``: :func:`prepare`); ``rows``,
-    ``have``, ``tmp`` are buffers."""
+    the SOC); where the engine restart restriction holds a start back (``hold``,
+    :mod:`ems.restart`), the same with mode ``restart_hold``. The rule's own candidates
+    (columns ``n_grid..``) of ``ca``, ``cb``, ``cp`` are set here for the mode rules (their
+    candidate tables too, ``tabs``: :func:`prepare`); ``rows``, ``have``, ``tmp`` are buffers."""
     n_c = ca.size
     for j in range(n_c):
         have[j] = False
@@ -254,6 +256,8 @@ def step(kind, par, st, rec, battery, mode, ca, cb, cp, n_grid, tabs, rows, have
         p_des, col, req = follower_request(par, st, soc, speed, wheel_power, rows[0, O_BUS])
     if electric and soc >= reserve:
         p_des, col, req = 0.0, 0, ELECTRIC_REQUEST
+    elif hold and p_des > 0:
+        p_des, col, req = 0.0, 0, RESTART_HOLD
     if col >= 0:
         _eval(rec, mode, ca, cb, col, w, t, gear, tabs, rows, have)
         on = rows[col, O_ON] > 0
@@ -339,23 +343,28 @@ def step(kind, par, st, rec, battery, mode, ca, cb, cp, n_grid, tabs, rows, have
 
 @njit
 def run(kind, par, rec, battery, mode, ca, cb, cp, n_grid, tabs, w, t, gear, dt, speed, wheel_power, start_w, electric,
-        reserve, soc0, out_res, out_state):
+        reserve, rpar, from_rest, dist, soc0, out_res, out_state):
     """:func:`step` over a whole cycle from ``soc0`` (the engine off before it, the rule's
     state at zero; ``tabs``: the candidates' tables, :func:`prepare`; ``electric``: where the
-    electric-mode button is pressed, ``reserve`` the SOC it needs): row ``k`` of
-    ``out_res`` is step ``k``'s ``res``, of ``out_state`` the rule's state after it."""
+    electric-mode button is pressed, ``reserve`` the SOC it needs; ``rpar``, ``from_rest``,
+    ``dist``: the restart restriction's hold, :func:`ems.restart.held`, where a start is one
+    from rest, the distance [km] at each step): row ``k`` of ``out_res`` is step ``k``'s
+    ``res``, of ``out_state`` the rule's state after it."""
     n_c = ca.size
     rows = np.empty((n_c, N_OUT))
     have = np.zeros(n_c, np.bool_)
     tmp = np.empty(N_OUT)
     st = np.zeros(N_STATE)
     res = np.zeros(N_RES)
+    rst = np.array([np.inf, 0.0])
     soc, on = soc0, False
     for k in range(w.size):
+        hold = (not on) and from_rest[k] and held(rpar, rst[0], rst[1], dist[k], soc)
         step(kind, par, st, rec, battery, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w[k], t[k], gear[k], dt[k],
-             speed[k], wheel_power[k], start_w[k], soc, on, electric[k], reserve, res)
+             speed[k], wheel_power[k], start_w[k], soc, on, electric[k], reserve, hold, res)
         for i in range(N_RES):
             out_res[k, i] = res[i]
         for i in range(N_STATE):
             out_state[k, i] = st[i]
+        advance(rst, res[5] > 0, on, from_rest[k], dt[k])
         soc, on = res[2], res[5] > 0

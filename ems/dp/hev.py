@@ -1,14 +1,19 @@
 """Dynamic programming for the HEV problem: ``ems.DynamicProgramming`` (registry ``"dp"``).
 
 State: the battery SOC on a uniform grid over the battery's SOC window (``soc_points``),
-plus, where engine starts cost fuel or energy or a minimum on-time is set, the engine mode
-(off, or on for 1..n_on steps). Controls: the topology's decision grid (``control_points``
+plus, where engine starts cost fuel or energy, a minimum on-time is set or the engine's
+restarts are restricted, the engine mode (off, on for 1..n_on steps, or held off after a stop
+for 1..n_off - 1 steps: :mod:`ems.dp.kernels`). Controls: the topology's decision grid (``control_points``
 values per control, :meth:`models.topologies.Powertrain.decision_grid`, with the friction
 brakes' share: :class:`ems.table.ControlTable`). Stage cost: fuel [g]
 over the step, plus ``start_penalty_g`` per engine start from rest (where the unfuelled
 engine already turns, turning it on only refuels it: :attr:`ems.Problem.starts_from_rest`);
 a start also draws the engine's start energy from the battery in its step
 (:meth:`models.topologies.Powertrain.start_power_W`), as the result's books have both.
+The engine restart restriction (:mod:`ems.restart`): its minimum off-time as the held
+modes; its starts per km by Lagrangian relaxation, a price per start from rest added to the
+start penalty and raised by bisection (:meth:`DynamicProgramming._solve`) until the
+trajectory's starts are within the budget (``info["start_price [g]"]``).
 Final constraint: the problem's final SOC window, treated with boundary lines
 (:mod:`ems.dp.core`), one pair per engine mode: from the off mode the
 extreme move that starts the engine pays the start energy, from an on mode it does not, and
@@ -50,7 +55,15 @@ from ..base import Plan, Strategy, check_setting, fixed_policy, no_control
 from ..electric import bans, forbidden
 from ..errors import SettingsError
 from ..registry import register
+from ..restart import off_steps, start_budget
 from . import core
+
+
+@functools.lru_cache(maxsize=64)
+def _transitions(n_on: int, n_off: int, free: bool):
+    from .kernels import transitions
+
+    return transitions(n_on, n_off, free)
 
 
 @dataclass
@@ -66,6 +79,8 @@ class DPTables:
     cells: int
     extended: np.ndarray | None = None  # compiled path: J_k extended by the boundary lines, BIG for inf
     start_power_W: np.ndarray | None = None  # bus power of a start per step [W] (None: no engine state)
+    n_off: int = 1  # steps the engine stays off before a start from rest (ems.restart.off_steps)
+    free: np.ndarray | None = None  # per step: a start is unrestricted there (not from rest)
 
     def counts_starts(self, mode: int) -> bool:
         """Whether a control that runs the engine starts it from engine mode ``mode`` (and
@@ -83,22 +98,22 @@ class DPTables:
     def n_modes(self) -> int:
         return self.cost_to_go.shape[1]
 
-    def next_mode(self, mode: int, on: np.ndarray):
-        """Next engine mode for each control (-1 where not allowed) and the start flags."""
+    def next_mode(self, k: int, mode: int, on: np.ndarray):
+        """Next engine mode for each control of step ``k`` (-1 where not allowed) and the start
+        flags (:func:`ems.dp.kernels.transitions`)."""
         on = np.asarray(on, bool)
         if self.n_modes == 1:
             return np.zeros(on.shape, int), np.zeros(on.shape, bool)
-        if mode == 0:
-            return np.where(on, 1, 0), on.copy()
-        nxt = np.where(on, min(mode + 1, self.n_on), 0 if mode == self.n_on else -1)
-        return nxt, np.zeros(on.shape, bool)
+        free = bool(self.free[k]) if self.free is not None else False
+        nxt, started = _transitions(max(self.n_on, 1), self.n_off, free)
+        return np.where(on, nxt[mode, 1], nxt[mode, 0]), np.where(on, started[mode, 1], started[mode, 0])
 
     def recovery(self, k: int, mode: int, soc_next, fuel_g, feasible, on) -> np.ndarray:
         """Cost of each control at step ``k`` for a state the cost-to-go has no finite value
         for (a closed loop that has drifted off the plan): the distance [-] of its next SOC
         from the SOC range where ``J_{k+1}`` of its next mode is finite, then its fuel
         (``+inf`` where infeasible or not allowed)."""
-        nxt, _ = self.next_mode(mode, on)
+        nxt, _ = self.next_mode(k, mode, on)
         x = np.asarray(soc_next, float)
         cost = np.full(np.shape(fuel_g), np.inf)
         for m in np.unique(nxt[nxt >= 0]):
@@ -114,7 +129,7 @@ class DPTables:
     def lookahead(self, k: int, mode: int, soc_next, fuel_g, feasible, on) -> np.ndarray:
         """Cost of each candidate control at step ``k``: its fuel (+ start penalty) plus the
         interpolated cost-to-go at its exact next SOC (``+inf`` where infeasible)."""
-        nxt, started = self.next_mode(mode, on)
+        nxt, started = self.next_mode(k, mode, on)
         cost = np.full(np.shape(fuel_g), np.inf)
         b = self.boundary
         for m in np.unique(nxt[nxt >= 0]):
@@ -216,7 +231,11 @@ class DynamicProgramming(Strategy):
         es = self._settings["engine_state"]
         pen, t_on = self._start_penalty(problem), self._settings["min_on_time_s"]
         energy = problem.vehicle.battery is not None and bool(np.any(problem.start_power_W))
-        if es is False or (es == "auto" and pen == 0 and t_on == 0 and not energy):
+        if problem.restart is not None:
+            if es is False:
+                raise SettingsError(f"setting engine_state = False: the engine restart restriction "
+                                    f"{problem.engine_restart} needs the engine state (True or 'auto')")
+        elif es is False or (es == "auto" and pen == 0 and t_on == 0 and not energy):
             return 0
         dt = float(np.min(problem.demand.steps.dt_s))
         return max(1, math.ceil(t_on / dt - 1e-9))
@@ -229,8 +248,10 @@ class DynamicProgramming(Strategy):
         eq = s["speed_equivalences"]
         return problem.table(s["control_points"], bool(s["decide_gear"]), None if eq is None else tuple(eq))
 
-    def backward(self, problem) -> DPTables:
-        """Backward recursion: cost-to-go and boundary lines for ``problem``."""
+    def backward(self, problem, start_price_g: float = 0.0) -> DPTables:
+        """Backward recursion: cost-to-go and boundary lines for ``problem``, each start from
+        rest priced ``start_price_g`` [g] above its start penalty (the restart restriction's
+        multiplier, :meth:`_solve`)."""
         s = self._settings
         table = self._table(problem)
         b = problem.vehicle.battery
@@ -238,13 +259,66 @@ class DynamicProgramming(Strategy):
             raise SettingsError(f"vehicle '{problem.vehicle.name}' has no battery: there is no SOC to optimise")
         grid = np.linspace(b.soc_min, b.soc_max, s["soc_points"])
         n_on = self._n_on(problem)
-        pen = self._start_penalty(problem) * problem.starts_from_rest if n_on else np.zeros(problem.n_steps)
+        n_off = off_steps(problem) if n_on else 1
+        pen = ((self._start_penalty(problem) + start_price_g) * problem.starts_from_rest if n_on
+               else np.zeros(problem.n_steps))
         start = problem.start_power_W if n_on else None
+        free = np.ascontiguousarray(~problem.starts_from_rest)
         if s["backend"] == "numpy":
-            tabs = _backward_numpy(problem, table, grid, n_on, pen, s["boundary"], start)
+            tabs = _backward_numpy(problem, table, grid, n_on, n_off, free, pen, s["boundary"], start)
         else:
-            tabs = _backward_numba(problem, table, grid, n_on, pen, s["boundary"], start)
-        return replace(tabs, start_power_W=start)
+            tabs = _backward_numba(problem, table, grid, n_on, n_off, free, pen, s["boundary"], start)
+        return replace(tabs, start_power_W=start, n_off=n_off, free=free)
+
+    def _plan(self, problem, start_price_g: float = 0.0):
+        """``(tables, control indices or None, SOC, DP cost, message)`` of the backward and
+        forward passes at the price per start ``start_price_g`` [g] (the cost without the price)."""
+        tabs = self.backward(problem, start_price_g)
+        j, soc, cost, msg = _forward(problem, tabs)
+        if j is not None and start_price_g:
+            cost -= start_price_g * _starts(problem, tabs.table, j)
+        return tabs, j, soc, cost, msg
+
+    def _optimal(self, problem):
+        """:meth:`_plan` within the restart restriction's start budget
+        (:func:`ems.restart.start_budget`), and ``{"price": [g], "solves": n}``: where the plan
+        without a price starts the engine more often, the price per start is raised (doubling
+        from 1 g) until it does not, then bisected (:data:`PRICE_STEPS` times, or to
+        :data:`PRICE_TOL` of the price) down to the least price found within the budget; the
+        plan at that price is returned. Where even a price of :data:`PRICE_MAX` leaves too many
+        starts, there is no solution (the message says how few starts the cycle allows)."""
+        budget = start_budget(problem)
+        out = self._plan(problem)
+        solves = 1
+        if out[1] is None or _starts(problem, out[0].table, out[1]) <= budget + 1e-9:
+            return (*out, {"price": 0.0, "solves": solves})
+        lo, hi, best = 0.0, 1.0, None
+        while best is None:
+            trial = self._plan(problem, hi)
+            solves += 1
+            if trial[1] is not None and _starts(problem, trial[0].table, trial[1]) <= budget + 1e-9:
+                best = trial
+            elif hi >= PRICE_MAX:
+                n = _starts(problem, trial[0].table, trial[1]) if trial[1] is not None else None
+                tabs, _, soc, _, msg = trial
+                why = (f"even at a price of {hi:g} g per start the optimal trajectory starts the engine {n} times"
+                       if n is not None else msg)
+                return (tabs, None, soc, np.inf,
+                        f"the engine restart restriction {problem.engine_restart} allows {budget:.3g} starts over "
+                        f"{problem.cycle.distance_km:.3g} km: {why}", {"price": hi, "solves": solves})
+            else:
+                lo, hi = hi, min(2 * hi, PRICE_MAX)
+        for _ in range(PRICE_STEPS):
+            if hi - lo <= PRICE_TOL * hi:
+                break
+            mid = 0.5 * (lo + hi)
+            trial = self._plan(problem, mid)
+            solves += 1
+            if trial[1] is not None and _starts(problem, trial[0].table, trial[1]) <= budget + 1e-9:
+                hi, best = mid, trial
+            else:
+                lo = mid
+        return (*best, {"price": hi, "solves": solves})
 
     def _solve(self, problem) -> Plan:
         s = self._settings
@@ -253,12 +327,14 @@ class DynamicProgramming(Strategy):
             return Plan(controls={k: v[np.zeros(problem.n_steps, int)] for k, v in table.controls.items()},
                         info={"grid_cells": int(problem.n_steps * table.n_controls)},
                         policy=functools.partial(fixed_policy, no_control))
-        tabs = self.backward(problem)
-        j, soc, cost, msg = _forward(problem, tabs)
+        tabs, j, soc, cost, msg, price = self._optimal(problem)
         info = {"grid_cells": int(tabs.cells),
                 "grid_cells_nominal": int(problem.n_steps * s["soc_points"] * tabs.n_modes * tabs.table.n_controls),
                 "soc_points": s["soc_points"], "control_points": s["control_points"],
                 "engine_modes": tabs.n_modes, "dp_cost [g]": cost}
+        if problem.restart is not None:
+            info.update({"start_budget [-]": start_budget(problem), "start_price [g]": price["price"],
+                         "start_price_solves [-]": price["solves"]})
         policy = functools.partial(DPPolicy, problem, tabs)
         if j is None:
             return Plan(None, status="no_solution", message=msg, info=info, policy=policy)
@@ -270,6 +346,8 @@ class DynamicProgramming(Strategy):
         every control on the exact model and take the best one-step look-ahead."""
         if problem.vehicle.battery is None:
             return no_control
+        if start_budget(problem) < np.inf:  # the tables at the price that keeps the start budget
+            return DPPolicy(problem, self._optimal(problem)[0])
         return DPPolicy(problem, self.backward(problem))
 
 
@@ -329,9 +407,21 @@ class DPPolicy:
             if not np.any(np.isfinite(cost)):  # nothing feasible: the least-infeasible control
                 cost = np.asarray(bus, float) ** 2
         j = int(np.argmin(cost))
-        nxt, _ = self.tabs.next_mode(self.mode, np.asarray(engine_on))
+        nxt, _ = self.tabs.next_mode(k, self.mode, np.asarray(engine_on))
         self.mode = max(0, int(nxt[j]))
         return {n: float(v[j]) for n, v in self.grid.items()}
+
+
+#: the restart restriction's price search (:meth:`DynamicProgramming._optimal`): bisection
+#: steps, relative tolerance, and the highest price per start tried [g]
+PRICE_STEPS, PRICE_TOL, PRICE_MAX = 10, 0.02, 1e4
+
+
+def _starts(problem, table, j) -> int:
+    """Engine starts from rest of the control sequence ``j`` over ``table`` (off before the
+    cycle), as ``Result.engine_starts`` counts them."""
+    on = np.asarray(table.engine_on)[np.arange(len(j)), j]
+    return int(np.count_nonzero(on & ~np.concatenate([[False], on[:-1]]) & problem.starts_from_rest))
 
 
 # -- backward passes -------------------------------------------------------------------
@@ -369,12 +459,12 @@ def _allowed_at(k, soc, allowed, banned, reserve):
     return allowed[k] & ~(banned[k] & (np.asarray(soc) >= reserve))
 
 
-def _backward_numba(problem, table, grid, n_on, pen, boundary, start) -> DPTables:
+def _backward_numba(problem, table, grid, n_on, n_off, free, pen, boundary, start) -> DPTables:
     from .kernels import PARALLEL_STAGE_CELLS, backward
 
     b = problem.vehicle.battery
     n, n_x = problem.n_steps, grid.size
-    n_m = 1 + n_on if n_on else 1
+    n_m = n_on + n_off if n_on else 1  # off, the on modes, the held modes
     allowed, banned, reserve = _button(problem, table)
     feasible = np.ascontiguousarray(allowed & table.distinct)  # duplicates skipped
     banned = np.ascontiguousarray(banned & feasible)
@@ -400,14 +490,14 @@ def _backward_numba(problem, table, grid, n_on, pen, boundary, start) -> DPTable
     no_lines = np.zeros((1, n_m))
     lines = (bnd.lo, bnd.hi, bnd.cost_lo, bnd.cost_hi) if bnd is not None else (no_lines,) * 4
     cells = backward(J, ext, *lines, bnd is not None, grid, ocv, rd, rc, power, fuel, feasible, on, banned, reserve,
-                     np.ascontiguousarray(table.dt_s, dtype=float), b.record, max(n_on, 1),
+                     np.ascontiguousarray(table.dt_s, dtype=float), b.record, max(n_on, 1), n_off, free,
                      np.ascontiguousarray(pen, dtype=float),
                      np.zeros(n) if start is None else np.ascontiguousarray(start, dtype=float), threads, n_blocks)
     return DPTables(table=table, soc_grid=grid, cost_to_go=J, boundary=bnd, n_on=n_on, start_penalty_g=pen,
                     cells=int(cells), extended=ext)
 
 
-def _backward_numpy(problem, table, grid, n_on, pen, boundary, start=None) -> DPTables:
+def _backward_numpy(problem, table, grid, n_on, n_off, free, pen, boundary, start=None) -> DPTables:
     """The same recursion through the generic numpy core (:func:`ems.dp.solve`)."""
     n, n_u = problem.n_steps, table.n_controls
     step_model = _boundary_model_numpy(problem, table)
@@ -429,25 +519,27 @@ def _backward_numpy(problem, table, grid, n_on, pen, boundary, start=None) -> DP
     on = table.engine_on
     b = problem.vehicle.battery
     button = _button(problem, table)
+    trans = {f: _transitions(n_on, n_off, f) for f in (False, True)}
 
     def model2(x, u, k):
         soc, mode = x
         xn, cost, bad = step_model(soc, None, k)
         on_k = np.broadcast_to(on[k], xn.shape)
         m = np.rint(np.broadcast_to(mode, xn.shape)).astype(int)
+        nxt_t, started_t = trans[bool(free[k])]
+        nxt, started = nxt_t[m, on_k.astype(int)], started_t[m, on_k.astype(int)]
         if start is not None and start[k] != 0:  # a start steps the battery with its energy on the bus
             st = b.step(soc, table.bus_power_W[k] + start[k], table.dt_s[k])
             s_bad = ~_allowed_at(k, soc, *button) | ~st.feasible
-            starting = on_k & (m == 0)
-            xn = np.where(starting, st.soc_next, xn)
-            bad = np.where(starting, s_bad, bad)
-        nxt = np.where(on_k, np.where(m == 0, 1, np.minimum(m + 1, n_on)), np.where((m == 0) | (m == n_on), 0, -1))
-        cost = cost + np.where(on_k & (m == 0), pen[k], 0.0)
+            xn = np.where(started, st.soc_next, xn)
+            bad = np.where(started, s_bad, bad)
+        cost = cost + np.where(started, pen[k], 0.0)
         return (xn, np.maximum(nxt, 0).astype(float)), cost, bad | (nxt < 0)
 
-    modes = np.arange(n_on + 1, dtype=float)
+    n_m = n_on + n_off
+    modes = np.arange(n_m, dtype=float)
     sol = core.solve(model2, (grid, modes), {"j": np.arange(n_u)}, n, (problem.soc_init, 0.0),
-                     (window, (0.0, float(n_on))), boundary="none")
+                     (window, (0.0, float(n_m - 1))), boundary="none")
     return DPTables(table=table, soc_grid=grid, cost_to_go=np.transpose(sol.cost_to_go, (0, 2, 1)), boundary=None,
                     n_on=n_on, start_penalty_g=pen, cells=sol.cells)
 
@@ -496,7 +588,7 @@ def _forward(problem, tabs: DPTables):
             return None, soc, np.inf, (f"no feasible control at t = {float(problem.demand.steps.time_s[k]):g} s "
                                        f"(SOC {soc[k]:.4f}) that reaches the final SOC window [{lo:.4f}, {hi:.4f}]"
                                        f"{reach}")
-        nxt, started = tabs.next_mode(mode, table.engine_on[k])
+        nxt, started = tabs.next_mode(k, mode, table.engine_on[k])
         total += float(table.fuel_g[k, j]) + (tabs.start_penalty_g[k] if started[j] else 0.0)
         mode = int(nxt[j])
         j_traj[k] = j
@@ -516,6 +608,7 @@ def _compiled_lookahead(problem, tabs: DPTables):
     bnd = tabs.boundary
     n_on = max(tabs.n_on, 1)
     start = tabs.start_power_W
+    free = tabs.free if tabs.free is not None else np.zeros(problem.n_steps, bool)
 
     n_m = tabs.n_modes
     no_lo, no_hi = np.full(n_m, -1e300), np.full(n_m, 1e300)
@@ -526,7 +619,8 @@ def _compiled_lookahead(problem, tabs: DPTables):
         ok = np.ascontiguousarray(_allowed_at(k, float(soc), allowed, banned, reserve))
         c, xn = point_costs(float(soc), b.record, int(mode), table.bus_power_W[k], table.fuel_g[k], ok,
                             table.engine_on[k], tabs.extended[k + 1], float(table.dt_s[k]), lo, hi, x0, inv_dx, n_on,
-                            float(tabs.start_penalty_g[k]), 0.0 if start is None else float(start[k]))
+                            tabs.n_off, bool(free[k]), float(tabs.start_penalty_g[k]),
+                            0.0 if start is None else float(start[k]))
         return np.where(c >= BIG_LIMIT, np.inf, c), xn
 
     return costs

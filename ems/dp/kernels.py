@@ -15,11 +15,17 @@ as ``BIG`` so that the loop stays free of inf/NaN arithmetic (any positive weigh
 ``BIG`` value gives at least ``BIG * 1e-16``, far above ``BIG_LIMIT``, and is infeasible,
 like the conservative rule of the numpy core).
 
-Engine modes ``m``: 0 = off, ``1..n_on`` = on for that many steps (``n_on`` saturates).
-Switching on from 0 costs ``start_penalty`` and puts the engine's start energy on the bus
-(``start_power``, the step's :meth:`models.topologies.Powertrain.start_power_W`: the battery
-step of a starting transition is taken at ``P_jk + start_power``); switching off is allowed
-only from ``n_on`` (the minimum on-time). With ``n_modes == 1`` there is no engine state.
+Engine modes ``m``: 0 = off (a start allowed), ``1..n_on`` = on for that many steps
+(``n_on`` saturates), ``n_on + c`` for ``c = 1..n_off - 1`` = off for ``c`` steps, held off
+(the engine restart restriction's minimum off-time, :mod:`ems.restart`; none where
+``n_off == 1``). Switching on from 0 costs ``start_penalty`` and puts the engine's start
+energy on the bus (``start_power``, the step's :meth:`models.topologies.Powertrain.start_power_W`:
+the battery step of a starting transition is taken at ``P_jk + start_power``); switching off
+is allowed only from ``n_on`` (the minimum on-time) and leads to the first held mode (or to
+0); a held mode counts up to 0 with the engine off, and may switch on only at a step where
+turning it on is no start from rest (``free``: the engine already turns; the transition is
+then that of mode 0, whose penalty and start power are zero there). :func:`_next_mode` is
+the one statement of these transitions. With ``n_modes == 1`` there is no engine state.
 """
 from __future__ import annotations
 
@@ -47,20 +53,39 @@ FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}  # no 'nnan'/'ninf': li
 
 
 @njit(cache=True, inline="always")
-def _next_mode(m, on, n_on):
-    """(next mode, switching on?) or (-1, False) when the transition is not allowed."""
+def _next_mode(m, on, n_on, n_off, free):
+    """(next mode, switching on from off?) or (-1, False) where the transition is not allowed
+    (module docstring); ``free``: a start is unrestricted at this step."""
+    held = m > n_on
     if on:
-        if m == 0:
+        if m == 0 or (held and free):
             return 1, True
+        if held:
+            return -1, False
         return min(m + 1, n_on), False
-    if m == 0 or m == n_on:
+    if m == 0:
         return 0, False
+    if m == n_on:
+        return (n_on + 1 if n_off > 1 else 0), False
+    if held:
+        return (m + 1 if m - n_on + 1 < n_off else 0), False
     return -1, False
+
+
+def transitions(n_on: int, n_off: int, free: bool):
+    """``(next, started)`` of every engine mode (rows) for a control that leaves the engine
+    off (column 0) or runs it (column 1): :func:`_next_mode` as tables (-1: not allowed)."""
+    n_m = 1 + n_on + n_off - 1
+    nxt, started = np.empty((n_m, 2), int), np.zeros((n_m, 2), bool)
+    for m in range(n_m):
+        for on in (0, 1):
+            nxt[m, on], started[m, on] = _next_mode(m, bool(on), n_on, n_off, bool(free))
+    return nxt, started
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
 def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_on, banned, reserve, dt, battery, lo,
-          hi, x0, inv_dx, n_on, start_penalty, start_power, i_first, i_last, n_blocks):
+          hi, x0, inv_dx, n_on, n_off, free, start_penalty, start_power, i_first, i_last, n_blocks):
     """One backward stage: fill ``J_out[m, i]`` from ``J_next[m, i]`` (both ``BIG`` where
     infeasible). ``power``, ``fuel``, ``feasible``, ``engine_on`` are the control table's
     row of this step; ``battery`` the battery's record (:class:`models.physics.battery.RintRecord`),
@@ -68,7 +93,8 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
     boundary lines at the next sample, one per engine mode (or -/+inf): a transition must
     land between the lines of the mode it leads to. ``banned`` marks the controls the
     driver's electric-mode button forbids at this step (:mod:`ems.electric`), from the SOC
-    points at or above ``reserve`` (below it the button gives way).
+    points at or above ``reserve`` (below it the button gives way). ``n_on``, ``n_off``,
+    ``free``: the engine modes' transitions at this step (module docstring).
     Only grid points ``i_first..i_last`` are evaluated (the others are ``BIG``: outside the
     boundary lines of this sample nothing reaches the final window).
 
@@ -162,21 +188,27 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
                 xn = xq[q]
                 idx = int(t)
                 w = t - idx
-                if not on_c[q]:  # off: from the off mode and from the last on mode, to the off mode
-                    if lo_lim[0] <= xn <= hi_lim[0]:
+                if not on_c[q]:  # off: to the off mode from itself and from the mode before it
+                    if lo_lim[0] <= xn <= hi_lim[0]:  # (the last on mode, or the last held mode)
                         a = J_next[0, idx]
                         c = f_c[q] + pen_b[q] + a + w * (J_next[0, idx + 1] - a)
                         best[0] = min(best[0], c)
-                        best[n_on] = min(best[n_on], c)
+                        best[n_m - 1] = min(best[n_m - 1], c)
+                    for mn in range(n_on + 1, n_m):  # to a held mode from the one before it
+                        if lo_lim[mn] <= xn <= hi_lim[mn]:
+                            a = J_next[mn, idx]
+                            c = f_c[q] + pen_b[q] + a + w * (J_next[mn, idx + 1] - a)
+                            best[mn - 1] = min(best[mn - 1], c)
                     continue
                 # on, from an on mode m: to min(m + 1, n_on), no start
-                for m in range(1, n_m):
+                for m in range(1, n_on + 1):
                     mn = min(m + 1, n_on)
                     if lo_lim[mn] <= xn <= hi_lim[mn]:
                         a = J_next[mn, idx]
                         c = f_c[q] + pen_b[q] + a + w * (J_next[mn, idx + 1] - a)
                         best[m] = min(best[m], c)
-                # on, from the off mode: a start (its own battery step: the start energy on the bus)
+                # on, from the off mode (and from a held one where free): a start (its own battery
+                # step: the start energy on the bus)
                 if starts:
                     t_s, x_s, p_s = tt_s[q], xq_s[q], pen_s[q]
                 else:
@@ -186,6 +218,9 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
                     a = J_next[1, i_s]
                     c = f_c[q] + p_s + start_penalty + a + (t_s - i_s) * (J_next[1, i_s + 1] - a)
                     best[0] = min(best[0], c)
+                    if free:
+                        for m in range(n_on + 1, n_m):
+                            best[m] = min(best[m], c)
             for m in range(n_m):
                 J_out[m, i] = best[m] if best[m] < BIG_LIMIT else BIG
     return n_eval * n_u * n_m
@@ -222,14 +257,14 @@ def battery_row(battery, x, power, feasible, dt):
 
 
 @njit(cache=True, fastmath=FASTMATH)
-def point_costs(x, battery, mode, power, fuel, feasible, engine_on, J_next, dt, lo, hi, x0, inv_dx, n_on,
-                start_penalty, start_power):
+def point_costs(x, battery, mode, power, fuel, feasible, engine_on, J_next, dt, lo, hi, x0, inv_dx, n_on, n_off,
+                free, start_penalty, start_power):
     """Look-ahead cost of every control at one exact SOC ``x`` in engine mode ``mode``
     (``battery``: its record): the cell of :func:`stage` for one state,
     every control's value instead of the minimum (``BIG`` where infeasible), and every
     control's next SOC (:func:`battery_row`; a control that starts the engine from mode 0 at
-    ``power + start_power``); ``lo``/``hi`` the lines at the next sample per engine mode.
-    Used by the forward pass."""
+    ``power + start_power``; a held mode starts only where ``free``, where the start power is
+    zero); ``lo``/``hi`` the lines at the next sample per engine mode. Used by the forward pass."""
     n_m = J_next.shape[0]
     if n_m > 1 and mode == 0 and start_power != 0.0:
         power = power + start_power * engine_on
@@ -241,7 +276,7 @@ def point_costs(x, battery, mode, power, fuel, feasible, engine_on, J_next, dt, 
         xn = x_next[j]
         if xn != xn:
             continue
-        mn, started = (0, False) if n_m == 1 else _next_mode(mode, engine_on[j], n_on)
+        mn, started = (0, False) if n_m == 1 else _next_mode(mode, engine_on[j], n_on, n_off, free)
         if mn < 0 or xn < lo[mn] - tol or xn > hi[mn] + tol:
             continue
         t = (xn - x0) * inv_dx
@@ -329,8 +364,8 @@ def boundary_state(target, sense, grid_lo, grid_hi, power, fuel, feasible, batte
 
 
 @njit(cache=True)
-def boundary_lines(k, grid, lo, hi, cost_lo, cost_hi, J_next, power, fuel, feasible, on_row, n_on, pen, start_power,
-                   battery, dt):
+def boundary_lines(k, grid, lo, hi, cost_lo, cost_hi, J_next, power, fuel, feasible, on_row, n_on, n_off, free, pen,
+                   start_power, battery, dt):
     """Boundary lines at sample ``k`` (in place in ``lo``, ``hi``, ``cost_lo``, ``cost_hi``,
     each ``(n_steps + 1, n_modes)``), one pair per engine mode ``m``, from those at ``k + 1``
     and the grid cost-to-go ``J_next`` there: as in :func:`ems.dp.core._boundary_step`, over
@@ -371,7 +406,7 @@ def boundary_lines(k, grid, lo, hi, cost_lo, cost_hi, J_next, power, fuel, feasi
                 if n_m == 1:
                     mn, started = 0, False
                 else:
-                    mn, started = _next_mode(m, g == 2, n_on)
+                    mn, started = _next_mode(m, g == 2, n_on, n_off, free)
                 if mn < 0 or not present[g]:
                     continue
                 s_i = 1 if (started and start_power != 0.0) else 0
@@ -424,7 +459,7 @@ def band(grid, lo, hi):
 
 @njit(cache=True)
 def backward(J, ext, lo, hi, cost_lo, cost_hi, lines, grid, ocv, r_dis, r_chg, power, fuel, feasible, engine_on,
-             banned, reserve, dt, battery, n_on, pen, start, threaded, n_blocks):
+             banned, reserve, dt, battery, n_on, n_off, free, pen, start, threaded, n_blocks):
     """The backward recursion (module docstring) over every stage ``k = n - 1 .. 0``, in place:
     ``J[k]`` (``(n + 1, n_modes, n_x)``, ``J[n]`` given, ``inf`` where infeasible) from
     ``J[k + 1]`` by :func:`stage` (``threaded``) or :func:`stage_serial`, with the boundary
@@ -434,7 +469,8 @@ def backward(J, ext, lo, hi, cost_lo, cost_hi, lines, grid, ocv, r_dis, r_chg, p
     ``power``, ``fuel``, ``feasible``, ``engine_on`` are the control table's rows, ``banned``
     the electric-mode button's bans from the SOC ``reserve`` up (:func:`stage`; the boundary
     lines ignore them, a wider band than the button allows), ``pen`` and ``start`` the start
-    penalty [g] and the start's bus power [W] per step. Returns the cells evaluated."""
+    penalty [g] and the start's bus power [W] per step, ``n_on``, ``n_off`` and ``free`` (per
+    step) the engine modes' transitions (module docstring). Returns the cells evaluated."""
     n = power.shape[0]
     n_m, n_x = J.shape[1], J.shape[2]
     x0 = grid[0]
@@ -452,7 +488,7 @@ def backward(J, ext, lo, hi, cost_lo, cost_hi, lines, grid, ocv, r_dis, r_chg, p
                 l1[m], h1[m] = max(lo[k + 1, m], -1e300), min(hi[k + 1, m], 1e300)
             # the lines at k: only states between them can reach the final window
             boundary_lines(k, grid, lo, hi, cost_lo, cost_hi, J[k + 1], power[k], fuel[k], feasible[k],
-                           engine_on[k], n_on, pen[k], start[k], battery, dt[k])
+                           engine_on[k], n_on, n_off, free[k], pen[k], start[k], battery, dt[k])
             i_first, i_last = band(grid, lo[k], hi[k])
         else:
             for m in range(n_m):
@@ -465,7 +501,8 @@ def backward(J, ext, lo, hi, cost_lo, cost_hi, lines, grid, ocv, r_dis, r_chg, p
                 if not np.isfinite(J_next[m, i]):
                     J_next[m, i] = BIG
         args = (J_out, J_next, grid, ocv, r_dis, r_chg, power[k], fuel[k], feasible[k], engine_on[k], banned[k],
-                reserve, dt[k], battery, l1, h1, x0, inv_dx, n_on, pen[k], start[k], i_first, i_last, n_blocks)
+                reserve, dt[k], battery, l1, h1, x0, inv_dx, n_on, n_off, free[k], pen[k], start[k], i_first, i_last,
+                n_blocks)
         cells += stage(*args) if threaded else stage_serial(*args)
         for m in range(n_m):
             for i in range(n_x):

@@ -92,36 +92,49 @@ class Decision:
 
 
 @noalloc
-def decide_lane(fuel, bus, infeasible, engine_on, x, was_on, start_g, start_W, w, dt, battery, half_window, stored):
-    """The ECMS minimum at SOC ``x`` over the controls ``j`` (module docstring) with the
-    weight ``w = s p(SOC) dt / LHV`` [g/J]: ``(j, feasible, equivalent fuel [g], P_b [W],
-    next SOC)``. The battery arithmetic is that of :mod:`models.physics.battery`
-    (``battery``: its record) with ``V_oc`` and ``R`` at ``x``; a control that runs the
-    engine costs ``start_g`` more and has ``start_W`` more on the bus when the engine was off
-    (``was_on`` False)."""
-    n_u = fuel.size
-    eta_c = battery.coulombic_efficiency
-    kk = dt_per_capacity(battery, dt)
-    vl, r_dis, r_chg = at_soc(battery, x)
-    start = 0.0 if was_on else start_g
-    start_bus = 0.0 if was_on else start_W
+def _feasible_min(fuel, bus, infeasible, engine_on, hold, x, vl, r_dis, r_chg, start, start_bus, w, dt, battery,
+                  stored):
+    """The least equivalent fuel over the feasible controls (those that run the engine left
+    out where ``hold``): ``(j or -1, cost, P_b, next SOC)``."""
     best_j = -1
     best = np.inf
     pb_best, xn_best = 0.0, 0.0
-    for j in range(n_u):
-        if infeasible[j] != 0:
+    for j in range(fuel.size):
+        if infeasible[j] != 0 or (hold and engine_on[j]):
             continue
         s = step_at(battery, x, vl, r_dis, r_chg, bus[j] + start_bus if engine_on[j] else bus[j], dt)
         if s.flags != 0:
             continue
-        xn = s.soc_next
         pb = s.stored_power if stored else s.chemical_power
         c = fuel[j] + w * pb
         if engine_on[j]:
             c += start
         if c < best:
             best, best_j = c, j
-            pb_best, xn_best = pb, xn
+            pb_best, xn_best = pb, s.soc_next
+    return best_j, best, pb_best, xn_best
+
+
+@noalloc
+def decide_lane(fuel, bus, infeasible, engine_on, x, was_on, start_g, start_W, w, dt, battery, half_window, stored,
+                hold=False):
+    """The ECMS minimum at SOC ``x`` over the controls ``j`` (module docstring) with the
+    weight ``w = s p(SOC) dt / LHV`` [g/J]: ``(j, feasible, equivalent fuel [g], P_b [W],
+    next SOC)``. The battery arithmetic is that of :mod:`models.physics.battery`
+    (``battery``: its record) with ``V_oc`` and ``R`` at ``x``; a control that runs the
+    engine costs ``start_g`` more and has ``start_W`` more on the bus when the engine was off
+    (``was_on`` False). ``hold``: the engine restart restriction holds a start back
+    (:mod:`ems.restart`): the engine-off controls only, if one of them is feasible."""
+    n_u = fuel.size
+    eta_c = battery.coulombic_efficiency
+    kk = dt_per_capacity(battery, dt)
+    vl, r_dis, r_chg = at_soc(battery, x)
+    start = 0.0 if was_on else start_g
+    start_bus = 0.0 if was_on else start_W
+    args = (x, vl, r_dis, r_chg, start, start_bus, w, dt, battery, stored)
+    best_j, best, pb_best, xn_best = _feasible_min(fuel, bus, infeasible, engine_on, hold and not was_on, *args)
+    if best_j < 0 and hold and not was_on:  # the hold gives way
+        best_j, best, pb_best, xn_best = _feasible_min(fuel, bus, infeasible, engine_on, False, *args)
     if best_j >= 0:
         return best_j, True, best, pb_best, xn_best
     # nothing feasible: the least-infeasible control (current and voltage limits as one
@@ -153,7 +166,7 @@ def decide_lane(fuel, bus, infeasible, engine_on, x, was_on, start_g, start_W, w
 
 @njit
 def _decide_kernel(fuel, bus, infeasible, engine_on, soc, was_on, start_g, start_W, w, dt, battery, half_window,
-                   stored):
+                   stored, hold):
     """:func:`decide_lane` for each SOC lane (``soc``, ``was_on``, ``w`` of one size)."""
     n_l = soc.size
     idx = np.zeros(n_l, np.int64)
@@ -164,7 +177,7 @@ def _decide_kernel(fuel, bus, infeasible, engine_on, soc, was_on, start_g, start
     for lane in range(n_l):
         idx[lane], ok[lane], cost[lane], pbat[lane], nxt[lane] = decide_lane(
             fuel, bus, infeasible, engine_on, soc[lane], was_on[lane], start_g, start_W, w[lane], dt, battery,
-            half_window, stored)
+            half_window, stored, hold)
     return idx, ok, cost, pbat, nxt
 
 
@@ -176,7 +189,7 @@ def _arr(a, dtype):
 
 
 def decide(m: EcmsModel, fuel_g, bus_power_W, infeasible, soc, dt_s: float, s, engine_on=None,
-           was_on=False, start_power_W: float = 0.0, from_rest: bool = True) -> Decision:
+           was_on=False, start_power_W: float = 0.0, from_rest: bool = True, hold: bool = False) -> Decision:
     """The ECMS choice over one row of controls: the one decision function of every path.
 
     Parameters
@@ -208,6 +221,9 @@ def decide(m: EcmsModel, fuel_g, bus_power_W, infeasible, soc, dt_s: float, s, e
         Whether an engine off before this interval is at rest, so that turning it on is a
         start (:meth:`models.topologies.Powertrain.starts_from_rest`); False: it already
         turns, and turning it on costs no start fuel.
+    hold : bool
+        The engine restart restriction holds a start back (:mod:`ems.restart`): where the
+        engine was off, the engine-off controls only, if one of them is feasible.
 
     Returns
     -------
@@ -227,7 +243,7 @@ def decide(m: EcmsModel, fuel_g, bus_power_W, infeasible, soc, dt_s: float, s, e
     idx, ok, cost, pb, nxt = _decide_kernel(
         _arr(fuel_g, float), _arr(bus_power_W, float), _arr(infeasible, np.int64), on, x, was,
         m.start_fuel_g if from_rest else 0.0, float(start_power_W), w, float(dt_s), b.record, m.soc_half_window,
-        m.stored)
+        m.stored, bool(hold))
     if scalar:
         return Decision(int(idx[0]), bool(ok[0]), float(cost[0]), float(pb[0]), float(nxt[0]), float(pen[0]))
     return Decision(idx, ok, cost, pb, nxt, pen)

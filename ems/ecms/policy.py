@@ -9,7 +9,9 @@ from models.jit import njit, noalloc
 from models.physics.point import O_BUS, O_FLAGS, O_FUEL, O_ON
 from models.physics.tables import interp
 
+from .. import restart
 from ..electric import bans, electric_button
+from ..restart import advance, held
 from .decision import Decision, EcmsModel, decide, decide_lane, penalty
 
 #: the kinds of SOC reference of :class:`EcmsPolicy`
@@ -97,10 +99,12 @@ class EcmsPolicy:
         #: Powertrain.evaluate, the reference)
         self.compiled = bool(self.grid) and all(v.ndim == 1 for v in self.grid.values())
         self._grid_flat = {k: np.ascontiguousarray(v, dtype=float).ravel() for k, v in self.grid.items()}
+        self.hold = restart.Hold(problem)
         self.reset()
 
     def reset(self) -> None:
-        """Clear the integrator and the memory of the last call."""
+        """Clear the integrator, the restart hold and the memory of the last call."""
+        self.hold.reset()
         self.integral = 0.0
         self._t = None
         self._e = 0.0
@@ -130,13 +134,14 @@ class EcmsPolicy:
         return s
 
     def choose(self, t, soc, fuel_g, bus_power_W, infeasible, dt_s, speed_mps: float = 0.0, engine_on=None,
-               was_on=False, start_power_W: float = 0.0, from_rest: bool = True) -> Decision:
+               was_on=False, start_power_W: float = 0.0, from_rest: bool = True, hold: bool = False) -> Decision:
         """``s`` at the measured SOC and speed, then :func:`decide` on one row of controls
         (fuel [g], bus power [W], infeasibility mask, engine on) with the engine's state, the
-        bus power of a start and whether the engine is at rest."""
+        bus power of a start, whether the engine is at rest and whether the restart
+        restriction holds a start back."""
         s = self.equivalence_factor(t, soc, speed_mps)
         self.last = decide(self.model, fuel_g, bus_power_W, infeasible, soc, dt_s, s, engine_on, was_on,
-                           start_power_W, from_rest)
+                           start_power_W, from_rest, hold)
         return self.last
 
     def _evaluate(self, demand):
@@ -162,11 +167,15 @@ class EcmsPolicy:
         dt = float(demand.dt_s)
         was_on = bool(state.get("engine_on", False))
         rest, start = True, 0.0
-        if not was_on:
+        if not was_on or self.hold.active:
             rest = bool(np.ravel(self.powertrain.starts_from_rest(demand))[0])
+        if not was_on:
             start = float(np.ravel(self.powertrain.start_power_W(demand, rest))[0])
-        j = self.choose(float(t), float(state["soc"]), fuel, bus, inf, dt, float(demand.speed_mps), on, was_on,
-                        start, rest).index
+        soc = float(state["soc"])
+        hold = self.hold(float(t), soc, rest)
+        j = self.choose(float(t), soc, fuel, bus, inf, dt, float(demand.speed_mps), on, was_on, start, rest,
+                        hold).index
+        self.hold.record(float(t), bool(on[j]), rest)
         return {k: float(v[j]) for k, v in self.grid.items()}
 
 
@@ -200,11 +209,13 @@ class BackwardRun:
 
 @njit
 def _run_constant(fuel, bus, infeasible, relaxed, reserve, engine_on, dt, start_W, soc0, s, lhv, target, half_window,
-                  k_p, start_g, battery, stored):
+                  k_p, start_g, battery, stored, rpar, from_rest, dist):
     """:func:`run_table` at constant factors ``s`` (one lane each), compiled: per lane and
     step, :func:`~ems.ecms.decision.decide_lane` with ``w = s p(SOC) dt / LHV`` on the row of
     ``infeasible``, or of ``relaxed`` (the electric-mode button's bans lifted) where the SOC
-    is below the button's ``reserve``."""
+    is below the button's ``reserve``; a start from rest (``from_rest``) held back where the
+    restart restriction (``rpar``, :func:`ems.restart.held`; ``dist`` the distance [km] at
+    each step) holds it."""
     n, n_l = fuel.shape[0], s.size
     idx = np.empty((n, n_l), np.int64)
     soc = np.empty((n + 1, n_l))
@@ -214,24 +225,27 @@ def _run_constant(fuel, bus, infeasible, relaxed, reserve, engine_on, dt, start_
         x = soc0
         soc[0, lane] = x
         was_on = False  # the engine is off before the cycle
+        rst = np.array([np.inf, 0.0])
         for k in range(n):
             p = penalty(x, target, half_window, k_p)
             w = s[lane] * p * (dt[k] / lhv)
             row = infeasible[k] if x >= reserve else relaxed[k]
+            hold = from_rest[k] and held(rpar, rst[0], rst[1], dist[k], x)
             j, feasible, c, _, x = decide_lane(fuel[k], bus[k], row, engine_on[k], x, was_on, start_g[k],
-                                               start_W[k], w, dt[k], battery, half_window, stored)
+                                               start_W[k], w, dt[k], battery, half_window, stored, hold)
             idx[k, lane], ok[k, lane], eq[k, lane], pen[k, lane] = j, feasible, c, p
             soc[k + 1, lane] = x
+            advance(rst, engine_on[k, j], was_on, from_rest[k], dt[k])
             was_on = engine_on[k, j]
     return idx, soc, eq, pen, ok
 
 
 @njit
 def _run_pi(fuel, bus, infeasible, relaxed, reserve, engine_on, dt, start_W, t, v, soc0, s0, kp, ki, s_min, s_max, kind,
-            soc_ref, xs, ys, lhv, target, half_window, k_p, start_g, battery, stored):
+            soc_ref, xs, ys, lhv, target, half_window, k_p, start_g, battery, stored, rpar, from_rest, dist):
     """:func:`run_table` with the PI law (one lane), compiled: per step the reference
     (:func:`soc_reference`), the factor (:func:`pi_factor`) and the decision (on the rows
-    of ``infeasible`` or ``relaxed`` as :func:`_run_constant`)."""
+    of ``infeasible`` or ``relaxed`` and the restart hold as :func:`_run_constant`)."""
     n = fuel.shape[0]
     idx = np.empty(n, np.int64)
     soc = np.empty(n + 1)
@@ -241,6 +255,7 @@ def _run_pi(fuel, bus, infeasible, relaxed, reserve, engine_on, dt, start_W, t, 
     soc[0] = x
     was_on = False  # the engine is off before the cycle
     integral, has_prev, t_prev, e_prev, sat = 0.0, False, 0.0, 0.0, 0
+    rst = np.array([np.inf, 0.0])
     for k in range(n):
         r = soc_reference(kind, soc_ref, v[k], t[k], xs, ys)
         e = r - x
@@ -249,10 +264,12 @@ def _run_pi(fuel, bus, infeasible, relaxed, reserve, engine_on, dt, start_W, t, 
         p = penalty(x, target, half_window, k_p)
         w = s * p * (dt[k] / lhv)
         row = infeasible[k] if x >= reserve else relaxed[k]
+        hold = from_rest[k] and held(rpar, rst[0], rst[1], dist[k], x)
         j, feasible, c, _, x = decide_lane(fuel[k], bus[k], row, engine_on[k], x, was_on, start_g[k],
-                                           start_W[k], w, dt[k], battery, half_window, stored)
+                                           start_W[k], w, dt[k], battery, half_window, stored, hold)
         idx[k], ok[k], eq[k], pen[k], s_out[k], ref[k] = j, feasible, c, p, s, r
         soc[k + 1] = x
+        advance(rst, engine_on[k, j], was_on, from_rest[k], dt[k])
         was_on = engine_on[k, j]
     return idx, soc, s_out, eq, pen, ok, ref
 
@@ -275,7 +292,9 @@ def run_table(problem, table, policy: EcmsPolicy) -> BackwardRun:
     start_W = np.array(problem.start_power_W, dtype=float)
     m = policy.model
     start_g = np.where(problem.starts_from_rest, m.start_fuel_g, 0.0)  # per step: only a start from rest
-    common = (m.lhv_J_per_g, m.soc_target, m.soc_half_window, m.soc_penalty, start_g, m.battery.record, m.stored)
+    common = (m.lhv_J_per_g, m.soc_target, m.soc_half_window, m.soc_penalty, start_g, m.battery.record, m.stored,
+              restart.parameters(problem), np.ascontiguousarray(problem.starts_from_rest, dtype=np.bool_),
+              restart.distance_km(problem))
     if policy.constant:
         s_lanes = np.array(np.atleast_1d(policy.last_s), dtype=float)
         out = _run_constant(fuel, bus, inf, relaxed, reserve, engine_on, dt, start_W, float(problem.soc_init), s_lanes,

@@ -46,10 +46,11 @@ class SharedDP(ems.DynamicProgramming):
         super().__init__(**settings)
         self._tables = {}
 
-    def backward(self, problem):
-        key = id(problem)
+    def backward(self, problem, start_price_g=0.0):
+        key = (id(problem), start_price_g)
         if key not in self._tables:
-            self._tables[key] = (problem, super().backward(problem))  # keep the problem alive: ids stay unique
+            # keep the problem alive: ids stay unique
+            self._tables[key] = (problem, super().backward(problem, start_price_g))
         return self._tables[key][1]
 
 

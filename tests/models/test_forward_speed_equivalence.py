@@ -114,10 +114,10 @@ class SharedDP(ems.DynamicProgramming):
 
     _tables = {}
 
-    def backward(self, problem):
-        key = id(problem)
+    def backward(self, problem, start_price_g=0.0):
+        key = (id(problem), start_price_g)
         if key not in self._tables:
-            self._tables[key] = (problem, super().backward(problem))
+            self._tables[key] = (problem, super().backward(problem, start_price_g))
         return self._tables[key][1]
 
 
