@@ -12,8 +12,9 @@ a start also draws the engine's start energy from the battery in its step
 (:meth:`models.topologies.Powertrain.start_power_W`), as the result's books have both.
 The engine restart restriction (:mod:`ems.restart`): its minimum off-time as the held
 modes; its starts per km by Lagrangian relaxation, a price per start from rest added to the
-start penalty and raised by bisection (:meth:`DynamicProgramming._solve`) until the
-trajectory's starts are within the budget (``info["start_price [g]"]``).
+start penalty and raised by bisection (:meth:`DynamicProgramming._optimal`) until the
+trajectory's starts are within the budget (``info["start_price [g]"]``), with the dual bound
+on the optimum under the budget and the gap to it (``info["start_budget_gap [%]"]``).
 Final constraint: the problem's final SOC window, treated with boundary lines
 (:mod:`ems.dp.core`), one pair per engine mode: from the off mode the
 extreme move that starts the engine pays the start energy, from an on mode it does not, and
@@ -281,22 +282,39 @@ class DynamicProgramming(Strategy):
 
     def _optimal(self, problem):
         """:meth:`_plan` within the restart restriction's start budget
-        (:func:`ems.restart.start_budget`), and ``{"price": [g], "solves": n}``: where the plan
-        without a price starts the engine more often, the price per start is raised (doubling
-        from 1 g) until it does not, then bisected (:data:`PRICE_STEPS` times, or to
-        :data:`PRICE_TOL` of the price) down to the least price found within the budget; the
-        plan at that price is returned. Where even a price of :data:`PRICE_MAX` leaves too many
-        starts, there is no solution (the message says how few starts the cycle allows)."""
+        (:func:`ems.restart.start_budget`), and ``{"price": [g], "solves": n, "bound": [g]}``:
+        where the plan without a price starts the engine more often, the price per start is
+        raised (doubling from 1 g) until it does not, then bisected (:data:`PRICE_STEPS` times,
+        or to :data:`PRICE_TOL` of the price) down to the least price found within the budget;
+        the plan at that price is returned. Where even a price of :data:`PRICE_MAX` leaves too
+        many starts, there is no solution (the message says how few starts the cycle allows).
+
+        The price search is a Lagrangian relaxation: a plan it returns keeps the budget, but
+        where the plans at neighbouring prices jump over the budget (say from 3 starts to 1
+        with a budget of 2) it need not be the optimum under it. ``bound`` is the Lagrangian
+        dual bound, the most of ``cost(price) + price * (starts(price) - B)`` over the prices
+        tried (``B`` the whole starts the budget allows): no plan within the budget costs less
+        (up to DP's grid), so ``cost - bound`` bounds how far the plan may be from it."""
         budget = start_budget(problem)
+        whole = math.floor(budget + 1e-9) if math.isfinite(budget) else math.inf
         out = self._plan(problem)
-        solves = 1
-        if out[1] is None or _starts(problem, out[0].table, out[1]) <= budget + 1e-9:
-            return (*out, {"price": 0.0, "solves": solves})
+        solves, bound = 1, -np.inf
+
+        def within(trial, price):
+            nonlocal bound
+            if trial[1] is None:
+                return False
+            n = _starts(problem, trial[0].table, trial[1])
+            bound = max(bound, trial[3] + (price * (n - whole) if price else 0.0))
+            return n <= whole
+
+        if within(out, 0.0):
+            return (*out, {"price": 0.0, "solves": solves, "bound": out[3]})
         lo, hi, best = 0.0, 1.0, None
         while best is None:
             trial = self._plan(problem, hi)
             solves += 1
-            if trial[1] is not None and _starts(problem, trial[0].table, trial[1]) <= budget + 1e-9:
+            if within(trial, hi):
                 best = trial
             elif hi >= PRICE_MAX:
                 n = _starts(problem, trial[0].table, trial[1]) if trial[1] is not None else None
@@ -305,7 +323,7 @@ class DynamicProgramming(Strategy):
                        if n is not None else msg)
                 return (tabs, None, soc, np.inf,
                         f"the engine restart restriction {problem.engine_restart} allows {budget:.3g} starts over "
-                        f"{problem.cycle.distance_km:.3g} km: {why}", {"price": hi, "solves": solves})
+                        f"{problem.cycle.distance_km:.3g} km: {why}", {"price": hi, "solves": solves, "bound": bound})
             else:
                 lo, hi = hi, min(2 * hi, PRICE_MAX)
         for _ in range(PRICE_STEPS):
@@ -314,11 +332,11 @@ class DynamicProgramming(Strategy):
             mid = 0.5 * (lo + hi)
             trial = self._plan(problem, mid)
             solves += 1
-            if trial[1] is not None and _starts(problem, trial[0].table, trial[1]) <= budget + 1e-9:
+            if within(trial, mid):
                 hi, best = mid, trial
             else:
                 lo = mid
-        return (*best, {"price": hi, "solves": solves})
+        return (*best, {"price": hi, "solves": solves, "bound": bound})
 
     def _solve(self, problem) -> Plan:
         s = self._settings
@@ -333,8 +351,17 @@ class DynamicProgramming(Strategy):
                 "soc_points": s["soc_points"], "control_points": s["control_points"],
                 "engine_modes": tabs.n_modes, "dp_cost [g]": cost}
         if problem.restart is not None:
+            gap = max(0.0, 100 * (cost - price["bound"]) / cost) if np.isfinite(cost) else np.nan
             info.update({"start_budget [-]": start_budget(problem), "start_price [g]": price["price"],
                          "start_price_solves [-]": price["solves"]})
+            if np.isfinite(start_budget(problem)):
+                info.update({"start_budget_bound [g]": price["bound"], "start_budget_gap [%]": gap})
+            if gap > GAP_NOTE_PCT:
+                msg = ((msg + "; ") if msg else "") + (
+                    f"the plan keeps the start budget ({_starts(problem, tabs.table, j)} of "
+                    f"{start_budget(problem):.3g} starts) but may cost up to {gap:.1f} % more than the optimum "
+                    f"under it: the price per start jumps over the budget (info['start_budget_bound [g]'], "
+                    f"ems.dp.hev.DynamicProgramming._optimal)")
         policy = functools.partial(DPPolicy, problem, tabs)
         if j is None:
             return Plan(None, status="no_solution", message=msg, info=info, policy=policy)
@@ -415,6 +442,8 @@ class DPPolicy:
 #: the restart restriction's price search (:meth:`DynamicProgramming._optimal`): bisection
 #: steps, relative tolerance, and the highest price per start tried [g]
 PRICE_STEPS, PRICE_TOL, PRICE_MAX = 10, 0.02, 1e4
+#: the Lagrangian gap [%] above which a start budget's result says so in its message
+GAP_NOTE_PCT = 0.5
 
 
 def _starts(problem, table, j) -> int:

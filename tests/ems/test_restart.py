@@ -98,6 +98,23 @@ def test_dp_prices_starts_until_the_budget_holds():
     assert same.info["start_price [g]"] == 0.0 and same.fuel_g == pytest.approx(free.fuel_g, rel=1e-12)
 
 
+def test_dp_bounds_what_the_price_search_may_miss_under_a_budget(insight_ece):
+    """On the ECE the Insight's optimum starts 3 to 4 times (the grid); with a budget of 2 the
+    price per start jumps from plans of 3 starts to plans of 1 (the Lagrangian gap): the plan
+    keeps the budget, and the dual bound lies below every plan within it (the 36 s minimum
+    off-time's 2 starts are one such plan), so the result says how much it may miss."""
+    free, r36 = (ems.DynamicProgramming(**DP).solve(p) for p in insight_ece[:2])
+    two = ems.Problem(vehicle="insight", cycle="ECE",
+                      engine_restart={"starts_per_km": 2 / float(insight_ece[0].cycle.distance_km)})
+    res = ems.DynamicProgramming(**DP).solve(two)
+    assert free.engine_starts > 2 and r36.engine_starts == 2 and res.engine_starts <= 2
+    bound, cost = res.info["start_budget_bound [g]"], res.info["dp_cost [g]"]
+    assert bound <= r36.info["dp_cost [g]"] <= cost  # a 2-start plan the search missed, above the bound
+    assert res.info["start_budget_gap [%]"] == pytest.approx(100 * (cost - bound) / cost)
+    assert res.info["start_budget_gap [%]"] > 1 and "may cost up to" in res.message
+    assert "start_budget_gap [%]" not in r36.info  # no budget, no gap
+
+
 def test_dp_refuses_a_budget_below_what_the_cycle_needs():
     p = ems.Problem(vehicle="insight", cycle="ECE", engine_restart={"starts_per_km": 0.5})  # 0.5 starts on 1 km
     res = ems.DynamicProgramming(**DP).solve(p)
