@@ -170,7 +170,8 @@ def answer(df: pd.DataFrame, grid_err: float | None = None, same: pd.DataFrame |
         parts.append(f"{lead}with as many starts as the {same['minimum off-time [s]'].max():g} s minimum "
                      f"off-time leaves, DP under a start budget uses {span} fuel: the budget lets it choose which "
                      f"stops to keep the engine running through, where the minimum off-time refuses every short "
-                     f"one" + (f" (the {diff.max():.1f} % more is within the grid's noise)." if 0 < diff.max() <= noise else "."))
+                     f"one" + (f" (the {diff.max():.1f} % more is within the grid's noise)."
+                               if 0 < diff.max() <= noise else "."))
     gaps = feasible(df[(df["strategy"] == "dp") & (df["restriction"] == "starts_per_km")])["start budget gap [%]"]
     if gaps.notna().any():
         parts.append(f"DP meets a budget by a price per start; on every budget of this sweep its plan is within "
