@@ -6,8 +6,8 @@ same problem with continuous controls and a continuous SOC, by direct transcript
 the backward model's intervals ``k = 0 .. N-1`` (length ``dt_k``):
 
     min   sum_k  m_k(u_k)                                        fuel [g]
-    s.t.  SOC_{k+1} = SOC_k - eta(I_k) I_k dt_k / (3600 Q)        charge balance
-          V_oc(SOC_k) I_k - R(SOC_k, I_k) I_k^2 = P_bus,k(u_k)    battery terminal power (Rint)
+    s.t.  SOC_{k+1} = SOC_k - (eta(I_k) I_k + I_leak) dt_k / (3600 Q)   charge balance
+          (V_oc - R_d I_leak) I_k - (R + eta R_d) I_k^2 = P_bus,k(u_k)   terminal power (Rint)
           u_lo,k <= u_k <= u_hi,k                                 the powertrain's limits at step k
           -I_chg <= I_k <= I_dis,  SOC_min <= SOC_k <= SOC_max,   SOC_N in the final window
 
@@ -15,7 +15,9 @@ the backward model's intervals ``k = 0 .. N-1`` (length ``dt_k``):
 the Insight and the Prius, ``genset_power_W`` of the series HEV; the conventional car has
 none), ``m_k`` the fuel over the interval [g], ``P_bus,k`` the battery terminal power [W]
 (> 0 discharging), ``I`` the current [A] (> 0 discharging), ``Q`` the capacity [Ah],
-``eta`` the coulombic efficiency (``eta_c`` on charge, 1 on discharge). The current is a
+``eta`` the coulombic efficiency (``eta_c`` on charge, 1 on discharge), ``I_leak`` the
+self-discharge current, ``R_d`` the drift resistance of :mod:`models.physics.battery` (the
+OCV's change within the interval). The current is a
 variable with the power balance as an equality (no square root in the NLP); its bounds
 ``|I| <= 80 A`` lie far below ``V_oc / 2R``, so the solution is the physical root.
 
@@ -147,6 +149,7 @@ class BatteryFit:
         self.c_rchg = _poly_fit(z, battery.resistance(soc, False), BATTERY_DEGREE)
         self.eta_c = float(battery.coulombic_efficiency)
         self.q_As = 3600.0 * float(battery.capacity_Ah)
+        self.leak_A = float(battery.leakage_current_A)
         # the largest terminal-voltage error of the fits at the current limits [V]: the
         # voltage window is imposed that much inside its limits, so that the exact model's
         # terminal voltage stays within them
@@ -161,6 +164,12 @@ class BatteryFit:
 
     def ocv(self, soc):
         return _horner(self.c_ocv, self._z(soc))
+
+    def ocv_slope(self, soc):
+        """``dV_oc/dSOC`` of the fit [V] (for the drift resistance of
+        :func:`models.physics.battery.drift_resistance`)."""
+        c = self.c_ocv
+        return _horner([j * c[j] for j in range(1, len(c))], self._z(soc)) / (self.hi - self.lo)
 
     def parts(self, soc, current, tanh):
         """``(V_oc, R, eta)`` at ``soc`` and ``current`` [A]; ``tanh`` of numpy or CasADi."""
@@ -701,15 +710,17 @@ class Transcription:
         bus = ca.DM(bus_fixed) + (ca.mtimes(ca.DM(np.eye(n)[:, k]), bus_fit) if nf else 0)
         i_a = 100.0 * cur
         v, r, eta = bf.parts(soc[:-1], i_a, ca.tanh)
+        r_d = 0.5 * bf.ocv_slope(soc[:-1]) * ca.DM(dt) / bf.q_As  # the OCV's change within the step
         corr = ca.SX.sym("corr", n)    # per-interval SOC correction (the exact model's, see solve)
-        g_dyn = soc[1:] - soc[:-1] + eta * i_a * ca.DM(dt) / bf.q_As - corr  # charge balance (multipliers: co-state)
-        g_pow = (v * i_a - r * i_a * i_a - bus) / 1e3                     # Rint power balance [kW]
+        g_dyn = soc[1:] - soc[:-1] + (eta * i_a + bf.leak_A) * ca.DM(dt) / bf.q_As - corr  # charge balance (co-state)
+        v_e, r_e = v - r_d * bf.leak_A, r + eta * r_d  # what the current meets (physics.battery.step_tables)
+        g_pow = (v_e * i_a - r_e * i_a * i_a - bus) / 1e3               # Rint power balance [kW]
         g = [g_dyn, g_pow]
         if nf:  # t_i >= a_il + b_il x_i for every piece l of the convex parts (>= 0)
             for t, fit, scale in ((tf, ptf.fuel, 1.0), (tb, ptf.bus, 1e3)):
                 row, a, slope = fit.lines()
                 g.append(t[row.tolist()] - (ca.DM(slope / scale) * x[row.tolist()] + ca.DM(a / scale)))
-        u_term = v - r * i_a  # terminal voltage window (>= 0, in 100 V), where the data give one
+        u_term = v_e - r_e * i_a  # terminal voltage window (>= 0, in 100 V), where the data give one
         if np.isfinite(b.max_voltage_V):
             g.append((b.max_voltage_V - bf.voltage_margin - u_term) / 100.0)
         if b.min_voltage_V > 0:

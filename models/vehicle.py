@@ -24,6 +24,7 @@ from .components.battery import BatteryModule, ModulePack, TableBattery
 from .components.chassis import Chassis
 from .components.electric_machine import DCMachine, MapMachine
 from .components.engine import RPM, Engine
+from .components.supercapacitor import Supercapacitor, SupercapModule
 from .components.transmission import CVT, Gearbox, GearStage, PlanetaryGear
 from .errors import VehicleDataError
 from .maps import read_table_csv, read_wide_csv
@@ -178,9 +179,12 @@ def build_machine(sec: dict, where: str):
 
 
 def build_battery(sec: dict):
-    """Build a battery (``type = "module_pack"`` or ``"table"``) from the ``[battery]`` section."""
+    """Build the energy storage (``type = "module_pack"``, ``"table"`` or ``"supercapacitor"``)
+    from the ``[battery]`` section."""
     where = "battery"
     kind = sec.get("type", "module_pack")
+    if kind == "supercapacitor":
+        return build_supercapacitor(sec)
     c = _component(_require(sec, "module", where), "battery_module", where)
     t = read_table_csv(MAPS / c["table"])
     limits = dict(max_discharge_current_A=_number(sec, "max_discharge_current_A", where, positive=True),
@@ -208,7 +212,31 @@ def build_battery(sec: dict):
                             r_charge_ohm=t["r_charge [ohm]"] * rs,
                             capacity_Ah=_number(sec, "capacity_Ah", where, positive=True), coulombic_efficiency=eta,
                             source=c["source"], **{k: v * vs for k, v in window.items()}, **limits)
-    raise VehicleDataError(f"battery.type = {kind!r}: use 'module_pack' or 'table'")
+    raise VehicleDataError(f"battery.type = {kind!r}: use 'module_pack', 'table' or 'supercapacitor'")
+
+
+def build_supercapacitor(sec: dict) -> Supercapacitor:
+    """A supercapacitor pack (:mod:`models.components.supercapacitor`) from a ``[battery]``
+    section with ``type = "supercapacitor"``: ``module`` (a ``supercapacitor_module``
+    component), ``n_series``, ``n_parallel``, the current limits and the SOC (voltage) window."""
+    where = "battery"
+    for f in ("voltage_scale", "resistance_scale", "capacity_Ah", "coulombic_efficiency"):
+        if f in sec:
+            raise VehicleDataError(f"{where}.{f} does not apply to a supercapacitor: its capacity and resistance "
+                                   f"come from its modules' capacitance and ESR, its coulombic efficiency is 1")
+    name = _require(sec, "module", where)
+    c = _component(name, "supercapacitor_module", where)
+    module = SupercapModule(name=name, **{k: float(c[k]) for k in (
+        "capacitance_F", "esr_ohm", "rated_voltage_V", "max_voltage_V", "leakage_current_A", "max_current_A",
+        "mass_kg")}, source=c["source"])
+    ns, npar = sec.get("n_series"), sec.get("n_parallel", 1)
+    if not isinstance(ns, int) or isinstance(ns, bool) or not isinstance(npar, int):
+        raise VehicleDataError(f"battery.n_series = {ns!r} and battery.n_parallel = {npar!r} must be whole numbers")
+    return Supercapacitor(module=module, n_series=ns, n_parallel=npar,
+                          max_discharge_current_A=_number(sec, "max_discharge_current_A", where, positive=True),
+                          max_charge_current_A=_number(sec, "max_charge_current_A", where, positive=True),
+                          soc_min=_number(sec, "soc_min", where, default=0.5),
+                          soc_max=_number(sec, "soc_max", where, default=1.0))
 
 
 def build_drivetrain(topology: str, sec: dict) -> dict:

@@ -43,6 +43,7 @@ from models.physics.battery import (
     soc_change,
     soc_limits,
     step_at,
+    step_tables,
 )
 
 from .core import boundary_target, extend_into
@@ -112,6 +113,7 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
         lo_lim[m] = max(s_lo, lo[m] - tol)
         hi_lim[m] = min(s_hi, hi[m] + tol)
     eta_c = battery.coulombic_efficiency
+    leak = battery.leakage_current
     kk = dt_per_capacity(battery, dt)
     t_max = n_x1 - 1 - 1e-9
     # the feasible controls of this step, packed
@@ -147,15 +149,13 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
         best = np.empty(n_m)
         for i in range(i_first + blk * bs, min(i_last + 1, i_first + (blk + 1) * bs)):
             x = soc[i]
-            v = ocv[i]
-            rd = r_dis[i]
-            rc = r_chg[i]
+            v, rd, rc = step_tables(battery, x, ocv[i], r_dis[i], r_chg[i], dt)  # the OCV's mean over the step
             i_lo, i_hi = current_window(battery, v, rd, rc)  # current limits and voltage window
             held = x >= reserve  # the electric-mode button holds at this SOC
             for q in range(n_u):
                 p = p_c[q]
                 cur, deliverable = rint_current(v, rd if p > 0 else rc, p)
-                xn = x + soc_change(cur, eta_c, kk)
+                xn = x + soc_change(cur, eta_c, leak, kk)
                 t = (xn - x0) * inv_dx
                 tt[q] = min(max(t, 0.0), t_max)
                 xq[q] = xn
@@ -177,7 +177,7 @@ def stage(J_out, J_next, soc, ocv, r_dis, r_chg, power, fuel, feasible, engine_o
                 for q in range(n_u):
                     p = p_c[q] + start_on[q]
                     cur, deliverable = rint_current(v, rd if p > 0 else rc, p)
-                    xn = x + soc_change(cur, eta_c, kk)
+                    xn = x + soc_change(cur, eta_c, leak, kk)
                     t = (xn - x0) * inv_dx
                     tt_s[q] = min(max(t, 0.0), t_max)
                     xq_s[q] = xn

@@ -19,7 +19,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from models.jit import njit, noalloc
-from models.physics.battery import at_soc, current_limits_at, dt_per_capacity, rint_current, soc_change, step_at
+from models.physics.battery import (
+    at_soc,
+    current_limits_at,
+    drift_resistance,
+    dt_per_capacity,
+    rint_current,
+    soc_change,
+    step_at,
+    step_tables,
+)
 
 BATTERY_POWERS = ("stored", "chemical")
 
@@ -127,6 +136,7 @@ def decide_lane(fuel, bus, infeasible, engine_on, x, was_on, start_g, start_W, w
     (:mod:`ems.restart`): the engine-off controls only, if one of them is feasible."""
     n_u = fuel.size
     eta_c = battery.coulombic_efficiency
+    leak = battery.leakage_current
     kk = dt_per_capacity(battery, dt)
     vl, r_dis, r_chg = at_soc(battery, x)
     start = 0.0 if was_on else start_g
@@ -139,22 +149,25 @@ def decide_lane(fuel, bus, infeasible, engine_on, x, was_on, start_g, start_W, w
         return best_j, True, best, pb_best, xn_best
     # nothing feasible: the least-infeasible control (current and voltage limits as one
     # current window at this SOC, the SOC window)
-    i_lo, i_hi = current_limits_at(battery, vl, r_dis, r_chg)
+    ve, rde, rce = step_tables(battery, x, vl, r_dis, r_chg, dt)  # the OCV's mean over the step (as step_at)
+    r_d = drift_resistance(battery, x, dt)
+    i_lo, i_hi = current_limits_at(battery, ve, rde, rce)
     i_dis, i_chg = max(i_hi, 1e-9), max(-i_lo, 1e-9)
     soc_min, soc_max = battery.soc_min, battery.soc_max
     best_v = np.inf
     for j in range(n_u):
         p = bus[j] + start_bus if engine_on[j] else bus[j]
-        cur, deliverable = rint_current(vl, r_dis if p > 0 else r_chg, p)
+        cur, deliverable = rint_current(ve, rde if p > 0 else rce, p)
         viol = 1000.0 if infeasible[j] != 0 else 0.0
         if not deliverable:  # at the edge of the deliverable power (reported only)
             viol += 100.0
         eff = eta_c if cur < 0 else 1.0
-        xn = x + soc_change(cur, eta_c, kk)
+        xn = x + soc_change(cur, eta_c, leak, kk)
         if deliverable:
             viol += (max(cur - i_dis, 0.0) / i_dis + max(-i_chg - cur, 0.0) / i_chg
                      + (max(soc_min - xn, 0.0) + max(xn - soc_max, 0.0)) / half_window)
-        pb = eff * vl * cur if stored else vl * cur
+        vm = vl - r_d * (eff * cur + leak)
+        pb = eff * vm * cur + leak * vm if stored else vm * cur
         c = fuel[j] + w * pb
         if engine_on[j]:
             c += start

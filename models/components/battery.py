@@ -119,7 +119,14 @@ class Battery(abc.ABC):
                                   max_discharge_current=float(self.max_discharge_current_A),
                                   max_charge_current=float(self.max_charge_current_A),
                                   soc_min=float(self.soc_min), soc_max=float(self.soc_max),
-                                  v_min=float(self.min_voltage_V), v_max=float(self.max_voltage_V))
+                                  v_min=float(self.min_voltage_V), v_max=float(self.max_voltage_V),
+                                  leakage_current=float(self.leakage_current_A))
+
+    @property
+    def leakage_current_A(self) -> float:
+        """Self-discharge current [A] (module docstring of :mod:`models.physics.battery`): none
+        in the batteries' data; a supercapacitor has one."""
+        return 0.0
 
     def ocv(self, soc) -> np.ndarray:
         """Open-circuit voltage [V] at state of charge ``soc`` [-]."""

@@ -4,12 +4,27 @@ Sign convention: terminal power ``P`` and current ``I`` > 0 discharging.
 
     I = 2 P / (V_oc + sqrt(V_oc^2 - 4 R P))      (the physical root; R by the sign of P)
     V_oc^2 < 4 R P: the battery cannot deliver P (BATTERY_POWER and SOC_WINDOW set)
-    SOC' = SOC - eta I dt / (3600 Q)             (eta = eta_c while charging, else 1)
+    SOC' = SOC - (eta I + I_leak) dt / (3600 Q)  (eta = eta_c while charging, else 1)
     U = V_oc - R I (R by the sign of I), loss R I^2, chemical power V_oc I,
-    stored power eta V_oc I, coulombic loss (eta - 1) V_oc I
+    stored power (eta I + I_leak) V_oc, coulombic loss ((eta - 1) I + I_leak) V_oc
+    (V_oc: its mean over the step, below)
+
+``I_leak`` [A] is the self-discharge (leakage) current, 0 for the batteries' data, a
+supercapacitor's leakage current for one (:class:`models.components.Supercapacitor`); the
+charge it takes is a side loss like the coulombic one, so ``stored = chemical + coulombic``.
 
 ``V_oc`` and ``R`` are taken at the SOC at the start of the step, linear in the pack
-tables over SOC (:meth:`models.Battery.soc_tables`). Limits: ``-I_chg (1 + RTOL) <= I <=
+tables over SOC (:meth:`models.Battery.soc_tables`); within the step the open-circuit voltage
+moves with the charge drawn, and its mean over the step, ``V_oc - R_d I`` with
+
+    R_d = (dV_oc/dSOC) dt / (2 * 3600 Q)         (the "drift resistance", :func:`drift_resistance`)
+
+is what the current meets (exact for an open-circuit voltage linear in SOC, a capacitor's;
+about 1 mohm against 1 ohm for the NiMH packs at 1 s, and for the series HEV's
+supercapacitor 18 mohm against its 38 mohm ESR). With the SOC's own change, the mean is
+``V_m = V_oc - R_d (eta I + I_leak)`` (:func:`step_tables`): ``I`` as above with ``V_oc - R_d
+I_leak`` behind ``R + eta R_d``, ``U = V_m - R I``, chemical power ``V_m I``, stored and
+coulombic power at ``V_m``; the loss is ``R I^2``. Limits: ``-I_chg (1 + RTOL) <= I <=
 I_dis (1 + RTOL)`` (BATTERY_CURRENT), the terminal voltage window ``U_min (1 - RTOL) <= U <=
 U_max (1 + RTOL)`` (BATTERY_VOLTAGE; the cells' voltage limits times the cells in series),
 ``SOC_min - SOC_ATOL <= SOC' <= SOC_max + SOC_ATOL`` (SOC_WINDOW). The voltage window is a
@@ -22,13 +37,14 @@ import numpy as np
 from ..jit import njit, noalloc
 from .limits import BATTERY_CURRENT, BATTERY_POWER, BATTERY_VOLTAGE, RTOL, SOC_ATOL, SOC_WINDOW
 from .record import record
-from .tables import interp
+from .tables import interp, slope_at
 
 #: pack tables over SOC (soc, ocv [V], r_discharge, r_charge [ohm]), capacity [Ah],
 #: coulombic efficiency [-], current limits [A] (> 0), SOC window [-], terminal voltage
-#: window [V] (0 and inf where the data give none)
+#: window [V] (0 and inf where the data give none), self-discharge current [A] (>= 0)
 RintRecord = record("RintRecord", "soc ocv r_discharge r_charge capacity_Ah coulombic_efficiency "
-                                      "max_discharge_current max_charge_current soc_min soc_max v_min v_max")
+                                      "max_discharge_current max_charge_current soc_min soc_max v_min v_max "
+                                      "leakage_current")
 
 #: one battery step (:func:`step`); ``flags``: the battery's infeasibility bits
 BatteryPoint = record("BatteryPoint", "current voltage ocv soc_next loss chemical_power stored_power "
@@ -45,11 +61,11 @@ def rint_current(v, r, p):
 
 
 @njit(noalloc=True, inline="always")
-def soc_change(i, eta_c, dt_per_capacity):
+def soc_change(i, eta_c, leak, dt_per_capacity):
     """SOC change over a step of the current ``i`` [A]; ``dt_per_capacity = dt / (3600 Q)``
-    [1/A] (coulombic efficiency ``eta_c`` on charge)."""
+    [1/A] (coulombic efficiency ``eta_c`` on charge, self-discharge current ``leak`` [A])."""
     eff = eta_c if i < 0 else 1.0
-    return -eff * i * dt_per_capacity
+    return -(eff * i + leak) * dt_per_capacity
 
 
 @noalloc
@@ -102,6 +118,23 @@ def resistance(b, soc, discharging):
 
 
 @noalloc
+def drift_resistance(b, soc, dt):
+    """``R_d = (dV_oc/dSOC) dt / (2 * 3600 Q)`` [ohm] at ``soc`` for a step of ``dt`` [s]: the
+    open-circuit voltage's change within the step as a resistance (module docstring)."""
+    return 0.5 * slope_at(soc, b.soc, b.ocv) * dt_per_capacity(b, dt)
+
+
+@noalloc
+def step_tables(b, soc, v, r_dis, r_chg, dt):
+    """``(V, R_dis, R_chg)`` the step's current meets, from the tables at its start (:func:`at_soc`):
+    the open-circuit voltage's mean over the step is ``V_oc - R_d (eta I + I_leak)``, so the
+    current sees ``V_oc - R_d I_leak`` behind ``R_dis + R_d`` discharging and ``R_chg + eta_c
+    R_d`` charging (:func:`drift_resistance`; module docstring)."""
+    rd = drift_resistance(b, soc, dt)
+    return v - rd * b.leakage_current, r_dis + rd, r_chg + b.coulombic_efficiency * rd
+
+
+@noalloc
 def at_soc(b, soc):
     """``(V_oc, R_discharge, R_charge)`` at ``soc`` (a step's tables, looked up once for all
     the powers tried at that SOC)."""
@@ -111,17 +144,20 @@ def at_soc(b, soc):
 @noalloc
 def step_at(b, soc, v, r_dis, r_chg, p, dt):
     """The battery step (module docstring) from ``soc`` with its tables ``v``, ``r_dis``,
-    ``r_chg`` (:func:`at_soc`) as a :class:`BatteryPoint`."""
-    i, deliverable = rint_current(v, r_dis if p > 0 else r_chg, p)
+    ``r_chg`` (:func:`at_soc`) as a :class:`BatteryPoint` (``ocv``: at the step's start)."""
+    ve, rde, rce = step_tables(b, soc, v, r_dis, r_chg, dt)
+    i, deliverable = rint_current(ve, rde if p > 0 else rce, p)
     if not deliverable:
         nan = np.nan
         return BatteryPoint(nan, nan, v, nan, nan, nan, nan, nan, BATTERY_POWER | SOC_WINDOW)
-    r = r_dis if i > 0 else r_chg
+    r, r_e = (r_dis, rde) if i > 0 else (r_chg, rce)
     eff = b.coulombic_efficiency if i < 0 else 1.0
-    soc_next = soc + soc_change(i, b.coulombic_efficiency, dt_per_capacity(b, dt))
+    leak = b.leakage_current
+    soc_next = soc + soc_change(i, b.coulombic_efficiency, leak, dt_per_capacity(b, dt))
     i_lo, i_hi = current_limits(b)
     s_lo, s_hi = soc_limits(b)
-    u = v - r * i
+    u = ve - r_e * i
+    vm = u + r * i  # the open-circuit voltage's mean over the step
     flags = 0
     if i > i_hi or i < i_lo:
         flags |= BATTERY_CURRENT
@@ -129,7 +165,8 @@ def step_at(b, soc, v, r_dis, r_chg, p, dt):
         flags |= BATTERY_VOLTAGE
     if soc_next < s_lo or soc_next > s_hi:
         flags |= SOC_WINDOW
-    return BatteryPoint(i, u, v, soc_next, r * i * i, v * i, eff * v * i, (eff - 1.0) * v * i, flags)
+    return BatteryPoint(i, u, v, soc_next, r * i * i, vm * i, eff * vm * i + leak * vm,
+                        (eff - 1.0) * vm * i + leak * vm, flags)
 
 
 @noalloc

@@ -69,6 +69,18 @@ def interp(x, xp, fp):
 
 
 @noalloc
+def slope_at(x, xp, fp):
+    """The slope of the piecewise-linear ``(xp, fp)`` at ``x``: that of the segment holding
+    ``x`` (the last one at the last breakpoint), 0 outside the breakpoints (where
+    :func:`interp` is flat)."""
+    n = xp.size
+    if n == 1 or x != x or x < xp[0] or x > xp[n - 1]:
+        return 0.0
+    j = min(cell(xp, x), n - 2)
+    return (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+
+
+@noalloc
 def locate(a, q):
     """Cell ``i`` and weight ``t`` of query ``q`` on breakpoints ``a`` (module docstring)."""
     qc = min(max(q, a[0]), a[a.size - 1])

@@ -9,7 +9,7 @@ import pytest
 import ems
 import models
 from ems.errors import SettingsError
-from models.physics.battery import current_window, step_at
+from models.physics.battery import current_window, step_at, step_tables
 from models.physics.limits import Infeasible
 
 KW = dict(soc_points=201, control_points=41)
@@ -94,14 +94,15 @@ def test_current_window_is_where_the_battery_step_flags_neither_current_nor_volt
     bad = int(Infeasible.BATTERY_CURRENT) | int(Infeasible.BATTERY_VOLTAGE)
     inside = outside = 0
     for soc in rng.uniform(b.soc_min, b.soc_max, 40):
-        v = float(b.ocv(soc))
-        rd, rc = float(b.resistance(soc, True)), float(b.resistance(soc, False))
+        v0 = float(b.ocv(soc))
+        rd0, rc0 = float(b.resistance(soc, True)), float(b.resistance(soc, False))
+        v, rd, rc = step_tables(rec, soc, v0, rd0, rc0, 1.0)  # what a 1 s step's current meets
         lo, hi = current_window(rec, v, rd, rc)
         assert lo < 0 < hi
         for i in np.concatenate([rng.uniform(1.3 * lo, 1.3 * hi, 30), [lo * 0.999, hi * 0.999]]):
             r = rd if i > 0 else rc
             p = v * i - r * i * i  # terminal power of that current
-            st = step_at(rec, soc, v, rd, rc, p, 1.0)
+            st = step_at(rec, soc, v0, rd0, rc0, p, 1.0)
             if lo * (1 - 1e-9) < i < hi * (1 - 1e-9):
                 assert st.flags & bad == 0
                 inside += 1

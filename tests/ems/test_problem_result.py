@@ -133,12 +133,20 @@ def test_conventional_car_has_no_battery_terms():
 
 @pytest.mark.slow
 def test_stored_energy_is_what_the_soc_measures(dp_prius):
-    """sum eta V_oc I dt = 3600 Q sum V_oc(SOC_k) (SOC_k - SOC_k+1), to rounding."""
+    """sum eta V_m I dt = 3600 Q sum V_m,k (SOC_k - SOC_k+1), V_m,k the open-circuit voltage's
+    mean over step k (linear in the OCV table's segment at SOC_k), to rounding; and to the
+    trapezoid of the OCV itself within what steps across the table's breakpoints change."""
     r = dp_prius
     b = r.problem.vehicle.battery
     soc = r.soc
-    direct = 3600.0 * b.capacity_Ah * float(np.sum(b.ocv(soc[:-1]) * (soc[:-1] - soc[1:])))
-    assert r.battery_energy_J == pytest.approx(direct, rel=1e-9, abs=1e-6)
+    s_tab, v_tab = b.soc_tables()[:2]
+    j = np.clip(np.searchsorted(s_tab, soc[:-1], side="right") - 1, 0, s_tab.size - 2)
+    slope = (v_tab[j + 1] - v_tab[j]) / (s_tab[j + 1] - s_tab[j])
+    v_mean = b.ocv(soc[:-1]) + 0.5 * slope * (soc[1:] - soc[:-1])
+    q = 3600.0 * b.capacity_Ah
+    assert r.battery_energy_J == pytest.approx(q * float(np.sum(v_mean * (soc[:-1] - soc[1:]))), rel=1e-9, abs=1e-6)
+    trapezoid = q * float(np.sum(0.5 * (b.ocv(soc[:-1]) + b.ocv(soc[1:])) * (soc[:-1] - soc[1:])))
+    assert r.battery_energy_J == pytest.approx(trapezoid, rel=1e-4)
     e = r.energy()
     assert e["battery_coulombic_loss_J"] > 0  # charging with eta_c = 0.905 loses energy
     assert e["battery_chemical_power_J"] == pytest.approx(e["battery_stored_power_J"] - e["battery_coulombic_loss_J"])

@@ -11,6 +11,7 @@ from functools import cache
 
 import numpy as np
 import pytest
+from components.compdata import drift_resistance
 
 import cycles
 import ems
@@ -115,12 +116,13 @@ def test_battery_integration_by_hand(name, cycle):
     for k in range(i.size):
         soc[k + 1] = soc[k] - eta[k] * i[k] * tr.dt_s[k] / (3600.0 * b.capacity_Ah)
     np.testing.assert_allclose(tr.soc, soc, rtol=0, atol=1e-12)
-    # terminal power = (V_oc - R I) I, loss R I^2, chemical power V_oc I
-    v_oc = b.ocv(tr.soc[:-1])
+    # terminal power = (V_m - R I) I with the OCV's mean over the step V_m = V_oc - R_d eta I,
+    # loss R I^2, chemical power V_m I
+    v_m = b.ocv(tr.soc[:-1]) - drift_resistance(b, tr.soc[:-1], tr.dt_s) * eta * i
     r = b.resistance(tr.soc[:-1], i > 0)
-    np.testing.assert_allclose((v_oc - r * i) * i, op.bus_power_W, rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose((v_m - r * i) * i, op.bus_power_W, rtol=1e-9, atol=1e-6)
     np.testing.assert_allclose(op.battery_loss_W, r * i * i, rtol=1e-12, atol=1e-9)
-    np.testing.assert_allclose(op.battery_chemical_power_W, v_oc * i, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(op.battery_chemical_power_W, v_m * i, rtol=1e-12, atol=1e-9)
 
 
 def test_conventional_car_has_no_battery_books():

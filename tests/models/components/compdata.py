@@ -70,3 +70,13 @@ def build_module(capacity_Ah=6.0, coulombic_efficiency=0.905):
                          capacity_Ah=capacity_Ah, coulombic_efficiency=coulombic_efficiency, mass_kg=0.998)
 
 
+
+
+def drift_resistance(battery, soc, dt):
+    """``(dV_oc/dSOC) dt / (2 * 3600 Q)`` [ohm] by hand: the slope of the battery's own OCV table
+    segment holding ``soc`` (the right-hand one at a breakpoint, the last one at the table's end)."""
+    s, v = battery.soc_tables()[:2]
+    soc = np.asarray(soc, float)
+    j = np.clip(np.searchsorted(s, soc, side="right") - 1, 0, s.size - 2)
+    slope = (v[j + 1] - v[j]) / (s[j + 1] - s[j])
+    return 0.5 * slope * np.asarray(dt, float) / (3600.0 * battery.capacity_Ah)

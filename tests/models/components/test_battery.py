@@ -5,7 +5,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from compdata import build_module
+from compdata import build_module, drift_resistance
 
 from models.components.battery import ModulePack, TableBattery
 from models.errors import VehicleDataError
@@ -48,10 +48,17 @@ def test_rint_current_satisfies_power(pack40, soc, fraction):
     assert (v - r * i) * i == pytest.approx(power, rel=1e-9)
     assert np.sign(i) == np.sign(power)
     assert abs(i) < v / (2 * r)                                      # the physical (smaller) root
+    # over a step of 1 s the OCV moves with the charge drawn: the current meets its mean,
+    # V_oc - eta R_d I with R_d = (dV_oc/dSOC) dt / (2 3600 Q) (eta = eta_c charging, else 1)
+    r_d = drift_resistance(pack40, soc, 1.0) * (1.0 if power > 0 else ETA_C)
     st = pack40.step(soc, power, 1.0)
+    i_s = st.current_A
+    assert (v - (r + r_d) * i_s) * i_s == pytest.approx(power, rel=1e-9)
     assert st.voltage_V * st.current_A == pytest.approx(power, rel=1e-9)
-    assert st.loss_W == pytest.approx(r * i * i, rel=1e-12)
-    assert st.chemical_power_W == pytest.approx(power + r * i * i, rel=1e-9)   # V_oc I = P + R I^2
+    assert st.loss_W == pytest.approx(r * i_s * i_s, rel=1e-12)
+    assert st.chemical_power_W == pytest.approx(power + r * i_s * i_s, rel=1e-9)   # mean V_oc I = P + R I^2
+    if abs(fraction) <= 0.9:  # a small change for a battery (R_d about 1 mohm against 1 ohm), away from V_oc^2/4R
+        assert abs(i_s - i) <= 1e-2 * abs(i)
 
 
 def test_power_beyond_maximum_flagged(pack40):
@@ -88,8 +95,9 @@ def test_module_pack_and_table_are_interchangeable(pack40, pack40_table):
 def test_coulombic_efficiency_on_charge_only(pack40):
     soc, dt = 0.6, 36.0
     v = pack40.ocv(soc)
-    p_dis = (v - N * 0.0269 * 10.0) * 10.0                           # power that draws +10 A
-    p_chg = (v - N * 0.0198 * -10.0) * -10.0                         # power that pushes -10 A
+    r_d = drift_resistance(pack40, soc, dt)                          # the OCV's change over the 36 s
+    p_dis = (v - (N * 0.0269 + r_d) * 10.0) * 10.0                   # power that draws +10 A
+    p_chg = (v - (N * 0.0198 + ETA_C * r_d) * -10.0) * -10.0         # power that pushes -10 A
     d = pack40.step(soc, p_dis, dt)
     c = pack40.step(soc, p_chg, dt)
     assert d.current_A == pytest.approx(10.0, rel=1e-12)
@@ -102,7 +110,8 @@ def test_current_limits_flagged(pack40):
     soc = 0.6
     v = pack40.ocv(soc)
     amps = np.array([79.0, 81.0, -79.0, -81.0])
-    r = np.where(amps > 0, N * 0.0269, N * 0.0198)
+    r_d = drift_resistance(pack40, soc, 1.0)
+    r = np.where(amps > 0, N * 0.0269 + r_d, N * 0.0198 + ETA_C * r_d)
     st = pack40.step(soc, (v - r * amps) * amps, 1.0)
     np.testing.assert_allclose(st.current_A, amps, rtol=1e-12)
     np.testing.assert_array_equal(st.current_infeasible, [False, True, False, True])
