@@ -9,7 +9,7 @@ import pytest
 
 import ems
 import models
-from models.components.supercapacitor import SupercapModule, Supercapacitor
+from models.components.supercapacitor import Supercapacitor, SupercapModule
 from models.errors import VehicleDataError
 from models.vehicle import build_supercapacitor
 
