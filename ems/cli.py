@@ -29,13 +29,21 @@ def _cycles(args) -> int:
 def _vehicles(args) -> int:
     import models
 
-    print(f"{'vehicle':14s} {'topology':12s} {'mass [kg]':>9s} {'engine [kW]':>11s} {'motor [kW]':>10s} "
-          f"{'battery':>22s}  description")
-    for n in models.vehicle_names():
+    names = models.vehicle_names()
+    w = max(len("vehicle"), *(len(n) for n in names))
+    print(f"{'vehicle':{w}s} {'topology':12s} {'mass [kg]':>9s} {'engine [kW]':>11s} {'motor [kW]':>10s} "
+          f"{'storage':>22s}  description")
+    for n in names:
         v = models.load_vehicle(n)
+        b = v.battery
         motor = f"{v.motor.max_power_W / 1e3:.1f}" if v.motor is not None and hasattr(v.motor, "max_power_W") else "-"
-        batt = f"{v.battery.nominal_voltage_V:.0f} V {v.battery.capacity_Ah:.1f} Ah" if v.battery is not None else "-"
-        print(f"{n:14s} {v.topology:12s} {v.chassis.mass_kg:9.0f} {v.engine.max_power_W / 1e3:11.1f} {motor:>10s} "
+        if b is None:
+            batt = "-"
+        elif hasattr(b, "capacitance_F"):  # a supercapacitor: its rated voltage and capacitance
+            batt = f"{b.rated_voltage_V:.0f} V {b.capacitance_F:.1f} F"
+        else:
+            batt = f"{b.nominal_voltage_V:.0f} V {b.capacity_Ah:.1f} Ah"
+        print(f"{n:{w}s} {v.topology:12s} {v.chassis.mass_kg:9.0f} {v.engine.max_power_W / 1e3:11.1f} {motor:>10s} "
               f"{batt:>22s}  {v.description[:60]}")
     return 0
 

@@ -21,10 +21,12 @@ def test_cycles_listing(capsys):
 def test_vehicles_listing(capsys):
     assert main(["vehicles"]) == 0
     out = capsys.readouterr().out
-    prius = next(l for l in out.splitlines() if l.startswith("prius"))
+    prius = next(l for l in out.splitlines() if l.startswith("prius "))
     assert prius.split()[1:4] == ["power_split", "1368", "42.7"]
     for name in ("reference_car", "series_hev", "parallel_hev", "insight"):
         assert name in out
+    sc = next(l for l in out.splitlines() if l.startswith("series_hev_supercap"))
+    assert "288 V 27.5 F" in sc  # a supercapacitor by its rated voltage and capacitance (6 x 48 V, 165 F / 6)
 
 
 def test_console_script_help():
