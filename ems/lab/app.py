@@ -363,8 +363,7 @@ def build(lab: Lab) -> Dash:
             rows.append(("generator", f"{v.generator.name}, {v.generator.max_power_W / 1e3:.1f} kW"))
         if v.battery is not None:
             b = v.battery
-            rows.append(("battery", f"{b.name}, {b.nominal_voltage_V:.0f} V, {b.capacity_Ah:.1f} Ah, "
-                                    f"{b.energy_capacity_Wh / 1e3:.2f} kWh, SOC {b.soc_min:g}-{b.soc_max:g}"))
+            rows.append(("battery", f"{b.summary}, SOC {b.soc_min:g}-{b.soc_max:g}"))
         data = html.Table([html.Tr([html.Th(k), html.Td(_fmt(k, x))]) for k, x in rows], className="t")
         ov_text = ("overrides: " + ", ".join(f"{k} = {x:g}" if isinstance(x, float) else f"{k} = {x}"
                                               for k, x in ov.items())) if ov else "no overrides: the vehicle as shipped"

@@ -120,10 +120,10 @@ def battery_curves(battery) -> go.Figure:
     """Open-circuit voltage [V] and internal resistance [Ω] (discharge, charge) over SOC [-],
     with the usable SOC window shaded."""
     b = battery
-    soc = np.linspace(0.0, 1.0, 101)
+    table = b.soc_tables()[0]
+    soc = np.linspace(table[0], table[-1], 101)  # where its data are (a supercapacitor's line from 0.25 up)
     fig = make_subplots(specs=[[{"secondary_y": True}]])
-    _fig(f"Battery {b.name}: {b.nominal_voltage_V:.0f} V, {b.capacity_Ah:.1f} Ah, "
-         f"{b.energy_capacity_Wh / 1e3:.2f} kWh", height=360, fig=fig)
+    _fig(b.summary[0].upper() + b.summary[1:], height=360, fig=fig)
     fig.add_trace(go.Scatter(x=soc, y=b.ocv(soc), name="open-circuit voltage [V]", line=dict(color="#1f77b4")))
     fig.add_trace(go.Scatter(x=soc, y=b.resistance(soc, True), name="resistance, discharge [Ω]",
                              line=dict(color="#d62728")), secondary_y=True)
@@ -133,7 +133,7 @@ def battery_curves(battery) -> go.Figure:
                   annotation_text="usable SOC window", annotation_position="top left")
     fig.update_xaxes(title="state of charge [-]")
     fig.update_yaxes(title="open-circuit voltage [V]", secondary_y=False)
-    fig.update_yaxes(title="internal resistance [Ω]", secondary_y=True, rangemode="tozero", tickformat=".2f",
+    fig.update_yaxes(title="internal resistance [Ω]", secondary_y=True, rangemode="tozero", tickformat=".3~g",
                      showgrid=False)
     fig.update_layout(legend=dict(orientation="h", y=-0.25))
     return fig

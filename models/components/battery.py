@@ -168,6 +168,12 @@ class Battery(abc.ABC):
         """Nominal stored energy ``Q * V_oc(0.5)`` [Wh]."""
         return self.capacity_Ah * self.nominal_voltage_V
 
+    @property
+    def summary(self) -> str:
+        """One line for a reader: name, nominal voltage, capacity, energy."""
+        return (f"battery {self.name}, {self.nominal_voltage_V:.0f} V, {self.capacity_Ah:.1f} Ah, "
+                f"{self.energy_capacity_Wh / 1e3:.2f} kWh")
+
     def current(self, soc, power_W) -> tuple[np.ndarray, np.ndarray]:
         """Discharge current [A] for terminal power ``power_W`` [W] and a mask of
         powers beyond what the battery can deliver (there the current is NaN)."""

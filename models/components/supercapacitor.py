@@ -147,6 +147,12 @@ class Supercapacitor(Battery):
         """Energy between the SOC window's ends ``C V_rated^2 (SOC_max^2 - SOC_min^2) / 2`` [Wh]."""
         return 0.5 * self.capacitance_F * self.rated_voltage_V ** 2 * (self.soc_max ** 2 - self.soc_min ** 2) / 3600
 
+    @property
+    def summary(self) -> str:
+        """One line for a reader: name, rated voltage, capacitance, usable energy."""
+        return (f"supercapacitor {self.name}, {self.rated_voltage_V:.0f} V rated, {self.capacitance_F:.1f} F, "
+                f"{self.usable_energy_Wh:.0f} Wh usable")
+
     def soc_tables(self):
         soc = np.array([0.5 * self.soc_min, 1.0])  # a line: two points (below the window: never reached)
         r = np.full(2, self.esr_ohm)
