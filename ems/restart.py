@@ -179,6 +179,14 @@ class Hold:
         self.on, self.t_last = bool(on), float(t)
 
 
+def count_starts(engine_on, from_rest) -> int:
+    """Engine starts from rest of the per-interval ``engine_on`` (off before the cycle) where
+    ``from_rest`` (:attr:`ems.Problem.starts_from_rest`): what ``Result.engine_starts`` reports
+    and the start budget counts."""
+    on = np.asarray(engine_on, bool)
+    return int(np.count_nonzero(on & ~np.concatenate([[False], on[:-1]]) & np.asarray(from_rest, bool)))
+
+
 def off_before_starts(engine_on, from_rest, dt_s) -> np.ndarray:
     """The time [s] the engine had been off before each of its starts from rest (``inf`` for a
     start with the engine off since before the cycle), from the per-interval ``engine_on``,

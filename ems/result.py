@@ -110,8 +110,9 @@ class Result:
         """Engine starts from rest (module docstring)."""
         if self.trajectory is None:
             return 0
-        on = np.asarray(self.trajectory.operation.engine_on, bool)
-        return int(np.count_nonzero(on & ~np.concatenate([[False], on[:-1]]) & self.problem.starts_from_rest))
+        from .restart import count_starts
+
+        return count_starts(self.trajectory.operation.engine_on, self.problem.starts_from_rest)
 
     @property
     def shortest_off_before_start_s(self) -> float:

@@ -178,6 +178,14 @@ def build_machine(sec: dict, where: str):
     return m
 
 
+def _modules(sec: dict) -> tuple[int, int]:
+    """``(n_series, n_parallel)`` of a ``[battery]`` section of modules, checked whole numbers."""
+    ns, npar = sec.get("n_series"), sec.get("n_parallel", 1)
+    if not isinstance(ns, int) or isinstance(ns, bool) or not isinstance(npar, int):
+        raise VehicleDataError(f"battery.n_series = {ns!r} and battery.n_parallel = {npar!r} must be whole numbers")
+    return ns, npar
+
+
 def build_battery(sec: dict):
     """Build the energy storage (``type = "module_pack"``, ``"table"`` or ``"supercapacitor"``)
     from the ``[battery]`` section."""
@@ -200,9 +208,7 @@ def build_battery(sec: dict):
                                capacity_Ah=_number(sec, "capacity_Ah", where, default=c["capacity_Ah"], positive=True),
                                coulombic_efficiency=eta, mass_kg=float(c.get("mass_kg", 0.0)), source=c["source"],
                                **window)
-        ns, npar = sec.get("n_series"), sec.get("n_parallel", 1)
-        if not isinstance(ns, int) or isinstance(ns, bool) or not isinstance(npar, int):
-            raise VehicleDataError(f"battery.n_series = {ns!r} and battery.n_parallel = {npar!r} must be whole numbers")
+        ns, npar = _modules(sec)
         return ModulePack(module=module, n_series=ns, n_parallel=npar, **limits)
     if kind == "table":
         vs = _number(sec, "voltage_scale", where, positive=True)
@@ -229,9 +235,7 @@ def build_supercapacitor(sec: dict) -> Supercapacitor:
     module = SupercapModule(name=name, **{k: float(c[k]) for k in (
         "capacitance_F", "esr_ohm", "rated_voltage_V", "max_voltage_V", "leakage_current_A", "max_current_A",
         "mass_kg")}, source=c["source"])
-    ns, npar = sec.get("n_series"), sec.get("n_parallel", 1)
-    if not isinstance(ns, int) or isinstance(ns, bool) or not isinstance(npar, int):
-        raise VehicleDataError(f"battery.n_series = {ns!r} and battery.n_parallel = {npar!r} must be whole numbers")
+    ns, npar = _modules(sec)
     return Supercapacitor(module=module, n_series=ns, n_parallel=npar,
                           max_discharge_current_A=_number(sec, "max_discharge_current_A", where, positive=True),
                           max_charge_current_A=_number(sec, "max_charge_current_A", where, positive=True),

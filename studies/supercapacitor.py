@@ -19,6 +19,7 @@ Writes ``OUT/report.html``, ``OUT/results.csv`` and the figure as PNG.
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 import tomllib
 from pathlib import Path
@@ -35,7 +36,7 @@ import ems  # noqa: E402
 import models  # noqa: E402
 from cycles import names as cycle_names  # noqa: E402
 from ems.report import HtmlReport, compare  # noqa: E402
-from models.vehicle import COMPONENTS  # noqa: E402
+from models.vehicle import COMPONENTS, VEHICLES  # noqa: E402
 
 CYCLES = ("UDDS", "HWFET", "NEDC", "WLTC3b")
 #: engine maximum powers [kW] swept (None: the vehicle's own, 42.7 kW)
@@ -44,13 +45,15 @@ FUEL = "fuel_soc_corrected [L/100km]"
 #: the cars: (battery vehicle, supercapacitor vehicle)
 CARS = {"series HEV": ("series_hev", "series_hev_supercap"), "Prius": ("prius", "prius_supercap")}
 BATTERY, SC1, SC2 = "battery (NiMH)", "supercapacitor, 6 modules", "supercapacitor, 2 x 6 modules"
-#: NiMH modules of a table battery (no module count of its own: the series HEV's, voltage_scale)
-TABLE_MODULES = {"series_hev": 38}
 
 
-def _module_mass(name: str) -> float:
-    """A module's mass [kg] from its component file."""
-    return float(tomllib.loads((COMPONENTS / f"{name}.toml").read_text())["mass_kg"])
+@functools.cache
+def _table_battery_mass(vehicle: str) -> float:
+    """The mass [kg] of a table battery (which has none of its own) from its vehicle file: its
+    module's mass times ``voltage_scale``, the modules in series the scaled table stands for."""
+    sec = tomllib.loads((VEHICLES / f"{vehicle}.toml").read_text())["battery"]
+    module = tomllib.loads((COMPONENTS / f"{sec['module']}.toml").read_text())
+    return float(module["mass_kg"]) * float(sec["voltage_scale"])
 
 
 def storages(cars=tuple(CARS)) -> list[dict]:
@@ -80,8 +83,8 @@ def run(cycles=CYCLES, engine_kw=ENGINE_KW, cars=tuple(CARS), quiet=False) -> pd
         if usable is None:  # a battery: its nominal energy over its SOC window
             usable = b.energy_capacity_Wh * (b.soc_max - b.soc_min)
         mass = getattr(b, "mass_kg", None)
-        if mass is None:  # a table battery of ESS_NIMH6 modules
-            mass = TABLE_MODULES[s["vehicle"]] * _module_mass("ESS_NIMH6")
+        if mass is None:
+            mass = _table_battery_mass(s["vehicle"])
         loss = np.nan
         if r.trajectory is not None:  # the storage's resistive loss over the energy through its terminals
             through = np.sum(np.abs(np.asarray(r.trajectory.operation.bus_power_W)) * r.trajectory.dt_s)

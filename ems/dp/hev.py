@@ -56,7 +56,7 @@ from ..base import Plan, Strategy, check_setting, fixed_policy, no_control
 from ..electric import bans, forbidden
 from ..errors import SettingsError
 from ..registry import register
-from ..restart import off_steps, start_budget
+from ..restart import count_starts, off_steps, start_budget
 from . import core
 
 
@@ -346,6 +346,8 @@ class DynamicProgramming(Strategy):
                         info={"grid_cells": int(problem.n_steps * table.n_controls)},
                         policy=functools.partial(fixed_policy, no_control))
         tabs, j, soc, cost, msg, price = self._optimal(problem)
+        if problem.restart is not None and np.isfinite(start_budget(problem)):
+            problem._tables[self._budget_key()] = tabs  # for controller()
         info = {"grid_cells": int(tabs.cells),
                 "grid_cells_nominal": int(problem.n_steps * s["soc_points"] * tabs.n_modes * tabs.table.n_controls),
                 "soc_points": s["soc_points"], "control_points": s["control_points"],
@@ -374,8 +376,19 @@ class DynamicProgramming(Strategy):
         if problem.vehicle.battery is None:
             return no_control
         if start_budget(problem) < np.inf:  # the tables at the price that keeps the start budget
-            return DPPolicy(problem, self._optimal(problem)[0])
+            return DPPolicy(problem, self._priced_tables(problem))
         return DPPolicy(problem, self.backward(problem))
+
+    def _budget_key(self) -> tuple:
+        return ("dp_start_budget_tables", repr(sorted(self._settings.items())))
+
+    def _priced_tables(self, problem) -> DPTables:
+        """The tables of :meth:`_optimal` (found by a price search of many solves), kept in the
+        problem's caches per DP setting so that ``solve`` then ``controller`` search once."""
+        key = self._budget_key()
+        if key not in problem._tables:
+            problem._tables[key] = self._optimal(problem)[0]
+        return problem._tables[key]
 
 
 class DPPolicy:
@@ -447,10 +460,9 @@ GAP_NOTE_PCT = 0.5
 
 
 def _starts(problem, table, j) -> int:
-    """Engine starts from rest of the control sequence ``j`` over ``table`` (off before the
-    cycle), as ``Result.engine_starts`` counts them."""
-    on = np.asarray(table.engine_on)[np.arange(len(j)), j]
-    return int(np.count_nonzero(on & ~np.concatenate([[False], on[:-1]]) & problem.starts_from_rest))
+    """Engine starts from rest of the control sequence ``j`` over ``table``
+    (:func:`ems.restart.count_starts`)."""
+    return count_starts(np.asarray(table.engine_on)[np.arange(len(j)), j], problem.starts_from_rest)
 
 
 # -- backward passes -------------------------------------------------------------------

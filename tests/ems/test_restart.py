@@ -113,6 +113,12 @@ def test_dp_bounds_what_the_price_search_may_miss_under_a_budget(insight_ece):
     assert res.info["start_budget_gap [%]"] == pytest.approx(100 * (cost - bound) / cost)
     assert res.info["start_budget_gap [%]"] > 1 and "may cost up to" in res.message
     assert "start_budget_gap [%]" not in r36.info  # no budget, no gap
+    # the closed-loop controller takes the tables the solve's price search found (no second search)
+    dp = ems.DynamicProgramming(**DP)
+    again = dp.solve(two)
+    assert again.fuel_g == res.fuel_g
+    dp._optimal = None  # a second price search would fail here
+    assert dp.controller(two).tabs is two._tables[dp._budget_key()]
 
 
 def test_dp_refuses_a_budget_below_what_the_cycle_needs():
