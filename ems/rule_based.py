@@ -136,14 +136,15 @@ class RulePolicy(abc.ABC):
     def __call__(self, t, state, demand):
         """The controls of one interval (``demand``: one step) at the measured ``state["soc"]``,
         the engine off before it unless ``state["engine_on"]``."""
-        w, tq, gear = (float(np.asarray(demand.wheel_speed_rad_s)), float(np.asarray(demand.wheel_torque_Nm)),
-                       int(np.ravel(np.asarray(demand.gear))[0]))
+        w, tq, dw = (float(np.asarray(x)) for x in (demand.wheel_speed_rad_s, demand.wheel_torque_Nm,
+                                                    demand.wheel_acceleration_rad_s2))
+        gear = int(np.ravel(np.asarray(demand.gear))[0])
         start = float(np.ravel(self.pt.start_power_W(demand))[0])
         soc, was_on, dt = float(state["soc"]), bool(state.get("engine_on", False)), float(np.asarray(demand.dt_s))
         rest = bool(np.ravel(self.pt.starts_from_rest(demand))[0]) if self._hold.active else True
-        K.step(self.rule, self._par, self._st, *self._step_args, w, tq, gear, dt, float(np.asarray(demand.speed_mps)),
-               w * tq, start, soc, was_on, self.problem.electric_requested_at(t), self.problem.electric_reserve_soc,
-               self._hold(t, soc, rest), self._res)
+        K.step(self.rule, self._par, self._st, *self._step_args, w, tq, dw, gear, dt,
+               float(np.asarray(demand.speed_mps)), w * tq, start, soc, was_on, self.problem.electric_requested_at(t),
+               self.problem.electric_reserve_soc, self._hold(t, soc, rest), self._res)
         self.engine_on = bool(self._res[5] > 0)
         self._hold.record(t, self.engine_on, rest)
         self.last_mode = K.MODE_NAMES[int(self._res[3])]
@@ -154,10 +155,11 @@ class RulePolicy(abc.ABC):
         steps = self.problem.demand.steps
         f = lambda x, d=float: np.ascontiguousarray(np.asarray(x), dtype=d)  # noqa: E731
         w, t, dt = f(steps.wheel_speed_rad_s), f(steps.wheel_torque_Nm), f(steps.dt_s)
+        dw = f(steps.wheel_acceleration_rad_s2)
         n = dt.size
         res, state = np.empty((n, K.N_RES)), np.empty((n, K.N_STATE))
         ev = self.problem.electric_steps
-        K.run(self.rule, self._par, *self._args(), w, t, f(steps.gear, np.int64), dt, f(steps.speed_mps), w * t,
+        K.run(self.rule, self._par, *self._args(), w, t, dw, f(steps.gear, np.int64), dt, f(steps.speed_mps), w * t,
               f(self.problem.start_power_W), np.zeros(n, np.bool_) if ev is None else f(ev, np.bool_),
               self.problem.electric_reserve_soc, restart.parameters(self.problem),
               f(self.problem.starts_from_rest, np.bool_), restart.distance_km(self.problem),

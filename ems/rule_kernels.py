@@ -129,7 +129,7 @@ def follower_request(par, st, soc, speed, wheel_power, p_dem):
 
 
 @noalloc
-def _eval(rec, mode, ca, cb, j, w, t, gear, tabs, rows, have):
+def _eval(rec, mode, ca, cb, j, w, t, dw, gear, tabs, rows, have):
     """Candidate ``j``'s operating point into ``rows[j]`` (once per step: ``have``), with its
     candidate tables ``tabs`` (:func:`prepare`)."""
     if not have[j]:
@@ -137,7 +137,7 @@ def _eval(rec, mode, ca, cb, j, w, t, gear, tabs, rows, have):
         if not ready[j]:
             prepare_point(rec, ca[j], fuel[j], order[j], ok[j])
             ready[j] = True
-        prepared_point(rec, mode, w, t, ca[j], cb[j], gear, fuel[j], order[j], ok[j], rows[j])
+        prepared_point(rec, mode, w, t, dw, ca[j], cb[j], gear, fuel[j], order[j], ok[j], rows[j])
         have[j] = True
 
 
@@ -184,14 +184,14 @@ def crossing(power, bus, flags, n):
 
 
 @njit  # the power split's operating point allocates its candidate tables
-def engine_alone(rec, cp, n_grid, rows, w, t, gear, tmp, p_max):
+def engine_alone(rec, cp, n_grid, rows, w, t, dw, gear, tmp, p_max):
     """The engine-alone power [W] at this step: :func:`crossing` of the grid's bus power
     (``rows``, the first ``n_grid`` grid columns evaluated, powers ``cp``), then one secant
     step on the exact model (``tmp``: a row buffer) inside that bracket; ``inf`` where no
     feasible column reaches zero."""
     x, pa, fa, pb, fb, bracketed = crossing(cp, rows[:, O_BUS], rows[:, O_FLAGS], n_grid)
     p1 = x if np.isfinite(x) else p_max
-    operating_point(rec, 0, w, t, p1, 0.0, gear, tmp)
+    operating_point(rec, 0, w, t, dw, p1, 0.0, gear, tmp)
     f1 = tmp[O_BUS]
     if not (bracketed and tmp[O_FLAGS] == 0 and pb > pa):
         return x
@@ -206,16 +206,16 @@ def engine_alone(rec, cp, n_grid, rows, w, t, gear, tmp, p_max):
 
 
 @njit  # the power split's operating point allocates its candidate tables
-def _mode_candidates(par, st, rec, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w, t, gear):
+def _mode_candidates(par, st, rec, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w, t, dw, gear):
     """The mode rules' own candidates at this step: the engine-alone power (:func:`engine_alone`,
     into ``st[1]``), the charge power, the assist power (columns ``n_grid..n_grid + 2``)."""
     n = n_grid  # the grid up to its first feasible column at or below zero bus power: all the crossing reads
     for j in range(n_grid):
-        _eval(rec, mode, ca, cb, j, w, t, gear, tabs, rows, have)
+        _eval(rec, mode, ca, cb, j, w, t, dw, gear, tabs, rows, have)
         if rows[j, O_FLAGS] == 0 and rows[j, O_BUS] <= 0:
             n = j + 1
             break
-    alone = engine_alone(rec, cp, n, rows, w, t, gear, tmp, par[6])
+    alone = engine_alone(rec, cp, n, rows, w, t, dw, gear, tmp, par[6])
     st[1] = alone
     col_alone = alone if np.isfinite(alone) else par[6]
     ca[n_grid], ca[n_grid + 1], ca[n_grid + 2] = col_alone, min(col_alone + par[5], par[6]), par[4]
@@ -225,7 +225,7 @@ def _mode_candidates(par, st, rec, mode, ca, cb, cp, n_grid, tabs, rows, have, t
 
 
 @njit  # the power split's operating point allocates its candidate tables
-def step(kind, par, st, rec, battery, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w, t, gear, dt, speed,
+def step(kind, par, st, rec, battery, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w, t, dw, gear, dt, speed,
          wheel_power, start_w, soc, was_on, electric, reserve, hold, res):
     """One step of rule ``kind`` (module docstring): the chosen control ``(a, b)``, the next
     SOC, the mode and the requested mode, and whether it runs the engine, into ``res``. Where
@@ -246,20 +246,20 @@ def step(kind, par, st, rec, battery, mode, ca, cb, cp, n_grid, tabs, rows, have
         charge_state(par, st, soc)
         st[1] = np.nan
         if needs_alone(par, st, speed, wheel_power):
-            _mode_candidates(par, st, rec, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w, t, gear)
+            _mode_candidates(par, st, rec, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w, t, dw, gear)
             ready = True
         p_des, col, req = modes_request(par, st, n_grid, soc, speed, wheel_power, st[1], ca[n_grid + 1])
     elif kind == THERMOSTAT:
         p_des, col, req = thermostat_request(par, st, n_grid, soc, speed, wheel_power)
     else:
-        _eval(rec, mode, ca, cb, 0, w, t, gear, tabs, rows, have)
+        _eval(rec, mode, ca, cb, 0, w, t, dw, gear, tabs, rows, have)
         p_des, col, req = follower_request(par, st, soc, speed, wheel_power, rows[0, O_BUS])
     if electric and soc >= reserve:
         p_des, col, req = 0.0, 0, ELECTRIC_REQUEST
     elif hold and p_des > 0:
         p_des, col, req = 0.0, 0, RESTART_HOLD
     if col >= 0:
-        _eval(rec, mode, ca, cb, col, w, t, gear, tabs, rows, have)
+        _eval(rec, mode, ca, cb, col, w, t, dw, gear, tabs, rows, have)
         on = rows[col, O_ON] > 0
         ok, nxt = _battery_ok(battery, soc, v, r_dis, r_chg, rows[col, O_BUS] + (start if on else 0.0), dt)
         if ok and rows[col, O_FLAGS] == 0:
@@ -273,8 +273,8 @@ def step(kind, par, st, rec, battery, mode, ca, cb, cp, n_grid, tabs, rows, have
                 j = k
                 break
         j = min(max(j, 1), n_grid - 1)
-        _eval(rec, mode, ca, cb, j - 1, w, t, gear, tabs, rows, have)
-        _eval(rec, mode, ca, cb, j, w, t, gear, tabs, rows, have)
+        _eval(rec, mode, ca, cb, j - 1, w, t, dw, gear, tabs, rows, have)
+        _eval(rec, mode, ca, cb, j, w, t, dw, gear, tabs, rows, have)
         x0, x1, y0, y1 = cp[j - 1], cp[j], rows[j - 1, O_BUS], rows[j, O_BUS]
         if p_des >= x1:  # (as numpy.interp computes it)
             bus = y1
@@ -285,14 +285,14 @@ def step(kind, par, st, rec, battery, mode, ca, cb, cp, n_grid, tabs, rows, have
         bus += start if p_des > 0 else 0.0
         ok, nxt = _battery_ok(battery, soc, v, r_dis, r_chg, bus, dt)
         if ok and rows[j - 1, O_FLAGS] == 0 and rows[j, O_FLAGS] == 0:
-            operating_point(rec, 0, w, t, p_des, 0.0, gear, tmp)
+            operating_point(rec, 0, w, t, dw, p_des, 0.0, gear, tmp)
             if tmp[O_FLAGS] == 0:
                 res[0], res[1], res[2], res[3], res[4], res[5] = p_des, 0.0, nxt, req, req, 1.0 if p_des > 0 else 0.0
                 return
         target = p_des
     # the request is infeasible: every candidate
     if not ready:
-        _mode_candidates(par, st, rec, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w, t, gear)
+        _mode_candidates(par, st, rec, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w, t, dw, gear)
     # the feasible one nearest to the request (then the lower power, then the first column):
     # visited in that order, so that the first feasible one is it
     order, dist = np.empty(n_c, np.int64), np.empty(n_c)
@@ -305,7 +305,7 @@ def step(kind, par, st, rec, battery, mode, ca, cb, cp, n_grid, tabs, rows, have
         order[a] = j
     for a in range(n_c):
         j = order[a]
-        _eval(rec, mode, ca, cb, j, w, t, gear, tabs, rows, have)
+        _eval(rec, mode, ca, cb, j, w, t, dw, gear, tabs, rows, have)
         if rows[j, O_FLAGS] != 0:
             continue
         ok, nxt = _battery_ok(battery, soc, v, r_dis, r_chg, rows[j, O_BUS] + (start if rows[j, O_ON] > 0 else 0.0),
@@ -342,8 +342,8 @@ def step(kind, par, st, rec, battery, mode, ca, cb, cp, n_grid, tabs, rows, have
 
 
 @njit
-def run(kind, par, rec, battery, mode, ca, cb, cp, n_grid, tabs, w, t, gear, dt, speed, wheel_power, start_w, electric,
-        reserve, rpar, from_rest, dist, soc0, out_res, out_state):
+def run(kind, par, rec, battery, mode, ca, cb, cp, n_grid, tabs, w, t, dw, gear, dt, speed, wheel_power, start_w,
+        electric, reserve, rpar, from_rest, dist, soc0, out_res, out_state):
     """:func:`step` over a whole cycle from ``soc0`` (the engine off before it, the rule's
     state at zero; ``tabs``: the candidates' tables, :func:`prepare`; ``electric``: where the
     electric-mode button is pressed, ``reserve`` the SOC it needs; ``rpar``, ``from_rest``,
@@ -360,8 +360,8 @@ def run(kind, par, rec, battery, mode, ca, cb, cp, n_grid, tabs, w, t, gear, dt,
     soc, on = soc0, False
     for k in range(w.size):
         hold = (not on) and from_rest[k] and held(rpar, rst[0], rst[1], dist[k], soc)
-        step(kind, par, st, rec, battery, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w[k], t[k], gear[k], dt[k],
-             speed[k], wheel_power[k], start_w[k], soc, on, electric[k], reserve, hold, res)
+        step(kind, par, st, rec, battery, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w[k], t[k], dw[k], gear[k],
+             dt[k], speed[k], wheel_power[k], start_w[k], soc, on, electric[k], reserve, hold, res)
         for i in range(N_RES):
             out_res[k, i] = res[i]
         for i in range(N_STATE):

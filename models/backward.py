@@ -25,15 +25,16 @@ COLUMNS = {
     "battery_discharge_power [W]": "bus_power_W", "battery_current [A]": "battery_current_A",
     "battery_voltage [V]": "battery_voltage_V", "soc [-]": "soc", "gear [-]": "gear", "ratio [-]": "ratio",
     "wheel_power [W]": "wheel_power_W", "friction_brake_power [W]": "friction_brake_power_W",
+    "driveline_kinetic_power [W]": "driveline_kinetic_W", "geared_inertia [kg m^2]": "geared_inertia_kgm2",
 }
 
 _BATTERY_FIELDS = ("soc", "soc_next", "battery_current_A", "battery_voltage_V", "battery_loss_W",
                    "battery_chemical_power_W", "battery_stored_power_W", "battery_coulombic_loss_W")
 
 ENERGY_TERMS = ("fuel_power_W", "battery_stored_power_W", "battery_chemical_power_W", "wheel_power_W",
-                "friction_brake_power_W", "aux_power_W", "engine_loss_W", "motor_loss_W", "generator_loss_W",
-                "transmission_loss_W", "clutch_loss_W", "battery_loss_W", "battery_coulombic_loss_W",
-                "engine_start_loss_W")
+                "driveline_kinetic_W", "friction_brake_power_W", "aux_power_W", "engine_loss_W", "motor_loss_W",
+                "generator_loss_W", "transmission_loss_W", "clutch_loss_W", "battery_loss_W",
+                "battery_coulombic_loss_W", "engine_start_loss_W")
 
 
 @dataclass(frozen=True)
@@ -73,8 +74,9 @@ class Trajectory:
         """Energy of each term over the trajectory [J] and the relative balance error.
 
         Keys are the :data:`ENERGY_TERMS` with ``_W`` replaced by ``_J``, plus
-        ``residual_J`` (fuel + battery stored - wheel - brakes - aux - losses, the battery's
-        resistive and coulombic losses included) and ``relative_residual`` (residual over
+        ``residual_J`` (fuel + battery stored - wheel - the geared parts' kinetic energy
+        ``driveline_kinetic_J`` - brakes - aux - losses, the battery's resistive and coulombic
+        losses included) and ``relative_residual`` (residual over
         fuel + |battery| + positive wheel energy). ``battery_stored_power_J`` is the net
         stored energy taken from the battery (> 0 depleted); it equals
         ``3600 Q sum V_oc(SOC_k) (SOC_k - SOC_k+1)``.

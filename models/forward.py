@@ -72,11 +72,12 @@ books (``motor_magnetic_J``); the run's data then has ``motor_current [A]`` and
 ``motor_current_command [A]``. Off (default), and for every other machine, machines follow
 their torque command within the step.
 
-Driveline options (each off by default; :mod:`models.physics.axle` states the equations):
-``rotating_inertia`` adds the inertia of the engine and machines geared to the wheels
-(:meth:`~models.topologies.Powertrain.geared_inertia_kgm2`: the engine in an engaged gear
-with the clutch closed, MG2, a series or parallel motor) and the final drive's to the
-vehicle's equivalent mass, step by step; ``flexible_shaft`` puts the drive shafts' stiffness
+Driveline options (:mod:`models.physics.axle` states the equations): ``rotating_inertia``
+(on by default, as in the backward model) adds the inertia of the engine and machines geared
+to the wheels (the operating point's ``geared_inertia_kgm2``,
+:func:`models.physics.driveline.geared_torque`: the engine in an engaged gear with the clutch
+closed, MG2, a series or parallel motor) and the final drive's to the vehicle's equivalent
+mass, step by step; off by default, ``flexible_shaft`` puts the drive shafts' stiffness
 and damping between that inertia and the driven wheels; ``wheel_slip`` makes the driven
 wheels' speed a state and the tyre force a Magic Formula function of the slip on
 ``road_surface``. With either of the last two, the powertrain is evaluated at its own speed
@@ -86,7 +87,7 @@ shafts' spring energy and damping loss and the tyres' slip loss (``wheel_residua
 over them); the run's data gain ``shaft_torque``, ``wheel_speed``, ``powertrain_speed`` and
 ``wheel_slip`` (and ``geared_inertia`` with any of the three). A stiff shaft gives the rigid
 driveline with the same inertia (a test); the backward model has none of them (its rigid
-driveline leaves the geared inertia out: issue 13, item 7).
+driveline has the same geared inertia).
 
 Engine option ``engine_model = "mvem"``: the mean-value engine
 (:class:`~models.components.mvem.MeanValueEngine`, :mod:`models.physics.mvem`) gives the
@@ -166,8 +167,8 @@ class ForwardSettings:
     dc_current_bandwidth_rad_s : bandwidth of the DC machine's current controller [rad/s]
         (above the electrical pole ``R / L``).
     rotating_inertia : the engine and machines geared to the wheels add their inertia to the
-        vehicle's (:meth:`~models.topologies.Powertrain.geared_inertia_kgm2`, plus the final
-        drive's where the vehicle has ``[driveline]`` data); off: the backward model's
+        vehicle's (the operating point's ``geared_inertia_kgm2``, as in the backward model,
+        the final drive's included where the vehicle has ``[driveline]`` data); off: the
         equivalent mass ``m + J_w / r^2`` alone.
     flexible_shaft : the drive shafts as a spring-damper between the powertrain side (the
         geared inertia and the final drive) and the driven wheels (:mod:`models.physics.axle`;
@@ -214,7 +215,7 @@ class ForwardSettings:
     brake_deceleration_mps2: float = 8.0
     dc_inductance: bool = False
     dc_current_bandwidth_rad_s: float = 100.0
-    rotating_inertia: bool = False
+    rotating_inertia: bool = True
     flexible_shaft: bool = False
     wheel_slip: bool = False
     road_surface: str = "dry"
@@ -406,7 +407,6 @@ class ForwardModel:
                                  f"volume, throttle, wall film and full-load lambda, models.components.mvem.MvemData)")
             self._mv_rec, self._mv_n = self._mv.record, self._mv.substeps(self.s.dt_s)
             self._t_max = vehicle.engine.max_torque
-        self._j_fd = float(vehicle.axle.final_drive_inertia_kgm2) if vehicle.axle is not None else 0.0
 
     def _axle_setup(self):
         """The axle kernel's mode, parameter vector and sub-steps per step (``flexible_shaft``,
@@ -457,7 +457,7 @@ class ForwardModel:
             mid = 0.5 * (lo + hi)
             step = StepDemand(time_s=np.zeros(n), dt_s=np.ones(n), speed_mps=np.maximum(v, 0.1),
                               acceleration_mps2=np.zeros(n), wheel_speed_rad_s=np.maximum(v, 0.1) / self.r,
-                              wheel_torque_Nm=mid, gear=gear)
+                              wheel_torque_Nm=mid, gear=gear, wheel_acceleration_rad_s2=np.zeros(n))
             ok = self.pt.can_deliver(step, 21)
             lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
         return v, np.maximum(lo / self.r, 100.0)
@@ -469,7 +469,8 @@ class ForwardModel:
             return np.full(v.size, -1)
         step = StepDemand(time_s=np.zeros(v.size), dt_s=np.ones(v.size), speed_mps=np.maximum(v, 0.1),
                           acceleration_mps2=np.zeros(v.size), wheel_speed_rad_s=np.maximum(v, 0.1) / self.r,
-                          wheel_torque_Nm=np.full(v.size, 0.3 * 9.81 * self.m_eq * self.r), gear=np.full(v.size, -1))
+                          wheel_torque_Nm=np.full(v.size, 0.3 * 9.81 * self.m_eq * self.r), gear=np.full(v.size, -1),
+                          wheel_acceleration_rad_s2=np.zeros(v.size))
         g = np.asarray(self.pt.gears(_NoSchedule(), step))
         return np.where(g > 0, g, 1)
 
@@ -841,7 +842,7 @@ class ForwardModel:
         t_wheel = p_wheel / w_eval if w_eval > 1e-9 else out.torque
         L.pos_wheel += max(p_wheel, 0.0) * h
         if self._inertia:
-            j_p = self._j_fd + self.pt.geared_inertia_kgm2(out.op, w_eval)
+            j_p = float(out.op.geared_inertia_kgm2)
             w0 = L.w_p if self._axle_mode else v / r_w
             # parts coupled (+) or let go (-) at their speed: their own energy, not the wheels' work
             L.books["driveline_coupling_J"] += 0.5 * (j_p - L.j_p) * w0 ** 2
@@ -1204,10 +1205,13 @@ class _Step:
         self.w_wheel, self.t_wheel, self.gear = w_wheel, t_wheel, gear
 
     def demand(self, dt_s=None) -> StepDemand:
+        """The step as a backward step: its wheel torque already holds the geared parts'
+        inertia (``rotating_inertia``: the vehicle's equivalent mass), so the wheels' angular
+        acceleration given to the operating point is 0."""
         return StepDemand(time_s=np.asarray(self.t), dt_s=np.asarray(self.h if dt_s is None else dt_s),
                           speed_mps=np.asarray(self.v_eval), acceleration_mps2=np.asarray(self.a_est),
                           wheel_speed_rad_s=np.asarray(self.w_wheel), wheel_torque_Nm=np.asarray(self.t_wheel),
-                          gear=np.asarray(self.gear))
+                          gear=np.asarray(self.gear), wheel_acceleration_rad_s2=np.zeros(()))
 
     def with_torque(self, t_wheel) -> _Step:
         return _Step(self.t, self.h, self.v_eval, self.a_est, self.w_wheel, t_wheel, self.gear)

@@ -3,8 +3,9 @@
 The reference car and the Prius, under dynamic programming, validated in closed loop with the
 forward model as shipped and with each driveline option alone and all together:
 
-* ``rotating_inertia``: the engine and machines geared to the wheels (and the final drive)
-  add their inertia to the vehicle's;
+* ``rotating_inertia`` off: the engine and machines geared to the wheels (and the final
+  drive) no longer add their inertia to the vehicle's (on by default, as in the backward
+  model);
 * ``flexible_shaft``: the drive shafts as a spring-damper between that powertrain inertia and
   the driven wheels;
 * ``wheel_slip``: the tyres' longitudinal slip from the Magic Formula (dry road);
@@ -61,7 +62,7 @@ CYCLES = ("NEDC", "WLTC3b")
 #: the option sets compared, by label
 OPTIONS = {
     "as shipped": {},
-    "rotating inertia": {"rotating_inertia": True},
+    "no rotating inertia": {"rotating_inertia": False},
     "flexible shaft": {"flexible_shaft": True},
     "wheel slip": {"wheel_slip": True},
     "person-like driver": {"driver_delay_s": 0.4, "driver_preview_s": 1.0},
@@ -69,7 +70,7 @@ OPTIONS = {
     "cold start": {"cold_start": True},
     "mean-value engine": {"engine_model": "mvem"},
 }
-OPTIONS["all"] = {k: v for o in list(OPTIONS.values()) for k, v in o.items()}
+OPTIONS["all"] = {k: v for label, o in list(OPTIONS.items()) if label != "no rotating inertia" for k, v in o.items()}
 #: the launch of the figure: as hard as the car can from rest to 100 km/h
 LAUNCH = cycles.Cycle(name="hard launch", time_s=np.array([0.0, 1.0, 6.0, 12.0]),
                       speed_mps=np.array([0.0, 0.0, 100 / 3.6, 100 / 3.6]))
@@ -376,7 +377,7 @@ def tip_in(vehicle="reference_car", gears=(1, 3), torque_Nm=400.0, v0_mps=8.0, d
     out = {}
     for g in gears:
         w = v0_mps / float(veh.chassis.wheel_radius_m)
-        j_p = ax.final_drive_inertia_kgm2 + pt.geared_inertia_kgm2(pt.point(w, torque_Nm, g, {}), w)
+        j_p = pt.point(w, torque_Nm, g, {}).geared_inertia_kgm2  # the final drive's included
         p = fm.axle_parameters(j_p)
         x, res = np.array([v0_mps, v0_mps / p[k.P_R], v0_mps / p[k.P_R], 0.0]), np.zeros(k.N_OUT)
         torque = []
@@ -452,8 +453,9 @@ def answer(df: pd.DataFrame, launch: dict) -> str:
     ice, dry = launch["ice"], launch["dry"]
     a_ice, a_dry = (_mean_acceleration(r, 1.0, 4.0) for r in (ice, dry))
     text = ("Against the forward model as shipped, the closed-loop fuel under DP moves by " + "; ".join(parts) + ". "
-            "The geared parts' inertia is the largest of the three effects on the reference car (its engine turns "
-            "with the wheels); the Prius's geared inertia is MG2's alone. ")
+            "Leaving out the geared parts' inertia (on as shipped, as in the backward model) is the largest of the "
+            "driveline effects on the reference car (its engine turns with the wheels); the Prius's geared inertia is "
+            "MG2's alone. ")
     if len(person) and len(shipped):
         text += (f"The person-like driver follows the cycles with an rms speed error of {person.min():.2f}-"
                  f"{person.max():.2f} km/h against {shipped.min():.2f}-{shipped.max():.2f} km/h. ")
@@ -473,7 +475,8 @@ def build_report(df: pd.DataFrame, launch: dict, out: Path, cold=None, cold_runs
     rep = HtmlReport("The forward model's depth: rotating inertia, flexible shafts, tyre slip, driver, starter, "
                      "cold start, mean-value engine")
     rep.text("The reference car and the Prius under dynamic programming, validated in closed loop with the forward "
-             "model as shipped (a rigid driveline, the vehicle's mass and wheel inertia only) and with each "
+             "model as shipped (a rigid driveline, the vehicle's mass, wheel inertia and the inertia of the parts "
+             "geared to the wheels, as in the backward model), without the geared inertia, and with each "
              "driveline option alone and all together (shafts' stiffness and damping, the driven axle's load and the "
              "dry-road Magic Formula from each vehicle's [driveline] data). The backward model's fuel is the DP "
              "prediction the forward model checks.")

@@ -429,7 +429,7 @@ class DPPolicy:
                     np.asarray(op.infeasible == 0), op.engine_on, op.bus_power_W)
         dt = float(demand.dt_s)
         rows = self.pt.decision_row(float(demand.wheel_speed_rad_s), float(demand.wheel_torque_Nm), int(demand.gear),
-                                    self._grid_flat)
+                                    self._grid_flat, float(demand.wheel_acceleration_rad_s2))
         bus = np.ascontiguousarray(self._start_bus(demand, rows[:, O_BUS], rows[:, O_ON] > 0), dtype=float)
         soc_next, flags = np.empty(rows.shape[0]), np.empty(rows.shape[0], dtype=np.int64)
         soc_next_row(self.problem.vehicle.battery.record, float(state["soc"]), bus, dt, soc_next, flags)

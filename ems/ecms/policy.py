@@ -150,7 +150,8 @@ class EcmsPolicy:
         dt = float(demand.dt_s)
         if self.compiled and np.size(demand.wheel_speed_rad_s) == 1 and np.size(demand.wheel_torque_Nm) == 1:
             rows = self.powertrain.decision_row(float(demand.wheel_speed_rad_s), float(demand.wheel_torque_Nm),
-                                                int(demand.gear), self._grid_flat)
+                                                int(demand.gear), self._grid_flat,
+                                                float(demand.wheel_acceleration_rad_s2))
             return rows[:, O_FUEL] * dt, rows[:, O_BUS], rows[:, O_FLAGS].astype(np.int64), rows[:, O_ON] > 0
         op = self.powertrain.evaluate(demand, self.grid)
         n_u = next(iter(self.grid.values())).size

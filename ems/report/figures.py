@@ -82,7 +82,8 @@ def energy_table(results: dict) -> pd.DataFrame:
                "wheel_braking [kJ]": float(-np.sum(np.minimum(wheel, 0) * dt)) / 1e3,
                "regenerated [kJ]": r.regenerated_energy_J / 1e3}
         row.update({f"{name} [kJ]": e[key] / 1e3 for name, key in _LOSSES})
-        row["wheel_net [kJ]"] = e["wheel_power_J"] / 1e3
+        # the net work at the wheels, the parts geared to them included (their J w dw/dt)
+        row["wheel_net [kJ]"] = (e["wheel_power_J"] + e.get("driveline_kinetic_J", 0.0)) / 1e3
         row["balance_residual [-]"] = e["relative_residual"]
         rows.append(row)
     return pd.DataFrame(rows)

@@ -4,7 +4,7 @@ import numpy as np
 
 from ..jit import noalloc
 from . import engine as E
-from .driveline import brake_power, gear_stage_in, gear_stage_out, stage_in, stage_out
+from .driveline import brake_power, gear_stage_in, gear_stage_out, geared_torque, stage_in, stage_out
 from .limits import BRAKE_RTOL, CONTROL_RANGE, DRIVELINE_OPEN, ENGINE_SPEED, ENGINE_TORQUE, TRACTION_ATOL
 from .point import (
     O_AUX,
@@ -15,6 +15,8 @@ from .point import (
     O_FLAGS,
     O_FUEL,
     O_GEAR,
+    O_JGEAR,
+    O_KIN,
     O_ON,
     O_PFUEL,
     O_RATIO,
@@ -27,13 +29,17 @@ from .record import record
 
 #: engine: EngineRecord; gear_ratios, gb_eta, gb_drag (gears 1..n: ratio, efficiency, drag
 #: torque at the input [N m]), n_gears; final drive ratio / efficiency; aux: mechanical
-#: auxiliary power [W]
-ConventionalRecord = record("ConventionalRecord", "engine gear_ratios n_gears fd_ratio fd_eta gb_eta gb_drag aux")
+#: auxiliary power [W]; j_engine: the engine's rotating inertia [kg m^2]; j_final: the final
+#: drive's at the wheel axle [kg m^2]
+ConventionalRecord = record("ConventionalRecord", "engine gear_ratios n_gears fd_ratio fd_eta gb_eta gb_drag aux "
+                                                  "j_engine j_final")
 
 
 @noalloc
-def operating_point(c, w_wheel, t_wheel, gear_in, out):
-    """The operating point in gear ``gear_in`` (0: neutral) into ``out``."""
+def operating_point(c, w_wheel, t_wheel, dw_wheel, gear_in, out):
+    """The operating point in gear ``gear_in`` (0: neutral) into ``out``, the wheels
+    accelerating at ``dw_wheel`` [rad/s^2]: an engine turning with them (gear engaged, clutch
+    closed) is accelerated too (:func:`.driveline.geared_torque`)."""
     e = c.engine
     gear = 0 if gear_in < 0 else gear_in
     bad_gear = gear < 0 or gear > c.n_gears
@@ -44,8 +50,11 @@ def operating_point(c, w_wheel, t_wheel, gear_in, out):
     eta = c.gb_eta[g_safe - 1] if engaged else 1.0
     drag = c.gb_drag[g_safe - 1] if engaged else 0.0
     w_fd_in = w_wheel * c.fd_ratio
-    t_fd_in = stage_in(t_wheel, c.fd_ratio, c.fd_eta)
     w_gb = w_fd_in * r
+    j_geared = c.j_final + (c.j_engine * (r * c.fd_ratio) ** 2 if (engaged and not w_gb < e.idle) else 0.0)
+    t_kin = geared_torque(j_geared, w_wheel, dw_wheel)
+    t_total = t_wheel + t_kin
+    t_fd_in = stage_in(t_total, c.fd_ratio, c.fd_eta)
     t_gb = gear_stage_in(t_fd_in, r, eta, drag)
     driving = t_gb > 0
     below_idle = w_gb < e.idle
@@ -67,9 +76,9 @@ def operating_point(c, w_wheel, t_wheel, gear_in, out):
     t_wheel_eff = stage_out(t_fd_eff, c.fd_ratio, c.fd_eta)
     if open_clutch:
         t_wheel_eff = 0.0
-    brake_torque = t_wheel - t_wheel_eff
+    brake_torque = t_total - t_wheel_eff
     p_wheel = t_wheel * w_wheel
-    p_brake = brake_power(t_wheel_eff, t_wheel, w_wheel)
+    p_brake = brake_power(t_wheel_eff, t_total, w_wheel)
     p_gb_in = 0.0 if open_clutch else t_gb_eff * w_gb
     p_fd_in = 0.0 if open_clutch else t_fd_eff * w_fd_in
     p_wheel_drv = t_wheel_eff * w_wheel
@@ -86,7 +95,7 @@ def operating_point(c, w_wheel, t_wheel, gear_in, out):
         flags |= CONTROL_RANGE
     if t_wheel > TRACTION_ATOL and w_wheel > 0 and not engaged:
         flags |= DRIVELINE_OPEN
-    if brake_torque > BRAKE_RTOL * (1 + abs(t_wheel)):
+    if brake_torque > BRAKE_RTOL * (1 + abs(t_total)):
         flags |= ENGINE_TORQUE
     out[:] = 0.0
     out[O_FUEL], out[O_ON], out[O_WE], out[O_TE] = fuel, 1.0, w_e, t_e
@@ -96,9 +105,10 @@ def operating_point(c, w_wheel, t_wheel, gear_in, out):
     out[O_WHEEL], out[O_BRAKE], out[O_ELOSS] = p_wheel, p_brake, p_fuel - p_e
     out[O_TLOSS] = (p_gb_in - p_fd_in) + (p_fd_in - p_wheel_drv)
     out[O_CLOSS], out[O_AUX], out[O_PFUEL], out[O_FLAGS] = p_clutch, c.aux + 0.0 * p_e, p_fuel, flags
+    out[O_KIN], out[O_JGEAR] = t_kin * w_wheel, j_geared
 
 
 @noalloc
-def point(c, mode, w_wheel, t_wheel, a, b, gear, out):
+def point(c, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, out):
     """The generic operating point (:func:`models.physics.evaluate.operating_point`): the gear."""
-    operating_point(c, w_wheel, t_wheel, gear, out)
+    operating_point(c, w_wheel, t_wheel, dw_wheel, gear, out)

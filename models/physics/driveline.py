@@ -8,11 +8,12 @@ Friction brakes at the wheels: ``P_brake = (T_delivered - T_wheel) w_wheel`` [W]
 drivetrain delivers more wheel torque than the cycle asks (:func:`brake_power`). A share
 ``beta`` of a braking wheel torque ``T_wheel < 0`` may go to the friction brakes before the
 drivetrain (:func:`brake_split`): the drivetrain then works at ``(1 - beta) T_wheel`` and the
-brakes take ``-beta T_wheel w_wheel`` [W] more.
+brakes take ``-beta T_wheel w_wheel`` [W] more; of the geared parts' braking torque ``J dw/dt``
+(:func:`geared_torque`) they take the same share (:func:`book_brake_share`).
 """
 from ..jit import noalloc
 from .limits import BRAKE_ROUNDOFF
-from .point import O_BRAKE, O_WHEEL
+from .point import O_BRAKE, O_JGEAR, O_KIN, O_WHEEL
 
 
 @noalloc
@@ -63,6 +64,17 @@ def brake_power(t_delivered, t_wheel, w_wheel):
 
 
 @noalloc
+def geared_torque(j_axle, w_wheel, dw_wheel):
+    """Wheel torque [N m] that accelerates the parts geared to the wheels, ``J dw/dt``: ``J``
+    [kg m^2] their inertia referred to the wheel axle (``sum J_i r_i^2``, ``r_i`` part speed
+    / wheel speed), ``dw_wheel`` the wheels' angular acceleration [rad/s^2]; 0 at rest
+    (``w_wheel`` = 0, no part turns with the wheels). The powertrain delivers it on top of
+    the vehicle's wheel torque, through the same gears and losses (the forward model's
+    ``rotating_inertia``: the same inertia as an equivalent mass ``J / r_wheel^2``)."""
+    return j_axle * dw_wheel if w_wheel > 0 else 0.0
+
+
+@noalloc
 def brake_split(t_wheel, w_wheel, share):
     """``(drivetrain torque [N m], extra friction-brake power [W])`` when the friction brakes
     take the share ``share`` in [0, 1] of a braking wheel torque ``t_wheel < 0`` at
@@ -73,13 +85,24 @@ def brake_split(t_wheel, w_wheel, share):
 
 
 @noalloc
-def book_brake_share(row, t_wheel, w_wheel, extra):
+def brake_kept(t_wheel, share):
+    """The fraction of a braking wheel torque ``t_wheel < 0`` the drivetrain keeps when the
+    friction brakes take the share ``share`` (1 where the wheels do not brake)."""
+    return 1.0 - share if (t_wheel < 0 and share != 0) else 1.0
+
+
+@noalloc
+def book_brake_share(row, t_wheel, w_wheel, dw_wheel, extra):
     """Book a friction-brake share in an operating point's ``row`` evaluated at the
-    drivetrain's torque of :func:`brake_split`: the wheel power of the wheels' torque
-    ``t_wheel w_wheel``, the brakes' ``extra`` [W] added to the friction-brake power."""
+    drivetrain's torque of :func:`brake_split` and the wheels' angular acceleration
+    ``dw_wheel`` scaled by the same :func:`brake_kept`: the wheel power of the wheels' torque
+    ``t_wheel w_wheel``, the geared parts' whole kinetic power ``J w dw``, the brakes'
+    ``extra`` [W] and their share of that kinetic power added to the friction-brake power."""
     if extra != 0.0:
         row[O_WHEEL] = t_wheel * w_wheel
-        row[O_BRAKE] += extra
+        kin = row[O_JGEAR] * w_wheel * dw_wheel if w_wheel > 0 else 0.0
+        row[O_BRAKE] += extra + row[O_KIN] - kin
+        row[O_KIN] = kin
 
 
 @noalloc

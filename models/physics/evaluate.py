@@ -1,8 +1,10 @@
 """Every topology's operating point behind one function, and the compiled loops over it.
 
 A topology's record type is registered with its point function
-``point(rec, mode, w_wheel, t_wheel, a, b, gear, out)`` (:func:`register_topology`):
-``w_wheel`` [rad/s], ``t_wheel`` [N m] at the driven wheels, ``a`` the engine (or genset)
+``point(rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, out)`` (:func:`register_topology`):
+``w_wheel`` [rad/s], ``t_wheel`` [N m] at the driven wheels (the vehicle's: body and wheels),
+``dw_wheel`` [rad/s^2] their angular acceleration (the parts geared to them are accelerated
+too, :func:`.driveline.geared_torque`), ``a`` the engine (or genset)
 power [W], ``b`` the explicit control of ``mode`` 1 (CVT ratio or gear, engine speed,
 engine torque) or the equivalence factor of ``MODE_EQUIVALENT`` (:mod:`.point`: the power
 split's engine speed, the CVT's ratio chosen on equivalent fuel), ``gear`` the step's
@@ -14,7 +16,7 @@ from numba.extending import overload
 
 from ..jit import noalloc, point_loop
 from . import conventional, parallel, power_split, series
-from .driveline import book_brake_share, brake_split
+from .driveline import book_brake_share, brake_kept, brake_split
 
 _POINTS = {}
 
@@ -28,8 +30,8 @@ def register_topology(record_class, point, prepare=None, point_tabled=None, tabl
     """Register the compiled point function of a topology's record type (module docstring),
     and, for a topology whose point searches an inner choice over candidates (the power
     split's engine speed), the search's tables per control: ``prepare(rec, a, fuel, order,
-    ok)`` fills them for control ``a``, ``point_tabled(rec, mode, w_wheel, t_wheel, a, b,
-    gear, fuel, order, ok, out)`` is ``point`` with them, ``table_width(rec)`` their length
+    ok)`` fills them for control ``a``, ``point_tabled(rec, mode, w_wheel, t_wheel, dw_wheel,
+    a, b, gear, fuel, order, ok, out)`` is ``point`` with them, ``table_width(rec)`` their length
     (:func:`prepared_point`)."""
     _POINTS[record_class] = (point, prepare or _no_tables, point_tabled or _untabled, table_width or _one)
 
@@ -59,10 +61,10 @@ def prepare_point(rec, a, fuel, order, ok):
     return _registered(rec)[1](rec, a, fuel, order, ok)
 
 
-def prepared_point(rec, mode, w_wheel, t_wheel, a, b, gear, fuel, order, ok, out):
+def prepared_point(rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, fuel, order, ok, out):
     """:func:`operating_point` with the candidate tables of ``a`` from :func:`prepare_point`
     (the same point to the bit)."""
-    return _registered(rec)[2](rec, mode, w_wheel, t_wheel, a, b, gear, fuel, order, ok, out)
+    return _registered(rec)[2](rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, fuel, order, ok, out)
 
 
 @overload(prepare_point)
@@ -72,26 +74,27 @@ def _prepare_point(rec, a, fuel, order, ok):
 
 
 @overload(prepared_point)
-def _prepared_point(rec, mode, w_wheel, t_wheel, a, b, gear, fuel, order, ok, out):
+def _prepared_point(rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, fuel, order, ok, out):
     fn = _registered(rec)[2]
-    return lambda rec, mode, w_wheel, t_wheel, a, b, gear, fuel, order, ok, out: fn(
-        rec, mode, w_wheel, t_wheel, a, b, gear, fuel, order, ok, out)
+    return lambda rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, fuel, order, ok, out: fn(
+        rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, fuel, order, ok, out)
 
 
-def operating_point(rec, mode, w_wheel, t_wheel, a, b, gear, out):
+def operating_point(rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, out):
     """The operating point of the topology of record ``rec`` into ``out`` (module docstring)."""
-    return _point_of(rec)(rec, mode, w_wheel, t_wheel, a, b, gear, out)
+    return _point_of(rec)(rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, out)
 
 
 @overload(operating_point)
-def _operating_point(rec, mode, w_wheel, t_wheel, a, b, gear, out):
+def _operating_point(rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, out):
     fn = _point_of(rec)
-    return lambda rec, mode, w_wheel, t_wheel, a, b, gear, out: fn(rec, mode, w_wheel, t_wheel, a, b, gear, out)
+    return lambda rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, out: fn(rec, mode, w_wheel, t_wheel, dw_wheel, a,
+                                                                                b, gear, out)
 
 
 @noalloc
-def _untabled(rec, mode, w_wheel, t_wheel, a, b, gear, fuel, order, ok, out):
-    operating_point(rec, mode, w_wheel, t_wheel, a, b, gear, out)
+def _untabled(rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, fuel, order, ok, out):
+    operating_point(rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, out)
 
 
 def _one(rec) -> int:
@@ -106,23 +109,23 @@ register_topology(power_split.PowerSplitRecord, power_split.point, power_split.p
 
 
 @point_loop
-def points(rec, mode, w_wheel, t_wheel, a, b, gear, out):
+def points(rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, out):
     """:func:`operating_point` at every point of the flat arrays into ``out[k]``."""
     for k in range(w_wheel.size):
-        operating_point(rec, mode, w_wheel[k], t_wheel[k], a[k], b[k], gear[k], out[k])
+        operating_point(rec, mode, w_wheel[k], t_wheel[k], dw_wheel[k], a[k], b[k], gear[k], out[k])
 
 
 @noalloc
-def point_into(rec, mode, w_wheel, t_wheel, a, b, gear, out):
+def point_into(rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, out):
     """:func:`operating_point` at one point (the forward model's step)."""
-    operating_point(rec, mode, w_wheel, t_wheel, a, b, gear, out)
+    operating_point(rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, out)
 
 
 @noalloc
-def row(rec, w_wheel, t_wheel, gear, powers, out):
+def row(rec, w_wheel, t_wheel, dw_wheel, gear, powers, out):
     """The default operating point (mode 0) at each power of ``powers`` at one step."""
     for j in range(powers.size):
-        operating_point(rec, 0, w_wheel, t_wheel, powers[j], 0.0, gear, out[j])
+        operating_point(rec, 0, w_wheel, t_wheel, dw_wheel, powers[j], 0.0, gear, out[j])
 
 
 @noalloc
@@ -133,11 +136,11 @@ def prepare_rows(rec, a, fuel, order, ok):
 
 
 @noalloc
-def decision_row(rec, mode, w_wheel, t_wheel, a, b, gear, share, parent, index, fuel, order, ok, out):
+def decision_row(rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, share, parent, index, fuel, order, ok, out):
     """Every column ``j`` of a decision grid at one step into ``out[j]``: :func:`prepared_point`
     at ``a[j]``, ``b[j]``, ``gear[j]`` with the candidate tables of row ``index[j]`` (those of
     ``a[j]``, :func:`prepare_rows`) and the friction brakes taking the share ``share[j]`` of a
-    braking wheel torque (:func:`.driveline.brake_split`; the wheel power stays
+    braking wheel torque (:func:`.driveline.brake_split`, and of the geared parts'; the wheel power stays
     ``t_wheel w_wheel``, the brakes' part is added to the friction-brake power). Where the
     wheels do not brake a share column repeats its column at share 0, ``parent[j]`` (an
     earlier one): copied."""
@@ -148,5 +151,6 @@ def decision_row(rec, mode, w_wheel, t_wheel, a, b, gear, share, parent, index, 
             continue
         t, extra = brake_split(t_wheel, w_wheel, share[j])
         i = index[j]
-        prepared_point(rec, mode, w_wheel, t, a[j], b[j], gear[j], fuel[i], order[i], ok[i], out[j])
-        book_brake_share(out[j], t_wheel, w_wheel, extra)
+        dw = dw_wheel * brake_kept(t_wheel, share[j])
+        prepared_point(rec, mode, w_wheel, t, dw, a[j], b[j], gear[j], fuel[i], order[i], ok[i], out[j])
+        book_brake_share(out[j], t_wheel, w_wheel, dw_wheel, extra)

@@ -16,7 +16,7 @@ import numpy as np
 from ..jit import njit, noalloc, point_loop
 from . import engine as E
 from . import machine as M
-from .driveline import brake_power, stage_in, stage_out
+from .driveline import brake_power, geared_torque, stage_in, stage_out
 from .limits import (
     BRAKE_RTOL,
     CONTROL_RANGE,
@@ -37,6 +37,8 @@ from .point import (
     O_FUEL,
     O_GEAR,
     O_GLOSS,
+    O_JGEAR,
+    O_KIN,
     O_MLOSS,
     O_ON,
     O_PFUEL,
@@ -60,9 +62,17 @@ COST_ROUNDING = 1e-12
 
 #: engine, motor (MG2), generator (MG1) records; sun / ring teeth; final drive ratio and
 #: efficiency; max_regen [W]; aux electrical power [W]; bus_floor: no feasible point draws
-#: less from the bus [W]; speed_candidates: engine speeds of the least-fuel search [rad/s]
+#: less from the bus [W]; speed_candidates: engine speeds of the least-fuel search [rad/s];
+#: j_motor: MG2's rotating inertia, j_final: the final drive's at the wheel axle [kg m^2]
 PowerSplitRecord = record("PowerSplitRecord", "engine motor generator sun ring fd_ratio fd_eta max_regen aux "
-                                                  "bus_floor speed_candidates")
+                                                  "bus_floor speed_candidates j_motor j_final")
+
+
+@noalloc
+def geared_inertia(ps):
+    """Inertia turning with the wheels [kg m^2] at the wheel axle: MG2 on the ring gear and
+    the final drive (the engine and MG1 are the planetary gear's second degree of freedom)."""
+    return ps.j_final + ps.j_motor * ps.fd_ratio ** 2
 
 
 @noalloc
@@ -72,10 +82,13 @@ def sun_speed(ps, w_e, w_r):
 
 
 @noalloc
-def operating_point(ps, w_wheel, t_wheel, p_e, w_e_on, w_e_off, out):
+def operating_point(ps, w_wheel, t_wheel, dw_wheel, p_e, w_e_on, w_e_off, out):
     """The operating point at engine power ``p_e`` [W] and fuelled engine speed ``w_e_on``
     into ``out``; ``w_e_off``: the unfuelled engine's speed (NaN: the default, at rest or
-    spun just fast enough to keep MG1 within its speed range)."""
+    spun just fast enough to keep MG1 within its speed range). The wheels accelerate at
+    ``dw_wheel`` [rad/s^2] and MG2 on the ring gear with them (:func:`.driveline.geared_torque`;
+    the engine and MG1 are the planetary gear's second degree of freedom, not geared to the
+    wheels)."""
     e, m, g = ps.engine, ps.motor, ps.generator
     ns, nr = ps.sun, ps.ring
     on = p_e > 0
@@ -89,7 +102,9 @@ def operating_point(ps, w_wheel, t_wheel, p_e, w_e_on, w_e_off, out):
         t_e = p_e / w_e if w_e > 0 else np.nan
     else:
         t_e = E.closed_throttle_torque(e, w_off) if spun else 0.0
-    t_r_req = stage_in(t_wheel, ps.fd_ratio, ps.fd_eta)
+    t_kin = geared_torque(geared_inertia(ps), w_wheel, dw_wheel)
+    t_total = t_wheel + t_kin
+    t_r_req = stage_in(t_total, ps.fd_ratio, ps.fd_eta)
     t_sun = t_e * ns / (ns + nr)
     t_ring = t_e * nr / (ns + nr)
     t_g = -t_sun
@@ -110,7 +125,7 @@ def operating_point(ps, w_wheel, t_wheel, p_e, w_e_on, w_e_off, out):
     t_r_eff = t_ring + t_m
     t_wh_eff = stage_out(t_r_eff, ps.fd_ratio, ps.fd_eta)
     p_wheel = t_wheel * w_wheel
-    p_brake = brake_power(t_wh_eff, t_wheel, w_wheel)
+    p_brake = brake_power(t_wh_eff, t_total, w_wheel)
     p_fuel = fuel * e.lhv
     p_e_b = t_e * w_e
     bad_es, bad_et = E.violations(e, w_e, t_e)
@@ -131,7 +146,7 @@ def operating_point(ps, w_wheel, t_wheel, p_e, w_e_on, w_e_off, out):
         flags |= MOTOR_SPEED
     if bad_mt:
         flags |= MOTOR_TORQUE
-    if p_brake < -BRAKE_RTOL * (1.0 + abs(p_wheel)):
+    if p_brake < -BRAKE_RTOL * (1.0 + abs(t_total * w_wheel)):
         flags |= MOTOR_TORQUE
     out[:] = 0.0
     out[O_FUEL], out[O_ON], out[O_WE], out[O_TE] = fuel, 1.0 if on else 0.0, w_e, t_e
@@ -141,6 +156,7 @@ def operating_point(ps, w_wheel, t_wheel, p_e, w_e_on, w_e_off, out):
     out[O_WHEEL], out[O_BRAKE], out[O_ELOSS], out[O_MLOSS] = p_wheel, p_brake, p_fuel - p_e_b, p_m - t_m * w_r
     out[O_GLOSS], out[O_TLOSS] = p_g - t_g * w_g, t_r_eff * w_r - t_wh_eff * w_wheel
     out[O_AUX], out[O_PFUEL], out[O_FLAGS] = ps.aux + 0.0 * p_e, p_fuel, flags
+    out[O_KIN], out[O_JGEAR] = t_kin * w_wheel, geared_inertia(ps)
 
 
 @noalloc
@@ -180,13 +196,14 @@ def bus_floor(ps, w_r, t_r_req, p_e):
 
 
 @noalloc
-def least_cost_point(ps, w_wheel, t_wheel, p_e, fuel, order, ok, weight, out):
+def least_cost_point(ps, w_wheel, t_wheel, dw_wheel, p_e, fuel, order, ok, weight, out):
     """The operating point at the least-cost candidate speed (module docstring; ``weight``
     [g/J] >= 0 on the bus power) into ``out``; ``fuel``, ``order``, ``ok`` from
     :func:`candidates` at the same power."""
     cand = ps.speed_candidates
     w_r = w_wheel * ps.fd_ratio
-    floor = bus_floor(ps, w_r, stage_in(t_wheel, ps.fd_ratio, ps.fd_eta), p_e)
+    t_total = t_wheel + geared_torque(geared_inertia(ps), w_wheel, dw_wheel)
+    floor = bus_floor(ps, w_r, stage_in(t_total, ps.fd_ratio, ps.fd_eta), p_e)
     best, kb, last = np.inf, 0, -1
     if not M.speed_violated(ps.motor, w_r):  # else every candidate is infeasible (MG2 speed): the first
         for a in range(cand.size):
@@ -197,26 +214,26 @@ def least_cost_point(ps, w_wheel, t_wheel, p_e, fuel, order, ok, weight, out):
                 continue
             if M.speed_violated(ps.generator, sun_speed(ps, cand[k], w_r)):
                 continue  # MG1 out of its speed range: infeasible
-            operating_point(ps, w_wheel, t_wheel, p_e, cand[k], np.nan, out)
+            operating_point(ps, w_wheel, t_wheel, dw_wheel, p_e, cand[k], np.nan, out)
             last = k
             c = out[O_FUEL] + weight * out[O_BUS] if out[O_FLAGS] == 0 else np.inf
             if c < best or (c == best and k < kb):
                 best, kb = c, k
     if last != kb:  # (``out`` holds the last candidate evaluated)
-        operating_point(ps, w_wheel, t_wheel, p_e, cand[kb], np.nan, out)
+        operating_point(ps, w_wheel, t_wheel, dw_wheel, p_e, cand[kb], np.nan, out)
 
 
 @noalloc
-def point_tabled(ps, mode, w_wheel, t_wheel, a, b, gear, fuel, order, ok, out):
+def point_tabled(ps, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, fuel, order, ok, out):
     """:func:`point` with the candidate tables of engine power ``a`` given (:func:`prepare`)."""
     cand = ps.speed_candidates
     if mode == 1:
-        operating_point(ps, w_wheel, t_wheel, a, b, b, out)
+        operating_point(ps, w_wheel, t_wheel, dw_wheel, a, b, b, out)
     elif not a > 0:  # unfuelled: the candidate does not matter, the first
-        operating_point(ps, w_wheel, t_wheel, a, cand[0], np.nan, out)
+        operating_point(ps, w_wheel, t_wheel, dw_wheel, a, cand[0], np.nan, out)
     else:
         weight = equivalence_weight(ps.engine.lhv, b if mode == MODE_EQUIVALENT else 0.0)
-        least_cost_point(ps, w_wheel, t_wheel, a, fuel, order, ok, weight, out)
+        least_cost_point(ps, w_wheel, t_wheel, dw_wheel, a, fuel, order, ok, weight, out)
 
 
 @noalloc
@@ -232,7 +249,7 @@ def table_width(ps) -> int:
 
 
 @njit  # allocates the candidate tables
-def point(ps, mode, w_wheel, t_wheel, a, b, gear, out):
+def point(ps, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, out):
     """Generic operating point: engine power ``a``; ``mode`` 1: at engine speed ``b`` (also
     the unfuelled engine's, held by MG1); ``MODE_EQUIVALENT``: at the least-cost candidate
     speed at equivalence factor ``b``; else at the least-fuel candidate speed."""
@@ -240,7 +257,7 @@ def point(ps, mode, w_wheel, t_wheel, a, b, gear, out):
     fuel, order, ok = np.empty(n), np.empty(n, np.int64), np.empty(n, np.bool_)
     if mode != 1:
         prepare(ps, a, fuel, order, ok)
-    point_tabled(ps, mode, w_wheel, t_wheel, a, b, gear, fuel, order, ok, out)
+    point_tabled(ps, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, fuel, order, ok, out)
 
 
 @noalloc
@@ -252,20 +269,20 @@ def candidate_tables(ps, powers, fuel, order, ok):
 
 
 @noalloc
-def row(ps, w_wheel, t_wheel, powers, fuel, order, ok, out):
+def row(ps, w_wheel, t_wheel, dw_wheel, powers, fuel, order, ok, out):
     """The default operating point at each power of ``powers`` at one step, with the
     candidate tables of :func:`candidate_tables` for the same powers."""
     cand = ps.speed_candidates
     for j in range(powers.size):
         if powers[j] > 0:
-            least_cost_point(ps, w_wheel, t_wheel, powers[j], fuel[j], order[j], ok[j],
+            least_cost_point(ps, w_wheel, t_wheel, dw_wheel, powers[j], fuel[j], order[j], ok[j],
                              equivalence_weight(ps.engine.lhv, 0.0), out[j])
         else:
-            operating_point(ps, w_wheel, t_wheel, powers[j], cand[0], np.nan, out[j])
+            operating_point(ps, w_wheel, t_wheel, dw_wheel, powers[j], cand[0], np.nan, out[j])
 
 
 @point_loop
-def points_tabled(ps, w_wheel, t_wheel, power_index, powers, s, fuel, order, ok, out):
+def points_tabled(ps, w_wheel, t_wheel, dw_wheel, power_index, powers, s, fuel, order, ok, out):
     """The operating point at the least-cost speed at every point of the flat arrays, the
     engine power of point ``k`` being ``powers[power_index[k]]``, its equivalence factor
     ``s[k]`` [-] (0: the least-fuel speed), with the candidate tables of :func:`candidate_tables` for ``powers``
@@ -275,6 +292,7 @@ def points_tabled(ps, w_wheel, t_wheel, power_index, powers, s, fuel, order, ok,
         j = power_index[k]
         if powers[j] > 0:
             weight = equivalence_weight(ps.engine.lhv, s[k])
-            least_cost_point(ps, w_wheel[k], t_wheel[k], powers[j], fuel[j], order[j], ok[j], weight, out[k])
+            least_cost_point(ps, w_wheel[k], t_wheel[k], dw_wheel[k], powers[j], fuel[j], order[j], ok[j], weight,
+                             out[k])
         else:
-            operating_point(ps, w_wheel[k], t_wheel[k], powers[j], cand[0], np.nan, out[k])
+            operating_point(ps, w_wheel[k], t_wheel[k], dw_wheel[k], powers[j], cand[0], np.nan, out[k])

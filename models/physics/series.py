@@ -3,7 +3,7 @@
 from ..jit import noalloc, point_loop
 from . import engine as E
 from . import machine as M
-from .driveline import brake_power, stage_in, stage_out
+from .driveline import brake_power, geared_torque, stage_in, stage_out
 from .limits import (
     CONTROL_RANGE,
     ENGINE_SPEED,
@@ -23,6 +23,8 @@ from .point import (
     O_FUEL,
     O_GEAR,
     O_GLOSS,
+    O_JGEAR,
+    O_KIN,
     O_MLOSS,
     O_ON,
     O_PFUEL,
@@ -43,9 +45,10 @@ from .tables import interp
 
 #: engine, motor, generator records; reduction ratio and efficiency; max_regen [W]; aux
 #: electrical power [W]; the genset operating line (power [W] -> engine speed [rad/s],
-#: torque [N m]) and its largest power [W]
+#: torque [N m]) and its largest power [W]; j_motor: the traction motor's rotating inertia,
+#: j_final: the final drive's at the wheel axle [kg m^2]
 SeriesRecord = record("SeriesRecord", "engine motor generator red_ratio red_eta max_regen aux line_power "
-                                          "line_speed line_torque line_max_power")
+                                          "line_speed line_torque line_max_power j_motor j_final")
 
 #: fixed-point iterations for the engine torque that gives the genset power asked
 GENSET_ITERATIONS = 6
@@ -101,12 +104,17 @@ def genset(s, p, w_e_in, t_e_in, explicit):
 
 
 @noalloc
-def operating_point_with(s, w_wheel, t_wheel, on, w_e, t_e, fuel, p_gen, flags, out):
+def operating_point_with(s, w_wheel, t_wheel, dw_wheel, on, w_e, t_e, fuel, p_gen, flags, out):
     """The operating point with the genset at ``(on, w_e, t_e, fuel, p_gen, flags)``
-    (:func:`genset`): the traction motor at the step, into ``out``."""
+    (:func:`genset`): the traction motor at the step, into ``out``, the wheels accelerating
+    at ``dw_wheel`` [rad/s^2] and the motor with them (:func:`.driveline.geared_torque`; the
+    genset turns free of the wheels)."""
     e, m = s.engine, s.motor
     w_m = w_wheel * s.red_ratio
-    t_m_req = stage_in(t_wheel, s.red_ratio, s.red_eta)
+    j_geared = s.j_final + s.j_motor * s.red_ratio ** 2
+    t_kin = geared_torque(j_geared, w_wheel, dw_wheel)
+    t_total = t_wheel + t_kin
+    t_m_req = stage_in(t_total, s.red_ratio, s.red_eta)
     # braking: the motor's regenerative shaft power within what the battery accepts less what
     # the genset (and the auxiliaries, net) already put on the bus; the friction brakes take the rest
     lim = M.regen_limit(m, w_m, M.regen_room(s.max_regen, s.aux - p_gen))
@@ -117,7 +125,7 @@ def operating_point_with(s, w_wheel, t_wheel, on, w_e, t_e, fuel, p_gen, flags, 
     p_bus = p_m - p_gen + s.aux
     t_wh_eff = stage_out(t_m, s.red_ratio, s.red_eta)
     p_wheel = t_wheel * w_wheel
-    p_brake = brake_power(t_wh_eff, t_wheel, w_wheel)
+    p_brake = brake_power(t_wh_eff, t_total, w_wheel)
     p_fuel = fuel * e.lhv
     p_e = t_e * w_e
     bad_ms, bad_mt = M.violations(m, w_m, t_m)
@@ -133,14 +141,15 @@ def operating_point_with(s, w_wheel, t_wheel, on, w_e, t_e, fuel, p_gen, flags, 
     out[O_WHEEL], out[O_BRAKE], out[O_ELOSS], out[O_MLOSS] = p_wheel, p_brake, p_fuel - p_e, p_m - t_m * w_m
     out[O_GLOSS], out[O_TLOSS] = p_e - p_gen, t_m * w_m - t_wh_eff * w_wheel
     out[O_AUX], out[O_PFUEL], out[O_FLAGS] = s.aux + 0.0 * p_e, p_fuel, flags
+    out[O_KIN], out[O_JGEAR] = t_kin * w_wheel, j_geared
 
 
 @noalloc
-def operating_point(s, w_wheel, t_wheel, p, w_e_in, t_e_in, explicit, out):
+def operating_point(s, w_wheel, t_wheel, dw_wheel, p, w_e_in, t_e_in, explicit, out):
     """Genset power ``p`` on its operating line, or with ``explicit`` the engine point
     ``(w_e_in, t_e_in)``, into ``out``."""
     on, w_e, t_e, fuel, p_gen, flags = genset(s, p, w_e_in, t_e_in, explicit)
-    operating_point_with(s, w_wheel, t_wheel, on, w_e, t_e, fuel, p_gen, flags, out)
+    operating_point_with(s, w_wheel, t_wheel, dw_wheel, on, w_e, t_e, fuel, p_gen, flags, out)
 
 
 @noalloc
@@ -151,17 +160,18 @@ def genset_table(s, powers, on, w_e, t_e, fuel, p_gen, flags):
 
 
 @point_loop
-def points_tabled(s, w_wheel, t_wheel, power_index, on, w_e, t_e, fuel, p_gen, flags, out):
+def points_tabled(s, w_wheel, t_wheel, dw_wheel, power_index, on, w_e, t_e, fuel, p_gen, flags, out):
     """The operating point on the genset's line at every point of the flat arrays, the
     genset of point ``k`` being row ``power_index[k]`` of the :func:`genset_table` (a grid
     evaluation has few distinct powers)."""
     for k in range(w_wheel.size):
         j = power_index[k]
-        operating_point_with(s, w_wheel[k], t_wheel[k], on[j], w_e[j], t_e[j], fuel[j], p_gen[j], flags[j], out[k])
+        operating_point_with(s, w_wheel[k], t_wheel[k], dw_wheel[k], on[j], w_e[j], t_e[j], fuel[j], p_gen[j], flags[j],
+                             out[k])
 
 
 @noalloc
-def point(s, mode, w_wheel, t_wheel, a, b, gear, out):
+def point(s, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, out):
     """Generic operating point: ``a`` the genset power, or (``mode`` 1) the engine speed
     ``a`` and torque ``b``."""
-    operating_point(s, w_wheel, t_wheel, a, a, b, mode == 1, out)
+    operating_point(s, w_wheel, t_wheel, dw_wheel, a, a, b, mode == 1, out)

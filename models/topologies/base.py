@@ -48,8 +48,12 @@ class StepDemand:
     ----------
     time_s, dt_s : start and length of the interval [s].
     speed_mps, acceleration_mps2 : mean speed and forward-difference acceleration.
-    wheel_speed_rad_s, wheel_torque_Nm : at the driven wheels (torque > 0 propelling).
+    wheel_speed_rad_s, wheel_torque_Nm : at the driven wheels (torque > 0 propelling): the
+        vehicle's (body and wheels, :func:`models.components.chassis.road_load`).
     gear : prescribed gear (0 = neutral / clutch open, -1 = none prescribed).
+    wheel_acceleration_rad_s2 : the wheels' angular acceleration ``a / r`` [rad/s^2]: the
+        powertrain accelerates its parts geared to the wheels too
+        (:func:`models.physics.driveline.geared_torque`).
     """
 
     time_s: np.ndarray
@@ -59,14 +63,17 @@ class StepDemand:
     wheel_speed_rad_s: np.ndarray
     wheel_torque_Nm: np.ndarray
     gear: np.ndarray
+    wheel_acceleration_rad_s2: np.ndarray
 
     @property
     def wheel_power_W(self) -> np.ndarray:
         return self.wheel_torque_Nm * self.wheel_speed_rad_s
 
     def scaled(self, factor) -> StepDemand:
-        """The same interval with the wheel torque multiplied by ``factor``."""
-        return replace(self, wheel_torque_Nm=self.wheel_torque_Nm * factor)
+        """The same interval with the wheel torque and the wheels' angular acceleration
+        multiplied by ``factor``."""
+        return replace(self, wheel_torque_Nm=self.wheel_torque_Nm * factor,
+                       wheel_acceleration_rad_s2=self.wheel_acceleration_rad_s2 * factor)
 
 
 @dataclass(frozen=True)
@@ -122,6 +129,8 @@ class Operation:
     clutch_loss_W: np.ndarray
     aux_power_W: np.ndarray
     fuel_power_W: np.ndarray
+    driveline_kinetic_W: np.ndarray
+    geared_inertia_kgm2: np.ndarray
     infeasible: np.ndarray
     soc: np.ndarray | None = None
     soc_next: np.ndarray | None = None
@@ -173,7 +182,7 @@ def make_operation(shape, **values) -> Operation:
 def balance_residual(op: Operation) -> np.ndarray:
     """Energy-balance residual of an operation [W] (0 when the books close).
 
-    ``fuel + battery stored - wheel - brakes - aux - all losses`` (battery resistive and
+    ``fuel + battery stored - wheel - geared parts' kinetic power - brakes - aux - all losses`` (battery resistive and
     coulombic losses and the engine start energy included); before the battery is stepped, the terminal power takes
     the place of the battery terms.
     """
@@ -181,8 +190,8 @@ def balance_residual(op: Operation) -> np.ndarray:
     elec_in = op.battery_stored_power_W if stepped else op.bus_power_W
     bloss = (op.battery_loss_W + op.battery_coulombic_loss_W) if stepped else 0.0
     start = 0.0 if op.engine_start_loss_W is None else op.engine_start_loss_W
-    return (op.fuel_power_W + elec_in - op.wheel_power_W - op.friction_brake_power_W - op.aux_power_W
-            - op.engine_loss_W - op.motor_loss_W - op.generator_loss_W - op.transmission_loss_W
+    return (op.fuel_power_W + elec_in - op.wheel_power_W - op.driveline_kinetic_W - op.friction_brake_power_W
+            - op.aux_power_W - op.engine_loss_W - op.motor_loss_W - op.generator_loss_W - op.transmission_loss_W
             - op.clutch_loss_W - bloss - start)
 
 
@@ -334,25 +343,12 @@ class Powertrain(abc.ABC):
         (:data:`BRAKE_SHARE`)."""
         return self.control_names + ((BRAKE_SHARE,) if self.battery is not None else ())
 
-    def geared_inertia_kgm2(self, op, w_wheel: float) -> float:
-        """Rotating inertia turning with the driven wheels at operating point ``op`` (a
-        :class:`PointOperation`) and wheel speed ``w_wheel`` [rad/s], referred to the wheel
-        axle [kg m^2]: ``sum J_i r_i^2`` over
-        the engine and machines whose speed is the wheels' times a ratio ``r_i`` at ``op``
-        (:meth:`_geared_parts`: an engaged gear with the clutch closed, a machine geared to
-        the wheels). The forward model's ``rotating_inertia`` and driveline options add it
-        to the powertrain side; the backward model leaves it out (issue 13, item 7)."""
-        return float(sum(j * r * r for j, r in self._geared_parts(op, w_wheel)))
-
-    def _geared_parts(self, op, w_wheel):
-        """``(inertia [kg m^2], speed / wheel speed)`` of each part geared to the wheels at ``op``."""
-        return ()
-
-    @staticmethod
-    def _turns_with(speed, ratio, w_wheel) -> bool:
-        """A part at ``speed`` [rad/s] turns with the wheels at ``w_wheel`` through ``ratio``
-        (a closed clutch, no slip; not at rest)."""
-        return bool(w_wheel > 0 and np.isfinite(ratio) and abs(speed - ratio * w_wheel) <= 1e-6 * (1.0 + abs(speed)))
+    @property
+    def final_drive_inertia_kgm2(self) -> float:
+        """The final drive's and differential's inertia at the wheel axle [kg m^2] (the
+        vehicle's ``[driveline]`` data; 0 without): it turns with the wheels always."""
+        axle = getattr(self.vehicle, "axle", None)
+        return float(axle.final_drive_inertia_kgm2) if axle is not None else 0.0
 
     def with_speed_candidates(self, n: int) -> Powertrain:
         """This powertrain with ``n`` candidate speeds in its least-fuel search (itself where
@@ -443,7 +439,8 @@ class Powertrain(abc.ABC):
         rl = road_load(self.chassis, cycle)
         steps = StepDemand(time_s=rl.time_s, dt_s=rl.dt_s, speed_mps=rl.speed_mps,
                            acceleration_mps2=rl.acceleration_mps2, wheel_speed_rad_s=rl.wheel_speed_rad_s,
-                           wheel_torque_Nm=rl.wheel_torque_Nm, gear=np.full(rl.time_s.size, -1))
+                           wheel_torque_Nm=rl.wheel_torque_Nm, gear=np.full(rl.time_s.size, -1),
+                           wheel_acceleration_rad_s2=rl.acceleration_mps2 / self.chassis.wheel_radius_m)
         steps = replace(steps, gear=self.gears(cycle, steps))
         demand = Demand(cycle_name=cycle.name, steps=steps, road_load=rl, gear_schedule=cycle.gear is not None)
         if check:
@@ -500,48 +497,58 @@ class Powertrain(abc.ABC):
         for a control mapping and the step's gear (floats or broadcastable arrays)."""
 
     def _point_args(self, step, controls) -> tuple:
-        """``(mode, w_wheel, t_wheel, a, b, gear)`` for a step and a control mapping."""
+        """``(mode, w_wheel, t_wheel, dw_wheel, a, b, gear)`` for a step and a control mapping."""
         mode, a, b, gear = self._control_args(controls, step.gear)
-        return mode, step.wheel_speed_rad_s, step.wheel_torque_Nm, a, b, gear
+        return mode, step.wheel_speed_rad_s, step.wheel_torque_Nm, step.wheel_acceleration_rad_s2, a, b, gear
 
     def _evaluate_braked(self, step, controls) -> Operation:
         """:meth:`_evaluate` with the friction-brake share taken out of the wheel torque first
         (:func:`brake_split`): the friction brakes take ``beta |T_wheel|`` of a braking
-        wheel torque ``T_wheel < 0``, the powertrain is evaluated at ``(1 - beta) T_wheel``,
+        wheel torque ``T_wheel < 0`` and the same share of the geared parts' ``J dw/dt``, the
+        powertrain is evaluated at ``(1 - beta) T_wheel`` and ``(1 - beta) dw/dt``,
         and the operation books the wheel power ``T_wheel w_wheel`` and the friction brakes'
         share in ``friction_brake_power_W``."""
         if BRAKE_SHARE not in controls:
             return self._evaluate(step, controls)
         controls = dict(controls)
-        t_pt, extra = brake_split(step.wheel_torque_Nm, step.wheel_speed_rad_s, controls.pop(BRAKE_SHARE))
-        op = self._evaluate(replace(step, wheel_torque_Nm=t_pt), controls)
+        share = controls.pop(BRAKE_SHARE)
+        t_pt, extra = brake_split(step.wheel_torque_Nm, step.wheel_speed_rad_s, share)
+        t, w = np.asarray(step.wheel_torque_Nm, float), np.asarray(step.wheel_speed_rad_s, float)
+        dw = np.asarray(step.wheel_acceleration_rad_s2, float)
+        kept = np.where((t < 0) & (np.asarray(share, float) != 0), 1.0 - np.asarray(share, float), 1.0)
+        op = self._evaluate(replace(step, wheel_torque_Nm=t_pt, wheel_acceleration_rad_s2=dw * kept), controls)
         shape = np.broadcast_shapes(np.shape(op.wheel_power_W), np.shape(extra))
-        wheel = np.broadcast_to(np.asarray(step.wheel_torque_Nm, float) * np.asarray(step.wheel_speed_rad_s, float),
-                                shape)
-        return replace(op, wheel_power_W=np.array(wheel), friction_brake_power_W=np.broadcast_to(
-            op.friction_brake_power_W, shape) + extra)
+        # where the brakes take a share: the geared parts' whole kinetic power, the brakes' share of it theirs
+        split = kept < 1
+        kin = np.where(split & (w > 0), op.geared_inertia_kgm2 * w * dw, op.driveline_kinetic_W)
+        return replace(op, wheel_power_W=np.array(np.broadcast_to(t * w, shape)), driveline_kinetic_W=kin,
+                       friction_brake_power_W=op.friction_brake_power_W + extra
+                       + np.where(split, op.driveline_kinetic_W - kin, 0.0))
 
     def _evaluate(self, step, controls) -> Operation:
         mode, *args = self._point_args(step, controls)
-        w, t, a, b, gear = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in args))
+        w, t, dw, a, b, gear = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in args))
         rows = np.empty((w.size, N_OUT))
-        run_threaded(kernels.points, (self.record, int(mode), flat(w), flat(t), flat(a), flat(b),
-                                      flat(gear, np.int64), rows), per_point=(2, 3, 4, 5, 6, 7))
+        run_threaded(kernels.points, (self.record, int(mode), flat(w), flat(t), flat(dw), flat(a), flat(b),
+                                      flat(gear, np.int64), rows), per_point=(2, 3, 4, 5, 6, 7, 8))
         return operation_from_rows(rows, w.shape)
 
-    def point(self, w_wheel: float, t_wheel: float, gear: int, controls) -> PointOperation:
-        """The operating point at one wheel speed [rad/s], wheel torque [N m] and gear, in
-        plain floats (what :meth:`evaluate` gives for scalar inputs; the forward model's
-        step)."""
-        extra, t_pt = 0.0, t_wheel
+    def point(self, w_wheel: float, t_wheel: float, gear: int, controls, dw_wheel: float = 0.0) -> PointOperation:
+        """The operating point at one wheel speed [rad/s], wheel torque [N m] and gear, the
+        wheels accelerating at ``dw_wheel`` [rad/s^2] (0: at constant speed), in plain floats
+        (what :meth:`evaluate` gives for scalar inputs; the forward model's step, whose wheel
+        torque already holds the geared parts' inertia)."""
+        extra, t_pt, dw_pt = 0.0, t_wheel, dw_wheel
         if BRAKE_SHARE in controls:
             controls = dict(controls)
-            t_pt, extra = brake_split(float(t_wheel), float(w_wheel), float(controls.pop(BRAKE_SHARE)))
+            share = float(controls.pop(BRAKE_SHARE))
+            t_pt, extra = brake_split(float(t_wheel), float(w_wheel), share)
+            dw_pt = dw_wheel * driveline.brake_kept(float(t_wheel), share)
         mode, a, b, g = self._control_args(controls, gear)
         kernel, out = self._point_kernel
-        kernel(self.record, int(mode), float(w_wheel), float(t_pt), float(a), float(b), int(g), out)
+        kernel(self.record, int(mode), float(w_wheel), float(t_pt), float(dw_pt), float(a), float(b), int(g), out)
         if extra:
-            driveline.book_brake_share(out, float(t_wheel), float(w_wheel), float(extra))
+            driveline.book_brake_share(out, float(t_wheel), float(w_wheel), float(dw_wheel), float(extra))
         return PointOperation._make(out.tolist())
 
     def __getstate__(self):  # compiled entry points do not pickle: found again on demand
@@ -551,21 +558,22 @@ class Powertrain(abc.ABC):
     def _point_kernel(self):
         """(compiled one-point kernel for this record type, its output buffer)."""
         out = np.empty(N_OUT)
-        return entry_point(kernels.point_into, self.record, 0, 0.0, 0.0, 0.0, 0.0, 0, out), out
+        return entry_point(kernels.point_into, self.record, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, out), out
 
-    def row(self, w_wheel: float, t_wheel: float, gear: int, powers) -> np.ndarray:
+    def row(self, w_wheel: float, t_wheel: float, gear: int, powers, dw_wheel: float = 0.0) -> np.ndarray:
         """The default operating point (no optional control) at each engine or genset power
-        of ``powers`` (1-D) at one step: kernel rows ``len(powers) x N_OUT``."""
+        of ``powers`` (1-D) at one step (the wheels accelerating at ``dw_wheel`` [rad/s^2]):
+        kernel rows ``len(powers) x N_OUT``."""
         powers = flat(powers)
         out = np.empty((powers.size, N_OUT))
-        kernels.row(self.record, float(w_wheel), float(t_wheel), int(gear), powers, out)
+        kernels.row(self.record, float(w_wheel), float(t_wheel), float(dw_wheel), int(gear), powers, out)
         return out
 
-    def decision_row(self, w_wheel: float, t_wheel: float, gear: int, grid: dict) -> np.ndarray:
+    def decision_row(self, w_wheel: float, t_wheel: float, gear: int, grid: dict, dw_wheel: float = 0.0) -> np.ndarray:
         """Every column of a decision grid (flat arrays of equal length, the friction-brake
-        share included: :class:`ems.table.ControlTable`'s controls) at one step, compiled:
-        kernel rows ``n_columns x N_OUT``, what :meth:`evaluate` gives (the causal policies'
-        step)."""
+        share included: :class:`ems.table.ControlTable`'s controls) at one step, the wheels
+        accelerating at ``dw_wheel`` [rad/s^2], compiled: kernel rows ``n_columns x N_OUT``,
+        what :meth:`evaluate` gives (the causal policies' step)."""
         controls = dict(grid)
         share = controls.pop(BRAKE_SHARE, None)
         n = next(iter(controls.values())).size if controls else 1
@@ -577,7 +585,7 @@ class Powertrain(abc.ABC):
             brake_split(0.0, 0.0, share)  # raises, naming the control
         index, tabs = self._decision_tables(a)
         out = np.empty((n, N_OUT))
-        kernels.decision_row(self.record, int(mode), float(w_wheel), float(t_wheel), a, b, g, share,
+        kernels.decision_row(self.record, int(mode), float(w_wheel), float(t_wheel), float(dw_wheel), a, b, g, share,
                              self.brake_parents(grid), index, *tabs, out)
         return out
 

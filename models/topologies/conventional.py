@@ -156,11 +156,6 @@ class Conventional(Powertrain):
         """Speed-based gear choice per interval (see :func:`shift_gears`)."""
         return shift_gears(self.engine, self.gearbox, self.final_drive, self.shift_speed_rad_s, steps, self.aux_mech_W)
 
-    def _geared_parts(self, op, w_wheel):
-        r = float(op.ratio) * self.final_drive.ratio
-        w = float(w_wheel)
-        return ((self.engine.inertia_kgm2, r),) if self._turns_with(float(op.engine_speed_rad_s), r, w) else ()
-
     def control_grid(self, n: int = 21) -> dict:
         return {}
 
@@ -170,7 +165,8 @@ class Conventional(Powertrain):
         return ConventionalRecord(engine=self.engine.record, gear_ratios=record_array(gb.ratios),
                                   n_gears=int(gb.n_gears), fd_ratio=float(fd.ratio), fd_eta=float(fd.efficiency),
                                   gb_eta=record_array(gb.efficiencies), gb_drag=record_array(gb.drag_torques_Nm),
-                                  aux=float(self.aux_mech_W))
+                                  aux=float(self.aux_mech_W), j_engine=float(self.engine.inertia_kgm2),
+                                  j_final=self.final_drive_inertia_kgm2)
 
     def _control_args(self, controls, gear):
         return 0, 0.0, 0.0, controls.get("gear", gear)

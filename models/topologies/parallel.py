@@ -119,16 +119,6 @@ class Parallel(Powertrain):
             lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
         return np.where(ok, t_max, lo) * self.motor_ratio
 
-    def _geared_parts(self, op, w_wheel):
-        r = float(op.ratio) * self.final_drive.ratio
-        w = float(w_wheel)
-        parts = []
-        if self._turns_with(float(op.engine_speed_rad_s), r, w):
-            parts.append((self.engine.inertia_kgm2, r))
-        if self._turns_with(float(op.motor_speed_rad_s), r * self.motor_ratio, w):
-            parts.append((self.motor.inertia_kgm2, r * self.motor_ratio))
-        return parts
-
     def control_grid(self, n: int = 21) -> dict:
         return {"engine_power_W": np.linspace(0.0, self.engine.max_power_W, n)}
 
@@ -171,7 +161,8 @@ class Parallel(Powertrain):
             engine_clutch=self.engine_clutch, motor_ratio=self.motor_ratio, max_regen=float(self.max_regen_power_W),
             aux=float(self.aux_elec_W), ool_power=f(p[ok]), ool_speed=f(w[ok]),
             off_ratios=f(np.linspace(tx.ratio_min, tx.ratio_max, CVT_OFF_RATIOS) if cvt else [np.nan]),
-            min_drive=f([np.nan] if cvt else self.min_drive_speeds))
+            min_drive=f([np.nan] if cvt else self.min_drive_speeds), j_engine=float(self.engine.inertia_kgm2),
+            j_motor=float(self.motor.inertia_kgm2), j_final=self.final_drive_inertia_kgm2)
 
     @property
     def min_drive_speeds(self) -> np.ndarray:

@@ -93,11 +93,6 @@ class PowerSplit(Powertrain):
     def engine_point_controls(self, power_W: float, speed_rad_s: float, mechanical_W: float) -> dict:
         return {"engine_power_W": power_W, "engine_speed_rad_s": speed_rad_s}
 
-    def _geared_parts(self, op, w_wheel):
-        # MG2 on the ring gear; the engine and MG1 are the planetary gear's second degree of
-        # freedom (the engine's speed is a state of the forward model), left out here
-        return ((self.motor.inertia_kgm2, self.final_drive.ratio),)
-
     def control_grid(self, n: int = 21) -> dict:
         return {"engine_power_W": np.linspace(0.0, self.engine.max_power_W, n)}
 
@@ -117,7 +112,8 @@ class PowerSplit(Powertrain):
                                 sun=float(pg.sun_teeth), ring=float(pg.ring_teeth), fd_ratio=float(fd.ratio),
                                 fd_eta=float(fd.efficiency), max_regen=float(self.max_regen_power_W),
                                 aux=float(self.aux_elec_W), bus_floor=float(self._bus_floor_W),
-                                speed_candidates=record_array(self.speed_candidates))
+                                speed_candidates=record_array(self.speed_candidates),
+                                j_motor=float(self.motor.inertia_kgm2), j_final=self.final_drive_inertia_kgm2)
 
     def _control_args(self, controls, gear):
         p = controls.get("engine_power_W", 0.0)
@@ -136,30 +132,30 @@ class PowerSplit(Powertrain):
         mode, p, b, _ = self._control_args(controls, 0)
         p = np.asarray(p, dtype=float)
         if mode == 1:
-            w_wheel, t_wheel = _wheel_arrays(step, np.ndim(p))
-            return 1, w_wheel, t_wheel, p, b, 0
-        w_wheel, t_wheel = _wheel_arrays(step, np.ndim(p) + 1)
+            w_wheel, t_wheel, dw_wheel = _wheel_arrays(step, np.ndim(p))
+            return 1, w_wheel, t_wheel, dw_wheel, p, b, 0
+        w_wheel, t_wheel, dw_wheel = _wheel_arrays(step, np.ndim(p) + 1)
         shape = np.broadcast_shapes(np.shape(w_wheel), np.shape(p) + (1,))
         if shape[-1] != 1:
             raise ValueError(f"power split: step fields of shape {np.shape(w_wheel)} do not broadcast "
                              f"with engine powers of shape {np.shape(p)} and the speed candidates")
         drop = lambda a: a[..., 0] if np.ndim(a) == len(shape) else a
-        return mode, drop(w_wheel), drop(t_wheel), p, b, 0
+        return mode, drop(w_wheel), drop(t_wheel), drop(dw_wheel), p, b, 0
 
     def _evaluate(self, step, controls):
         """:meth:`Powertrain._evaluate`; without an engine speed, the candidate tables are
         built once per distinct engine power of the grid."""
-        mode, w, t, p, b, _ = self._point_args(step, controls)
+        mode, w, t, dw, p, b, _ = self._point_args(step, controls)
         if mode == 1:
             return super()._evaluate(step, controls)
         s = np.asarray(b, dtype=float) if mode == MODE_EQUIVALENT else np.zeros(())
-        w, t, p, s = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (w, t, p, s)))
+        w, t, dw, p, s = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (w, t, dw, p, s)))
         powers, index = np.unique(flat(p), return_inverse=True)
         tabs = self._candidate_tables(powers)
         rows = np.empty((w.size, N_OUT))
-        run_threaded(physics.points_tabled, (self.record, flat(w), flat(t), flat(index, np.int64), powers,
+        run_threaded(physics.points_tabled, (self.record, flat(w), flat(t), flat(dw), flat(index, np.int64), powers,
                                              flat(s), *tabs, rows),
-                     per_point=(1, 2, 3, 5, 9))
+                     per_point=(1, 2, 3, 4, 6, 10))
         return operation_from_rows(rows, w.shape)
 
     def _candidate_tables(self, powers):
@@ -169,14 +165,14 @@ class PowerSplit(Powertrain):
         physics.candidate_tables(self.record, powers, *tabs)
         return tabs
 
-    def row(self, w_wheel: float, t_wheel: float, gear: int, powers) -> np.ndarray:
+    def row(self, w_wheel: float, t_wheel: float, gear: int, powers, dw_wheel: float = 0.0) -> np.ndarray:
         """:meth:`Powertrain.row`, with the least-fuel candidate tables of the powers kept for
         the next call with the same array of powers (a strategy's fixed control grid)."""
         powers = flat(powers)
         if self._tables is None or not (self._tables[0] is powers or np.array_equal(self._tables[0], powers)):
             self._tables = (powers.copy(),) + self._candidate_tables(powers)
         out = np.empty((powers.size, N_OUT))
-        physics.row(self.record, float(w_wheel), float(t_wheel), powers, *self._tables[1:], out)
+        physics.row(self.record, float(w_wheel), float(t_wheel), float(dw_wheel), powers, *self._tables[1:], out)
         return out
 
 
@@ -187,13 +183,14 @@ def _check_equivalence(s) -> None:
 
 
 def _wheel_arrays(step, control_ndim):
-    """Wheel speed and torque of ``step``, with a trailing axis added where the controls
-    have more axes (``control_ndim``) than the step fields (and these are not scalars)."""
-    w_wheel = np.asarray(step.wheel_speed_rad_s, dtype=float)
-    t_wheel = np.asarray(step.wheel_torque_Nm, dtype=float)
-    if w_wheel.ndim and control_ndim > w_wheel.ndim:
-        return w_wheel[..., None], t_wheel[..., None]
-    return w_wheel, t_wheel
+    """Wheel speed, torque and angular acceleration of ``step``, with a trailing axis added
+    where the controls have more axes (``control_ndim``) than the step fields (and these are
+    not scalars)."""
+    fields = tuple(np.asarray(x, dtype=float) for x in (step.wheel_speed_rad_s, step.wheel_torque_Nm,
+                                                           step.wheel_acceleration_rad_s2))
+    if fields[0].ndim and control_ndim > fields[0].ndim:
+        return tuple(x[..., None] for x in fields)
+    return fields
 
 
 def _shaft_power_bound_W(machine) -> float:

@@ -102,9 +102,6 @@ class Series(Powertrain):
         p, w, _, _ = self._line
         return float(p[np.isfinite(w)][-1])
 
-    def _geared_parts(self, op, w_wheel):
-        return ((self.motor.inertia_kgm2, self.reduction.ratio),)  # the motor; the genset turns free of the wheels
-
     def control_grid(self, n: int = 21) -> dict:
         return {"genset_power_W": np.linspace(0.0, self.max_genset_power_W, n)}
 
@@ -117,7 +114,8 @@ class Series(Powertrain):
         return SeriesRecord(engine=self.engine.record, motor=self.motor.record, generator=self.generator.record,
                             red_ratio=float(red.ratio), red_eta=float(red.efficiency),
                             max_regen=float(self.max_regen_power_W), aux=float(self.aux_elec_W), line_power=f(pl[ok]),
-                            line_speed=f(wl[ok]), line_torque=f(tl[ok]), line_max_power=float(pl[ok][-1]))
+                            line_speed=f(wl[ok]), line_torque=f(tl[ok]), line_max_power=float(pl[ok][-1]),
+                            j_motor=float(self.motor.inertia_kgm2), j_final=self.final_drive_inertia_kgm2)
 
     def _control_args(self, controls, gear):
         if "engine_speed_rad_s" in controls or "engine_torque_Nm" in controls:
@@ -129,15 +127,15 @@ class Series(Powertrain):
     def _evaluate(self, step, controls):
         """:meth:`Powertrain._evaluate`; on the genset's operating line, the genset is
         evaluated once per distinct power of the grid (it does not depend on the step)."""
-        mode, w, t, p, _, _ = self._point_args(step, controls)
+        mode, w, t, dw, p, _, _ = self._point_args(step, controls)
         if mode == 1:
             return super()._evaluate(step, controls)
-        w, t, p = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (w, t, p)))
+        w, t, dw, p = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (w, t, dw, p)))
         powers, index = np.unique(flat(p), return_inverse=True)
         n = powers.size
         table = (np.empty(n, np.bool_), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n, np.int64))
         genset_table(self.record, powers, *table)
         rows = np.empty((w.size, N_OUT))
-        run_threaded(points_tabled, (self.record, flat(w), flat(t), flat(index, np.int64), *table, rows),
-                     per_point=(1, 2, 3, 10))
+        run_threaded(points_tabled, (self.record, flat(w), flat(t), flat(dw), flat(index, np.int64), *table, rows),
+                     per_point=(1, 2, 3, 4, 11))
         return operation_from_rows(rows, w.shape)

@@ -29,7 +29,7 @@ def same(a, b) -> bool:
 def demand(w, tq, gear, dt=1.0):
     a = np.asarray
     return StepDemand(time_s=a(0.0), dt_s=a(dt), speed_mps=a(w * 0.3), acceleration_mps2=a(0.0),
-                      wheel_speed_rad_s=a(w), wheel_torque_Nm=a(tq), gear=a(gear))
+                      wheel_speed_rad_s=a(w), wheel_torque_Nm=a(tq), gear=a(gear), wheel_acceleration_rad_s2=a(0.0))
 
 
 def policies(strategy, problem):

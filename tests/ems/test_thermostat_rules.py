@@ -447,13 +447,14 @@ def test_prepared_point_is_the_point():
     rng = np.random.default_rng(3)
     for _ in range(200):
         w, t, a = rng.uniform(0, 120), rng.uniform(-800, 1500), rng.choice([0.0, rng.uniform(0, 45e3)])
+        dw = rng.uniform(-10, 10)
         mode, s = (4, rng.uniform(0, 5)) if rng.random() < 0.5 else (0, 0.0)
         tabs = np.zeros(n), np.zeros(n, np.int64), np.zeros(n, np.bool_)
         evaluate.prepare_point(rec, a, *tabs)
         out = np.empty(len(models.physics.point.POINT_FIELDS))
-        evaluate.prepared_point(rec, mode, w, t, a, s, -1, *tabs, out)
+        evaluate.prepared_point(rec, mode, w, t, dw, a, s, -1, *tabs, out)
         ctrl = {"engine_power_W": a} if mode == 0 else {"engine_power_W": a, "speed_equivalence": s}
-        ref = np.array(pt.point(w, t, -1, ctrl), dtype=float)
+        ref = np.array(pt.point(w, t, -1, ctrl, dw), dtype=float)
         assert np.array_equal(out, ref, equal_nan=True)
 
 
@@ -471,7 +472,8 @@ def test_more_traction_than_any_candidate_gives_takes_the_most_engine_power(name
     one = lambda x: np.asarray(float(x))  # noqa: E731
     v = 9.5
     d = StepDemand(time_s=one(180.0), dt_s=one(1.0), speed_mps=one(v), acceleration_mps2=one(2.0),
-                   wheel_speed_rad_s=one(v / 0.275), wheel_torque_Nm=one(1104.0), gear=np.asarray(2))
+                   wheel_speed_rad_s=one(v / 0.275), wheel_torque_Nm=one(1104.0), gear=np.asarray(2),
+                   wheel_acceleration_rad_s2=one(2.0 / 0.275))
     grid = pt.control_grid(21)["engine_power_W"]
     op = pt.evaluate(d, {"engine_power_W": grid})
     assert np.all(op.infeasible != 0)  # nothing delivers the step

@@ -107,21 +107,6 @@ def test_the_axles_energy_identity_closes(mode, surface):
     assert abs(rhs - lhs) < 1e-5 * gross
 
 
-def test_geared_inertia_from_the_gear_and_the_clutch():
-    veh = models.load_vehicle("reference_car")
-    pt = veh.powertrain
-    r1 = float(pt.gear_ratios[0]) * pt.final_drive.ratio
-    w = 100.0 / r1  # the engine at 100 rad/s in first gear
-    op = pt.point(w, 100.0, 1, {})
-    assert pt.geared_inertia_kgm2(op, w) == pytest.approx(veh.engine.inertia_kgm2 * r1 ** 2, rel=1e-12)
-    slow = 0.2 * w  # below idle in first: the clutch slips, the engine is not geared to the wheels
-    assert pt.geared_inertia_kgm2(pt.point(slow, 100.0, 1, {}), slow) == 0.0
-    prius = models.load_vehicle("prius")
-    op = prius.powertrain.point(30.0, 50.0, -1, {"engine_power_W": 0.0})
-    assert prius.powertrain.geared_inertia_kgm2(op, 30.0) == pytest.approx(
-        prius.motor.inertia_kgm2 * prius.powertrain.final_drive.ratio ** 2)  # MG2 on the ring gear
-
-
 def _run(vehicle, cycle, **opts):
     veh = models.load_vehicle(vehicle, overrides=opts.pop("overrides", None))
     cyc = cycle if isinstance(cycle, cycles.Cycle) else cycles.load(cycle)

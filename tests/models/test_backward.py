@@ -83,7 +83,8 @@ def test_energy_balance_against_road_load(name, cycle):
     aux = float(np.sum(np.asarray(op.aux_power_W) * tr.dt_s))
     brake = float(np.sum(np.asarray(op.friction_brake_power_W) * tr.dt_s))
     supplied = fuel_J + chem_J
-    used = rl["traction_J"] - rl["braking_J"] + losses + aux + brake
+    # the parts geared to the wheels: their J dw/dt w (not a state difference where J changes)
+    used = rl["traction_J"] - rl["braking_J"] + e["driveline_kinetic_J"] + losses + aux + brake
     assert supplied == pytest.approx(used, rel=0.005)
     assert supplied == pytest.approx(used, rel=1e-9)
     # the powertrain's wheel energy is the road load's

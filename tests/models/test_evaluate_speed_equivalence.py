@@ -106,13 +106,13 @@ def power_split_reference(pt, step, p):
     ties, the first where none is feasible); unfuelled points (no candidate matters) as
     evaluated."""
     default = pt.evaluate(step, {"engine_power_W": p})
-    _, w, t, pw, _, _ = pt._point_args(step, {"engine_power_W": p})  # the points' wheel speed, torque, power
-    w, t, pw = (np.ascontiguousarray(a, dtype=float).reshape(-1, 1) for a in np.broadcast_arrays(w, t, pw))
+    _, w, t, dw, pw, _, _ = pt._point_args(step, {"engine_power_W": p})  # wheel speed, torque, acceleration, power
+    w, t, dw, pw = (np.ascontiguousarray(a, dtype=float).reshape(-1, 1) for a in np.broadcast_arrays(w, t, dw, pw))
     shape = default.fuel_rate_g_s.shape
     n = w.shape[0]
     flat = StepDemand(time_s=np.zeros((n, 1)), dt_s=np.ones((n, 1)), speed_mps=np.zeros((n, 1)),
                       acceleration_mps2=np.zeros((n, 1)), wheel_speed_rad_s=w, wheel_torque_Nm=t,
-                      gear=np.zeros((n, 1), dtype=int))
+                      gear=np.zeros((n, 1), dtype=int), wheel_acceleration_rad_s2=dw)
     pp = pw
     op = pt.evaluate(flat, {"engine_power_W": pp, "engine_speed_rad_s": pt.speed_candidates})
     cost = np.where(op.infeasible == 0, op.fuel_rate_g_s + 1e-12 * op.bus_power_W, np.inf)

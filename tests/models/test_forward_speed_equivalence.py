@@ -35,7 +35,7 @@ def vehicle(name):
 def step(w, tq, gear, dt=0.1):
     a = np.asarray
     return StepDemand(time_s=a(0.0), dt_s=a(dt), speed_mps=a(0.0), acceleration_mps2=a(0.0), wheel_speed_rad_s=a(w),
-                      wheel_torque_Nm=a(tq), gear=a(gear))
+                      wheel_torque_Nm=a(tq), gear=a(gear), wheel_acceleration_rad_s2=a(0.0))
 
 
 def same(a, b) -> bool:

@@ -102,7 +102,8 @@ def test_speed_controls_exclude_each_other():
 @pytest.mark.parametrize("name", ["prius", "parallel_hev", "series_hev", "insight"])
 def test_brake_share_gives_the_friction_brakes_their_part_of_the_braking(name):
     """On every braking NEDC step, engine unfuelled: with share beta the powertrain works as
-    at the wheel torque ``(1 - beta) T`` and the friction brakes take ``-beta T w`` more;
+    at the wheel torque ``(1 - beta) T`` and acceleration ``(1 - beta) dw/dt`` and the friction
+    brakes take ``-beta T w`` more, and their share of the geared parts' kinetic power;
     the wheel power stays ``T w`` and the energy balance closes; driving steps are unchanged
     to the bit."""
     pt, d = nedc(name)
@@ -114,14 +115,17 @@ def test_brake_share_gives_the_friction_brakes_their_part_of_the_braking(name):
     for beta in (0.5, 1.0):
         st = d[braking]
         op = pt.evaluate(st, {control: off_b, "friction_brake_share": beta}, soc=0.6)
-        reduced = pt.evaluate(replace(st, wheel_torque_Nm=(1 - beta) * st.wheel_torque_Nm), {control: off_b},
-                              soc=0.6)
+        reduced = pt.evaluate(replace(st, wheel_torque_Nm=(1 - beta) * st.wheel_torque_Nm,
+                                      wheel_acceleration_rad_s2=(1 - beta) * st.wheel_acceleration_rad_s2),
+                              {control: off_b}, soc=0.6)
         t, w = st.wheel_torque_Nm, st.wheel_speed_rad_s
         np.testing.assert_array_equal(op.bus_power_W, reduced.bus_power_W)
         np.testing.assert_array_equal(op.fuel_rate_g_s, reduced.fuel_rate_g_s)
         np.testing.assert_allclose(op.wheel_power_W, t * w, rtol=1e-12)
-        np.testing.assert_allclose(op.friction_brake_power_W, reduced.friction_brake_power_W - beta * t * w,
-                                   rtol=1e-12, atol=1e-9)
+        full = op.geared_inertia_kgm2 * w * st.wheel_acceleration_rad_s2  # the geared parts' whole kinetic power
+        np.testing.assert_allclose(op.driveline_kinetic_W, full, rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(op.friction_brake_power_W, reduced.friction_brake_power_W - beta * t * w
+                                   + reduced.driveline_kinetic_W - op.driveline_kinetic_W, rtol=1e-12, atol=1e-9)
         assert np.all(op.friction_brake_power_W >= -1e-9)
         ok = op.infeasible == 0
         assert ok.mean() > 0.5
@@ -140,7 +144,8 @@ def test_brake_share_at_one_point_equals_the_vectorised_path():
     k = int(np.flatnonzero(np.asarray(d.steps.wheel_torque_Nm) < -100)[0])
     st = d[k]
     ctrl = {"engine_power_W": 0.0, "friction_brake_share": 0.5}
-    a = pt.point(float(st.wheel_speed_rad_s), float(st.wheel_torque_Nm), int(st.gear), ctrl)
+    a = pt.point(float(st.wheel_speed_rad_s), float(st.wheel_torque_Nm), int(st.gear), ctrl,
+               float(st.wheel_acceleration_rad_s2))
     b = pt.evaluate(st, ctrl)
     for f in ("bus_power_W", "wheel_power_W", "friction_brake_power_W", "motor_torque_Nm"):
         assert getattr(a, f) == pytest.approx(float(getattr(b, f)), rel=1e-12, abs=1e-9), f

@@ -59,9 +59,9 @@ def test_grid_evaluation_in_pieces_equals_one_loop():
     pt = load_vehicle("parallel_hev").powertrain
     n = jit.PARALLEL_MIN_POINTS * 3 + 17
     rng = np.random.default_rng(0)
-    w, t = rng.uniform(0, 150, n), rng.uniform(-1500, 1500, n)
+    w, t, dw = rng.uniform(0, 150, n), rng.uniform(-1500, 1500, n), rng.uniform(-10, 10, n)
     a, b, g = rng.uniform(0, 40e3, n), np.zeros(n), np.zeros(n, np.int64)
     one, cut = np.empty((n, N_OUT)), np.empty((n, N_OUT))
-    evaluate.points(pt.record, 0, w, t, a, b, g, one)
-    jit.run_threaded(evaluate.points, (pt.record, 0, w, t, a, b, g, cut), per_point=(2, 3, 4, 5, 6, 7))
+    evaluate.points(pt.record, 0, w, t, dw, a, b, g, one)
+    jit.run_threaded(evaluate.points, (pt.record, 0, w, t, dw, a, b, g, cut), per_point=(2, 3, 4, 5, 6, 7, 8))
     assert np.array_equal(one, cut, equal_nan=True)

@@ -144,15 +144,19 @@ def test_a_chosen_gear_keeps_the_engine_above_its_min_drive_speed():
 def test_us06_is_beyond_the_insight_in_every_gear():
     """US06 t = 141 s asks 36.7 kW at the wheels. Over every gear, the engine at full load and
     the motor at its map torque with the battery at its most powerful SOC (by hand below)
-    give at most about 33.3 kW: the check says so, naming every gear."""
+    give at most about 33.3 kW, of which the geared engine, motor and final drive take their
+    ``J dw/dt`` share (the check scales the vehicle's torque and acceleration together): the
+    check says so, naming every gear."""
     veh = insight()
     pt = veh.powertrain
     s = step_at(veh, "US06", 141.0)
     b = veh.battery
     p_batt = max(float(b.max_discharge_power(x)) for x in np.linspace(b.soc_min, b.soc_max, 11))
     best = 0.0
-    for r in pt.gear_ratios:
+    w, t, dw = float(s.wheel_speed_rad_s), float(s.wheel_torque_Nm), float(s.wheel_acceleration_rad_s2)
+    for g, r in enumerate(pt.gear_ratios, start=1):
         w_s = float(s.wheel_speed_rad_s) * 3.208 * r
+        j = pt.point(w, t, g, {"engine_power_W": 1e3}).geared_inertia_kgm2
         if w_s > veh.engine.max_speed_rad_s:
             continue
         t_m = float(veh.motor.max_torque(w_s))
@@ -161,7 +165,7 @@ def test_us06_is_beyond_the_insight_in_every_gear():
             mid = 0.5 * (lo + hi)
             lo, hi = (mid, hi) if float(veh.motor.electric_power(w_s, mid)) + 200.0 <= p_batt else (lo, mid)
         t_s = float(veh.engine.max_torque(w_s)) + lo
-        best = max(best, t_s * r * 0.97 * 3.208 * 0.98 * float(s.wheel_speed_rad_s))
+        best = max(best, t_s * r * 0.97 * 3.208 * 0.98 * w * t / (t + j * dw))
     p = ems.Problem(vehicle="insight", cycle="US06", soc_init=0.6)
     with pytest.raises(models.CycleInfeasibleError, match=r"t = 141 s.*36\.7 kW.*in any gear") as err:
         p.check()

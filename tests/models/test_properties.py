@@ -202,4 +202,6 @@ def test_parallel_clutch_slipping_while_braking_with_the_engine_on():
     assert op.motor_torque_Nm[0] < 0
     assert op.motor_torque_Nm[0] == pytest.approx(-op.engine_torque_Nm[0] / ratio, rel=1e-12)
     # all the wheels' braking power by the friction brakes
-    assert op.friction_brake_power_W[0] == pytest.approx(-float(np.asarray(step.wheel_power_W)), rel=1e-12)
+    # (and the geared parts' braking: the final drive's alone with the clutch slipping)
+    assert op.friction_brake_power_W[0] == pytest.approx(
+        -float(np.asarray(step.wheel_power_W)) - op.driveline_kinetic_W[0], rel=1e-12)

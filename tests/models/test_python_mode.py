@@ -24,7 +24,8 @@ for name in models.vehicle_names():
     grid = {k: np.asarray(v)[None, :] for k, v in pt.control_grid(5).items()}
     col = models.topologies.StepDemand(**{f: np.asarray(getattr(steps, f))[:, None]
                                            for f in ("time_s", "dt_s", "speed_mps", "acceleration_mps2",
-                                                     "wheel_speed_rad_s", "wheel_torque_Nm", "gear")})
+                                                     "wheel_speed_rad_s", "wheel_torque_Nm", "gear",
+                                                     "wheel_acceleration_rad_s2")})
     op = pt.evaluate(col, grid, soc=0.6 if veh.battery is not None else None)
     problem = ems.Problem(vehicle=name, cycle="ECE", soc_init=0.6)
     res = ems.DynamicProgramming(soc_points=41, control_points=11).solve(problem)

@@ -147,10 +147,12 @@ def test_reference_car_fuel_cut_off_in_deceleration():
     ratios = np.array([np.nan, 3.38, 1.76, 1.12, 0.89, 0.70])
     g = np.asarray(op.gear)
     w_e = st.wheel_speed_rad_s * 4.05 * ratios[np.clip(g, 0, 5)]
+    # the vehicle's torque and the geared engine's and final drive's J dw/dt
+    t_wh = st.wheel_torque_Nm + np.asarray(op.geared_inertia_kgm2) * st.wheel_acceleration_rad_s2
     t_gb = np.array([stage_in(stage_in(t, 4.05, 0.98), r, 0.97) if gg > 0 else 0.0
-                     for t, r, gg in zip(st.wheel_torque_Nm, ratios[np.clip(g, 0, 5)], g)])
+                     for t, r, gg in zip(t_wh, ratios[np.clip(g, 0, 5)], g)])
     t_req = t_gb + 500.0 / np.where(g > 0, w_e, 1.0)
-    dragged = (g > 0) & (st.wheel_torque_Nm < 0) & (t_req < e.closed_throttle_torque(w_e))
+    dragged = (g > 0) & (t_wh < 0) & (t_req < e.closed_throttle_torque(w_e))
     cut = dragged & (w_e > 1100 * RPM)
     assert cut.sum() >= 20  # every NEDC deceleration in gear
     for k in np.flatnonzero(cut):
@@ -160,7 +162,7 @@ def test_reference_car_fuel_cut_off_in_deceleration():
         r = ratios[g[k]]
         # what the dragged engine (less aux) brakes at the wheel; the friction brakes take the rest
         t_wheel_engine = (t_ct - 500.0 / w_e[k]) * r / 0.97 * 4.05 / 0.98
-        brake = (t_wheel_engine - st.wheel_torque_Nm[k]) * st.wheel_speed_rad_s[k]
+        brake = (t_wheel_engine - t_wh[k]) * st.wheel_speed_rad_s[k]
         assert op.friction_brake_power_W[k] == pytest.approx(brake, rel=1e-9, abs=1e-6)
     # the strong decelerations need the friction brakes
     strong = cut & (st.wheel_torque_Nm < -350)
@@ -254,6 +256,7 @@ def test_parallel_braking_regen_down_to_motor_limit_then_friction():
         r, w_m, t_m = one(op, "ratio"), one(op, "motor_speed_rad_s"), one(op, "motor_torque_Nm")
         t_w, w_w = float(s.wheel_torque_Nm), float(s.wheel_speed_rad_s)
         assert t_w < 0
+        t_w += one(op, "geared_inertia_kgm2") * float(s.wheel_acceleration_rad_s2)  # the geared parts' J dw/dt
         assert w_m == pytest.approx(w_w * 5.83 * r, rel=1e-12)
         # the machine's generating limit, or the battery's charge acceptance (regen_power_limit)
         lim = float(max(m.min_torque(w_m), -pt.max_regen_power_W / w_m))
@@ -320,7 +323,10 @@ def test_insight_fuelled_launch_slips_the_clutch():
     w_gb = float(s.wheel_speed_rad_s) * 3.208 * 3.461
     assert w_gb < w_idle
     assert one(op, "engine_speed_rad_s") == pytest.approx(w_idle, rel=1e-12)
-    t_s = stage_in(stage_in(float(s.wheel_torque_Nm), 3.208, 0.98), 3.461, 0.97)
+    # the slipping clutch: only the final drive turns with the wheels (its J dw/dt on top)
+    assert one(op, "geared_inertia_kgm2") == pytest.approx(veh.axle.final_drive_inertia_kgm2, rel=1e-12)
+    t_wh = float(s.wheel_torque_Nm) + one(op, "geared_inertia_kgm2") * float(s.wheel_acceleration_rad_s2)
+    t_s = stage_in(stage_in(t_wh, 3.208, 0.98), 3.461, 0.97)
     assert one(op, "engine_torque_Nm") + one(op, "motor_torque_Nm") == pytest.approx(t_s, rel=1e-12)
     assert one(op, "clutch_loss_W") == pytest.approx(t_s * (w_idle - w_gb), rel=1e-12)
 
@@ -447,7 +453,9 @@ def test_power_split_kinematics_and_torque_balance_every_step():
     np.testing.assert_allclose(t_g, -t_e * NS / (NS + NR), rtol=1e-12, atol=1e-12)
     # ring: engine share + MG2 = what the final drive asks, unless MG2 was regen-clamped (at its
     # torque curve, or at the regenerative power the battery accepts anywhere in its window)
-    t_req = np.array([stage_in(t, 3.93, 0.97) for t in d.steps.wheel_torque_Nm])
+    # the final drive carries the vehicle's torque and the geared parts' J dw/dt (MG2, the final drive)
+    t_wh = d.steps.wheel_torque_Nm + np.asarray(op.geared_inertia_kgm2) * d.steps.wheel_acceleration_rad_s2
+    t_req = np.array([stage_in(t, 3.93, 0.97) for t in t_wh])
     net_g = np.minimum(np.asarray(op.generator_electric_power_W) + veh.powertrain.aux_elec_W, 0.0)
     p_lim = np.maximum(veh.powertrain.max_regen_power_W + net_g, 0.0)   # less what MG1 generates
     at_limit = (np.abs(t_m - veh.motor.min_torque(w_r)) < 1e-9) | (np.abs(t_m * w_r + p_lim) < 1e-6 * p_lim)
@@ -743,7 +751,8 @@ def test_a_cvt_input_torque_rating_is_a_limit():
     """The parallel HEV with its CVT's 95 N m rating applied (ADVISOR TX_CVT50_SUBARU; not
     applied by default, see its provenance): a point that puts more than 95 N m on the CVT's
     input is flagged, one below is not, and the WLTC 3b fails where 95 N m at the lowest
-    ratio cannot carry the power asked (t = 1566 s, 112.8 km/h)."""
+    ratio cannot carry the power asked with the geared engine and motor accelerated too
+    (t = 1540 s, 76.7 km/h at 0.97 m/s^2)."""
     import cycles as cyc
 
     v = models.load_vehicle("parallel_hev", overrides={"drivetrain.cvt_max_input_torque_Nm": 95.0})
@@ -756,6 +765,6 @@ def test_a_cvt_input_torque_rating_is_a_limit():
         assert (input_torque > 95.0) == bad
         assert bool(int(op.infeasible) & int(models.Infeasible.TRANSMISSION_TORQUE)) == bad
     assert "transmission_torque" in models.reasons(int(models.Infeasible.TRANSMISSION_TORQUE))
-    with pytest.raises(models.errors.CycleInfeasibleError, match="t = 1566 s"):
+    with pytest.raises(models.errors.CycleInfeasibleError, match="t = 1540 s"):
         pt.demand(cyc.load("WLTC3b"), check=True)
     assert models.load_vehicle("parallel_hev").drivetrain["cvt"].max_input_torque_Nm == float("inf")

@@ -22,8 +22,8 @@ def test_the_study_runs_and_its_numbers_add_up(tmp_path):
     assert df.drop(["person-like driver", "cold start", "all"])["passed"].all()
     assert df.loc["person-like driver", "speed error max [km/h]"] > df.loc["as shipped", "speed error max [km/h]"]
     assert df.loc["as shipped", "fuel vs as shipped [%]"] == 0.0
-    # the engine's inertia geared to the wheels costs fuel; slip and shafts cost a little more
-    assert df.loc["rotating inertia", "fuel vs as shipped [%]"] > 0
+    # the engine's inertia geared to the wheels costs fuel: without it the closed loop burns less
+    assert df.loc["no rotating inertia", "fuel vs as shipped [%]"] < 0
     assert df.loc["all", "slip max [-]"] > 0 and df.loc["as shipped", "slip max [-]"] == 0
     assert df.loc["all", "tyre slip loss [kJ]"] > 0 and df.loc["all", "shaft damping loss [kJ]"] > 0
     assert (df["wheel residual [-]"].abs() < 2e-3).all()
