@@ -445,17 +445,18 @@ def answer(df: pd.DataFrame, launch: dict) -> str:
     for o in [x for x in OPTIONS if x != "as shipped"]:
         g = ok[ok["options"] == o]["fuel vs as shipped [%]"]
         if len(g):
-            parts.append(f"{o} {g.min():+.2f} to {g.max():+.2f} %")
+            parts.append(f"{o}, {g.min():+.2f} to {g.max():+.2f} %")
     person = ok[ok["options"] == "person-like driver"]["speed error rms [km/h]"]
     shipped = ok[ok["options"] == "as shipped"]["speed error rms [km/h]"]
     slip = ok[ok["options"].isin(["wheel slip", "all"])]["slip max [-]"]
     t_all = ok[ok["options"] == "all"]["time per run [s]"]
     ice, dry = launch["ice"], launch["dry"]
     a_ice, a_dry = (_mean_acceleration(r, 1.0, 4.0) for r in (ice, dry))
-    text = ("Against the forward model as shipped, the closed-loop fuel under DP moves by " + "; ".join(parts) + ". "
+    text = ("Against the forward model as shipped, each option moves the closed-loop fuel under DP by: "
+            + "; ".join(parts) + ". "
             "Leaving out the geared parts' inertia (on as shipped, as in the backward model) is the largest of the "
             "driveline effects on the reference car (its engine turns with the wheels); the Prius's geared inertia is "
-            "MG2's alone. ")
+            "MG2's and the final drive's. ")
     if len(person) and len(shipped):
         text += (f"The person-like driver follows the cycles with an rms speed error of {person.min():.2f}-"
                  f"{person.max():.2f} km/h against {shipped.min():.2f}-{shipped.max():.2f} km/h. ")

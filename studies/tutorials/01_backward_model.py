@@ -269,11 +269,13 @@ save(fig, "bsfc_map")
 #
 # The books must close, interval by interval:
 #
-# $$P_{fuel} + P_{batt,stored} = P_{wheel} + P_{brakes} + P_{aux} + \sum P_{loss},$$
+# $$P_{fuel} + P_{batt,stored} = P_{wheel} + P_{geared} + P_{brakes} + P_{aux} + \sum P_{loss},$$
 #
 # where `P_batt,stored = eta V_oc I` is the rate of change of stored energy, `P_wheel < 0`
-# while braking, and the losses are those of the engine, machines, transmission and battery
-# (resistive `R I^2` and coulombic).
+# while braking, `P_geared = J w dw/dt` the power into the parts geared to the wheels (for the
+# Prius MG2 and the final drive, `J` constant: it sums to zero from rest to rest), and the
+# losses are those of the engine, machines, transmission and battery (resistive `R I^2` and
+# coulombic).
 
 # %%
 follower = np.where(steps.wheel_power_W > 3e3,
@@ -284,8 +286,8 @@ print(f"load follower: fuel {traj.fuel_g:.1f} g ({traj.fuel_g / eng.fuel_density
       f"L/100 km, starts not counted), SOC 0.600 -> {traj.soc[-1]:.3f}, feasible: {traj.feasible}")
 if not traj.feasible:
     print("  first violations:", traj.violations()[:2])
-terms = ["fuel_power_J", "battery_stored_power_J", "wheel_power_J", "friction_brake_power_J", "aux_power_J",
-         "engine_loss_J", "motor_loss_J", "generator_loss_J", "transmission_loss_J", "battery_loss_J",
+terms = ["fuel_power_J", "battery_stored_power_J", "wheel_power_J", "driveline_kinetic_J", "friction_brake_power_J",
+         "aux_power_J", "engine_loss_J", "motor_loss_J", "generator_loss_J", "transmission_loss_J", "battery_loss_J",
          "battery_coulombic_loss_J"]
 for term in terms:
     print(f"  {term:26s} {e[term] / 1e3:10.1f} kJ")
@@ -293,7 +295,8 @@ print(f"  residual {e['residual_J']:.2e} J, relative {e['relative_residual']:.1e
 
 # %%
 inputs = {"fuel": e["fuel_power_J"], "battery (net)": max(e["battery_stored_power_J"], 0.0)}
-outputs = {"wheels (net)": e["wheel_power_J"], "friction brakes": e["friction_brake_power_J"],
+outputs = {"wheels (net)": e["wheel_power_J"] + e["driveline_kinetic_J"],
+           "friction brakes": e["friction_brake_power_J"],
            "auxiliaries": e["aux_power_J"], "engine loss": e["engine_loss_J"],
            "machine losses": e["motor_loss_J"] + e["generator_loss_J"],
            "transmission": e["transmission_loss_J"],

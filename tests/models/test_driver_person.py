@@ -12,9 +12,10 @@ RAMP = cycles.Cycle(name="ramp", time_s=np.array([0.0, 10.0, 25.0, 40.0]), speed
 
 
 def _run(**opts):
-    """The ramp driven by the reference car, without the geared inertia: with its engine's
-    226 kg of equivalent mass in 1st gear the launch hunts between neutral, 1st and 2nd for
-    4 s (a speed error up to 6.5 km/h), which would hide the driver's own timing."""
+    """The ramp driven by the reference car, without the geared inertia: with it (its engine's
+    226 kg of equivalent mass in 1st gear) the car falls just below the 1st/2nd no-lugging speed
+    during the 1-2 shift at 13.4 s and the shift starts again twice (the clutch open 2 s, a
+    speed error up to 6.5 km/h), which would hide the driver's own timing."""
     veh = models.load_vehicle("reference_car")
     return ForwardModel(veh, RAMP, ForwardSettings(**{"rotating_inertia": False, **opts})).simulate(
         lambda t, s, d: {}, 0.6)
