@@ -1,8 +1,9 @@
 """The rule-based strategies' step, compiled: one function for the backward run over a whole
 cycle and for the forward model's controller (:mod:`ems.rule_based`).
 
-A step, from the measured SOC ``s``, the rule's state and what the interval asks (wheel speed
-and torque, gear, ``dt``, vehicle speed, wheel power, the bus power of an engine start):
+A step, from the measured SOC ``s``, the rule's state and what the interval asks (wheel speed,
+torque and angular acceleration, gear, ``dt``, vehicle speed, wheel power, the bus power of an
+engine start):
 
 1. the rule (:func:`thermostat_request`, :func:`modes_request`, :func:`follower_request`;
    their equations are in :mod:`ems.thermostat` and :mod:`ems.rules`) asks for a candidate

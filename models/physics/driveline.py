@@ -100,9 +100,23 @@ def book_brake_share(row, t_wheel, w_wheel, dw_wheel, extra):
     ``extra`` [W] and their share of that kinetic power added to the friction-brake power."""
     if extra != 0.0:
         row[O_WHEEL] = t_wheel * w_wheel
-        kin = row[O_JGEAR] * w_wheel * dw_wheel if w_wheel > 0 else 0.0
+        kin = geared_torque(row[O_JGEAR], w_wheel, dw_wheel) * w_wheel
         row[O_BRAKE] += extra + row[O_KIN] - kin
         row[O_KIN] = kin
+
+
+@noalloc
+def brake_kept_loop(t_wheel, share, out):
+    """:func:`brake_kept` at every point of the flat arrays."""
+    for k in range(out.size):
+        out[k] = brake_kept(t_wheel[k], share[k])
+
+
+@noalloc
+def book_brake_share_loop(rows, t_wheel, w_wheel, dw_wheel, extra):
+    """:func:`book_brake_share` in every row of ``rows`` (one per point of the flat arrays)."""
+    for k in range(rows.shape[0]):
+        book_brake_share(rows[k], t_wheel[k], w_wheel[k], dw_wheel[k], extra[k])
 
 
 @noalloc

@@ -512,26 +512,31 @@ class Powertrain(abc.ABC):
             return self._evaluate(step, controls)
         controls = dict(controls)
         share = controls.pop(BRAKE_SHARE)
-        t_pt, extra = brake_split(step.wheel_torque_Nm, step.wheel_speed_rad_s, share)
-        t, w = np.asarray(step.wheel_torque_Nm, float), np.asarray(step.wheel_speed_rad_s, float)
-        dw = np.asarray(step.wheel_acceleration_rad_s2, float)
-        kept = np.where((t < 0) & (np.asarray(share, float) != 0), 1.0 - np.asarray(share, float), 1.0)
-        op = self._evaluate(replace(step, wheel_torque_Nm=t_pt, wheel_acceleration_rad_s2=dw * kept), controls)
-        shape = np.broadcast_shapes(np.shape(op.wheel_power_W), np.shape(extra))
-        # where the brakes take a share: the geared parts' whole kinetic power, the brakes' share of it theirs
-        split = kept < 1
-        kin = np.where(split & (w > 0), op.geared_inertia_kgm2 * w * dw, op.driveline_kinetic_W)
-        return replace(op, wheel_power_W=np.array(np.broadcast_to(t * w, shape)), driveline_kinetic_W=kin,
-                       friction_brake_power_W=op.friction_brake_power_W + extra
-                       + np.where(split, op.driveline_kinetic_W - kin, 0.0))
+        t, w, dw = (np.asarray(x, float) for x in (step.wheel_torque_Nm, step.wheel_speed_rad_s,
+                                                    step.wheel_acceleration_rad_s2))
+        t_pt, extra = brake_split(t, w, share)
+        kept = np.empty(np.shape(t_pt))
+        driveline.brake_kept_loop(flat(np.broadcast_to(t, kept.shape)), flat(np.broadcast_to(share, kept.shape)),
+                                  kept.reshape(-1))
+        rows, shape = self._evaluate_rows(replace(step, wheel_torque_Nm=t_pt, wheel_acceleration_rad_s2=dw * kept),
+                                          controls)
+        # (the evaluated step carries the share's axes in its torque: its shape holds the split's)
+        t, w, dw, extra = (flat(np.broadcast_to(x, shape)) for x in (t, w, dw, extra))
+        driveline.book_brake_share_loop(rows, t, w, dw, extra)
+        return operation_from_rows(rows, shape)
 
     def _evaluate(self, step, controls) -> Operation:
+        rows, shape = self._evaluate_rows(step, controls)
+        return operation_from_rows(rows, shape)
+
+    def _evaluate_rows(self, step, controls) -> tuple:
+        """The kernel rows (``prod(shape) x N_OUT``) of ``controls`` at ``step`` and their shape."""
         mode, *args = self._point_args(step, controls)
         w, t, dw, a, b, gear = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in args))
         rows = np.empty((w.size, N_OUT))
         run_threaded(kernels.points, (self.record, int(mode), flat(w), flat(t), flat(dw), flat(a), flat(b),
                                       flat(gear, np.int64), rows), per_point=(2, 3, 4, 5, 6, 7, 8))
-        return operation_from_rows(rows, w.shape)
+        return rows, w.shape
 
     def point(self, w_wheel: float, t_wheel: float, gear: int, controls, dw_wheel: float = 0.0) -> PointOperation:
         """The operating point at one wheel speed [rad/s], wheel torque [N m] and gear, the

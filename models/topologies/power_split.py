@@ -45,7 +45,7 @@ from ..physics import power_split as physics
 from ..physics.point import MODE_EQUIVALENT, N_OUT
 from ..physics.power_split import PowerSplitRecord
 from ..physics.vector import flat, record_array
-from .base import Powertrain, operation_from_rows, speed_equivalence_grid
+from .base import Powertrain, speed_equivalence_grid
 
 
 class PowerSplit(Powertrain):
@@ -142,12 +142,12 @@ class PowerSplit(Powertrain):
         drop = lambda a: a[..., 0] if np.ndim(a) == len(shape) else a
         return mode, drop(w_wheel), drop(t_wheel), drop(dw_wheel), p, b, 0
 
-    def _evaluate(self, step, controls):
-        """:meth:`Powertrain._evaluate`; without an engine speed, the candidate tables are
+    def _evaluate_rows(self, step, controls):
+        """:meth:`Powertrain._evaluate_rows`; without an engine speed, the candidate tables are
         built once per distinct engine power of the grid."""
         mode, w, t, dw, p, b, _ = self._point_args(step, controls)
         if mode == 1:
-            return super()._evaluate(step, controls)
+            return super()._evaluate_rows(step, controls)
         s = np.asarray(b, dtype=float) if mode == MODE_EQUIVALENT else np.zeros(())
         w, t, dw, p, s = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (w, t, dw, p, s)))
         powers, index = np.unique(flat(p), return_inverse=True)
@@ -156,7 +156,7 @@ class PowerSplit(Powertrain):
         run_threaded(physics.points_tabled, (self.record, flat(w), flat(t), flat(dw), flat(index, np.int64), powers,
                                              flat(s), *tabs, rows),
                      per_point=(1, 2, 3, 4, 6, 10))
-        return operation_from_rows(rows, w.shape)
+        return rows, w.shape
 
     def _candidate_tables(self, powers):
         n_k = self.speed_candidates.size

@@ -31,7 +31,7 @@ from ..physics.limits import ENGINE_TORQUE_ATOL
 from ..physics.point import N_OUT
 from ..physics.series import SeriesRecord, genset_table, genset_torque_loop, points_tabled
 from ..physics.vector import apply, flat, record_array
-from .base import Powertrain, operation_from_rows
+from .base import Powertrain
 
 
 class Series(Powertrain):
@@ -124,12 +124,12 @@ class Series(Powertrain):
             return 1, controls["engine_speed_rad_s"], controls["engine_torque_Nm"], 0
         return 0, controls.get("genset_power_W", 0.0), 0.0, 0
 
-    def _evaluate(self, step, controls):
-        """:meth:`Powertrain._evaluate`; on the genset's operating line, the genset is
+    def _evaluate_rows(self, step, controls):
+        """:meth:`Powertrain._evaluate_rows`; on the genset's operating line, the genset is
         evaluated once per distinct power of the grid (it does not depend on the step)."""
         mode, w, t, dw, p, _, _ = self._point_args(step, controls)
         if mode == 1:
-            return super()._evaluate(step, controls)
+            return super()._evaluate_rows(step, controls)
         w, t, dw, p = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (w, t, dw, p)))
         powers, index = np.unique(flat(p), return_inverse=True)
         n = powers.size
@@ -138,4 +138,4 @@ class Series(Powertrain):
         rows = np.empty((w.size, N_OUT))
         run_threaded(points_tabled, (self.record, flat(w), flat(t), flat(dw), flat(index, np.int64), *table, rows),
                      per_point=(1, 2, 3, 4, 11))
-        return operation_from_rows(rows, w.shape)
+        return rows, w.shape
