@@ -308,7 +308,7 @@ class DynamicProgramming(Strategy):
             bound = max(bound, trial[3] + (price * (n - whole) if price else 0.0))
             return n <= whole
 
-        if within(out, 0.0):
+        if out[1] is None or within(out, 0.0):  # (no price makes an infeasible plan feasible)
             return (*out, {"price": 0.0, "solves": solves, "bound": out[3]})
         lo, hi, best = 0.0, 1.0, None
         while best is None:

@@ -199,3 +199,22 @@ def test_causal_controllers_keep_the_hold_in_closed_loop(name):
     # ... and the closed loop keeps the hold as its backward run does
     assert starts(f1) <= max(f1.backward.engine_starts, ALLOWANCE + 1.0 * p.cycle.distance_km)
     assert f1.speed_error_max_kmh < 2.0  # the car still follows the cycle
+
+
+def test_a_plan_without_a_solution_is_not_searched_for_a_start_price():
+    """A problem without a restart restriction whose DP finds no path (the Prius with 20 of its
+    40 modules and MG2 scaled by 0.7, its test mass with them, cannot take the UDDS's hill at
+    t = 193 s from any SOC) ends after one solve with DP's own reason: no price per start
+    makes an infeasible plan feasible, and there is no restriction to name."""
+    import models
+
+    base = models.load_vehicle("prius")
+    ov = {"battery.n_series": 20, "motor.torque_scale": 0.7}
+    small = models.load_vehicle("prius", overrides=ov)
+    mass = base.chassis.mass_kg + small.component_mass_kg - base.component_mass_kg
+    veh = models.load_vehicle("prius", overrides={**ov, "chassis.mass_kg": mass})
+    for restart in (None, {"starts_per_km": 5.0}):
+        res = ems.DynamicProgramming().solve(ems.Problem(vehicle=veh, cycle="UDDS", engine_restart=restart))
+        assert res.status == "no_solution"
+        assert "t = 193 s" in res.message and "restart restriction" not in res.message
+    assert res.info["start_price_solves [-]"] == 1
