@@ -363,11 +363,14 @@ class ForwardModel:
         self.control_names = tuple(self.pt.accepted_controls)  # (the friction-brake share among them)
         self.decoupled = self.pt.engine_decoupled
         self.manual = self.pt.manual_gearbox
+        # the lowest engine speed in motion per gear where the strategy chooses it (a manual parallel hybrid)
+        self._w_drive = [float(x) for x in getattr(self.pt, "min_drive_speeds", ())] if self.manual else []
         self.no_clutch = not self.pt.engine_clutch
         self._fmax_v, self._fmax = self._max_force_table()
         self.max_force_speed_mps = float(self._fmax_v[-1])  # the force table's top speed
         self._w_idle = float(vehicle.engine.idle_speed_rad_s)
         self._w_min = float(vehicle.engine.min_speed_rad_s)
+        self._w_max = float(vehicle.engine.max_speed_rad_s)
         f = self.ch
         self._aero = 0.5 * f.air_density_kgpm3 * f.drag_coefficient * f.frontal_area_m2
         self._roll = f.mass_kg * f.gravity_mps2
@@ -474,16 +477,22 @@ class ForwardModel:
         g = np.asarray(self.pt.gears(_NoSchedule(), step))
         return np.where(g > 0, g, 1)
 
-    def _no_lugging(self, gear: int, v: float) -> int:
+    def _no_lugging(self, gear: int, v: float, chosen: bool = False, v_high: float = 0.0) -> int:
         """The scheduled gear, or a lower one where the engine would turn below its minimum
-        speed at the actual speed (a driver behind the cycle does not lug the engine)."""
-        if gear <= 1 or v <= 0:
+        speed at the actual speed ``v`` (a driver behind the cycle does not lug the engine); a
+        gear the strategy ``chosen``: below the lowest speed at which the powertrain lets it be
+        chosen (``min_drive_speeds``), and a higher one where the engine would pass its top
+        speed at ``v_high`` (the driver shifts up at the limiter; the schedule's gears stay)."""
+        if gear < 1 or v <= 0:
             return gear
         ratios = self.pt.gear_ratios
         w_in = v / self.r * self.pt.final_drive.ratio
-        w_min = float(self.vehicle.engine.min_speed_rad_s)
-        while gear > 1 and w_in * float(ratios[gear - 1]) < w_min:
+        w_min = self._w_drive if chosen else [float(self.vehicle.engine.min_speed_rad_s)] * len(ratios)
+        while gear > 1 and w_in * float(ratios[gear - 1]) < w_min[gear - 1]:
             gear -= 1
+        w_top = v_high / self.r * self.pt.final_drive.ratio
+        while chosen and gear < len(ratios) and w_top * float(ratios[gear - 1]) > self._w_max:
+            gear += 1
         return gear
 
 
@@ -542,14 +551,24 @@ class ForwardModel:
             if self.manual:
                 self._shift(L, t)
             step = self._conditions(L, t, t_req)
+            # what the strategy decides on: the driver's torque in the gear engaged (also while the
+            # clutch is open for a shift)
+            L.asked = self._make_step(L, t, t_req, L.gear) if L.shift_left > 1e-12 else step
             state = {"soc": L.soc_i, "engine_on": eng.state == "on", "speed_mps": L.v, "time_s": t}
             # strategy: every decision interval, on the measured state and the actual demand
             if L.controls is None or t >= L.next_decision - 1e-9:
-                L.controls = self.pt.power_controls(policy(t, state, step.demand(horizon)), step.w_wheel,
-                                                    step.t_wheel, step.gear)
+                a = L.asked
+                L.controls = self.pt.power_controls(policy(t, state, a.demand(horizon)), a.w_wheel, a.t_wheel, a.gear)
                 L.next_decision = t + s.decision_interval_s
                 count["decisions"] += 1
-            start_W = eng.advance(L.controls, h, L.v, count, L.books)
+                if self.manual and "gear" in L.controls:  # the strategy's gear: a change opens the clutch now
+                    L.gear_wanted = int(round(float(L.controls["gear"])))
+                    if self._shift(L, t):
+                        step = self._conditions(L, t, t_req)
+            held = L.controls
+            if L.shift_left > 1e-12 and "engine_power_W" in held:  # the throttle lifted while the clutch is
+                held = {**held, "engine_power_W": 0.0}  # open: the engine's fuel cut, its power to rise again
+            start_W = eng.advance(held, h, L.v, count, L.books)
             out = self._operate(L, step, policy, state, start_W)
             self._book(L, out, start_W)
             t_wheel = self._move(L, i, step, out, moving)
@@ -590,16 +609,31 @@ class ForwardModel:
         L.moving_next = not moving and vrn == 0
         return u, f_req * self.r, moving
 
-    def _shift(self, L, t):
-        """Manual gearbox: the backward model's gear of this interval (no lugging below the
-        engine's speed range); the clutch is open for ``shift_time_s`` after a change."""
-        k = min(bisect_right(L.cyc_t, t + 1e-9) - 1, L.n_gear_k - 1)
-        g_new = self._no_lugging(int(L.gear_k[k]), L.v)
-        if g_new != L.gear:
-            if g_new > 0 and (L.gear > 0 or L.v > 0.5):
-                L.count["gears"] += 1
-                L.shift_left = self.s.shift_time_s
-            L.gear = g_new
+    def _shift(self, L, t) -> bool:
+        """Manual gearbox: the gear the strategy decided on (a ``gear`` control, the Insight's
+        under DP and ECMS), else the backward model's gear of this interval, no lugging below
+        the engine's speed range; the clutch is open for ``shift_time_s`` after a change.
+        Returns whether the gear changed."""
+        if L.gear_wanted is not None:
+            if L.shift_left > 1e-12:  # a shift under way is finished first
+                return False
+            # a gear that holds over the whole step, and one shifted into that holds at the shift's end:
+            # at the speeds the car reaches at the driver's acceleration (slowing at least as it
+            # coasts while the clutch is open)
+            h, a = self.s.dt_s, (L.asked.a_est if L.asked is not None else 0.0)
+            t_low = h if L.gear_wanted == L.gear else h + self.s.shift_time_s
+            coast = -self.road_force(L.v) / self._mass(L)
+            g_new = self._no_lugging(L.gear_wanted, L.v + t_low * min(a, coast, 0.0), True, L.v + h * max(a, 0.0))
+        else:
+            k = min(bisect_right(L.cyc_t, t + 1e-9) - 1, L.n_gear_k - 1)
+            g_new = self._no_lugging(int(L.gear_k[k]), L.v)
+        if g_new == L.gear:
+            return False
+        if g_new > 0 and (L.gear > 0 or L.v > 0.5):
+            L.count["gears"] += 1
+            L.shift_left = self.s.shift_time_s
+        L.gear = g_new
+        return True
 
     def _conditions(self, L, t, t_req) -> _Step:
         """The step at the asked wheel torque: none while the clutch is open, the engine's
@@ -702,8 +736,11 @@ class ForwardModel:
         conventional = self.pt.power_control is None
         out = self._attempt(step, L.controls, eng, soc_i, h, start_W)
         if not out.ok and not conventional:  # the held control fails: decide again here
-            L.controls = self.pt.power_controls(policy(step.t, state, step.demand(self.s.decision_horizon_s)),
-                                                step.w_wheel, step.t_wheel, step.gear)
+            a = L.asked
+            c = policy(step.t, state, a.demand(self.s.decision_horizon_s))
+            if L.gear_wanted is not None and "gear" in c:  # the gear changes only at a decision, once a
+                c = {**c, "gear": float(L.gear_wanted)}  # decision interval at most (a driver, not a hunt)
+            L.controls = self.pt.power_controls(c, a.w_wheel, a.t_wheel, a.gear)
             count["redecisions"] += 1
             eng.stop_if_off(L.controls)
             out = self._attempt(step, L.controls, eng, soc_i, h, start_W)
@@ -931,6 +968,8 @@ class ForwardModel:
         pt = self.pt
         names = self.control_names
         ctrl = {k: v for k, v in controls.items() if k in names and k not in ("engine_speed_rad_s", "engine_torque_Nm")}
+        if "gear" in ctrl:  # the gear engaged: the strategy's, neutral while the clutch is open for a
+            ctrl["gear"] = float(step.gear)  # shift, lower where it would lug the engine (:meth:`_shift`)
         for name in ("engine_power_W", "genset_power_W"):
             if name in names:
                 ctrl[name] = eng.power
@@ -1257,6 +1296,8 @@ class _Loop:
         self.eng = _Engine(model, "off")
         self.controls, self.next_decision, self.t_lag = None, 0.0, 0.0
         self.gear, self.shift_left = -1, 0.0
+        self.asked = None  # the step the strategy decides on (:meth:`ForwardModel.simulate`)
+        self.gear_wanted = None  # the gear the strategy decided on (a gear control), None: the schedule's
         self.gear_k = np.asarray(model.backward_demand.steps.gear).tolist()
         self.cyc_t = np.asarray(model.backward_demand.steps.time_s).tolist()
         self.n_gear_k = len(self.gear_k)

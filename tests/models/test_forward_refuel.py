@@ -10,18 +10,21 @@ pytestmark = pytest.mark.slow
 
 
 def test_a_dragged_engine_the_battery_cannot_carry_is_refuelled_and_the_books_close():
-    """UDDS under DP: at t = 408.4 s DP has the engine unfuelled in 1st gear at 3330 rpm; its
-    36 N m of drag on top of the motor's traction need 17.5 kW of the 20-module pack, more
-    than it gives. The step used to stay infeasible with its battery energy unbooked (the
-    books' residual -1.4e-4); now the engine is fuelled there, every step is feasible and
-    the books close to rounding."""
-    r = ems.validate(ems.strategy("dp"), ems.Problem(vehicle="insight", cycle="UDDS", soc_init=0.6))
+    """UDDS under the mode rules: at t = 515.4 s the engine is unfuelled in 1st gear at 1550
+    rpm, dragged by the wheels; its 14 N m of drag on top of the motor's 30 N m of traction
+    need more than the 20-module pack gives. The step used to stay infeasible with its battery
+    energy unbooked; now the engine is fuelled there, every step is feasible and the books
+    close to rounding. (Under DP the case was at t = 408.4 s, with DP's gear changed on the
+    spot by a re-decision; the forward model now changes the strategy's gear only at a
+    decision, through its clutch, so DP's runs no longer reach it.)"""
+    r = ems.validate(ems.strategy("rules"), ems.Problem(vehicle="insight", cycle="UDDS", soc_init=0.6))
     run = r.run
     assert run.infeasible_steps == 0
     assert abs(run.books["relative_residual"]) < 1e-12
     t = np.asarray(run.data["time [s]"])
-    k = int(np.argmin(np.abs(t - 408.4)))
-    assert run.data["fuel_rate [g/s]"][k] > 0 and run.data["engine_speed [rad/s]"][k] > 300
+    k = int(np.argmin(np.abs(t - 515.4)))
+    assert run.data["fuel_rate [g/s]"][k - 1] == 0 and run.data["engine_speed [rad/s]"][k - 1] > 150
+    assert run.data["fuel_rate [g/s]"][k] > 0 and run.data["engine_speed [rad/s]"][k] > 150
     # refuelling an engine that turns is no start: starts from rest are at standstill only
     state = list(run.data["engine_state"])
     v = np.asarray(run.data["speed [m/s]"])
