@@ -54,7 +54,13 @@ causally. At every time step ``h`` (default 0.1 s):
    (its cranking is a start loss in full). Battery current and power limits are enforced by
    reducing the delivered wheel torque (bisection) where the requested torque cannot be
    given; a manual gearbox opens the clutch for ``shift_time_s`` at every gear change (no
-   traction, engine idling) and idles the engine at standstill.
+   traction; a hybrid's engine has its fuel cut, the driver's foot off the throttle, and its
+   power rises again through its lag) and idles the engine at standstill. The gears are the
+   shift rule's, or the strategy's where it decides the gear (DP and ECMS on the Insight):
+   changed only at a decision, one shift at a time, lower where the gear would lug the
+   engine below its lowest speed in that gear by the shift's end, higher where it would pass
+   the engine's top speed; the strategy decides on the driver's torque, also while the clutch
+   is open.
 4. **Vehicle**: ``m_eq dv/dt = T_wheel / r - F_aero(v) - F_roll(v) - F_grade``, integrated
    by the explicit midpoint rule (the powertrain and the road load at the step's predicted
    mean speed, the backward model's convention; second order: a coast-down's error falls 4x
