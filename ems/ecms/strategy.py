@@ -152,12 +152,9 @@ class ECMS(Strategy):
         describe exactly (the forward model's engine starts, lags and cranking energy) a
         constant ``s`` lets the SOC drift (measured per vehicle and cycle in
         ``docs/defaults.md``, ``ecms-tracking``). Why 25 s: a steady SOC-rate mismatch ``d``
-        leaves ``d tau`` of SOC error (over the UDDS at 200 s up to 0.022 for the Insight; at
-        25 s at most 0.005 over the four hybrids on four cycles, 14 of the 15 closed loops
-        passing their verdict, the Insight's UDDS failing at every ``tau`` by its fuel), while a
-        shorter ``tau`` makes ``s`` chase the seconds-long swings of single accelerations and
-        costs fuel at equal battery energy (the series HEV on the UDDS +2.2 % at 25 s, +2.7 %
-        at 10 s, +3.9 % at 5 s, measured before the geared inertia)."""
+        leaves ``d tau`` of SOC error, while a shorter ``tau`` makes ``s`` chase the
+        seconds-long swings of single accelerations and costs fuel at equal battery energy
+        (both measured in ``docs/defaults.md``, ``ecms-tracking``)."""
         if not problem.has_battery:
             return no_control
         s, tun, table, model = self._tuned(problem)

@@ -321,11 +321,12 @@ def test_deterministic_and_settings_untouched(ece):
 def test_tracking_holds_the_planned_soc_in_closed_loop(vehicle):
     """On the forward model (lags and speed transients the backward model does not see) the
     constant factor lets the SOC drift off the backward run over the UDDS's 1370 s (measured
-    -0.030 for the Prius; the series HEV -0.078, the parallel HEV +0.011, the Insight -0.068);
+    -0.030 for the Prius; the series HEV -0.078, the parallel HEV +0.011, the Insight -0.159);
     tracking the planned SOC trajectory with its default 25 s time constant pulls it back
-    (-0.0015; -0.0049, -0.0005, -0.0034; with 200 s, the default before, -0.0095; -0.0109,
-    +0.0039, -0.0215: ``python benchmarks/defaults.py ecms-tracking``, with the geared
-    inertia). On the 195 s ECE the Prius drifted -0.0048, tracked -0.0013 (before it)."""
+    (-0.0015; -0.0049, -0.0005, -0.0091; with 200 s, the default before, -0.0095; -0.0109,
+    +0.0039, -0.0484: ``python benchmarks/defaults.py ecms-tracking``, with the geared
+    inertia and the Insight shifting to ECMS's gear through its clutch). On the 195 s ECE the
+    Prius drifted -0.0048, tracked -0.0013 (before it)."""
     p = ems.Problem(vehicle=vehicle, cycle="UDDS", soc_init=0.6)
     drift = ems.validate(ECMS(tracking_time_constant_s=None), p).soc_error
     tracked = ems.validate(ECMS(), p).soc_error
