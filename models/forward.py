@@ -456,8 +456,16 @@ class ForwardModel:
     # -- limits ------------------------------------------------------------------------
     def _max_force_table(self):
         """Largest wheel force [N] the powertrain delivers at each speed of a grid (bisection
-        on the wheel torque with the backward model's limits, battery at its best SOC)."""
+        on the wheel torque with the backward model's limits, battery at its best SOC); kept
+        in the powertrain's memo per top speed, mass and wheel radius."""
         vmax = float(np.max(self.cycle.speed_mps)) * 1.2 + 5.0
+        key = ("forward_force_table", vmax, self.m_eq, self.r)
+        if key not in self.pt.memo:
+            self.pt.memo[key] = self._force_table(vmax)
+        return self.pt.memo[key]
+
+    def _force_table(self, vmax):
+        """:meth:`_max_force_table` computed: 41 speeds from 0 to ``vmax`` [m/s]."""
         v = np.linspace(0.0, vmax, 41)
         n = v.size
         gear = self._gear_for_speed(v)
@@ -469,7 +477,9 @@ class ForwardModel:
                               wheel_torque_Nm=mid, gear=gear, wheel_acceleration_rad_s2=np.zeros(n))
             ok = self.pt.can_deliver(step, 21)
             lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
-        return v, np.maximum(lo / self.r, 100.0)
+        f = np.maximum(lo / self.r, 100.0)
+        v.flags.writeable = f.flags.writeable = False
+        return v, f
 
     def _gear_for_speed(self, v):
         """Gear for the force table: the backward model's shift rule (no schedule) at a

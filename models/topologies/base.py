@@ -556,8 +556,14 @@ class Powertrain(abc.ABC):
             driveline.book_brake_share(out, float(t_wheel), float(w_wheel), float(dw_wheel), float(extra))
         return PointOperation._make(out.tolist())
 
-    def __getstate__(self):  # compiled entry points do not pickle: found again on demand
-        return {k: v for k, v in self.__dict__.items() if not k.endswith("_kernel")}
+    def __getstate__(self):  # compiled entry points do not pickle: found again on demand (nor the memo)
+        return {k: v for k, v in self.__dict__.items() if not k.endswith("_kernel") and k != "memo"}
+
+    @functools.cached_property
+    def memo(self) -> dict:
+        """Tables derived from this powertrain alone, by a key that names what else they depend
+        on, kept by the code that builds them (the forward model's wheel-force table)."""
+        return {}
 
     @functools.cached_property
     def _point_kernel(self):

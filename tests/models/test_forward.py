@@ -658,3 +658,16 @@ def test_a_held_engine_power_above_full_load_gives_the_full_load(power_W):
     veh, cyc = vehicle("insight"), hwfet_slice()
     run = simulate(veh, cyc, lambda: (lambda t, state, demand: {"engine_power_W": power_W}))
     assert_physical(run, veh)
+
+
+def test_the_wheel_force_table_is_kept_per_powertrain_and_top_speed():
+    """The forward model's largest-wheel-force table (a bisection over the backward model's
+    limits) is computed once per powertrain, top speed, mass and wheel radius, and a second
+    model of the same vehicle reads the same table; another cycle's top speed gets its own."""
+    v = models.load_vehicle("prius")
+    a, b = ForwardModel(v, cycles.load("ECE")), ForwardModel(v, cycles.load("ECE"))
+    c = ForwardModel(v, cycles.load("EUDC"))
+    assert a._fmax is b._fmax and a._fmax_v is b._fmax_v
+    assert c._fmax_v[-1] > a._fmax_v[-1] and c._fmax is not a._fmax
+    fresh = ForwardModel(models.load_vehicle("prius"), cycles.load("ECE"))
+    assert fresh._fmax is not a._fmax and np.array_equal(fresh._fmax, a._fmax)
