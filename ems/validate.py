@@ -196,6 +196,9 @@ def validate(strategy, problem=None, settings: ForwardSettings | None = None, **
     model = ForwardModel(problem.vehicle, problem.cycle, settings, demand=problem.demand)
     run = model.simulate(backward.controller(), soc_init=problem.soc_init)
     reasons = []
+    # a manual gearbox's shifts: the forward model's clutch opens at each, the backward model books none
+    shifts = (f"; {run.gear_changes} gear changes through the clutch in the closed loop, which the backward "
+              "model does not book" if problem.vehicle.powertrain.manual_gearbox and run.gear_changes else "")
     res = ForwardResult(strategy=backward.strategy, backward=backward, run=run, passed=True, reasons=(),
                         computation_time_s=0.0, targets_final_soc=targeted)
     band = res.time_outside_band_s
@@ -204,13 +207,13 @@ def validate(strategy, problem=None, settings: ForwardSettings | None = None, **
                        f"(max error {res.speed_error_max_kmh:.2f} km/h)")
     if backward.success and targeted and not abs(res.fuel_error) <= FUEL_TOL:
         reasons.append(f"fuel {res.fuel_g:.1f} g is {100 * res.fuel_error:+.1f} % off the backward "
-                       f"{backward.fuel_g:.1f} g")
+                       f"{backward.fuel_g:.1f} g{shifts}")
     if backward.success and targeted and not abs(res.soc_error) <= SOC_TOL:
         reasons.append(f"final SOC {res.soc_final:.4f} vs backward {backward.soc_final:.4f}")
     if backward.success and not targeted and not abs(res.soc_corrected_fuel_error) <= FUEL_TOL:
         reasons.append(f"fuel at equal battery energy {100 * res.soc_corrected_fuel_error:+.1f} % off the backward "
                        f"(as run {res.fuel_g:.1f} g vs {backward.fuel_g:.1f} g, final SOC {res.soc_final:.4f} vs "
-                       f"{backward.soc_final:.4f})")
+                       f"{backward.soc_final:.4f}){shifts}")
     if run.infeasible_steps:
         reasons.append(f"{run.infeasible_steps} step(s) violate a component or battery limit even at reduced torque "
                        f"(first {'; '.join(run.violations[:3])})")

@@ -16,7 +16,8 @@ pytestmark = pytest.mark.slow
 def udds_dp():
     p = ems.Problem(vehicle="insight", cycle="UDDS", soc_init=0.6)
     dp = ems.DynamicProgramming().solve(p)
-    return dp, ems.validate(dp).run
+    fwd = ems.validate(dp)
+    return fwd, fwd.run
 
 
 def test_every_shift_in_motion_opens_the_clutch_for_the_shift_time(udds_dp):
@@ -48,7 +49,7 @@ def test_every_shift_in_motion_opens_the_clutch_for_the_shift_time(udds_dp):
             assert not (g[i] > 0 and g[i - 1] > 0 and g[i] != g[i - 1] and v[i] > 0.5), \
                 f"a gear change without the clutch at t = {run.data['time [s]'][i]:.1f} s"
             i += 1
-    assert shifts > 100  # DP's plan changes gear about 245 times on the UDDS
+    assert shifts > 100  # DP's plan changes gear 215 times in motion on the UDDS
 
 
 def test_the_gear_changes_at_the_strategys_decisions_only(udds_dp):
@@ -64,7 +65,18 @@ def test_the_gear_changes_at_the_strategys_decisions_only(udds_dp):
 
 
 def test_books_close_and_the_car_follows(udds_dp):
-    dp, run = udds_dp
+    _, run = udds_dp
     assert run.infeasible_steps == 0
     assert abs(run.books["relative_residual"]) < 1e-12
     assert run.tolerance_band_violation_s() < 5.0
+
+
+def test_the_verdict_names_the_shifts_the_backward_model_does_not_book(udds_dp):
+    """DP's plan changes gear 215 times in motion on the UDDS; the closed loop pays for each shift
+    (0.4 s without traction, the regeneration of a braking lost), the backward model for none:
+    the forward fuel lies several per cent above it, and the verdict says why."""
+    fwd, run = udds_dp
+    assert fwd.fuel_error > 0.03
+    assert not fwd.passed
+    text = "; ".join(fwd.reasons)
+    assert f"{run.gear_changes} gear changes through the clutch" in text and run.gear_changes > 100
