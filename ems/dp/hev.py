@@ -129,7 +129,14 @@ class DPTables:
 
     def lookahead(self, k: int, mode: int, soc_next, fuel_g, feasible, on) -> np.ndarray:
         """Cost of each candidate control at step ``k``: its fuel (+ start penalty) plus the
-        interpolated cost-to-go at its exact next SOC (``+inf`` where infeasible)."""
+        interpolated cost-to-go at its exact next SOC (``+inf`` where infeasible); compiled
+        (:func:`ems.dp.kernels.lookahead_row`, the forward pass's) where the backward pass was."""
+        if self.extended is not None:
+            return self._lookahead_compiled(k, mode, soc_next, fuel_g, feasible, on)
+        return self._lookahead_numpy(k, mode, soc_next, fuel_g, feasible, on)
+
+    def _lookahead_numpy(self, k, mode, soc_next, fuel_g, feasible, on) -> np.ndarray:
+        """:meth:`lookahead` on the cost-to-go and the boundary lines (:func:`ems.dp.core.interp_boundary`)."""
         nxt, started = self.next_mode(k, mode, on)
         cost = np.full(np.shape(fuel_g), np.inf)
         b = self.boundary
@@ -144,6 +151,21 @@ class DPTables:
                 jn = core.interp_inf(soc_next[sel], self.soc_grid, self.cost_to_go[k + 1, m])
             cost[sel] = fuel_g[sel] + np.where(started[sel], self.start_penalty_g[k], 0.0) + jn
         return cost
+
+
+    def _lookahead_compiled(self, k, mode, soc_next, fuel_g, feasible, on) -> np.ndarray:
+        from .kernels import BIG_LIMIT, lookahead_row
+
+        g, b, n_m = self.soc_grid, self.boundary, self.n_modes
+        lo = np.maximum(b.lo[k + 1], -1e300) if b is not None else np.full(n_m, -1e300)
+        hi = np.minimum(b.hi[k + 1], 1e300) if b is not None else np.full(n_m, 1e300)
+        free = bool(self.free[k]) if self.free is not None else False
+        row = np.ascontiguousarray
+        c = lookahead_row(row(soc_next, dtype=float), row(feasible, dtype=np.bool_), int(mode),
+                          row(fuel_g, dtype=float), row(on, dtype=np.bool_), self.extended[k + 1], lo, hi,
+                          float(g[0]), float((g.size - 1) / (g[-1] - g[0])), max(self.n_on, 1), self.n_off, free,
+                          float(self.start_penalty_g[k]))
+        return np.where(c >= BIG_LIMIT, np.inf, c)
 
 
 @register

@@ -269,12 +269,25 @@ def point_costs(x, battery, mode, power, fuel, feasible, engine_on, J_next, dt, 
     if n_m > 1 and mode == 0 and start_power != 0.0:
         power = power + start_power * engine_on
     x_next = battery_row(battery, x, power, feasible, dt)
+    return lookahead_row(x_next, feasible, mode, fuel, engine_on, J_next, lo, hi, x0, inv_dx, n_on, n_off, free,
+                         start_penalty), x_next
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def lookahead_row(x_next, feasible, mode, fuel, engine_on, J_next, lo, hi, x0, inv_dx, n_on, n_off, free,
+                  start_penalty):
+    """Look-ahead cost of every control from engine mode ``mode`` whose next SOC is ``x_next``
+    (NaN, or not ``feasible``: ``BIG``): its fuel, the start penalty where it starts the engine,
+    and ``J_next`` of the mode it leads to (extended by the boundary lines) interpolated at its
+    next SOC, which must lie between that mode's lines ``lo``/``hi`` (:func:`point_costs`; the
+    causal policy's look-ahead on the SOC it measured)."""
+    n_m = J_next.shape[0]
     n_x1 = J_next.shape[1]
     tol = 1e-12
-    out = np.full(power.size, BIG)
-    for j in range(power.size):
+    out = np.full(x_next.size, BIG)
+    for j in range(x_next.size):
         xn = x_next[j]
-        if xn != xn:
+        if xn != xn or not feasible[j]:
             continue
         mn, started = (0, False) if n_m == 1 else _next_mode(mode, engine_on[j], n_on, n_off, free)
         if mn < 0 or xn < lo[mn] - tol or xn > hi[mn] + tol:
@@ -287,7 +300,7 @@ def point_costs(x, battery, mode, power, fuel, feasible, engine_on, J_next, dt, 
         if started:
             c += start_penalty
         out[j] = c if c < BIG_LIMIT else BIG
-    return out, x_next
+    return out
 
 
 @njit(cache=True)

@@ -275,14 +275,17 @@ def brake_split(t_wheel, w_wheel, share):
     arrays that broadcast). A share outside [0, 1] raises."""
     share = np.asarray(share, dtype=float)
     if np.any(~((share >= 0) & (share <= 1))):
-        bad = share[~((share >= 0) & (share <= 1))].ravel()[0]
-        raise ValueError(f"control {BRAKE_SHARE} = {float(bad):g} is outside [0, 1]")
+        _bad_share(share[~((share >= 0) & (share <= 1))].ravel()[0])
     t, w, share = np.broadcast_arrays(np.asarray(t_wheel, dtype=float), np.asarray(w_wheel, dtype=float), share)
     t_pt, extra = np.empty(t.shape), np.empty(t.shape)
     driveline.brake_split_loop(flat(t), flat(w), flat(share), t_pt.reshape(-1), extra.reshape(-1))
     if t_pt.ndim == 0:
         return float(t_pt), float(extra)
     return t_pt, extra
+
+
+def _bad_share(share):
+    raise ValueError(f"control {BRAKE_SHARE} = {float(share):g} is outside [0, 1]")
 
 
 class Powertrain(abc.ABC):
@@ -547,7 +550,9 @@ class Powertrain(abc.ABC):
         if BRAKE_SHARE in controls:
             controls = dict(controls)
             share = float(controls.pop(BRAKE_SHARE))
-            t_pt, extra = brake_split(float(t_wheel), float(w_wheel), share)
+            if not 0.0 <= share <= 1.0:
+                _bad_share(share)
+            t_pt, extra = driveline.brake_split(float(t_wheel), float(w_wheel), share)  # (the compiled scalar)
             dw_pt = dw_wheel * driveline.brake_kept(float(t_wheel), share)
         mode, a, b, g = self._control_args(controls, gear)
         kernel, out = self._point_kernel

@@ -177,6 +177,10 @@ class PowerSplit(Powertrain):
 
 
 def _check_equivalence(s) -> None:
+    if isinstance(s, float):  # (the forward model's one point: no array round trip)
+        if not s >= 0:
+            raise ValueError(f"power split: speed_equivalence must be >= 0, got {s:g}")
+        return
     s = np.asarray(s, dtype=float)
     if np.any(~(s >= 0)):
         raise ValueError(f"power split: speed_equivalence must be >= 0, got {float(s[~(s >= 0)].ravel()[0]):g}")

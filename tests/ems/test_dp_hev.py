@@ -159,6 +159,27 @@ def test_policy_from_cost_to_go_reproduces_the_forward_pass(prius_ece):
     assert again.soc_final == pytest.approx(res.soc_final, abs=1e-6)
 
 
+@pytest.mark.parametrize("min_on", [0.0, 3.0])
+def test_compiled_lookahead_equals_the_boundary_line_interpolation(prius_ece, min_on):
+    """The causal policy's look-ahead (compiled, on the cost-to-go extended by the boundary
+    lines) gives the cost of the boundary-line interpolation (:func:`ems.dp.core.interp_boundary`)
+    for every control, engine mode and step: the same values to 1e-9 g, infinite at the same
+    controls; with the engine state, and with held on-modes (a minimum on-time)."""
+    tabs = ems.DynamicProgramming(soc_points=101, control_points=21, min_on_time_s=min_on).backward(prius_ece)
+    assert tabs.extended is not None and tabs.n_modes > 1
+    table, rng, finite = tabs.table, np.random.default_rng(1), 0
+    for k in range(0, prius_ece.n_steps, 7):
+        for mode in range(tabs.n_modes):
+            soc = rng.uniform(0.55, 0.65, table.n_controls)
+            feasible = (table.infeasible[k] == 0) & (rng.random(table.n_controls) > 0.1)
+            a = tabs.lookahead(k, mode, soc, table.fuel_g[k], feasible, table.engine_on[k])
+            b = tabs._lookahead_numpy(k, mode, soc, table.fuel_g[k], feasible, table.engine_on[k])
+            assert np.array_equal(np.isfinite(a), np.isfinite(b)), (k, mode)
+            assert np.allclose(a[np.isfinite(a)], b[np.isfinite(b)], rtol=0, atol=1e-9)
+            finite += int(np.isfinite(a).sum())
+    assert finite > 1000
+
+
 def test_settings_are_validated():
     with pytest.raises(ems.SettingsError, match="soc_points"):
         ems.DynamicProgramming(soc_points=3)
