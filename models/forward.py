@@ -371,6 +371,8 @@ class ForwardModel:
         self.manual = self.pt.manual_gearbox
         # the lowest engine speed in motion per gear where the strategy chooses it (a manual parallel hybrid)
         self._w_drive = [float(x) for x in getattr(self.pt, "min_drive_speeds", ())] if self.manual else []
+        # the engine's lowest speed in every gear, for the shift rule's gears
+        self._w_lug = [float(vehicle.engine.min_speed_rad_s)] * len(self.pt.gear_ratios) if self.manual else []
         self.no_clutch = not self.pt.engine_clutch
         self._fmax_v, self._fmax = self._max_force_table()
         self.max_force_speed_mps = float(self._fmax_v[-1])  # the force table's top speed
@@ -503,7 +505,7 @@ class ForwardModel:
             return gear
         ratios = self.pt.gear_ratios
         w_in = v / self.r * self.pt.final_drive.ratio
-        w_min = self._w_drive if chosen else [float(self.vehicle.engine.min_speed_rad_s)] * len(ratios)
+        w_min = self._w_drive if chosen else self._w_lug
         while gear > 1 and w_in * float(ratios[gear - 1]) < w_min[gear - 1]:
             gear -= 1
         w_top = v_high / self.r * self.pt.final_drive.ratio
