@@ -254,17 +254,18 @@ class Problem:
             self.vehicle.powertrain.check_cycle(self.demand)
             self._tables["_checked"] = True
 
-    def table(self, control_points: int, decisions: bool = True, equivalences=None):
+    def table(self, control_points: int, decisions: bool = True, equivalences=None, gears: bool = True):
         """The SOC-independent powertrain part on the grid dynamic programming and ECMS decide
         on (``decisions=False``: the default grid of the engine power alone; ``equivalences``:
-        the factors of the engine speed's choice, None: the topology's) (cached), see
+        the factors of the engine speed's choice, None: the topology's; ``gears=False``: a
+        manual gearbox in the shift rule's gears, not choosing them) (cached), see
         :class:`ems.table.ControlTable`."""
         from .table import ControlTable
 
         eq = None if equivalences is None else tuple(float(x) for x in equivalences)
-        key = ("table", int(control_points), bool(decisions), eq)
+        key = ("table", int(control_points), bool(decisions), eq, bool(gears))
         if key not in self._tables:
-            table = ControlTable.build(self, int(control_points), bool(decisions), eq)
+            table = ControlTable.build(self, int(control_points), bool(decisions), eq, bool(gears))
             self._tables[key] = table if self.warm_up is None else self.warm_up.adjust(table, self)
         return self._tables[key]
 

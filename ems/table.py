@@ -31,6 +31,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from models import shift
 from models.topologies.base import BRAKE_SHARE, StepDemand, parent_columns, with_brake_shares
 
 CHUNK_PAIRS = 400_000  # (step, control) pairs per evaluate call: bounds the memory
@@ -54,6 +55,11 @@ class ControlTable:
     dt_s: np.ndarray
     engine_speed_rad_s: np.ndarray | None = None
     engine_torque_Nm: np.ndarray | None = None
+    #: where the gear is a control of a manual gearbox: ``fuel_g``, ``bus_power_W``,
+    #: ``infeasible`` and ``engine_on`` of every (step, control) pair in an interval that
+    #: starts with a shift into the control's gear (:mod:`models.shift`; the pairs at rest as
+    #: without one), and ``moving`` per step (the wheels turn: a gear engages); None otherwise
+    shift: dict | None = None
 
     @property
     def n_controls(self) -> int:
@@ -103,50 +109,83 @@ class ControlTable:
         return (np.array(self.fuel_g, dtype=float), np.array(self.bus_power_W, dtype=float),
                 np.array(self.skip_flags, dtype=np.int64), np.array(self.engine_on, dtype=np.bool_))
 
+    @functools.cached_property
+    def shift_inputs(self) -> tuple:
+        """``(fuel_g, bus_power_W, skip_flags, engine_on, gear, moving)``: :attr:`kernel_inputs`
+        of the :attr:`shift` rows, each control's gear and per step whether the wheels turn (a
+        gear engages); without shift rows the :attr:`kernel_inputs` themselves, gear 0 and no
+        step moving (no control ever shifts)."""
+        n, n_u = self.fuel_g.shape
+        if self.shift is None:
+            return (*self.kernel_inputs, np.zeros(n_u, np.int64), np.zeros(n, np.bool_))
+        sh = self.shift
+        flags = np.where(self.distinct, sh["infeasible"], sh["infeasible"] | REPEATED)
+        gear = np.rint(np.asarray(self.controls["gear"], dtype=float)).astype(np.int64)
+        return (np.array(sh["fuel_g"], dtype=float), np.array(sh["bus_power_W"], dtype=float),
+                np.array(flags, dtype=np.int64), np.array(sh["engine_on"], dtype=np.bool_), gear,
+                np.array(sh["moving"], dtype=np.bool_))
+
     def __getstate__(self):  # the derived arrays are rebuilt on demand, not pickled
         return {k: v for k, v in self.__dict__.items() if k not in ("distinct", "parents", "skip_flags",
-                                                                     "kernel_inputs")}
+                                                                     "kernel_inputs", "shift_inputs")}
 
     def control(self, j) -> dict:
         """Control values of column(s) ``j``."""
         return {n: np.asarray(v)[j] for n, v in self.controls.items()}
 
     @classmethod
-    def build(cls, problem, control_points: int, decisions: bool = True, equivalences=None) -> ControlTable:
+    def build(cls, problem, control_points: int, decisions: bool = True, equivalences=None,
+              gears: bool = True) -> ControlTable:
         """Evaluate the powertrain of ``problem.vehicle`` on its grid of ``control_points``
         values per control (module docstring; ``equivalences``: the factors of the engine
-        speed's choice, :meth:`models.topologies.Powertrain.decision_grid`), for every step of
+        speed's choice, :meth:`models.topologies.Powertrain.decision_grid`; ``gears=False``: a
+        manual gearbox in the shift rule's gears), for every step of
         ``problem.cycle``. A brake-share column is evaluated only where the wheels brake;
         elsewhere it repeats its share-0 column (:func:`models.topologies.base.brake_split`
         leaves driving torques alone)."""
         pt = problem.vehicle.powertrain
         demand = problem.demand
-        raw = (pt.decision_grid(control_points, not demand.gear_schedule, equivalences) if decisions
+        raw = (pt.decision_grid(control_points, gears and not demand.gear_schedule, equivalences) if decisions
                else pt.control_grid(control_points))
         grid = {n: np.ravel(np.asarray(v, dtype=float)) for n, v in raw.items()}
         n_b = next(iter(grid.values())).size if grid else 1
         n = demand.n_steps
         dt = np.asarray(demand.steps.dt_s, dtype=float)
         point = getattr(problem, "warm_up", None) is not None
-        base = _evaluate_rows(pt, demand, np.arange(n), grid, n_b, point)
+        base = _evaluate_rows(pt.evaluate, demand, np.arange(n), grid, n_b, point)
         if not (decisions and problem.vehicle.battery is not None and grid):
             return cls._frozen(grid, dt, _electric_request(problem, base))
         full = with_brake_shares(grid)
-        reps = full[BRAKE_SHARE].size // n_b
-        out = {k: np.tile(v, (1, reps)) for k, v in base.items()}
-        braking = np.flatnonzero(np.asarray(demand.steps.wheel_torque_Nm, dtype=float) < 0)
-        for r in range(1, reps):
-            cols = slice(r * n_b, (r + 1) * n_b)
-            part = _evaluate_rows(pt, demand, braking, {k: v[cols] for k, v in full.items()}, n_b, point)
-            for k, v in part.items():
-                out[k][braking, cols] = v
-        return cls._frozen(full, dt, _electric_request(problem, out))
+        out = _with_brake_shares(pt.evaluate, demand, np.arange(n), base, grid, full, point)
+        shift_rows = None
+        if "gear" in grid and pt.gear_ratios.size:  # the chosen gear of a manual gearbox: its shifts
+            moving = np.flatnonzero(np.asarray(demand.steps.wheel_speed_rad_s, dtype=float) > 0)
+            evaluate = functools.partial(shift.evaluate, pt)
+            shift_rows = {k: np.array(v) for k, v in out.items()}
+            moved = _with_brake_shares(evaluate, demand, moving, _evaluate_rows(evaluate, demand, moving, grid, n_b,
+                                                                                  point), grid, full, point)
+            for k, v in moved.items():
+                shift_rows[k][moving] = v
+            shift_rows = _electric_request(problem, shift_rows)
+            shift_rows["moving"] = np.asarray(demand.steps.wheel_speed_rad_s, dtype=float) > 0
+            for v in shift_rows.values():
+                v.flags.writeable = False
+        return cls._frozen(full, dt, _electric_request(problem, out), shift_rows)
 
     @classmethod
-    def _frozen(cls, grid, dt, out) -> ControlTable:
+    def _frozen(cls, grid, dt, out, shift_rows=None) -> ControlTable:
         for v in out.values():
             v.flags.writeable = False
-        return cls(controls=grid, dt_s=dt, **out)
+        return cls(controls=grid, dt_s=dt, shift=shift_rows, **out)
+
+    def rows(self, k: int, shifted=None) -> tuple:
+        """``(fuel_g, bus_power_W, infeasible, engine_on)`` of step ``k``, each control's from
+        :attr:`shift` where ``shifted`` (a bool per control) is set."""
+        base = (self.fuel_g[k], self.bus_power_W[k], self.infeasible[k], self.engine_on[k])
+        if shifted is None or self.shift is None or not np.any(shifted):
+            return base
+        names = ("fuel_g", "bus_power_W", "infeasible", "engine_on")
+        return tuple(np.where(shifted, self.shift[n][k], b) for n, b in zip(names, base))
 
 
 def _electric_request(problem, out: dict) -> dict:
@@ -165,9 +204,26 @@ def _electric_request(problem, out: dict) -> dict:
     return out
 
 
-def _evaluate_rows(pt, demand, steps, grid, n_u, engine_point=False) -> dict:
+def _with_brake_shares(evaluate, demand, steps, base, grid, full, point) -> dict:
+    """The rows ``base`` of ``grid`` at ``steps`` tiled over the brake shares of ``full``
+    (:func:`models.topologies.base.with_brake_shares`), each share's columns evaluated (by
+    ``evaluate``) where the wheels brake."""
+    n_b = next(iter(grid.values())).size
+    reps = full[BRAKE_SHARE].size // n_b
+    out = {k: np.tile(v, (1, reps)) for k, v in base.items()}
+    braking = np.flatnonzero(np.asarray(demand.steps.wheel_torque_Nm, dtype=float)[steps] < 0)
+    for r in range(1, reps):
+        cols = slice(r * n_b, (r + 1) * n_b)
+        part = _evaluate_rows(evaluate, demand, steps[braking], {k: v[cols] for k, v in full.items()}, n_b, point)
+        for k, v in part.items():
+            out[k][braking, cols] = v
+    return out
+
+
+def _evaluate_rows(evaluate, demand, steps, grid, n_u, engine_point=False) -> dict:
     """Fuel [g], bus power, flags and engine state of every control of ``grid`` (``n_u``
-    columns) at the steps ``steps`` of ``demand``: arrays ``(len(steps), n_u)``; with
+    columns) at the steps ``steps`` of ``demand``, by ``evaluate`` (``Powertrain.evaluate``
+    or a shift's, :func:`models.shift.evaluate`): arrays ``(len(steps), n_u)``; with
     ``engine_point``, the engine's speed and torque too."""
     names = (("fuel_g", float), ("bus_power_W", float), ("infeasible", np.int64), ("engine_on", bool))
     if engine_point:
@@ -180,7 +236,7 @@ def _evaluate_rows(pt, demand, steps, grid, n_u, engine_point=False) -> dict:
         idx = steps[pos]
         s = demand[idx]
         s = StepDemand(**{f.name: np.asarray(getattr(s, f.name))[:, None] for f in fields(StepDemand)})
-        op = pt.evaluate(s, {k: v[None, :] for k, v in grid.items()})
+        op = evaluate(s, {k: v[None, :] for k, v in grid.items()})
         shape = (idx.size, n_u)
         out["fuel_g"][pos] = np.broadcast_to(op.fuel_rate_g_s, shape) * dt[idx, None]
         out["bus_power_W"][pos] = np.broadcast_to(op.bus_power_W, shape)

@@ -4,7 +4,9 @@ The powertrain part is evaluated for all intervals at once (it does not depend o
 the battery is then stepped interval by interval from ``soc_init``. An interval in which the
 engine goes from off to on (the engine is off before the first interval) draws the engine's
 start energy from the bus (:meth:`models.topologies.Powertrain.start_power_W`): it is added
-to ``bus_power_W`` and booked as ``engine_start_loss_W``.
+to ``bus_power_W`` and booked as ``engine_start_loss_W``. Where the gear of a manual gearbox
+is a control (the strategy's choice), an interval that starts with a change of the engaged
+gear is a shift (:mod:`models.shift`: the clutch open for part of it).
 """
 from __future__ import annotations
 
@@ -13,6 +15,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 import pandas as pd
 
+from . import shift
 from .physics import battery
 from .physics.vector import flat
 from .topologies.base import Operation, balance_residual, reasons
@@ -49,6 +52,8 @@ class Trajectory:
         Interval lengths [s].
     soc : numpy.ndarray
         SOC at every sample (length ``n_steps + 1``).
+    shifts : int
+        Intervals booked as a shift of the gear the strategy chose (:mod:`models.shift`).
     """
 
     operation: Operation
@@ -56,6 +61,7 @@ class Trajectory:
     time_s: np.ndarray
     speed_mps: np.ndarray
     soc: np.ndarray
+    shifts: int = 0
 
     @property
     def fuel_g(self) -> float:
@@ -100,6 +106,22 @@ class Trajectory:
         return pd.DataFrame(data)
 
 
+def _book_shifts(pt, demand, ctrl, op, k):
+    """``op`` with the intervals ``k`` (those that start with a change of the engaged gear)
+    evaluated as shifts (:func:`models.shift.evaluate`)."""
+    if not k.size:
+        return op
+    part = shift.evaluate(pt, demand[k], {n: v[k] for n, v in ctrl.items()})
+    values = {}
+    for f in fields(Operation):
+        a = getattr(op, f.name)
+        if a is not None:
+            a = np.array(a)
+            a[k] = getattr(part, f.name)
+        values[f.name] = a
+    return Operation(**values)
+
+
 def evaluate_trajectory(vehicle, cycle_or_demand, controls: dict | None = None, soc_init: float = 0.6) -> Trajectory:
     """Evaluate per-interval controls on the backward model.
 
@@ -121,6 +143,10 @@ def evaluate_trajectory(vehicle, cycle_or_demand, controls: dict | None = None, 
     n = demand.n_steps
     ctrl = {k: np.broadcast_to(np.asarray(v), (n,)) for k, v in (controls or {}).items()}
     op = pt.evaluate(demand.steps, ctrl)
+    shifted = np.zeros(n, dtype=bool)
+    if "gear" in ctrl and pt.gear_ratios.size:  # a chosen gear: its changes through the clutch
+        shifted = shift.shifts(op.gear)
+        op = _book_shifts(pt, demand, ctrl, op, np.flatnonzero(shifted))
     dt = np.asarray(demand.steps.dt_s, dtype=float)
     on = np.asarray(op.engine_on, bool)
     start_W = np.where(on & ~np.concatenate([[False], on[:-1]]), pt.start_power_W(demand.steps), 0.0)
@@ -144,4 +170,4 @@ def evaluate_trajectory(vehicle, cycle_or_demand, controls: dict | None = None, 
     values.update(parts)
     values["infeasible"] = flags
     return Trajectory(operation=Operation(**values), dt_s=dt, time_s=np.asarray(demand.steps.time_s),
-                      speed_mps=np.asarray(demand.steps.speed_mps), soc=soc)
+                      speed_mps=np.asarray(demand.steps.speed_mps), soc=soc, shifts=int(np.sum(shifted)))

@@ -572,7 +572,8 @@ class ForwardModel:
             # what the strategy decides on: the driver's torque in the gear engaged (also while the
             # clutch is open for a shift)
             L.asked = self._make_step(L, t, t_req, L.gear) if L.shift_left > 1e-12 else step
-            state = {"soc": L.soc_i, "engine_on": eng.state == "on", "speed_mps": L.v, "time_s": t}
+            state = {"soc": L.soc_i, "engine_on": eng.state == "on", "speed_mps": L.v, "time_s": t,
+                     "gear": L.gear if self.manual else None}
             # strategy: every decision interval, on the measured state and the actual demand
             if L.controls is None or t >= L.next_decision - 1e-9:
                 a = L.asked

@@ -48,6 +48,7 @@ from dataclasses import dataclass, replace
 import numba
 import numpy as np
 
+from models import shift
 from models.physics.battery import soc_next_row
 from models.physics.point import O_BUS, O_FLAGS, O_FUEL, O_ON
 from models.settings import check_value
@@ -82,11 +83,35 @@ class DPTables:
     start_power_W: np.ndarray | None = None  # bus power of a start per step [W] (None: no engine state)
     n_off: int = 1  # steps the engine stays off before a start from rest (ems.restart.off_steps)
     free: np.ndarray | None = None  # per step: a start is unrestricted there (not from rest)
+    #: the gear as a state (:mod:`ems.dp.gears`): gears 1..n_gears and 0 (at rest), the
+    #: modes ``gear * n_engine_modes + engine mode``; 0: no gear state
+    n_gears: int = 0
+    gear_of: np.ndarray | None = None  # per control, its gear (the gear state)
+    moving: np.ndarray | None = None  # per step, the wheels turn (a gear engages)
+
+    @property
+    def n_engine_modes(self) -> int:
+        return self.n_modes // (self.n_gears + 1)
 
     def counts_starts(self, mode: int) -> bool:
-        """Whether a control that runs the engine starts it from engine mode ``mode`` (and
-        draws the start energy): the off mode of a DP with an engine state."""
-        return self.n_modes > 1 and mode == 0 and self.start_power_W is not None
+        """Whether a control that runs the engine starts it from mode ``mode`` (and draws the
+        start energy): the engine's off mode of a DP with an engine state."""
+        return self.n_engine_modes > 1 and mode % self.n_engine_modes == 0 and self.start_power_W is not None
+
+    def targets(self, k: int) -> np.ndarray:
+        """Per control of step ``k``, the gear state it leads to: its gear, 0 at rest (all
+        zeros without a gear state)."""
+        if not self.n_gears:
+            return np.zeros(self.table.n_controls, int)
+        return self.gear_of if self.moving[k] else np.zeros(self.table.n_controls, int)
+
+    def shifted(self, k: int, mode: int) -> np.ndarray | None:
+        """Per control of step ``k``, whether it shifts from the gear of mode ``mode`` (its
+        rows those of :attr:`ems.table.ControlTable.shift`); None without a gear state."""
+        if not self.n_gears:
+            return None
+        g = mode // self.n_engine_modes
+        return (self.gear_of != g) & (g > 0) & bool(self.moving[k])
 
     def start_bus(self, mode: int, bus, on, start_W: float):
         """Bus power of each control from engine mode ``mode``: ``bus`` plus the start power
@@ -100,14 +125,18 @@ class DPTables:
         return self.cost_to_go.shape[1]
 
     def next_mode(self, k: int, mode: int, on: np.ndarray):
-        """Next engine mode for each control of step ``k`` (-1 where not allowed) and the start
-        flags (:func:`ems.dp.kernels.transitions`)."""
+        """Next mode for each control of step ``k`` (-1 where not allowed) and the start
+        flags (:func:`ems.dp.kernels.transitions`; the gear state: :meth:`targets`)."""
         on = np.asarray(on, bool)
-        if self.n_modes == 1:
-            return np.zeros(on.shape, int), np.zeros(on.shape, bool)
+        n_e = self.n_engine_modes
+        shift = self.targets(k) * n_e if self.n_gears else 0
+        if n_e == 1:
+            return np.zeros(on.shape, int) + shift, np.zeros(on.shape, bool)
         free = bool(self.free[k]) if self.free is not None else False
         nxt, started = _transitions(max(self.n_on, 1), self.n_off, free)
-        return np.where(on, nxt[mode, 1], nxt[mode, 0]), np.where(on, started[mode, 1], started[mode, 0])
+        e = mode % n_e
+        to = np.where(on, nxt[e, 1], nxt[e, 0])
+        return np.where(to >= 0, to + shift, -1), np.where(on, started[e, 1], started[e, 0])
 
     def recovery(self, k: int, mode: int, soc_next, fuel_g, feasible, on) -> np.ndarray:
         """Cost of each control at step ``k`` for a state the cost-to-go has no finite value
@@ -130,10 +159,20 @@ class DPTables:
     def lookahead(self, k: int, mode: int, soc_next, fuel_g, feasible, on) -> np.ndarray:
         """Cost of each candidate control at step ``k``: its fuel (+ start penalty) plus the
         interpolated cost-to-go at its exact next SOC (``+inf`` where infeasible); compiled
-        (:func:`ems.dp.kernels.lookahead_row`, the forward pass's) where the backward pass was."""
-        if self.extended is not None:
+        (:func:`ems.dp.kernels.lookahead_row`, the forward pass's) where the backward pass was,
+        per gear state led to where there is one."""
+        if self.extended is None:
+            return self._lookahead_numpy(k, mode, soc_next, fuel_g, feasible, on)
+        if not self.n_gears:
             return self._lookahead_compiled(k, mode, soc_next, fuel_g, feasible, on)
-        return self._lookahead_numpy(k, mode, soc_next, fuel_g, feasible, on)
+        n_e, to = self.n_engine_modes, self.targets(k)
+        cost = np.full(np.shape(fuel_g), np.inf)
+        for g in np.unique(to):
+            sel = to == g
+            c = self._lookahead_compiled(k, mode % n_e, soc_next, fuel_g, np.asarray(feasible, bool) & sel, on,
+                                         slice(g * n_e, (g + 1) * n_e))
+            cost[sel] = c[sel]
+        return cost
 
     def _lookahead_numpy(self, k, mode, soc_next, fuel_g, feasible, on) -> np.ndarray:
         """:meth:`lookahead` on the cost-to-go and the boundary lines (:func:`ems.dp.core.interp_boundary`)."""
@@ -153,16 +192,18 @@ class DPTables:
         return cost
 
 
-    def _lookahead_compiled(self, k, mode, soc_next, fuel_g, feasible, on) -> np.ndarray:
+    def _lookahead_compiled(self, k, mode, soc_next, fuel_g, feasible, on, block=slice(None)) -> np.ndarray:
+        """:meth:`lookahead` by the compiled row, into the modes ``block`` (one gear state's
+        engine modes; ``mode`` the engine mode)."""
         from .kernels import BIG_LIMIT, lookahead_row
 
-        g, b, n_m = self.soc_grid, self.boundary, self.n_modes
-        lo = np.maximum(b.lo[k + 1], -1e300) if b is not None else np.full(n_m, -1e300)
-        hi = np.minimum(b.hi[k + 1], 1e300) if b is not None else np.full(n_m, 1e300)
+        g, b, n_m = self.soc_grid, self.boundary, self.n_engine_modes
+        lo = np.maximum(b.lo[k + 1, block], -1e300) if b is not None else np.full(n_m, -1e300)
+        hi = np.minimum(b.hi[k + 1, block], 1e300) if b is not None else np.full(n_m, 1e300)
         free = bool(self.free[k]) if self.free is not None else False
         row = np.ascontiguousarray
         c = lookahead_row(row(soc_next, dtype=float), row(feasible, dtype=np.bool_), int(mode),
-                          row(fuel_g, dtype=float), row(on, dtype=np.bool_), self.extended[k + 1], lo, hi,
+                          row(fuel_g, dtype=float), row(on, dtype=np.bool_), self.extended[k + 1, block], lo, hi,
                           float(g[0]), float((g.size - 1) / (g[-1] - g[0])), max(self.n_on, 1), self.n_off, free,
                           float(self.start_penalty_g[k]))
         return np.where(c >= BIG_LIMIT, np.inf, c)
@@ -443,23 +484,43 @@ class DPPolicy:
         every control of the grid at the measured SOC and the actual demand (a start's energy
         on the bus where the control starts the engine)."""
         scalar = np.size(demand.wheel_speed_rad_s) == 1 and np.size(demand.wheel_torque_Nm) == 1
+        shifted = self._shifted(demand)
         if not (self.compiled and scalar):
             op = self.pt.evaluate(demand, self.grid)
+            if shifted is not None and np.any(shifted):  # the controls that shift: their rows as shifts
+                s_op = shift.evaluate(self.pt, demand, self.grid)
+                op = type(op)(**{f: (v if v is None or f.startswith("battery") or f in ("soc", "soc_next")
+                                     else np.where(shifted, getattr(s_op, f), v)) for f, v in vars(op).items()})
             op = self.pt.step_battery(replace(op, bus_power_W=self._start_bus(demand, op.bus_power_W, op.engine_on)),
                                       state["soc"], demand.dt_s)
             return (np.asarray(op.fuel_rate_g_s * demand.dt_s, float), np.asarray(op.soc_next, float),
                     np.asarray(op.infeasible == 0), op.engine_on, op.bus_power_W)
         dt = float(demand.dt_s)
-        rows = self.pt.decision_row(float(demand.wheel_speed_rad_s), float(demand.wheel_torque_Nm), int(demand.gear),
-                                    self._grid_flat, float(demand.wheel_acceleration_rad_s2))
+        args = (float(demand.wheel_speed_rad_s), float(demand.wheel_torque_Nm))
+        rows = self.pt.decision_row(*args, int(demand.gear), self._grid_flat, float(demand.wheel_acceleration_rad_s2))
+        if shifted is not None and np.any(shifted):
+            rows = np.where(shifted[:, None], shift.decision_rows(self.pt, *args, self._grid_flat,
+                                                                float(demand.wheel_acceleration_rad_s2), dt), rows)
         bus = np.ascontiguousarray(self._start_bus(demand, rows[:, O_BUS], rows[:, O_ON] > 0), dtype=float)
         soc_next, flags = np.empty(rows.shape[0]), np.empty(rows.shape[0], dtype=np.int64)
         soc_next_row(self.problem.vehicle.battery.record, float(state["soc"]), bus, dt, soc_next, flags)
         feasible = (rows[:, O_FLAGS] == 0) & (flags == 0)
         return rows[:, O_FUEL] * dt, soc_next, feasible, rows[:, O_ON] > 0, bus
 
+    def _shifted(self, demand):
+        """Per control, whether it shifts from the gear of the policy's mode at ``demand``
+        (None without a gear state)."""
+        if not self.tabs.n_gears:
+            return None
+        g = self.mode // self.tabs.n_engine_modes
+        return (self.tabs.gear_of != g) & (g > 0) & bool(np.all(np.asarray(demand.wheel_speed_rad_s) > 0))
+
     def __call__(self, t, state, demand):
         k = int(np.clip(np.searchsorted(self.times, t + 1e-9, side="right") - 1, 0, self.times.size - 1))
+        if self.tabs.n_gears and state.get("gear") is not None:  # the gear engaged (the forward model's)
+            n_e, g = self.tabs.n_engine_modes, int(state["gear"])
+            moving = bool(np.all(np.asarray(demand.wheel_speed_rad_s) > 0))
+            self.mode = (min(max(g, 0), self.tabs.n_gears) if moving else 0) * n_e + self.mode % n_e
         fuel, soc_next, feasible, engine_on, bus = self._evaluate(state, demand)
         if self.problem.electric_requested_at(t, float(state["soc"])):  # the electric-mode button (at this SOC)
             feasible = feasible & ~forbidden(engine_on, ~np.asarray(feasible), bus, np.inf, -np.inf)
@@ -547,6 +608,13 @@ def _backward_numba(problem, table, grid, n_on, n_off, free, pen, boundary, star
                             np.full((n + 1, n_m), np.nan), np.full((n + 1, n_m), np.nan))
         bnd.lo[n], bnd.hi[n] = _final_boundary(grid, (lo, hi))
         bnd.cost_lo[n] = bnd.cost_hi[n] = 0.0
+    if table.shift is not None:  # the gear a state (ems.dp.gears)
+        from .gears import backward_gears
+
+        J, ext, bnd, cells, n_g, gear_of, moving = backward_gears(problem, table, grid, n_on, n_off, free, pen,
+                                                                  boundary, start, allowed, banned, reserve)
+        return DPTables(table=table, soc_grid=grid, cost_to_go=J, boundary=bnd, n_on=n_on, start_penalty_g=pen,
+                        cells=int(cells), extended=ext, n_gears=n_g, gear_of=gear_of, moving=moving)
     ext = np.empty((n + 1, n_m, n_x))
     n_blocks = 4 * max(1, numba.get_num_threads())  # a few blocks per thread: the work per SOC point varies
     threads = numba.get_num_threads() > 1 and n_x * table.n_controls * n_m >= PARALLEL_STAGE_CELLS
@@ -562,6 +630,9 @@ def _backward_numba(problem, table, grid, n_on, n_off, free, pen, boundary, star
 
 def _backward_numpy(problem, table, grid, n_on, n_off, free, pen, boundary, start=None) -> DPTables:
     """The same recursion through the generic numpy core (:func:`ems.dp.solve`)."""
+    if table.shift is not None:
+        raise SettingsError(f"backend='numpy' has no gear state: vehicle '{problem.vehicle.name}' chooses its gear, "
+                            "whose shifts cost (models.shift); use backend='numba' or decide_gear=False")
     n, n_u = problem.n_steps, table.n_controls
     step_model = _boundary_model_numpy(problem, table)
     window = problem.final_window
@@ -620,14 +691,26 @@ def _forward(problem, tabs: DPTables):
     lo, hi = problem.final_window
     step_costs = _compiled_lookahead(problem, tabs) if tabs.extended is not None else None
     button = _button(problem, table)
+    if tabs.n_gears:  # the gear a state: each control's rows from the gear before
+        from .gears import shift_allowed
+
+        step_costs, s_allowed = None, shift_allowed(problem, table)
     for k in range(n):
-        if step_costs is not None:
+        if tabs.n_gears:
+            sh = tabs.shifted(k, mode)
+            fuel_k, bus_k, _, on_k = table.rows(k, sh)
+            start_k = tabs.start_power_W[k] if tabs.start_power_W is not None else 0.0
+            st = b.step(soc[k], tabs.start_bus(mode, bus_k, on_k, start_k), table.dt_s[k])
+            ok = np.where(sh, _allowed_at(k, soc[k], *s_allowed), _allowed_at(k, soc[k], *button))
+            feasible = ok & st.feasible
+            cost = tabs.lookahead(k, mode, st.soc_next, fuel_k, feasible, on_k)
+            soc_next = st.soc_next
+        elif step_costs is not None:
             cost, soc_next = step_costs(k, mode, soc[k])
         else:
             start_k = tabs.start_power_W[k] if tabs.start_power_W is not None else 0.0
             st = b.step(soc[k], tabs.start_bus(mode, table.bus_power_W[k], table.engine_on[k], start_k), table.dt_s[k])
-            feasible = (_allowed_at(k, soc[k], *button) & ~st.power_infeasible & ~st.current_infeasible
-                        & ~st.soc_infeasible)
+            feasible = _allowed_at(k, soc[k], *button) & st.feasible
             cost = tabs.lookahead(k, mode, st.soc_next, table.fuel_g[k], feasible, table.engine_on[k])
             soc_next = st.soc_next
         j = int(np.argmin(cost))
@@ -651,8 +734,10 @@ def _forward(problem, tabs: DPTables):
             return None, soc, np.inf, (f"no feasible control at t = {float(problem.demand.steps.time_s[k]):g} s "
                                        f"(SOC {soc[k]:.4f}) that reaches the final SOC window [{lo:.4f}, {hi:.4f}]"
                                        f"{reach}")
-        nxt, started = tabs.next_mode(k, mode, table.engine_on[k])
-        total += float(table.fuel_g[k, j]) + (tabs.start_penalty_g[k] if started[j] else 0.0)
+        on_row = on_k if tabs.n_gears else table.engine_on[k]
+        nxt, started = tabs.next_mode(k, mode, on_row)
+        total += float(fuel_k[j] if tabs.n_gears else table.fuel_g[k, j]) + (tabs.start_penalty_g[k] if started[j]
+                                                                            else 0.0)
         mode = int(nxt[j])
         j_traj[k] = j
         soc[k + 1] = float(soc_next[j])

@@ -101,7 +101,8 @@ class PIDesign:
 
 
 def design_pi(problem, time_constant_s: float = 100.0, damping: float = 0.7, s0: float | None = None,
-              control_points: int = 101, soc_penalty: float = 1.0, battery_power: str = "stored") -> PIDesign:
+              control_points: int = 101, soc_penalty: float = 1.0, battery_power: str = "stored",
+              decide_gear: bool = False) -> PIDesign:
     """Design the A-ECMS PI law for ``problem`` and analyse the loop with python-control.
 
     Plant. With ``s`` the input and the SOC the output, the SOC integrates its rate
@@ -141,7 +142,7 @@ def design_pi(problem, time_constant_s: float = 100.0, damping: float = 0.7, s0:
     if not (np.isfinite(damping) and damping > 0):
         raise ValueError(f"design_pi: damping = {damping} must be > 0")
     model = EcmsModel.of(problem, soc_penalty, battery_power)
-    table = problem.table(control_points)
+    table = problem.table(control_points, gears=decide_gear)
     s0 = nominal_equivalence_factor(problem.vehicle) if s0 is None else float(s0)
     dp, b = plant_gain(problem, table, model, s0)
     if not b > 0:
@@ -205,7 +206,7 @@ class AdaptiveECMS(Strategy):
         Lower the reference by ``R(v)`` (default True).
     equivalence_factor_min, equivalence_factor_max : float
         Range of ``s`` (defaults 0.5, 10).
-    control_points, soc_penalty, battery_power, start_fuel : as :class:`ECMS`.
+    control_points, soc_penalty, battery_power, start_fuel, decide_gear : as :class:`ECMS`.
 
     ``info``: ``equivalence_factor`` (mean over the cycle), ``initial_equivalence_factor``,
     ``final_equivalence_factor``, ``proportional_gain``, ``integral_gain``,
@@ -218,7 +219,7 @@ class AdaptiveECMS(Strategy):
                 "time_constant_s": 100.0, "damping": 0.7, "soc_reference": None, "kinetic_energy_reference": True,
                 "control_points": 101, "soc_penalty": 1.0, "battery_power": "stored", "start_fuel": 0.25,
                 "equivalence_factor_min": 0.5,
-                "equivalence_factor_max": 10.0}
+                "equivalence_factor_max": 10.0, "decide_gear": False}
 
     def _check_settings(self, s):
         _check_common(s)
@@ -236,7 +237,7 @@ class AdaptiveECMS(Strategy):
         """The PI design for ``problem`` with this strategy's settings (:func:`design_pi`)."""
         st = self._settings
         return design_pi(problem, st["time_constant_s"], st["damping"], self._s0(problem), st["control_points"],
-                         st["soc_penalty"], st["battery_power"])
+                         st["soc_penalty"], st["battery_power"], st["decide_gear"])
 
     def _s0(self, problem):
         s0 = self._settings["initial_equivalence_factor"]
@@ -245,7 +246,7 @@ class AdaptiveECMS(Strategy):
     def _policy(self, problem):
         """``(policy factory, table, PI design or None)``."""
         st = self._settings
-        table = problem.table(st["control_points"])
+        table = problem.table(st["control_points"], gears=st["decide_gear"])
         kp, ki, des = st["proportional_gain"], st["integral_gain"], None
         if kp is None or ki is None:
             des = self.design(problem)

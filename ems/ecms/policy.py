@@ -1,10 +1,11 @@
 """The causal ECMS policy and its backward runs over a problem's control table."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from models import shift
 from models.jit import njit, noalloc
 from models.physics.point import O_BUS, O_FLAGS, O_FUEL, O_ON
 from models.physics.tables import interp
@@ -100,11 +101,16 @@ class EcmsPolicy:
         self.compiled = bool(self.grid) and all(v.ndim == 1 for v in self.grid.values())
         self._grid_flat = {k: np.ascontiguousarray(v, dtype=float).ravel() for k, v in self.grid.items()}
         self.hold = restart.Hold(problem)
+        #: per control its gear, where the gear of a manual gearbox is a control (a change
+        #: shifts: :mod:`models.shift`); None otherwise
+        self.gear_of = (np.rint(self._grid_flat["gear"]).astype(int)
+                        if "gear" in self._grid_flat and self.powertrain.gear_ratios.size else None)
         self.reset()
 
     def reset(self) -> None:
         """Clear the integrator, the restart hold and the memory of the last call."""
         self.hold.reset()
+        self.gear = 0  # the gear engaged (0: none, at rest)
         self.integral = 0.0
         self._t = None
         self._e = 0.0
@@ -144,16 +150,25 @@ class EcmsPolicy:
                            start_power_W, from_rest, hold)
         return self.last
 
-    def _evaluate(self, demand):
+    def _evaluate(self, demand, shifted=None):
         """Fuel [g] over the interval, bus power [W], infeasibility mask and engine on of every
-        control of the grid at ``demand`` (compiled row, or ``powertrain.evaluate``)."""
+        control of the grid at ``demand`` (compiled row, or ``powertrain.evaluate``), those
+        that ``shifted`` marks as shifts (:mod:`models.shift`)."""
         dt = float(demand.dt_s)
+        shifts = shifted is not None and bool(np.any(shifted))
         if self.compiled and np.size(demand.wheel_speed_rad_s) == 1 and np.size(demand.wheel_torque_Nm) == 1:
-            rows = self.powertrain.decision_row(float(demand.wheel_speed_rad_s), float(demand.wheel_torque_Nm),
-                                                int(demand.gear), self._grid_flat,
-                                                float(demand.wheel_acceleration_rad_s2))
+            args = (float(demand.wheel_speed_rad_s), float(demand.wheel_torque_Nm))
+            dw = float(demand.wheel_acceleration_rad_s2)
+            rows = self.powertrain.decision_row(*args, int(demand.gear), self._grid_flat, dw)
+            if shifts:
+                rows = np.where(shifted[:, None], shift.decision_rows(self.powertrain, *args, self._grid_flat, dw, dt),
+                                rows)
             return rows[:, O_FUEL] * dt, rows[:, O_BUS], rows[:, O_FLAGS].astype(np.int64), rows[:, O_ON] > 0
         op = self.powertrain.evaluate(demand, self.grid)
+        if shifts:
+            s_op = shift.evaluate(self.powertrain, demand, self.grid)
+            op = replace(op, **{f: np.where(shifted, getattr(s_op, f), getattr(op, f))
+                                for f in ("fuel_rate_g_s", "bus_power_W", "infeasible", "engine_on")})
         n_u = next(iter(self.grid.values())).size
         fuel = np.broadcast_to(op.fuel_rate_g_s, (n_u,)) * dt
         bus = np.broadcast_to(op.bus_power_W, (n_u,))
@@ -162,7 +177,13 @@ class EcmsPolicy:
         return fuel, bus, inf, on
 
     def __call__(self, t, state, demand) -> dict:
-        fuel, bus, inf, on = self._evaluate(demand)
+        moving = bool(np.all(np.asarray(demand.wheel_speed_rad_s) > 0))
+        shifted = None
+        if self.gear_of is not None:  # the gear engaged: the forward model's, or the last chosen
+            if state.get("gear") is not None:
+                self.gear = int(state["gear"])
+            shifted = (self.gear_of != self.gear) & (self.gear > 0) & moving
+        fuel, bus, inf, on = self._evaluate(demand, shifted)
         if self.problem.electric_requested_at(t, float(state["soc"])):  # the electric-mode button
             inf = electric_button(inf, on, bus, self.problem.vehicle.battery, float(state["soc"]))
         dt = float(demand.dt_s)
@@ -177,6 +198,8 @@ class EcmsPolicy:
         j = self.choose(float(t), soc, fuel, bus, inf, dt, float(demand.speed_mps), on, was_on, start, rest,
                         hold).index
         self.hold.record(float(t), bool(on[j]), rest)
+        if self.gear_of is not None:
+            self.gear = int(self.gear_of[j]) if moving else 0
         return {k: float(v[j]) for k, v in self.grid.items()}
 
 
@@ -208,42 +231,71 @@ class BackwardRun:
                               self.soc_reference)))
 
 
+@njit  # (it returns arrays: not noalloc, which has no reference counting)
+def shift_row(k, g_prev, rows, shifts, gear, moving, buf):
+    """The row of step ``k`` from the gear ``g_prev`` engaged before (0: none): each control's
+    entries of ``rows`` (fuel, bus, flags, relaxed flags, engine on), or of ``shifts`` where it
+    shifts into another gear (:attr:`ems.table.ControlTable.shift_inputs`), into ``buf``
+    (returned; ``rows`` at step ``k`` where no control shifts)."""
+    fuel, bus, inf, rel, on = rows
+    if g_prev <= 0 or not moving[k]:
+        return fuel[k], bus[k], inf[k], rel[k], on[k]
+    s_fuel, s_bus, s_inf, s_rel, s_on = shifts
+    b_fuel, b_bus, b_inf, b_rel, b_on = buf
+    for j in range(gear.size):
+        sh = gear[j] != g_prev
+        b_fuel[j] = s_fuel[k, j] if sh else fuel[k, j]
+        b_bus[j] = s_bus[k, j] if sh else bus[k, j]
+        b_inf[j] = s_inf[k, j] if sh else inf[k, j]
+        b_rel[j] = s_rel[k, j] if sh else rel[k, j]
+        b_on[j] = s_on[k, j] if sh else on[k, j]
+    return b_fuel, b_bus, b_inf, b_rel, b_on
+
+
 @njit
 def _run_constant(fuel, bus, infeasible, relaxed, reserve, engine_on, dt, start_W, soc0, s, lhv, target, half_window,
-                  k_p, start_g, battery, stored, rpar, from_rest, dist):
+                  k_p, start_g, battery, stored, rpar, from_rest, dist, shifts, gear, moving):
     """:func:`run_table` at constant factors ``s`` (one lane each), compiled: per lane and
     step, :func:`~ems.ecms.decision.decide_lane` with ``w = s p(SOC) dt / LHV`` on the row of
     ``infeasible``, or of ``relaxed`` (the electric-mode button's bans lifted) where the SOC
     is below the button's ``reserve``; a start from rest (``from_rest``) held back where the
     restart restriction (``rpar``, :func:`ems.restart.held`; ``dist`` the distance [km] at
-    each step) holds it."""
+    each step) holds it; a control that shifts from the gear engaged before on its rows of
+    ``shifts`` (:func:`shift_row`)."""
     n, n_l = fuel.shape[0], s.size
     idx = np.empty((n, n_l), np.int64)
     soc = np.empty((n + 1, n_l))
     eq, pen = np.empty((n, n_l)), np.empty((n, n_l))
     ok = np.empty((n, n_l), np.bool_)
+    rows = (fuel, bus, infeasible, relaxed, engine_on)
+    n_u = fuel.shape[1]
+    buf = (np.empty(n_u), np.empty(n_u), np.empty(n_u, np.int64), np.empty(n_u, np.int64), np.empty(n_u, np.bool_))
     for lane in range(n_l):
         x = soc0
         soc[0, lane] = x
         was_on = False  # the engine is off before the cycle
+        g_prev = 0
         rst = np.array([np.inf, 0.0])
         for k in range(n):
             p = penalty(x, target, half_window, k_p)
             w = s[lane] * p * (dt[k] / lhv)
-            row = infeasible[k] if x >= reserve else relaxed[k]
+            f_k, b_k, i_k, r_k, o_k = shift_row(k, g_prev, rows, shifts, gear, moving, buf)
+            row = i_k if x >= reserve else r_k
             hold = from_rest[k] and held(rpar, rst[0], rst[1], dist[k], x)
-            j, feasible, c, _, x = decide_lane(fuel[k], bus[k], row, engine_on[k], x, was_on, start_g[k],
+            j, feasible, c, _, x = decide_lane(f_k, b_k, row, o_k, x, was_on, start_g[k],
                                                start_W[k], w, dt[k], battery, half_window, stored, hold)
             idx[k, lane], ok[k, lane], eq[k, lane], pen[k, lane] = j, feasible, c, p
             soc[k + 1, lane] = x
-            advance(rst, engine_on[k, j], was_on, from_rest[k], dt[k])
-            was_on = engine_on[k, j]
+            advance(rst, o_k[j], was_on, from_rest[k], dt[k])
+            was_on = o_k[j]
+            g_prev = gear[j] if moving[k] else 0
     return idx, soc, eq, pen, ok
 
 
 @njit
 def _run_pi(fuel, bus, infeasible, relaxed, reserve, engine_on, dt, start_W, t, v, soc0, s0, kp, ki, s_min, s_max, kind,
-            soc_ref, xs, ys, lhv, target, half_window, k_p, start_g, battery, stored, rpar, from_rest, dist):
+            soc_ref, xs, ys, lhv, target, half_window, k_p, start_g, battery, stored, rpar, from_rest, dist, shifts,
+            gear, moving):
     """:func:`run_table` with the PI law (one lane), compiled: per step the reference
     (:func:`soc_reference`), the factor (:func:`pi_factor`) and the decision (on the rows
     of ``infeasible`` or ``relaxed`` and the restart hold as :func:`_run_constant`)."""
@@ -257,6 +309,10 @@ def _run_pi(fuel, bus, infeasible, relaxed, reserve, engine_on, dt, start_W, t, 
     was_on = False  # the engine is off before the cycle
     integral, has_prev, t_prev, e_prev, sat = 0.0, False, 0.0, 0.0, 0
     rst = np.array([np.inf, 0.0])
+    rows = (fuel, bus, infeasible, relaxed, engine_on)
+    n_u = fuel.shape[1]
+    buf = (np.empty(n_u), np.empty(n_u), np.empty(n_u, np.int64), np.empty(n_u, np.int64), np.empty(n_u, np.bool_))
+    g_prev = 0
     for k in range(n):
         r = soc_reference(kind, soc_ref, v[k], t[k], xs, ys)
         e = r - x
@@ -264,14 +320,16 @@ def _run_pi(fuel, bus, infeasible, relaxed, reserve, engine_on, dt, start_W, t, 
         has_prev, t_prev, e_prev = True, t[k], e
         p = penalty(x, target, half_window, k_p)
         w = s * p * (dt[k] / lhv)
-        row = infeasible[k] if x >= reserve else relaxed[k]
+        f_k, b_k, i_k, r_k, o_k = shift_row(k, g_prev, rows, shifts, gear, moving, buf)
+        row = i_k if x >= reserve else r_k
         hold = from_rest[k] and held(rpar, rst[0], rst[1], dist[k], x)
-        j, feasible, c, _, x = decide_lane(fuel[k], bus[k], row, engine_on[k], x, was_on, start_g[k],
+        j, feasible, c, _, x = decide_lane(f_k, b_k, row, o_k, x, was_on, start_g[k],
                                            start_W[k], w, dt[k], battery, half_window, stored, hold)
         idx[k], ok[k], eq[k], pen[k], s_out[k], ref[k] = j, feasible, c, p, s, r
         soc[k + 1] = x
-        advance(rst, engine_on[k, j], was_on, from_rest[k], dt[k])
-        was_on = engine_on[k, j]
+        advance(rst, o_k[j], was_on, from_rest[k], dt[k])
+        was_on = o_k[j]
+        g_prev = gear[j] if moving[k] else 0
     return idx, soc, s_out, eq, pen, ok, ref
 
 
@@ -290,12 +348,14 @@ def run_table(problem, table, policy: EcmsPolicy) -> BackwardRun:
     dt = np.array(table.dt_s, dtype=float)
     fuel, bus, inf, engine_on = table.kernel_inputs  # repeated columns skipped like infeasible ones
     relaxed, _, reserve = bans(problem, inf)
+    s_fuel, s_bus, s_inf, s_on, gear, moving = table.shift_inputs  # a chosen gear's shifts
+    shifts = (s_fuel, s_bus, s_inf, bans(problem, s_inf)[0], s_on)
     start_W = np.array(problem.start_power_W, dtype=float)
     m = policy.model
     start_g = np.where(problem.starts_from_rest, m.start_fuel_g, 0.0)  # per step: only a start from rest
     common = (m.lhv_J_per_g, m.soc_target, m.soc_half_window, m.soc_penalty, start_g, m.battery.record, m.stored,
               restart.parameters(problem), np.ascontiguousarray(problem.starts_from_rest, dtype=np.bool_),
-              restart.distance_km(problem))
+              restart.distance_km(problem), shifts, gear, moving)
     if policy.constant:
         s_lanes = np.array(np.atleast_1d(policy.last_s), dtype=float)
         out = _run_constant(fuel, bus, inf, relaxed, reserve, engine_on, dt, start_W, float(problem.soc_init), s_lanes,

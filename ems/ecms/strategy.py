@@ -27,6 +27,7 @@ def _check_common(s: dict) -> None:
     check_setting(s, "initial_equivalence_factor", low=1e-3, high=1e3)
     check_setting(s, "equivalence_factor_min", low=1e-3, high=1e3)
     check_setting(s, "equivalence_factor_max", low=1e-3, high=1e3)
+    check_setting(s, "decide_gear", choices=(True, False))
     if not s["equivalence_factor_min"] < s["equivalence_factor_max"]:
         raise SettingsError(f"setting equivalence_factor_min = {s['equivalence_factor_min']!r} must be below "
                             f"equivalence_factor_max = {s['equivalence_factor_max']!r}")
@@ -86,6 +87,13 @@ class ECMS(Strategy):
     tracking_time_constant_s : float or None
         Time constant [s] of the causal controller's correction of ``s`` towards the planned
         SOC trajectory (default 25; None: constant ``s``; :meth:`controller`).
+    decide_gear : bool
+        A manual gearbox (the Insight): False (default), in the shift rule's gears, as a
+        driver shifts; True, ECMS chooses the gear too, a change costing its shift
+        (:mod:`models.shift`) from the gear engaged before. Causal and one step at a time,
+        it then keeps a gear as the demand rises until no shift out of it can make up the
+        open clutch's traction (the Insight meets such a step on the UDDS, HWFET, FTP-75 and
+        WLTC 3b); dynamic programming, which plans the gear, does not.
 
     ``info``: ``equivalence_factor``, ``tuning_iterations`` (search rounds; each is one
     backward pass carrying :data:`TUNE_LANES` values of ``s``), ``tuning_runs`` (values of
@@ -99,7 +107,7 @@ class ECMS(Strategy):
     defaults = {"equivalence_factor": None, "control_points": 101, "soc_penalty": 1.0, "battery_power": "stored",
                 "start_fuel": 0.25, "tune_tolerance": 0.005, "initial_equivalence_factor": None,
                 "equivalence_factor_min": 0.5, "equivalence_factor_max": 10.0, "tune_max_runs": 200,
-                "tracking_time_constant_s": 25.0}
+                "tracking_time_constant_s": 25.0, "decide_gear": False}
 
     def _check_settings(self, s):
         _check_common(s)
@@ -114,7 +122,7 @@ class ECMS(Strategy):
     def _tuned(self, problem):
         """``(s, Tuning or None, table, model)``: ``s`` given or tuned."""
         st = self._settings
-        table = problem.table(st["control_points"])
+        table = problem.table(st["control_points"], gears=st["decide_gear"])
         model = _model(problem, st)
         if st["equivalence_factor"] is not None:
             return float(st["equivalence_factor"]), None, table, model
@@ -173,14 +181,14 @@ class ECMS(Strategy):
         if tau is None:
             return functools.partial(EcmsPolicy, problem, model, table.controls, s)
         return functools.partial(_tracking, problem, model, st["control_points"], s, tau, run.soc,
-                                 st["equivalence_factor_min"], st["equivalence_factor_max"])
+                                 st["equivalence_factor_min"], st["equivalence_factor_max"], st["decide_gear"])
 
 
-def _tracking(problem, model, control_points, s, tau, soc_plan, s_min, s_max) -> EcmsPolicy:
+def _tracking(problem, model, control_points, s, tau, soc_plan, s_min, s_max, gears=False) -> EcmsPolicy:
     """The ECMS policy at factor ``s`` with the proportional correction towards the planned
     SOC ``soc_plan`` (per sample) of time constant ``tau`` [s], ``K_p = 1 / (b tau)``
     (:meth:`ECMS.controller`; constant ``s`` where the plant gain ``b`` is not positive)."""
-    table = problem.table(control_points)
+    table = problem.table(control_points, gears=gears)
     b = plant_gain(problem, table, model, s)[1]
     if not b > 0:
         return EcmsPolicy(problem, model, table.controls, s)

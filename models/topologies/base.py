@@ -585,11 +585,13 @@ class Powertrain(abc.ABC):
         kernels.row(self.record, float(w_wheel), float(t_wheel), float(dw_wheel), int(gear), powers, out)
         return out
 
-    def decision_row(self, w_wheel: float, t_wheel: float, gear: int, grid: dict, dw_wheel: float = 0.0) -> np.ndarray:
+    def decision_row(self, w_wheel: float, t_wheel: float, gear: int, grid: dict, dw_wheel: float = 0.0,
+                     parents=None) -> np.ndarray:
         """Every column of a decision grid (flat arrays of equal length, the friction-brake
         share included: :class:`ems.table.ControlTable`'s controls) at one step, the wheels
         accelerating at ``dw_wheel`` [rad/s^2], compiled: kernel rows ``n_columns x N_OUT``,
-        what :meth:`evaluate` gives (the causal policies' step)."""
+        what :meth:`evaluate` gives (the causal policies' step). ``parents``: the grid's
+        :meth:`brake_parents` where the caller has them."""
         controls = dict(grid)
         share = controls.pop(BRAKE_SHARE, None)
         n = next(iter(controls.values())).size if controls else 1
@@ -602,23 +604,27 @@ class Powertrain(abc.ABC):
         index, tabs = self._decision_tables(a)
         out = np.empty((n, N_OUT))
         kernels.decision_row(self.record, int(mode), float(w_wheel), float(t_wheel), float(dw_wheel), a, b, g, share,
-                             self.brake_parents(grid), index, *tabs, out)
+                             self.brake_parents(grid) if parents is None else parents, index, *tabs, out)
         return out
 
     def _decision_tables(self, a):
         """Per column, the row of its control ``a`` (flat) in the candidate tables of ``a``'s
         distinct values (:func:`models.physics.evaluate.prepare_rows`), kept for the last
         control values (a policy's fixed decision grid)."""
-        cached = getattr(self, "_decision_tabs", None)
-        if cached is None or not np.array_equal(cached[0], a):
+        kept = self.__dict__.setdefault("_decision_tabs", {})  # (a policy's grid and its shifts' grids)
+        key = a.tobytes()
+        cached = kept.get(key)
+        if cached is None:
             values, index = np.unique(a, return_inverse=True)
             width = kernels.table_width(self.record)
             tabs = (np.zeros((values.size, width)), np.zeros((values.size, width), np.int64),
                     np.zeros((values.size, width), np.bool_))
             kernels.prepare_rows(self.record, values, *tabs)
-            cached = (a.copy(), np.ascontiguousarray(index, dtype=np.int64), tabs)
-            self._decision_tabs = cached
-        return cached[1], cached[2]
+            cached = (np.ascontiguousarray(index, dtype=np.int64), tabs)
+            if len(kept) >= 8:
+                kept.pop(next(iter(kept)))
+            kept[key] = cached
+        return cached
 
     def brake_parents(self, grid: dict) -> np.ndarray:
         """Per column of a decision grid, its column at brake share 0 (:func:`parent_columns`;

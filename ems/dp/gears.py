@@ -1,0 +1,167 @@
+"""The gear as a state of the HEV dynamic programming, for a manual gearbox whose gear DP chooses.
+
+A gear change costs what opening the clutch costs (:mod:`models.shift`: the regeneration of a
+braking lost to the friction brakes while the clutch is open, a driving interval's wheel
+work delivered in the rest of it by an engine whose power rises again with its lag), so
+the cost of a control depends on the gear engaged before: the state is (SOC, gear, engine
+mode), the gear 0 at rest (the clutch open: the next gear engages without a shift) or
+1..n. A control in gear ``g'`` leads to the gear state ``g'`` where the wheels turn, else to 0;
+from gear ``g`` it costs its rows of the control table (:class:`ems.table.ControlTable`)
+where ``g' == g`` or ``g == 0``, its shift rows (:attr:`ems.table.ControlTable.shift`) otherwise.
+
+The recursion separates by the gear led to: per step and target gear ``g'``,
+
+    A_g'(SOC, e) = min over the controls in g' of [cost + J_{k+1}(SOC', g', e')]   (rows)
+    B_g'(SOC, e) = the same on the shift rows,
+
+each one stage of the engine-mode kernel (:func:`ems.dp.kernels.stage`) on that gear's
+controls, and ``J_k(SOC, g, e) = min(A_g, min over g' != g of B_g')`` (``min over g' of A_g'``
+from gear 0): about twice the work of the problem without the gear state, not ``n`` times.
+The boundary lines (:func:`ems.dp.kernels.boundary_lines`) are found the same way, per target
+gear on its rows, and the line of ``(g, e)`` is the outermost of the lines it may take.
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from . import core
+
+
+def gear_columns(table) -> np.ndarray:
+    """Per control of ``table``, its gear (a whole number)."""
+    return np.rint(np.asarray(table.controls["gear"], dtype=float)).astype(int)
+
+
+def shift_allowed(problem, table):
+    """``(allowed, banned, reserve)`` of the shift rows (:func:`ems.dp.hev._button` on them):
+    those the powertrain allows (the electric-mode button's bans aside), those the button bans,
+    the SOC from which it holds."""
+    from ..electric import bans
+
+    relaxed, banned, reserve = bans(problem, table.shift["infeasible"])
+    return relaxed == 0, banned, reserve
+
+
+def backward_gears(problem, table, grid, n_on, n_off, free, pen, boundary, start, allowed, banned, reserve):
+    """The backward recursion with the gear state (module docstring): ``(J, ext, bnd, cells,
+    n_gears, gear_of, moving)``, ``J`` and ``ext`` ``(n + 1, (n_gears + 1) n_e, n_x)`` (mode
+    ``g n_e + e``), ``bnd`` the boundary lines per mode (or None)."""
+    from .kernels import BIG, BIG_LIMIT, PARALLEL_STAGE_CELLS, band, boundary_lines, stage, stage_serial
+
+    b = problem.vehicle.battery
+    n, n_x = problem.n_steps, grid.size
+    n_e = n_on + n_off if n_on else 1
+    gear_of = gear_columns(table)
+    n_g = int(gear_of.max())
+    n_m = (n_g + 1) * n_e
+    moving = np.asarray(problem.demand.steps.wheel_speed_rad_s, dtype=float) > 0
+    s_allowed, s_banned, _ = shift_allowed(problem, table)
+    rows = {False: (table.bus_power_W, table.fuel_g, table.engine_on, np.asarray(allowed & table.distinct),
+                    np.asarray(banned)),
+            True: (table.shift["bus_power_W"], table.shift["fuel_g"], table.shift["engine_on"],
+                   np.asarray(s_allowed & table.distinct), np.asarray(s_banned))}
+    ocv = np.asarray(b.ocv(grid), float)
+    rd = np.asarray(b.resistance(grid, True), float)
+    rc = np.asarray(b.resistance(grid, False), float)
+    lo, hi = problem.final_window
+    J = np.full((n + 1, n_m, n_x), np.inf)
+    tol = 1e-12 * (1 + np.abs(grid))
+    J[n] = np.where((grid >= lo - tol) & (grid <= hi + tol), 0.0, np.inf)
+    lines = boundary == "line"
+    L = [np.full((n + 1, n_m), -np.inf), np.full((n + 1, n_m), np.inf), np.full((n + 1, n_m), np.nan),
+         np.full((n + 1, n_m), np.nan)]
+    if lines:
+        L[0][n], L[1][n] = _final_lines(grid, (lo, hi))
+        L[2][n] = L[3][n] = 0.0
+    ext = np.empty((n + 1, n_m, n_x))
+    n_blocks = 4 * max(1, numba.get_num_threads())
+    threads = numba.get_num_threads() > 1 and n_x * table.n_controls * n_e >= PARALLEL_STAGE_CELLS
+    run = stage if threads else stage_serial
+    x0, inv_dx = float(grid[0]), float((n_x - 1) / (grid[-1] - grid[0]))
+    dt = np.asarray(table.dt_s, dtype=float)
+    start = np.zeros(n) if start is None else np.asarray(start, dtype=float)
+    out = np.empty((n_e, n_x))
+    tmp = [np.empty((2, n_e)) for _ in range(4)]
+    cells = 0
+    for k in range(n - 1, -1, -1):
+        for m in range(n_m):
+            if lines:
+                core.extend_into(grid, J[k + 1, m], L[0][k + 1, m], L[2][k + 1, m], L[1][k + 1, m], L[3][k + 1, m],
+                                 ext[k + 1, m])
+            else:
+                ext[k + 1, m] = J[k + 1, m]
+        ext[k + 1][~np.isfinite(ext[k + 1])] = BIG
+        # the candidates: (target gear, shift rows?) -> (J part, lines part)
+        cand = {}
+        targets = range(1, n_g + 1) if moving[k] else (0,)
+        for g2 in targets:
+            in_g = (gear_of == g2) if moving[k] else np.ones(gear_of.size, bool)
+            blk = slice(g2 * n_e, (g2 + 1) * n_e)
+            for shifted in ((False, True) if moving[k] else (False,)):
+                power, fuel, on, ok, ban = rows[shifted]
+                feas = np.ascontiguousarray(ok[k] & in_g)
+                if not feas.any():
+                    continue
+                if lines:
+                    for i in range(4):
+                        tmp[i][1] = L[i][k + 1, blk]
+                    boundary_lines(0, grid, *tmp, J[k + 1, blk], np.ascontiguousarray(power[k], dtype=float),
+                                   np.ascontiguousarray(fuel[k], dtype=float), feas,
+                                   np.ascontiguousarray(on[k]), max(n_on, 1), n_off, bool(free[k]), float(pen[k]),
+                                   float(start[k]), b.record, float(dt[k]))
+                    part_lines = [t[0].copy() for t in tmp]
+                    i_first, i_last = band(grid, part_lines[0], part_lines[1])
+                    l1, h1 = np.maximum(L[0][k + 1, blk], -1e300), np.minimum(L[1][k + 1, blk], 1e300)
+                else:
+                    part_lines = None
+                    i_first, i_last = 0, n_x - 1
+                    l1, h1 = np.full(n_e, -1e300), np.full(n_e, 1e300)
+                cells += run(out, ext[k + 1, blk], grid, ocv, rd, rc, np.ascontiguousarray(power[k], dtype=float),
+                             np.ascontiguousarray(fuel[k], dtype=float), feas, np.ascontiguousarray(on[k]),
+                             np.ascontiguousarray(ban[k] & feas), reserve, float(dt[k]), b.record, l1, h1, x0,
+                             inv_dx, max(n_on, 1), n_off, bool(free[k]), float(pen[k]), float(start[k]), i_first,
+                             i_last, n_blocks)
+                cand[(g2, shifted)] = (np.where(out >= BIG_LIMIT, np.inf, out), part_lines)
+        for g in range(n_g + 1):  # the gear before: which candidates it may take
+            if not moving[k]:
+                mine = [c for key, c in cand.items()]
+            elif g == 0:
+                mine = [c for (g2, sh), c in cand.items() if not sh]
+            else:
+                mine = [c for (g2, sh), c in cand.items() if (g2 == g) != sh]
+            blk = slice(g * n_e, (g + 1) * n_e)
+            if not mine:
+                continue  # (J stays inf, the lines unreachable)
+            J[k, blk] = np.min([c[0] for c in mine], axis=0)
+            if lines:
+                _outermost(L, k, blk, [c[1] for c in mine])
+    bnd = core.Boundary(*L) if lines else None
+    return J, ext, bnd, cells, n_g, gear_of, moving
+
+
+def _final_lines(grid, window):
+    lo, hi = window
+    return (lo if lo > grid[0] + 1e-15 else -np.inf), (hi if hi < grid[-1] - 1e-15 else np.inf)
+
+
+def _outermost(L, k, blk, parts):
+    """The lines of the modes ``blk`` at sample ``k``: per engine mode, the lowest lower line
+    (the highest upper line) of ``parts`` (each ``[lo, hi, cost_lo, cost_hi]`` per engine
+    mode), with its cost; NaN (unreachable) where every part's is."""
+    lo = np.array([p[0] for p in parts])
+    hi = np.array([p[1] for p in parts])
+    c_lo = np.array([p[2] for p in parts])
+    c_hi = np.array([p[3] for p in parts])
+    for e in range(lo.shape[1]):
+        for line, cost, side, pick in ((lo, c_lo, 0, np.argmin), (hi, c_hi, 1, np.argmax)):
+            x = line[:, e]
+            ok = ~np.isnan(x)
+            if not ok.any():
+                L[side][k, blk.start + e] = np.nan
+                continue
+            best = x[ok][pick(x[ok])]
+            at = ok & (x == best)
+            L[side][k, blk.start + e] = best
+            c = cost[at, e]
+            L[side + 2][k, blk.start + e] = np.nanmin(c) if np.any(~np.isnan(c)) else np.nan

@@ -1,0 +1,167 @@
+"""A manual gear change in a backward-model interval: what opening the clutch costs.
+
+The forward model shifts a manual gearbox through its clutch (:class:`models.ForwardSettings`:
+``shift_time_s``, ``engine_time_constant_s``, whose defaults are the constants here). The
+backward model books the same shift in an interval that starts with a change between two
+engaged gears (where the strategy chooses the gear: dynamic programming and ECMS on the
+Insight):
+
+* for ``t_s = min(SHIFT_TIME_S, dt)`` the clutch is open: the throttle is lifted (the engine
+  unfuelled), neither the engine nor the machine on its shaft reaches the wheels, a braking is
+  on the friction brakes alone (the regeneration of that time is lost), and a driving car
+  coasts; the engine keeps turning (synchronised to the gear being engaged), its drag
+  carried by the machine on its shaft where the engine is not declutched (the Insight's
+  IMA motor; without it the engine's kinetic energy would pay the drag and the clutch
+  would restore it);
+* for the rest, ``t_c = dt - t_s``, the gear is engaged: a driving interval's wheel work is
+  delivered in ``t_c`` (wheel torque and the geared parts' acceleration ``dt / t_c`` times
+  the interval's), a braking as asked; the engine's power rises again from zero with the time
+  constant ``tau = ENGINE_TIME_CONSTANT_S``, on average ``phi = 1 - (tau / t_c)(1 - e^(-t_c / tau))``
+  of its command over ``t_c`` (the engine load or power control times ``phi``; the machine
+  makes up the rest within its limits, or the shift is infeasible there).
+
+The interval's rates (fuel and every power of :data:`RATES`) are the time-weighted means of
+the two parts, so the energy books close as each part's do; the speeds, torques, gear and
+engine state reported are the engaged part's, its infeasibility flags those of both parts.
+
+The shift time is judged (a driver's manual shift interrupts the traction for about 0.3-1 s;
+the thesis gives none); the engine's time constant is the forward model's power lag.
+"""
+from __future__ import annotations
+
+from dataclasses import fields, replace
+
+import numpy as np
+
+from .physics.point import POINT_FIELDS
+from .topologies.base import BRAKE_SHARE
+
+#: clutch-open time of a manual gear change [s] (judged, see the module docstring)
+SHIFT_TIME_S = 0.4
+#: the engine's power response, a first-order lag [s] (the forward model's)
+ENGINE_TIME_CONSTANT_S = 0.2
+#: the fields that are rates (fuel [g/s], powers [W]): time-weighted over a shift's two parts
+RATES = ("fuel_rate_g_s", "motor_electric_power_W", "generator_electric_power_W", "bus_power_W",
+         "wheel_power_W", "friction_brake_power_W", "engine_loss_W", "motor_loss_W", "generator_loss_W",
+         "transmission_loss_W", "clutch_loss_W", "aux_power_W", "fuel_power_W", "driveline_kinetic_W")
+#: the kernel row's columns of :data:`RATES` (:mod:`models.physics.point`)
+RATE_COLUMNS = np.array([POINT_FIELDS.index(f) for f in RATES])
+_FLAGS = POINT_FIELDS.index("infeasible")
+#: the power controls the engine's lag scales (the first a topology has)
+POWER_CONTROLS = ("engine_load", "engine_power_W")
+
+
+def open_fraction(dt_s, shift_time_s: float = SHIFT_TIME_S):
+    """``t_s / dt`` [-]: the share of an interval of length ``dt_s`` [s] with the clutch open."""
+    return np.minimum(shift_time_s, np.asarray(dt_s, dtype=float)) / np.asarray(dt_s, dtype=float)
+
+
+def lag_factor(t_closed_s, tau_s: float = ENGINE_TIME_CONSTANT_S):
+    """``phi`` [-]: the mean of ``1 - exp(-t / tau)`` over ``0 <= t <= t_closed_s`` (1 without a
+    lag, 0 with no engaged time)."""
+    t = np.asarray(t_closed_s, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        phi = 1.0 - (tau_s / t) * (1.0 - np.exp(-t / tau_s)) if tau_s > 0 else np.ones(t.shape)
+    return np.where(t > 0, phi, 0.0)
+
+
+def factors(dt_s, wheel_torque_Nm, shift_time_s: float = SHIFT_TIME_S, tau_s: float = ENGINE_TIME_CONSTANT_S):
+    """``(f, squeeze, phi)`` of a shift interval: the open share (:func:`open_fraction`), the
+    engaged part's factor on the wheel torque and the geared parts' acceleration (``1 / (1 -
+    f)`` driving, 1 braking) and on the engine's power control (:func:`lag_factor`)."""
+    f = open_fraction(dt_s, shift_time_s)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        squeeze = np.where(np.asarray(wheel_torque_Nm, dtype=float) > 0, 1.0 / (1.0 - f), 1.0)
+    return f, squeeze, lag_factor(np.asarray(dt_s, dtype=float) * (1.0 - f), tau_s)
+
+
+def decision_rows(pt, w_wheel: float, t_wheel: float, grid: dict, dw_wheel: float, dt_s: float) -> np.ndarray:
+    """:meth:`Powertrain.decision_row` of the controls ``grid`` (the gear among them) in an
+    interval of ``dt_s`` [s] that starts with a shift into each control's gear (module
+    docstring): the kernel rows of the engaged and the open parts, mixed (:func:`mix_rows`)."""
+    f, squeeze, phi = (float(x) for x in factors(dt_s, t_wheel))
+    drive = t_wheel > 0
+    engaged = pt.decision_row(w_wheel, t_wheel * squeeze, 0, engaged_controls(grid, phi), dw_wheel * squeeze,
+                              pt.brake_parents(grid))  # (the grid's structure, its power scaled)
+    n = np.size(grid["gear"])
+    coast = pt.decision_row(w_wheel, min(t_wheel, 0.0), 0, open_controls(grid), 0.0 if drive else dw_wheel,
+                            np.arange(n, dtype=np.int64))  # (every column at share 1: its own parent)
+    return mix_rows(engaged, coast, f)
+
+
+def engaged_controls(controls: dict, phi) -> dict:
+    """The engaged part's controls: the engine's power control times ``phi`` (its lag)."""
+    out = dict(controls)
+    power = next((c for c in POWER_CONTROLS if c in controls), None)
+    if power is not None:
+        out[power] = np.asarray(controls[power], dtype=float) * phi
+    return out
+
+
+def open_controls(controls: dict) -> dict:
+    """The open part's controls: the throttle lifted (the power control 0), every braking on
+    the friction brakes (share 1), the gear the one being engaged (the engine turns with it:
+    the machine on its shaft holds its speed against its drag, where it is not declutched)."""
+    out = {**controls, BRAKE_SHARE: np.ones(np.shape(controls["gear"]))}
+    power = next((c for c in POWER_CONTROLS if c in controls), None)
+    if power is not None:
+        out[power] = np.zeros(np.shape(controls[power]))
+    return out
+
+
+def parts(steps, controls: dict, shift_time_s: float = SHIFT_TIME_S, tau_s: float = ENGINE_TIME_CONSTANT_S):
+    """``(engaged demand, engaged controls, open demand, open controls, f)`` of intervals
+    ``steps`` (:class:`models.topologies.StepDemand`) with a gear change at their start, at
+    ``controls`` (broadcast against ``steps``; the gear given as a control), ``f`` the open
+    share (:func:`open_fraction`); module docstring."""
+    f, squeeze, phi = factors(steps.dt_s, steps.wheel_torque_Nm, shift_time_s, tau_s)
+    drive = np.asarray(steps.wheel_torque_Nm, dtype=float) > 0
+    coast = replace(steps, wheel_torque_Nm=np.minimum(np.asarray(steps.wheel_torque_Nm, dtype=float), 0.0),
+                    wheel_acceleration_rad_s2=np.where(drive, 0.0, steps.wheel_acceleration_rad_s2))
+    return steps.scaled(squeeze), engaged_controls(controls, phi), coast, open_controls(controls), f
+
+
+def evaluate(pt, steps, controls: dict, shift_time_s: float = SHIFT_TIME_S,
+             tau_s: float = ENGINE_TIME_CONSTANT_S):
+    """The :class:`models.Operation` of intervals ``steps`` that start with a shift into the
+    gear of ``controls`` on powertrain ``pt`` (module docstring): :meth:`Powertrain.evaluate`
+    of each part, time-weighted (:func:`mix`)."""
+    engaged, closed, coast, opened, f = parts(steps, controls, shift_time_s, tau_s)
+    return mix(pt.evaluate(engaged, closed), pt.evaluate(coast, opened), f)
+
+
+def mix(engaged, opened, f):
+    """The shift interval's :class:`models.Operation` from its engaged and open parts
+    (broadcast), ``f`` the open share: :data:`RATES` time-weighted, the flags of both, the
+    rest the engaged part's."""
+    values = {}
+    f = np.asarray(f, dtype=float)
+    shape = np.broadcast_shapes(np.shape(engaged.fuel_rate_g_s), np.shape(opened.fuel_rate_g_s), f.shape)
+    for fl in fields(engaged):
+        a = getattr(engaged, fl.name)
+        if a is None:
+            values[fl.name] = None
+        elif fl.name in RATES:
+            values[fl.name] = (1.0 - f) * np.asarray(a, float) + f * np.asarray(getattr(opened, fl.name), float)
+        elif fl.name == "infeasible":
+            values[fl.name] = np.asarray(a) | np.asarray(opened.infeasible)
+        else:
+            values[fl.name] = np.broadcast_to(a, shape)
+    return type(engaged)(**values)
+
+
+def mix_rows(engaged: np.ndarray, opened: np.ndarray, f: float) -> np.ndarray:
+    """:func:`mix` on kernel rows (``(..., N_OUT)``, :mod:`models.physics.point`)."""
+    out = np.array(np.broadcast_to(engaged, np.broadcast_shapes(engaged.shape, opened.shape)), dtype=float)
+    out[..., RATE_COLUMNS] = (1.0 - f) * out[..., RATE_COLUMNS] + f * opened[..., RATE_COLUMNS]
+    out[..., _FLAGS] = (engaged[..., _FLAGS].astype(np.int64) | opened[..., _FLAGS].astype(np.int64)).astype(float)
+    return out
+
+
+def shifts(gear) -> np.ndarray:
+    """Per interval, whether it starts with a gear change: the engaged gear (``gear``, 0 where
+    the clutch is open, at rest) differs from the previous interval's, both engaged."""
+    g = np.asarray(gear)
+    out = np.zeros(g.shape, dtype=bool)
+    out[1:] = (g[1:] > 0) & (g[:-1] > 0) & (g[1:] != g[:-1])
+    return out

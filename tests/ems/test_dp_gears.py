@@ -1,0 +1,83 @@
+"""The gear as a state of dynamic programming for a manual gearbox (ems.dp.gears): a change costs
+its shift (models.shift) from the gear engaged before (issue 13, items 1 and 8)."""
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+import cycles
+import ems
+from ems.errors import SettingsError
+
+
+def short_problem():
+    """The Insight over 3 s in motion (accelerating, then braking), a wide final window."""
+    cyc = cycles.Cycle("short", np.arange(5.0), [8.0, 9.5, 10.5, 9.0, 9.0])
+    return ems.Problem(vehicle="insight", cycle=cyc, soc_init=0.6, soc_window=(0.59, 0.61))
+
+
+def brute_force(problem, table, with_shifts=True):
+    """The least fuel over every control sequence (no engine state: no start costs), the
+    battery stepped exactly, each control on its shift rows where its gear differs from the
+    one before (at the first interval none is engaged before): ``(fuel [g], sequence)``."""
+    b = problem.vehicle.battery
+    n, n_u = table.fuel_g.shape
+    gear = np.rint(table.controls["gear"]).astype(int)
+    seqs = np.array(list(itertools.product(range(n_u), repeat=n)))
+    soc = np.full(len(seqs), problem.soc_init)
+    fuel = np.zeros(len(seqs))
+    ok = np.ones(len(seqs), bool)
+    for k in range(n):
+        j = seqs[:, k]
+        sh = (gear[j] != gear[seqs[:, k - 1]]) if (k > 0 and with_shifts) else np.zeros(len(seqs), bool)
+        src = table.shift if with_shifts else None
+        bus = np.where(sh, src["bus_power_W"][k, j], table.bus_power_W[k, j]) if src else table.bus_power_W[k, j]
+        f = np.where(sh, src["fuel_g"][k, j], table.fuel_g[k, j]) if src else table.fuel_g[k, j]
+        inf = np.where(sh, src["infeasible"][k, j], table.infeasible[k, j]) if src else table.infeasible[k, j]
+        st = b.step(soc, bus, table.dt_s[k])
+        ok &= (inf == 0) & st.feasible
+        soc = np.where(ok, st.soc_next, soc)
+        fuel += f
+    lo, hi = problem.final_window
+    ok &= (soc >= lo) & (soc <= hi)
+    i = int(np.argmin(np.where(ok, fuel, np.inf)))
+    return float(fuel[i]), seqs[i]
+
+
+def test_dp_with_the_gear_state_is_the_brute_force_optimum():
+    """Over 3 intervals and 30 controls (3 loads x 5 gears x 2 brake shares: 27,000
+    sequences), DP's plan costs what the least-fuel sequence costs (to its SOC grid's
+    interpolation), and that optimum depends on the shifts: without their cost it is lower."""
+    p = short_problem()
+    dp = ems.DynamicProgramming(soc_points=2001, control_points=3, engine_state=False)
+    r = dp.solve(p)
+    assert r.success
+    table = p.table(3)
+    assert table.shift is not None and table.n_controls == 30
+    bf, seq = brute_force(p, table)
+    assert r.info["dp_cost [g]"] == pytest.approx(bf, abs=2e-4)
+    assert r.info["dp_cost [g]"] >= bf - 1e-9
+    assert r.fuel_g == pytest.approx(r.info["dp_cost [g]"], rel=1e-12)  # the books have the shifts too
+    free, _ = brute_force(p, table, with_shifts=False)
+    assert free < bf - 1e-3
+
+
+def test_dps_cost_is_what_the_backward_model_books():
+    """On the UDDS's first 300 s the Insight's DP plan shifts in motion, and the backward
+    model's books (each chosen gear change a shift) give DP's own cost to the round-off."""
+    c = cycles.load("UDDS")
+    cyc = cycles.Cycle("udds300", c.time_s[:301], c.speed_mps[:301])
+    p = ems.Problem(vehicle="insight", cycle=cyc, soc_init=0.6)
+    r = ems.DynamicProgramming(soc_points=201, control_points=21).solve(p)
+    assert r.success
+    assert r.trajectory.shifts > 5
+    assert r.fuel_g == pytest.approx(r.info["dp_cost [g]"], rel=1e-12)  # (start fuel in both)
+    assert r.info["engine_modes"] == 2 * (5 + 1)  # engine off/on x gears 0 (at rest) .. 5
+
+
+def test_numpy_backend_has_no_gear_state():
+    p = short_problem()
+    with pytest.raises(SettingsError, match="gear state"):
+        ems.DynamicProgramming(soc_points=201, control_points=3, backend="numpy").solve(p)
