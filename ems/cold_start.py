@@ -30,6 +30,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pandas as pd
 
+from models import shift
+
 from .errors import ProblemError
 
 
@@ -60,52 +62,66 @@ class WarmUp:
         veh = problem.vehicle
         th, e = veh.thermal, veh.engine
         dt = np.asarray(table.dt_s, dtype=float)[:, None]
-        warm = table.fuel_g / dt
         temp = np.asarray(self.temperature_C, dtype=float)[:, None]
-        cold = th.cold_fuel_rate(e, table.engine_speed_rad_s, table.engine_torque_Nm, np.nan_to_num(warm), temp)
         credit = np.asarray(self.heat_value_g_per_J, dtype=float)[:, None] * th.coolant_heat_share * e.lhv_J_per_g
-        fuel = np.where(np.isfinite(table.fuel_g), cold * (1.0 - credit) * dt, table.fuel_g)
-        fuel.flags.writeable = False
-        return replace(table, fuel_g=fuel)
+
+        def cold(rows, engaged=1.0):
+            rate = th.cold_fuel_rate(e, rows["engine_speed_rad_s"], rows["engine_torque_Nm"],
+                                     np.nan_to_num(rows["fuel_g"] / dt), temp, engaged)
+            out = np.where(np.isfinite(rows["fuel_g"]), rate * (1.0 - credit) * dt, rows["fuel_g"])
+            out.flags.writeable = False
+            return out
+
+        shifted = None
+        if table.shift is not None:  # a shift's rows: the engine runs in their engaged part
+            shifted = {**table.shift, "fuel_g": cold(table.shift, 1.0 - shift.open_fraction(dt))}
+        return replace(table, fuel_g=cold(vars(table)), shift=shifted)
 
 
 def _trajectory_point(result):
-    op = result.trajectory.operation
+    """``(engine speed, torque, fuel rate, dt, engaged share)`` per step of a result."""
+    tr = result.trajectory
+    op = tr.operation
     return (np.asarray(op.engine_speed_rad_s, dtype=float), np.asarray(op.engine_torque_Nm, dtype=float),
-            np.asarray(op.fuel_rate_g_s, dtype=float), np.asarray(result.trajectory.dt_s, dtype=float))
+            np.asarray(op.fuel_rate_g_s, dtype=float), np.asarray(tr.dt_s, dtype=float), 1.0 - tr.open_share)
 
 
-def temperature_trace(vehicle, speed, torque, warm_fuel, dt, start_C: float, ambient_C: float):
+def temperature_trace(vehicle, speed, torque, warm_fuel, dt, start_C: float, ambient_C: float, engaged=None):
     """The engine's temperature at each step's start [deg C] and its cold fuel rate [g/s]
-    along a trajectory (arrays per step), from ``start_C``."""
+    along a trajectory (arrays per step), from ``start_C``; ``engaged``: per step the share
+    the engine runs at its point (a shift's, :mod:`models.shift`; None: all)."""
     th, e = vehicle.thermal, vehicle.engine
     n = len(dt)
     temp, cold = np.empty(n), np.empty(n)
+    share = np.ones(n) if engaged is None else np.asarray(engaged, dtype=float)
     t = float(start_C)
     for k in range(n):
         temp[k] = t
-        cold[k] = th.cold_fuel_rate(e, speed[k], torque[k], warm_fuel[k], t)
+        cold[k] = th.cold_fuel_rate(e, speed[k], torque[k], warm_fuel[k], t, float(share[k]))
         t = th.step_C(t, cold[k] * e.lhv_J_per_g, ambient_C, float(dt[k]))
     return temp, cold
 
 
-def heat_value(vehicle, speed, torque, warm_fuel, dt, temperature_C, ambient_C: float = 23.0) -> np.ndarray:
+def heat_value(vehicle, speed, torque, warm_fuel, dt, temperature_C, ambient_C: float = 23.0,
+               engaged=None) -> np.ndarray:
     """``lambda_k`` [g/J] along a trajectory (module docstring): the cold fuel a joule of heat
     put into the engine during step ``k`` saves over the rest of the trajectory, its operating
     points held. The costate of the temperature, ``mu_k = dF_k/dT + mu_k+1 (a_k + x_c LHV
     dF_k/dT / C)`` (``a_k = exp(-hA dt_k / C)``; the second term: a warmer engine burns less,
-    so heats less), 0 through a step that ends at the thermostat; ``lambda_k = -mu_k+1 / C``."""
+    so heats less), 0 through a step that ends at the thermostat; ``lambda_k = -mu_k+1 / C``;
+    ``engaged`` as :func:`temperature_trace`."""
     th, e = vehicle.thermal, vehicle.engine
     c, d = th.heat_capacity_J_per_K, 0.01  # (K: the bilinear map has kinks in torque)
     t = np.asarray(temperature_C, dtype=float)
-    up = th.cold_fuel_rate(e, speed, torque, warm_fuel, t + d)
-    down = th.cold_fuel_rate(e, speed, torque, warm_fuel, t - d)
+    share = np.ones(len(dt)) if engaged is None else np.asarray(engaged, dtype=float)
+    up = th.cold_fuel_rate(e, speed, torque, warm_fuel, t + d, share)
+    down = th.cold_fuel_rate(e, speed, torque, warm_fuel, t - d, share)
     fp = np.where(t < th.thermostat_C, (up - down) / (2 * d) * dt, 0.0)  # [g/K] (< 0: warmer is cheaper)
     decay = np.exp(-th.heat_loss_W_per_K * dt / c)
     n = len(dt)
     ends = np.empty(n)  # the temperature at each step's end
     ends[:-1] = t[1:]
-    cold_last = th.cold_fuel_rate(e, speed[-1], torque[-1], warm_fuel[-1], t[-1])
+    cold_last = th.cold_fuel_rate(e, speed[-1], torque[-1], warm_fuel[-1], t[-1], float(share[-1]))
     ends[-1] = th.step_C(t[-1], cold_last * e.lhv_J_per_g, ambient_C, float(dt[-1]))
     capped = ends >= th.thermostat_C - 1e-9
     lam = np.zeros(n)
@@ -119,8 +135,8 @@ def heat_value(vehicle, speed, torque, warm_fuel, dt, temperature_C, ambient_C: 
 
 def cold_fuel_g(vehicle, result, start_C: float, ambient_C: float) -> float:
     """The cold-start fuel [g] of a solved trajectory of ``vehicle`` (its own temperature trace)."""
-    w, t, f, dt = _trajectory_point(result)
-    _, cold = temperature_trace(vehicle, w, t, f, dt, start_C, ambient_C)
+    w, t, f, dt, s = _trajectory_point(result)
+    _, cold = temperature_trace(vehicle, w, t, f, dt, start_C, ambient_C, s)
     return float(np.sum(cold * dt))
 
 
@@ -155,8 +171,8 @@ def solve(problem, strategy=None, start_C: float | None = None, ambient_C: float
     for it in range(iterations + 1):
         if result.trajectory is None:
             raise ProblemError(f"cold start: iteration {it} found no solution ({result.status}: {result.message})")
-        w, t, f, dt = _trajectory_point(result)
-        temp, cold = temperature_trace(veh, w, t, f, dt, start, ambient_C)
+        w, t, f, dt, s = _trajectory_point(result)
+        temp, cold = temperature_trace(veh, w, t, f, dt, start, ambient_C, s)
         fuel = float(np.sum(cold * dt))
         rows.append({"iteration": it, "cold fuel [g]": fuel, "warm fuel [g]": float(np.sum(f * dt)),
                      "soc_final [-]": result.soc_final,
@@ -164,7 +180,7 @@ def solve(problem, strategy=None, start_C: float | None = None, ambient_C: float
         if last is not None and abs(fuel - last) <= tol * last or it == iterations:
             break
         last = fuel
-        lam = heat_value(veh, w, t, f, dt, temp, ambient_C)
+        lam = heat_value(veh, w, t, f, dt, temp, ambient_C, s)
         if warm is not None:  # damped: half the new heat value, half the last
             lam = 0.5 * (lam + warm.heat_value_g_per_J)
         warm = WarmUp(temperature_C=temp, heat_value_g_per_J=lam)

@@ -54,6 +54,9 @@ class Trajectory:
         SOC at every sample (length ``n_steps + 1``).
     shifts : int
         Intervals booked as a shift of the gear the strategy chose (:mod:`models.shift`).
+    open_share : numpy.ndarray or None
+        Per interval, the share of it with the clutch open for such a shift (0 elsewhere;
+        None: all 0).
     """
 
     operation: Operation
@@ -62,6 +65,11 @@ class Trajectory:
     speed_mps: np.ndarray
     soc: np.ndarray
     shifts: int = 0
+    open_share: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.open_share is None:
+            object.__setattr__(self, "open_share", np.zeros(np.size(self.dt_s)))
 
     @property
     def fuel_g(self) -> float:
@@ -170,4 +178,5 @@ def evaluate_trajectory(vehicle, cycle_or_demand, controls: dict | None = None, 
     values.update(parts)
     values["infeasible"] = flags
     return Trajectory(operation=Operation(**values), dt_s=dt, time_s=np.asarray(demand.steps.time_s),
-                      speed_mps=np.asarray(demand.steps.speed_mps), soc=soc, shifts=int(np.sum(shifted)))
+                      speed_mps=np.asarray(demand.steps.speed_mps), soc=soc, shifts=int(np.sum(shifted)),
+                      open_share=np.where(shifted, shift.open_fraction(dt), 0.0))

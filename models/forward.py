@@ -139,6 +139,7 @@ from .physics import axle as axle_kernel
 from .physics import mvem as mvem_kernel
 from .physics.battery import BatteryPoint
 from .settings import SettingsError, check_value, checked_keywords
+from .shift import ENGINE_TIME_CONSTANT_S, SHIFT_TIME_S
 from .topologies.base import BRAKE_SHARE, Infeasible, StepDemand, reasons
 
 #: the battery limits a charging step can hit (current and terminal voltage)
@@ -159,13 +160,14 @@ class ForwardSettings:
     kp : driver proportional gain [pedal per m/s].
     ki : driver integral gain [pedal per m].
     feedforward : use the cycle's feed-forward (True) or PI alone.
-    engine_time_constant_s : engine power response [s].
+    engine_time_constant_s : engine power response [s] (:data:`models.shift.ENGINE_TIME_CONSTANT_S`).
     engine_start_time_s : cranking time from off to ignition [s]; None: the engine data's ``crank_time_s``.
     engine_stop_time_s : time in which the generator brakes a decoupled engine after its fuel
         is cut, to rest (series genset) or to its unfuelled speed (power split), returning its
         kinetic energy to the bus [s]; 0: it stops within the step, its kinetic energy dissipated.
     engine_speed_time_constant_s : speed response of a decoupled engine [s].
-    shift_time_s : clutch-open time of a manual gear change [s].
+    shift_time_s : clutch-open time of a manual gear change [s] (:data:`models.shift.SHIFT_TIME_S`,
+        with which the backward model books the shifts of a gear the strategy chooses).
     brake_deceleration_mps2 : deceleration of full braking (pedal -1) [m/s^2].
     dc_inductance : the traction DC machine's armature current as a state (``L di/dt``, see
         :func:`dc_current_step`; series vehicles with a :class:`~models.components.electric_machine.DCMachine`
@@ -213,11 +215,11 @@ class ForwardSettings:
     kp: float = 0.3
     ki: float = 0.1
     feedforward: bool = True
-    engine_time_constant_s: float = 0.2
+    engine_time_constant_s: float = ENGINE_TIME_CONSTANT_S
     engine_start_time_s: float | None = None
     engine_stop_time_s: float = 0.3
     engine_speed_time_constant_s: float = 0.3
-    shift_time_s: float = 0.4
+    shift_time_s: float = SHIFT_TIME_S
     brake_deceleration_mps2: float = 8.0
     dc_inductance: bool = False
     dc_current_bandwidth_rad_s: float = 100.0

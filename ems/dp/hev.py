@@ -32,8 +32,12 @@ The forward pass simulates the optimal policy on the exact SOC: at every step th
 battery step for all controls and a one-step look-ahead on the interpolated cost-to-go;
 :meth:`DynamicProgramming.controller` does the same on a measured state and demand.
 
+The gear as a state (:mod:`ems.dp.gears`): for a manual gearbox whose gear DP chooses (the
+Insight), where a gear change costs its shift (:mod:`models.shift`), the modes are the
+engine modes times the gear engaged before (0 at rest, 1..n), ``info["gear_states"]``.
+
 Grid cells: ``Result.summary()["grid_cells_nominal"]`` = steps x SOC points x engine modes
-x controls; ``"grid_cells"`` = the (state, control) pairs the backward pass really evaluated
+x gear states x controls; ``"grid_cells"`` = the (state, control) pairs the backward pass really evaluated
 (the compiled path skips SOC points outside the boundary lines, from which the final window
 cannot be reached, controls the powertrain table marks infeasible and controls that repeat
 an earlier control of the step exactly (:attr:`ems.table.ControlTable.distinct`); the numpy
@@ -414,7 +418,7 @@ class DynamicProgramming(Strategy):
         info = {"grid_cells": int(tabs.cells),
                 "grid_cells_nominal": int(problem.n_steps * s["soc_points"] * tabs.n_modes * tabs.table.n_controls),
                 "soc_points": s["soc_points"], "control_points": s["control_points"],
-                "engine_modes": tabs.n_modes, "dp_cost [g]": cost}
+                "engine_modes": tabs.n_engine_modes, "gear_states": tabs.n_gears + 1, "dp_cost [g]": cost}
         if problem.restart is not None:
             gap = max(0.0, 100 * (cost - price["bound"]) / cost) if np.isfinite(cost) else np.nan
             info.update({"start_budget [-]": start_budget(problem), "start_price [g]": price["price"],

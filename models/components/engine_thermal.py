@@ -145,19 +145,30 @@ class EngineThermal:
         out = 1.0 / (1.0 - ENRICHMENT * np.clip(x, 0.0, 1.0))
         return float(out) if np.ndim(out) == 0 else out
 
-    def cold_fuel_rate(self, engine, speed_rad_s, torque_Nm, warm_fuel_g_s, temperature_C):
+    def cold_fuel_rate(self, engine, speed_rad_s, torque_Nm, warm_fuel_g_s, temperature_C, engaged=1.0):
         """The fuel rate [g/s] of ``engine`` at ``temperature_C`` where its warm map gives
         ``warm_fuel_g_s`` at ``speed_rad_s``, ``torque_Nm``: the map at the torque plus the
         extra friction, times the enrichment, where it burns fuel (never below the warm
         rate); elsewhere the warm rate (0 in a fuel cut). The forward model's cold start and
-        the backward model's warm-up (:mod:`ems.cold_start`) both call this."""
-        if all(isinstance(x, float) for x in (speed_rad_s, torque_Nm, warm_fuel_g_s, temperature_C)):
+        the backward model's warm-up (:mod:`ems.cold_start`) both call this. ``engaged`` [-]:
+        the share of the interval the engine runs at that point (a shift's engaged part,
+        :mod:`models.shift`: the warm rate is the interval's mean, ``engaged`` times the point's)."""
+        if all(isinstance(x, float) for x in (speed_rad_s, torque_Nm, warm_fuel_g_s, temperature_C)) \
+                and engaged == 1.0:
             if not (warm_fuel_g_s > 0 and speed_rad_s > 0):  # (one point: the forward model's step)
                 return warm_fuel_g_s
             dt_f = self.extra_friction_Nm(temperature_C, speed_rad_s, engine.displacement_L)
             cold = physics_engine.fuel_rate(engine.record, speed_rad_s, torque_Nm + dt_f) \
                 * self.enrichment(temperature_C)  # (the compiled map of Engine.fuel_rate, one point)
             return max(cold, warm_fuel_g_s)
+        share = np.asarray(engaged, dtype=float)
+        if np.any(share != 1.0):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                point = self.cold_fuel_rate(engine, speed_rad_s, torque_Nm,
+                                            np.where(share > 0, np.asarray(warm_fuel_g_s, float) / share, 0.0),
+                                            temperature_C)
+            out = np.where(share > 0, share * point, warm_fuel_g_s)
+            return float(out) if np.ndim(out) == 0 else out
         w = np.asarray(speed_rad_s, dtype=float)
         warm = np.asarray(warm_fuel_g_s, dtype=float)
         burns = (warm > 0) & (w > 0)

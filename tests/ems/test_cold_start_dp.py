@@ -29,7 +29,7 @@ def test_the_heat_value_is_the_cold_fuel_saved_per_joule_of_heat(prius_ece):
     trajectory's cold fuel (its operating points held)."""
     p, hot = prius_ece
     veh = p.vehicle
-    w, t, f, dt = cs._trajectory_point(hot)
+    w, t, f, dt, _ = cs._trajectory_point(hot)  # (the Prius: no shift, every step engaged)
     temp, cold = cs.temperature_trace(veh, w, t, f, dt, 23.0, 23.0)
     lam = cs.heat_value(veh, w, t, f, dt, temp)
     th, e = veh.thermal, veh.engine

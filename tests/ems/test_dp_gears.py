@@ -74,7 +74,7 @@ def test_dps_cost_is_what_the_backward_model_books():
     assert r.success
     assert r.trajectory.shifts > 5
     assert r.fuel_g == pytest.approx(r.info["dp_cost [g]"], rel=1e-12)  # (start fuel in both)
-    assert r.info["engine_modes"] == 2 * (5 + 1)  # engine off/on x gears 0 (at rest) .. 5
+    assert r.info["engine_modes"] == 2 and r.info["gear_states"] == 5 + 1  # gears 0 (at rest) .. 5
 
 
 def test_numpy_backend_has_no_gear_state():

@@ -140,3 +140,21 @@ def test_ecms_drives_the_shift_rules_gears_unless_asked_to_choose():
     assert chosen.trajectory.shifts > 0
     with pytest.raises(ems.SettingsError, match="decide_gear"):
         ems.ECMS(decide_gear="yes")
+
+
+def test_a_shifts_cold_fuel_is_its_engaged_parts():
+    """The cold engine's fuel over a shift interval (ems.cold_start, the engaged share 0.6)
+    is 0.6 times the cold fuel of the engaged part's own operating point, not the cold fuel
+    at the interval's mean warm rate."""
+    veh, st = insight_step(8.0, 9.0)
+    th, e = veh.thermal, veh.engine
+    c = controls(0.5, 2)
+    mixed = shift.evaluate(veh.powertrain, st, c)
+    engaged, e_ctrl, _, _, f = shift.parts(st, c)
+    part = veh.powertrain.evaluate(engaged, e_ctrl)
+    args = (one(mixed, "engine_speed_rad_s"), one(mixed, "engine_torque_Nm"))
+    assert args == (one(part, "engine_speed_rad_s"), one(part, "engine_torque_Nm"))
+    want = 0.6 * th.cold_fuel_rate(e, *args, one(part, "fuel_rate_g_s"), 30.0)
+    got = th.cold_fuel_rate(e, *args, one(mixed, "fuel_rate_g_s"), 30.0, 1.0 - float(f[0]))
+    assert got == pytest.approx(want, rel=1e-12)
+    assert got > one(mixed, "fuel_rate_g_s") * 1.05  # (the cold engine burns more)
