@@ -43,38 +43,39 @@ def shift_allowed(problem, table):
     return relaxed == 0, banned, reserve
 
 
-def backward_gears(problem, table, grid, n_on, n_off, free, pen, boundary, start, allowed, banned, reserve):
-    """The backward recursion with the gear state (module docstring): ``(J, ext, bnd, cells,
-    n_gears, gear_of, moving)``, ``J`` and ``ext`` ``(n + 1, (n_gears + 1) n_e, n_x)`` (mode
-    ``g n_e + e``), ``bnd`` the boundary lines per mode (or None)."""
+def n_gears(table) -> int:
+    """The gears of the gear state of ``table`` (0: none, where it has no shift rows)."""
+    return int(gear_columns(table).max()) if table.shift is not None else 0
+
+
+def moving(table) -> np.ndarray:
+    """Per step of ``table`` (with shift rows), whether the wheels turn (a gear engages)."""
+    return np.asarray(table.shift["moving"], dtype=bool)
+
+
+def backward(problem, table, grid, J, ext, bnd, battery_tables, n_on, n_off, free, pen, start, allowed, banned,
+             reserve) -> int:
+    """The backward recursion with the gear state (module docstring), in place: ``J`` and
+    ``ext`` ``(n + 1, (n_gears + 1) n_e, n_x)`` (mode ``g n_e + e``; ``J[n]`` given), the
+    boundary lines ``bnd`` per mode (given at ``n``; None: none), ``battery_tables`` the
+    battery's ``(V_oc, R_dis, R_chg)`` on the grid. Returns the cells evaluated."""
     from .kernels import BIG, BIG_LIMIT, PARALLEL_STAGE_CELLS, band, boundary_lines, stage, stage_serial
 
     b = problem.vehicle.battery
     n, n_x = problem.n_steps, grid.size
     n_e = n_on + n_off if n_on else 1
     gear_of = gear_columns(table)
-    n_g = int(gear_of.max())
+    n_g = n_gears(table)
     n_m = (n_g + 1) * n_e
-    moving = np.asarray(problem.demand.steps.wheel_speed_rad_s, dtype=float) > 0
+    move = moving(table)
     s_allowed, s_banned, _ = shift_allowed(problem, table)
     rows = {False: (table.bus_power_W, table.fuel_g, table.engine_on, np.asarray(allowed & table.distinct),
                     np.asarray(banned)),
             True: (table.shift["bus_power_W"], table.shift["fuel_g"], table.shift["engine_on"],
                    np.asarray(s_allowed & table.distinct), np.asarray(s_banned))}
-    ocv = np.asarray(b.ocv(grid), float)
-    rd = np.asarray(b.resistance(grid, True), float)
-    rc = np.asarray(b.resistance(grid, False), float)
-    lo, hi = problem.final_window
-    J = np.full((n + 1, n_m, n_x), np.inf)
-    tol = 1e-12 * (1 + np.abs(grid))
-    J[n] = np.where((grid >= lo - tol) & (grid <= hi + tol), 0.0, np.inf)
-    lines = boundary == "line"
-    L = [np.full((n + 1, n_m), -np.inf), np.full((n + 1, n_m), np.inf), np.full((n + 1, n_m), np.nan),
-         np.full((n + 1, n_m), np.nan)]
-    if lines:
-        L[0][n], L[1][n] = _final_lines(grid, (lo, hi))
-        L[2][n] = L[3][n] = 0.0
-    ext = np.empty((n + 1, n_m, n_x))
+    ocv, rd, rc = battery_tables
+    lines = bnd is not None
+    L = [bnd.lo, bnd.hi, bnd.cost_lo, bnd.cost_hi] if lines else None
     n_blocks = 4 * max(1, numba.get_num_threads())
     threads = numba.get_num_threads() > 1 and n_x * table.n_controls * n_e >= PARALLEL_STAGE_CELLS
     run = stage if threads else stage_serial
@@ -94,11 +95,11 @@ def backward_gears(problem, table, grid, n_on, n_off, free, pen, boundary, start
         ext[k + 1][~np.isfinite(ext[k + 1])] = BIG
         # the candidates: (target gear, shift rows?) -> (J part, lines part)
         cand = {}
-        targets = range(1, n_g + 1) if moving[k] else (0,)
+        targets = range(1, n_g + 1) if move[k] else (0,)
         for g2 in targets:
-            in_g = (gear_of == g2) if moving[k] else np.ones(gear_of.size, bool)
+            in_g = (gear_of == g2) if move[k] else np.ones(gear_of.size, bool)
             blk = slice(g2 * n_e, (g2 + 1) * n_e)
-            for shifted in ((False, True) if moving[k] else (False,)):
+            for shifted in ((False, True) if move[k] else (False,)):
                 power, fuel, on, ok, ban = rows[shifted]
                 feas = np.ascontiguousarray(ok[k] & in_g)
                 if not feas.any():
@@ -124,8 +125,8 @@ def backward_gears(problem, table, grid, n_on, n_off, free, pen, boundary, start
                              i_last, n_blocks)
                 cand[(g2, shifted)] = (np.where(out >= BIG_LIMIT, np.inf, out), part_lines)
         for g in range(n_g + 1):  # the gear before: which candidates it may take
-            if not moving[k]:
-                mine = [c for key, c in cand.items()]
+            if not move[k]:
+                mine = list(cand.values())
             elif g == 0:
                 mine = [c for (g2, sh), c in cand.items() if not sh]
             else:
@@ -136,13 +137,7 @@ def backward_gears(problem, table, grid, n_on, n_off, free, pen, boundary, start
             J[k, blk] = np.min([c[0] for c in mine], axis=0)
             if lines:
                 _outermost(L, k, blk, [c[1] for c in mine])
-    bnd = core.Boundary(*L) if lines else None
-    return J, ext, bnd, cells, n_g, gear_of, moving
-
-
-def _final_lines(grid, window):
-    lo, hi = window
-    return (lo if lo > grid[0] + 1e-15 else -np.inf), (hi if hi < grid[-1] - 1e-15 else np.inf)
+    return cells
 
 
 def _outermost(L, k, blk, parts):

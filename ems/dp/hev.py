@@ -62,7 +62,7 @@ from ..electric import bans, forbidden
 from ..errors import SettingsError
 from ..registry import register
 from ..restart import count_starts, off_steps, start_budget
-from . import core
+from . import core, gears
 
 
 @functools.lru_cache(maxsize=64)
@@ -592,7 +592,9 @@ def _backward_numba(problem, table, grid, n_on, n_off, free, pen, boundary, star
 
     b = problem.vehicle.battery
     n, n_x = problem.n_steps, grid.size
-    n_m = n_on + n_off if n_on else 1  # off, the on modes, the held modes
+    n_e = n_on + n_off if n_on else 1  # off, the on modes, the held modes
+    n_g = gears.n_gears(table)  # the gear a state (ems.dp.gears): gears 0 (at rest) .. n_g
+    n_m = (n_g + 1) * n_e
     allowed, banned, reserve = _button(problem, table)
     feasible = np.ascontiguousarray(allowed & table.distinct)  # duplicates skipped
     banned = np.ascontiguousarray(banned & feasible)
@@ -612,14 +614,13 @@ def _backward_numba(problem, table, grid, n_on, n_off, free, pen, boundary, star
                             np.full((n + 1, n_m), np.nan), np.full((n + 1, n_m), np.nan))
         bnd.lo[n], bnd.hi[n] = _final_boundary(grid, (lo, hi))
         bnd.cost_lo[n] = bnd.cost_hi[n] = 0.0
-    if table.shift is not None:  # the gear a state (ems.dp.gears)
-        from .gears import backward_gears
-
-        J, ext, bnd, cells, n_g, gear_of, moving = backward_gears(problem, table, grid, n_on, n_off, free, pen,
-                                                                  boundary, start, allowed, banned, reserve)
-        return DPTables(table=table, soc_grid=grid, cost_to_go=J, boundary=bnd, n_on=n_on, start_penalty_g=pen,
-                        cells=int(cells), extended=ext, n_gears=n_g, gear_of=gear_of, moving=moving)
     ext = np.empty((n + 1, n_m, n_x))
+    if n_g:
+        cells = gears.backward(problem, table, grid, J, ext, bnd, (ocv, rd, rc), n_on, n_off, free, pen, start,
+                               allowed, banned, reserve)
+        return DPTables(table=table, soc_grid=grid, cost_to_go=J, boundary=bnd, n_on=n_on, start_penalty_g=pen,
+                        cells=int(cells), extended=ext, n_gears=n_g, gear_of=gears.gear_columns(table),
+                        moving=gears.moving(table))
     n_blocks = 4 * max(1, numba.get_num_threads())  # a few blocks per thread: the work per SOC point varies
     threads = numba.get_num_threads() > 1 and n_x * table.n_controls * n_m >= PARALLEL_STAGE_CELLS
     no_lines = np.zeros((1, n_m))
