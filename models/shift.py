@@ -3,8 +3,8 @@
 The forward model shifts a manual gearbox through its clutch (:class:`models.ForwardSettings`:
 ``shift_time_s``, ``engine_time_constant_s``, whose defaults are the constants here). The
 backward model books the same shift in an interval that starts with a change between two
-engaged gears (where the strategy chooses the gear: dynamic programming and ECMS on the
-Insight):
+engaged gears, where the strategy chooses the gear (dynamic programming on the Insight,
+ECMS with ``decide_gear``; the shift rule's and a cycle's prescribed gears are not booked):
 
 * for ``t_s = min(SHIFT_TIME_S, dt)`` the clutch is open: the throttle is lifted (the engine
   unfuelled), neither the engine nor the machine on its shaft reaches the wheels, a braking is

@@ -133,14 +133,14 @@ class DPTables:
         flags (:func:`ems.dp.kernels.transitions`; the gear state: :meth:`targets`)."""
         on = np.asarray(on, bool)
         n_e = self.n_engine_modes
-        shift = self.targets(k) * n_e if self.n_gears else 0
+        offset = self.targets(k) * n_e if self.n_gears else 0  # (the gear state's block of modes)
         if n_e == 1:
-            return np.zeros(on.shape, int) + shift, np.zeros(on.shape, bool)
+            return np.zeros(on.shape, int) + offset, np.zeros(on.shape, bool)
         free = bool(self.free[k]) if self.free is not None else False
         nxt, started = _transitions(max(self.n_on, 1), self.n_off, free)
         e = mode % n_e
         to = np.where(on, nxt[e, 1], nxt[e, 0])
-        return np.where(to >= 0, to + shift, -1), np.where(on, started[e, 1], started[e, 0])
+        return np.where(to >= 0, to + offset, -1), np.where(on, started[e, 1], started[e, 0])
 
     def recovery(self, k: int, mode: int, soc_next, fuel_g, feasible, on) -> np.ndarray:
         """Cost of each control at step ``k`` for a state the cost-to-go has no finite value
