@@ -19,7 +19,10 @@ state, so that cells = steps x SOC points x controls as the issue defines them):
   default settings and at the benchmark grid, for every shipped hybrid;
 * how the backward time grows with the SOC points, the control points and the cycle's
   length (the cycle repeated): a table of times and the log-log slope between neighbours
-  (1 = linear; a hidden quadratic term shows as a slope towards 2).
+  (1 = linear; a hidden quadratic term shows as a slope towards 2);
+* the gear as a state (``--gear-state-only`` for this alone): the Insight on the UDDS, whose
+  gear DP chooses and whose shifts cost (:mod:`ems.dp.gears`): its table with the shift rows,
+  the backward pass and the whole solve at the defaults.
 
 Timings are best of ``--repeat`` runs after a warm-up (numba compilation excluded).
 """
@@ -57,9 +60,13 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--skip-numpy", action="store_true", help="do not run the (slow) numpy reference")
     ap.add_argument("--scaling-only", action="store_true", help="only the scaling table")
+    ap.add_argument("--gear-state-only", action="store_true", help="only the gear state's timing")
     a = ap.parse_args(argv)
     if a.scaling_only:
         scaling(a.vehicle, a.cycle, a.repeat)
+        return
+    if a.gear_state_only:
+        gear_state(a.repeat)
         return
     import numba
 
@@ -92,6 +99,7 @@ def main(argv=None):
         print(f"  numpy backward: {t_slow:.3f} s   {nominal / t_slow:.3e} cells/s   "
               f"ratio numba/numpy = {t_slow / t_fast:.1f}x   cost-to-go identical: {same}")
     scaling(a.vehicle, a.cycle, a.repeat)
+    gear_state(a.repeat)
     print("whole solve (table cached per problem, forward pass, backward-model result):")
     for veh in [v for v in models.vehicle_names() if models.load_vehicle(v).battery is not None]:
         for cyc in ("NEDC", "WLTC3b"):
@@ -106,6 +114,24 @@ def main(argv=None):
             print(f"  {veh:13s} {cyc:7s} defaults (401 x 101, engine state): table {t_tab:.3f} s + solve {t_def:.3f} s "
                   f"-> {r.fuel_l_per_100km:.3f} L/100km, SOC end {r.soc_final:.4f}, "
                   f"{r.summary()['grid_cells']:.2e} cells")
+
+
+def gear_state(repeat):
+    """The Insight on the UDDS with its gear as a state of DP (module docstring)."""
+    from ems.table import ControlTable
+
+    p = ems.Problem(vehicle="insight", cycle="UDDS", soc_init=0.6)
+    n_u = ems.DynamicProgramming.defaults["control_points"]
+    t_table, table = best_of(lambda: ControlTable.build(p, n_u), 1)
+    p.table(n_u)
+    dp = ems.DynamicProgramming()
+    t_back, tabs = best_of(lambda: dp.backward(p), repeat)
+    t_solve, r = best_of(lambda: dp.solve(p), repeat)
+    nominal = p.n_steps * dp.settings["soc_points"] * tabs.n_modes * table.n_controls
+    print(f"the gear as a state: insight on UDDS, {tabs.n_gears + 1} gear states x {tabs.n_engine_modes} engine "
+          f"modes x {table.n_controls} controls: table with the shift rows {t_table:.3f} s, backward {t_back:.3f} s "
+          f"({nominal / t_back:.2e} nominal cells/s, {tabs.cells / t_back:.2e} evaluated pairs/s), solve (table "
+          f"cached) {t_solve:.3f} s -> {r.fuel_l_per_100km:.3f} L/100km, {r.trajectory.shifts} shifts")
 
 
 def repeated(cycle, times: int):
