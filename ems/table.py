@@ -178,14 +178,18 @@ class ControlTable:
             v.flags.writeable = False
         return cls(controls=grid, dt_s=dt, shift=shift_rows, **out)
 
-    def rows(self, k: int, shifted=None) -> tuple:
-        """``(fuel_g, bus_power_W, infeasible, engine_on)`` of step ``k``, each control's from
-        :attr:`shift` where ``shifted`` (a bool per control) is set."""
+    def rows(self, k: int, shifted=None, forced: bool = False) -> tuple:
+        """``(fuel_g, bus_power_W, infeasible, engine_on, quick)`` of step ``k``, each control's
+        from :attr:`shift` where ``shifted`` (a bool per control) is set, and, for a ``forced``
+        shift, from its own row where only that is feasible (``quick``, per control;
+        :func:`models.shift.quick`)."""
         base = (self.fuel_g[k], self.bus_power_W[k], self.infeasible[k], self.engine_on[k])
+        none = np.zeros(self.n_controls, dtype=bool)
         if shifted is None or self.shift is None or not np.any(shifted):
-            return base
+            return (*base, none)
         names = ("fuel_g", "bus_power_W", "infeasible", "engine_on")
-        return tuple(np.where(shifted, self.shift[n][k], b) for n, b in zip(names, base))
+        use = shifted & ((self.shift["infeasible"][k] != 0) & (base[2] == 0) if forced else none)
+        return (*(np.where(shifted & ~use, self.shift[n][k], b) for n, b in zip(names, base)), use)
 
 
 def _electric_request(problem, out: dict) -> dict:

@@ -55,8 +55,8 @@ class Trajectory:
     shifts : int
         Intervals booked as a shift of the gear the strategy chose (:mod:`models.shift`).
     open_share : numpy.ndarray or None
-        Per interval, the share of it with the clutch open for such a shift (0 elsewhere;
-        None: all 0).
+        Per interval, the share of it with the clutch open for such a shift (0 elsewhere, and
+        where a forced shift keeps the traction, :func:`models.shift.quick`; None: all 0).
     """
 
     operation: Operation
@@ -115,11 +115,16 @@ class Trajectory:
 
 
 def _book_shifts(pt, demand, ctrl, op, k):
-    """``op`` with the intervals ``k`` (those that start with a change of the engaged gear)
-    evaluated as shifts (:func:`models.shift.evaluate`)."""
+    """``(op, open share)``: ``op`` with the intervals ``k`` (those that start with a change of
+    the engaged gear) evaluated as shifts (:func:`models.shift.evaluate`, forced where the gear
+    before cannot turn the engine at the interval's speed), and per interval the share of it
+    with the clutch open."""
+    share = np.zeros(np.size(op.fuel_rate_g_s))
     if not k.size:
-        return op
-    part = shift.evaluate(pt, demand[k], {n: v[k] for n, v in ctrl.items()})
+        return op, share
+    steps = demand[k]
+    forced = shift.forced(pt, steps.wheel_speed_rad_s, np.asarray(op.gear)[k - 1])
+    part, share[k] = shift.evaluate(pt, steps, {n: v[k] for n, v in ctrl.items()}, forced, with_share=True)
     values = {}
     for f in fields(Operation):
         a = getattr(op, f.name)
@@ -127,7 +132,7 @@ def _book_shifts(pt, demand, ctrl, op, k):
             a = np.array(a)
             a[k] = getattr(part, f.name)
         values[f.name] = a
-    return Operation(**values)
+    return Operation(**values), share
 
 
 def evaluate_trajectory(vehicle, cycle_or_demand, controls: dict | None = None, soc_init: float = 0.6) -> Trajectory:
@@ -151,10 +156,10 @@ def evaluate_trajectory(vehicle, cycle_or_demand, controls: dict | None = None, 
     n = demand.n_steps
     ctrl = {k: np.broadcast_to(np.asarray(v), (n,)) for k, v in (controls or {}).items()}
     op = pt.evaluate(demand.steps, ctrl)
-    shifted = np.zeros(n, dtype=bool)
+    shifted, open_share = np.zeros(n, dtype=bool), np.zeros(n)
     if "gear" in ctrl and pt.gear_ratios.size:  # a chosen gear: its changes through the clutch
         shifted = shift.shifts(op.gear)
-        op = _book_shifts(pt, demand, ctrl, op, np.flatnonzero(shifted))
+        op, open_share = _book_shifts(pt, demand, ctrl, op, np.flatnonzero(shifted))
     dt = np.asarray(demand.steps.dt_s, dtype=float)
     on = np.asarray(op.engine_on, bool)
     start_W = np.where(on & ~np.concatenate([[False], on[:-1]]), pt.start_power_W(demand.steps), 0.0)
@@ -179,4 +184,4 @@ def evaluate_trajectory(vehicle, cycle_or_demand, controls: dict | None = None, 
     values["infeasible"] = flags
     return Trajectory(operation=Operation(**values), dt_s=dt, time_s=np.asarray(demand.steps.time_s),
                       speed_mps=np.asarray(demand.steps.speed_mps), soc=soc, shifts=int(np.sum(shifted)),
-                      open_share=np.where(shifted, shift.open_fraction(dt), 0.0))
+                      open_share=open_share)

@@ -23,6 +23,12 @@ ECMS with ``decide_gear``; the shift rule's and a cycle's prescribed gears are n
 The interval's rates (fuel and every power of :data:`RATES`) are the time-weighted means of
 the two parts, so the energy books close as each part's do; the speeds, torques, gear and
 engine state reported are the engaged part's, its infeasibility flags those of both parts.
+A shift that cannot be put off (the gear before cannot turn the engine at this interval's
+speed, :func:`forced`) whose engaged part cannot make up the open time's wheel work is booked
+as the interval without the open clutch (:func:`quick`): near full load at a top or bottom
+engine speed. (Shifts that could be put off pay in full: allowing the same to every shift
+near full load, dynamic programming took 82 of its 171 shifts on the UDDS that way, free, and
+the closed loop burnt 6.4 % more than the plan.)
 
 The shift time is judged (a driver's manual shift interrupts the traction for about 0.3-1 s;
 the thesis gives none); the engine's time constant is the forward model's power lag.
@@ -75,10 +81,12 @@ def factors(dt_s, wheel_torque_Nm, shift_time_s: float = SHIFT_TIME_S, tau_s: fl
     return f, squeeze, lag_factor(np.asarray(dt_s, dtype=float) * (1.0 - f), tau_s)
 
 
-def decision_rows(pt, w_wheel: float, t_wheel: float, grid: dict, dw_wheel: float, dt_s: float) -> np.ndarray:
+def decision_rows(pt, w_wheel: float, t_wheel: float, grid: dict, dw_wheel: float, dt_s: float,
+                  plain=None) -> np.ndarray:
     """:meth:`Powertrain.decision_row` of the controls ``grid`` (the gear among them) in an
     interval of ``dt_s`` [s] that starts with a shift into each control's gear (module
-    docstring): the kernel rows of the engaged and the open parts, mixed (:func:`mix_rows`)."""
+    docstring): the kernel rows of the engaged and the open parts, mixed (:func:`mix_rows`);
+    ``plain``: the interval's own rows, for a forced shift (:func:`quick`)."""
     f, squeeze, phi = (float(x) for x in factors(dt_s, t_wheel))
     drive = t_wheel > 0
     engaged = pt.decision_row(w_wheel, t_wheel * squeeze, 0, engaged_controls(grid, phi), dw_wheel * squeeze,
@@ -86,7 +94,11 @@ def decision_rows(pt, w_wheel: float, t_wheel: float, grid: dict, dw_wheel: floa
     n = np.size(grid["gear"])
     coast = pt.decision_row(w_wheel, min(t_wheel, 0.0), 0, open_controls(grid), 0.0 if drive else dw_wheel,
                             np.arange(n, dtype=np.int64))  # (every column at share 1: its own parent)
-    return mix_rows(engaged, coast, f)
+    rows = mix_rows(engaged, coast, f)
+    if plain is None:
+        return rows
+    use = (rows[:, _FLAGS] != 0) & (plain[:, _FLAGS] == 0)
+    return np.where(use[:, None], plain, rows)
 
 
 def engaged_controls(controls: dict, phi) -> dict:
@@ -121,13 +133,46 @@ def parts(steps, controls: dict, shift_time_s: float = SHIFT_TIME_S, tau_s: floa
     return steps.scaled(squeeze), engaged_controls(controls, phi), coast, open_controls(controls), f
 
 
-def evaluate(pt, steps, controls: dict, shift_time_s: float = SHIFT_TIME_S,
+def evaluate(pt, steps, controls: dict, forced=None, with_share: bool = False, shift_time_s: float = SHIFT_TIME_S,
              tau_s: float = ENGINE_TIME_CONSTANT_S):
     """The :class:`models.Operation` of intervals ``steps`` that start with a shift into the
     gear of ``controls`` on powertrain ``pt`` (module docstring): :meth:`Powertrain.evaluate`
-    of each part, time-weighted (:func:`mix`)."""
+    of each part, time-weighted (:func:`mix`); where the shift is ``forced`` (per interval,
+    :func:`forced`), the interval without the open clutch where only that is feasible
+    (:func:`quick`). ``with_share``: also each point's open share (``f``, 0 where quick)."""
     engaged, closed, coast, opened, f = parts(steps, controls, shift_time_s, tau_s)
-    return mix(pt.evaluate(engaged, closed), pt.evaluate(coast, opened), f)
+    op = mix(pt.evaluate(engaged, closed), pt.evaluate(coast, opened), f)
+    use = np.zeros(np.shape(op.infeasible), dtype=bool)
+    if forced is not None and np.any(forced):
+        op, use = quick(op, pt.evaluate(steps, controls), forced)
+    return (op, np.where(use, 0.0, f)) if with_share else op
+
+
+def forced(pt, w_wheel, gear) -> np.ndarray:
+    """Whether a shift out of ``gear`` cannot be put off at the wheel speed ``w_wheel``
+    [rad/s]: the engine would turn below its lowest speed in that gear
+    (:attr:`Powertrain.min_drive_speeds`) or above its top speed (never for gear 0 or at rest)."""
+    g = np.asarray(gear, dtype=int)
+    w = np.asarray(w_wheel, dtype=float)
+    ratios = pt.gear_ratios
+    i = np.clip(g - 1, 0, ratios.size - 1)
+    w_e = w * pt.final_drive.ratio * ratios[i]
+    return (g > 0) & (w > 0) & ((w_e < np.asarray(pt.min_drive_speeds)[i]) | (w_e > pt.engine.max_speed_rad_s))
+
+
+def quick(shifted, plain, where=True):
+    """``(operation, quick)``: the shift's operation ``shifted``, or, ``where`` it is forced
+    (:func:`forced`) and the engaged gear cannot make up the open time's wheel work, the
+    interval's own ``plain`` one, feasible: the driver shifts without lifting off. (The real car
+    would fall behind the trace for a moment, which a backward model, on the trace at every
+    sample, cannot represent; without this a long full-load acceleration that runs the engine
+    to its top speed would have no way through.) ``quick`` marks those points."""
+    use = np.asarray(where, dtype=bool) & (np.asarray(shifted.infeasible) != 0) & (np.asarray(plain.infeasible) == 0)
+    if not np.any(use):
+        return shifted, use
+    values = {fl.name: (None if getattr(shifted, fl.name) is None else
+                        np.where(use, getattr(plain, fl.name), getattr(shifted, fl.name))) for fl in fields(shifted)}
+    return type(shifted)(**values), use
 
 
 def mix(engaged, opened, f):

@@ -25,6 +25,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from models import shift
+
 from . import core
 
 
@@ -53,6 +55,19 @@ def moving(table) -> np.ndarray:
     return np.asarray(table.shift["moving"], dtype=bool)
 
 
+def quick_shifts(table) -> np.ndarray:
+    """``(steps, controls)``: where a forced shift into a control's gear keeps the traction
+    (:func:`models.shift.quick`: its shift row infeasible, its own row feasible)."""
+    return (np.asarray(table.shift["infeasible"]) != 0) & (np.asarray(table.infeasible) == 0)
+
+
+def forced_gears(problem, n_g: int) -> np.ndarray:
+    """``(steps, n_g + 1)``: per step and gear engaged before, whether a shift out of it cannot
+    be put off (:func:`models.shift.forced`; gear 0 never)."""
+    w = np.asarray(problem.demand.steps.wheel_speed_rad_s, dtype=float)
+    return shift.forced(problem.vehicle.powertrain, w[:, None], np.arange(n_g + 1)[None, :])
+
+
 def backward(problem, table, grid, J, ext, bnd, battery_tables, n_on, n_off, free, pen, start, allowed, banned,
              reserve) -> int:
     """The backward recursion with the gear state (module docstring), in place: ``J`` and
@@ -69,10 +84,12 @@ def backward(problem, table, grid, J, ext, bnd, battery_tables, n_on, n_off, fre
     n_m = (n_g + 1) * n_e
     move = moving(table)
     s_allowed, s_banned, _ = shift_allowed(problem, table)
-    rows = {False: (table.bus_power_W, table.fuel_g, table.engine_on, np.asarray(allowed & table.distinct),
-                    np.asarray(banned)),
-            True: (table.shift["bus_power_W"], table.shift["fuel_g"], table.shift["engine_on"],
-                   np.asarray(s_allowed & table.distinct), np.asarray(s_banned))}
+    plain = (table.bus_power_W, table.fuel_g, table.engine_on, np.asarray(allowed & table.distinct),
+             np.asarray(banned))
+    shifted = (table.shift["bus_power_W"], table.shift["fuel_g"], table.shift["engine_on"],
+               np.asarray(s_allowed & table.distinct), np.asarray(s_banned))
+    quick = quick_shifts(table)
+    force = forced_gears(problem, n_g)
     ocv, rd, rc = battery_tables
     lines = bnd is not None
     L = [bnd.lo, bnd.hi, bnd.cost_lo, bnd.cost_hi] if lines else None
@@ -93,23 +110,27 @@ def backward(problem, table, grid, J, ext, bnd, battery_tables, n_on, n_off, fre
             else:
                 ext[k + 1, m] = J[k + 1, m]
         ext[k + 1][~np.isfinite(ext[k + 1])] = BIG
-        # the candidates: (target gear, shift rows?) -> (J part, lines part)
+        # the candidates: (target gear, rows: "plain", "shift", "forced") -> (J part, lines part)
         cand = {}
         targets = range(1, n_g + 1) if move[k] else (0,)
+        kinds = (("plain", "shift") + (("forced",) if force[k].any() else ())) if move[k] else ("plain",)
         for g2 in targets:
             in_g = (gear_of == g2) if move[k] else np.ones(gear_of.size, bool)
             blk = slice(g2 * n_e, (g2 + 1) * n_e)
-            for shifted in ((False, True) if move[k] else (False,)):
-                power, fuel, on, ok, ban = rows[shifted]
-                feas = np.ascontiguousarray(ok[k] & in_g)
+            for kind in kinds:
+                if kind == "forced":  # a forced shift: its own row where only that is feasible
+                    power, fuel, on, ok, ban = (np.where(quick[k], a[k], s[k]) for a, s in zip(plain, shifted))
+                else:
+                    power, fuel, on, ok, ban = (x[k] for x in (plain if kind == "plain" else shifted))
+                feas = np.ascontiguousarray(ok & in_g)
                 if not feas.any():
                     continue
                 if lines:
                     for i in range(4):
                         tmp[i][1] = L[i][k + 1, blk]
-                    boundary_lines(0, grid, *tmp, J[k + 1, blk], np.ascontiguousarray(power[k], dtype=float),
-                                   np.ascontiguousarray(fuel[k], dtype=float), feas,
-                                   np.ascontiguousarray(on[k]), max(n_on, 1), n_off, bool(free[k]), float(pen[k]),
+                    boundary_lines(0, grid, *tmp, J[k + 1, blk], np.ascontiguousarray(power, dtype=float),
+                                   np.ascontiguousarray(fuel, dtype=float), feas,
+                                   np.ascontiguousarray(on), max(n_on, 1), n_off, bool(free[k]), float(pen[k]),
                                    float(start[k]), b.record, float(dt[k]))
                     part_lines = [t[0].copy() for t in tmp]
                     i_first, i_last = band(grid, part_lines[0], part_lines[1])
@@ -118,19 +139,21 @@ def backward(problem, table, grid, J, ext, bnd, battery_tables, n_on, n_off, fre
                     part_lines = None
                     i_first, i_last = 0, n_x - 1
                     l1, h1 = np.full(n_e, -1e300), np.full(n_e, 1e300)
-                cells += run(out, ext[k + 1, blk], grid, ocv, rd, rc, np.ascontiguousarray(power[k], dtype=float),
-                             np.ascontiguousarray(fuel[k], dtype=float), feas, np.ascontiguousarray(on[k]),
-                             np.ascontiguousarray(ban[k] & feas), reserve, float(dt[k]), b.record, l1, h1, x0,
+                cells += run(out, ext[k + 1, blk], grid, ocv, rd, rc, np.ascontiguousarray(power, dtype=float),
+                             np.ascontiguousarray(fuel, dtype=float), feas, np.ascontiguousarray(on),
+                             np.ascontiguousarray(ban & feas), reserve, float(dt[k]), b.record, l1, h1, x0,
                              inv_dx, max(n_on, 1), n_off, bool(free[k]), float(pen[k]), float(start[k]), i_first,
                              i_last, n_blocks)
-                cand[(g2, shifted)] = (np.where(out >= BIG_LIMIT, np.inf, out), part_lines)
+                cand[(g2, kind)] = (np.where(out >= BIG_LIMIT, np.inf, out), part_lines)
         for g in range(n_g + 1):  # the gear before: which candidates it may take
             if not move[k]:
                 mine = list(cand.values())
             elif g == 0:
-                mine = [c for (g2, sh), c in cand.items() if not sh]
+                mine = [c for (g2, kind), c in cand.items() if kind == "plain"]
             else:
-                mine = [c for (g2, sh), c in cand.items() if (g2 == g) != sh]
+                other = "forced" if force[k, g] else "shift"
+                mine = [c for (g2, kind), c in cand.items() if (kind == "plain") if g2 == g] + \
+                    [c for (g2, kind), c in cand.items() if kind == other and g2 != g]
             blk = slice(g * n_e, (g + 1) * n_e)
             if not mine:
                 continue  # (J stays inf, the lines unreachable)

@@ -92,6 +92,7 @@ class DPTables:
     n_gears: int = 0
     gear_of: np.ndarray | None = None  # per control, its gear (the gear state)
     moving: np.ndarray | None = None  # per step, the wheels turn (a gear engages)
+    forced: np.ndarray | None = None  # per step and gear before, a shift out of it is forced
 
     @property
     def n_engine_modes(self) -> int:
@@ -489,10 +490,12 @@ class DPPolicy:
         on the bus where the control starts the engine)."""
         scalar = np.size(demand.wheel_speed_rad_s) == 1 and np.size(demand.wheel_torque_Nm) == 1
         shifted = self._shifted(demand)
+        forced = shifted is not None and bool(np.all(shift.forced(self.pt, demand.wheel_speed_rad_s,
+                                                                  self.mode // self.tabs.n_engine_modes)))
         if not (self.compiled and scalar):
             op = self.pt.evaluate(demand, self.grid)
             if shifted is not None and np.any(shifted):  # the controls that shift: their rows as shifts
-                s_op = shift.evaluate(self.pt, demand, self.grid)
+                s_op = shift.evaluate(self.pt, demand, self.grid, forced)
                 op = type(op)(**{f: (v if v is None or f.startswith("battery") or f in ("soc", "soc_next")
                                      else np.where(shifted, getattr(s_op, f), v)) for f, v in vars(op).items()})
             op = self.pt.step_battery(replace(op, bus_power_W=self._start_bus(demand, op.bus_power_W, op.engine_on)),
@@ -504,7 +507,8 @@ class DPPolicy:
         rows = self.pt.decision_row(*args, int(demand.gear), self._grid_flat, float(demand.wheel_acceleration_rad_s2))
         if shifted is not None and np.any(shifted):
             rows = np.where(shifted[:, None], shift.decision_rows(self.pt, *args, self._grid_flat,
-                                                                float(demand.wheel_acceleration_rad_s2), dt), rows)
+                                                                float(demand.wheel_acceleration_rad_s2), dt,
+                                                                rows if forced else None), rows)
         bus = np.ascontiguousarray(self._start_bus(demand, rows[:, O_BUS], rows[:, O_ON] > 0), dtype=float)
         soc_next, flags = np.empty(rows.shape[0]), np.empty(rows.shape[0], dtype=np.int64)
         soc_next_row(self.problem.vehicle.battery.record, float(state["soc"]), bus, dt, soc_next, flags)
@@ -620,7 +624,7 @@ def _backward_numba(problem, table, grid, n_on, n_off, free, pen, boundary, star
                                allowed, banned, reserve)
         return DPTables(table=table, soc_grid=grid, cost_to_go=J, boundary=bnd, n_on=n_on, start_penalty_g=pen,
                         cells=int(cells), extended=ext, n_gears=n_g, gear_of=gears.gear_columns(table),
-                        moving=gears.moving(table))
+                        moving=gears.moving(table), forced=gears.forced_gears(problem, n_g))
     n_blocks = 4 * max(1, numba.get_num_threads())  # a few blocks per thread: the work per SOC point varies
     threads = numba.get_num_threads() > 1 and n_x * table.n_controls * n_m >= PARALLEL_STAGE_CELLS
     no_lines = np.zeros((1, n_m))
@@ -703,10 +707,10 @@ def _forward(problem, tabs: DPTables):
     for k in range(n):
         if tabs.n_gears:
             sh = tabs.shifted(k, mode)
-            fuel_k, bus_k, _, on_k = table.rows(k, sh)
+            fuel_k, bus_k, _, on_k, quick = table.rows(k, sh, bool(tabs.forced[k, mode // tabs.n_engine_modes]))
             start_k = tabs.start_power_W[k] if tabs.start_power_W is not None else 0.0
             st = b.step(soc[k], tabs.start_bus(mode, bus_k, on_k, start_k), table.dt_s[k])
-            ok = np.where(sh, _allowed_at(k, soc[k], *s_allowed), _allowed_at(k, soc[k], *button))
+            ok = np.where(sh & ~quick, _allowed_at(k, soc[k], *s_allowed), _allowed_at(k, soc[k], *button))
             feasible = ok & st.feasible
             cost = tabs.lookahead(k, mode, st.soc_next, fuel_k, feasible, on_k)
             soc_next = st.soc_next

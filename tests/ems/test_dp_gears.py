@@ -10,6 +10,7 @@ import pytest
 import cycles
 import ems
 from ems.errors import SettingsError
+from models import shift
 
 
 def short_problem():
@@ -21,8 +22,11 @@ def short_problem():
 def brute_force(problem, table, with_shifts=True):
     """The least fuel over every control sequence (no engine state: no start costs), the
     battery stepped exactly, each control on its shift rows where its gear differs from the
-    one before (at the first interval none is engaged before): ``(fuel [g], sequence)``."""
+    one before (at the first interval none is engaged before), on its own row where that shift
+    is forced and only the own row is feasible (models.shift.quick): ``(fuel [g], sequence)``."""
     b = problem.vehicle.battery
+    pt = problem.vehicle.powertrain
+    w = np.asarray(problem.demand.steps.wheel_speed_rad_s, dtype=float)
     n, n_u = table.fuel_g.shape
     gear = np.rint(table.controls["gear"]).astype(int)
     seqs = np.array(list(itertools.product(range(n_u), repeat=n)))
@@ -32,6 +36,9 @@ def brute_force(problem, table, with_shifts=True):
     for k in range(n):
         j = seqs[:, k]
         sh = (gear[j] != gear[seqs[:, k - 1]]) if (k > 0 and with_shifts) else np.zeros(len(seqs), bool)
+        if k > 0 and with_shifts:
+            forced = shift.forced(pt, w[k], gear[seqs[:, k - 1]])
+            sh &= ~(forced & (table.shift["infeasible"][k, j] != 0) & (table.infeasible[k, j] == 0))
         src = table.shift if with_shifts else None
         bus = np.where(sh, src["bus_power_W"][k, j], table.bus_power_W[k, j]) if src else table.bus_power_W[k, j]
         f = np.where(sh, src["fuel_g"][k, j], table.fuel_g[k, j]) if src else table.fuel_g[k, j]

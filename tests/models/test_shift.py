@@ -158,3 +158,25 @@ def test_a_shifts_cold_fuel_is_its_engaged_parts():
     got = th.cold_fuel_rate(e, *args, one(mixed, "fuel_rate_g_s"), 30.0, 1.0 - float(f[0]))
     assert got == pytest.approx(want, rel=1e-12)
     assert got > one(mixed, "fuel_rate_g_s") * 1.05  # (the cold engine burns more)
+
+
+def test_a_forced_shift_at_full_load_keeps_the_traction():
+    """At 30 km/h in 5th gear the Insight's engine would turn below idle: a shift out of 5th
+    cannot be put off (2nd gear turns it well above idle). Into 2nd at full load while
+    accelerating at 1.3 m/s^2 the engaged part cannot make up the open time's wheel work (1/0.6
+    of it, the engine at 0.68 of its load): as an optional shift it is infeasible; as a forced
+    one it is booked as the interval without the open clutch, feasible."""
+    veh, st = insight_step(8.0, 9.3)
+    pt = veh.powertrain
+    w = float(st.wheel_speed_rad_s[0])
+    w_e5 = w * pt.final_drive.ratio * float(pt.gear_ratios[4])
+    assert w_e5 < veh.engine.idle_speed_rad_s
+    assert bool(shift.forced(pt, w, 5)) and not bool(shift.forced(pt, w, 2)) and not bool(shift.forced(pt, w, 0))
+    c = controls(1.0, 2)
+    plain = pt.evaluate(st, c)
+    assert int(plain.infeasible[0]) == 0
+    strict, share = shift.evaluate(pt, st, c, with_share=True)
+    assert int(strict.infeasible[0]) != 0 and float(share[0]) == pytest.approx(0.4)
+    kept, share = shift.evaluate(pt, st, c, forced=np.array([True]), with_share=True)
+    assert int(kept.infeasible[0]) == 0 and float(share[0]) == 0.0
+    assert one(kept, "fuel_rate_g_s") == one(plain, "fuel_rate_g_s")
