@@ -17,6 +17,10 @@ The recursion separates by the gear led to: per step and target gear ``g'``,
 each one stage of the engine-mode kernel (:func:`ems.dp.kernels.stage`) on that gear's
 controls, and ``J_k(SOC, g, e) = min(A_g, min over g' != g of B_g')`` (``min over g' of A_g'``
 from gear 0): about twice the work of the problem without the gear state, not ``n`` times.
+Where a shift out of ``g`` is forced (:func:`models.shift.forced`: ``g`` cannot turn the engine
+at the step's speed), ``g`` takes ``C_g'``, the shift rows with each control's own row where
+only that is feasible (:func:`models.shift.quick`), in place of ``B_g'``: a third stage per
+target gear at the steps where some gear is forced.
 The boundary lines (:func:`ems.dp.kernels.boundary_lines`) are found the same way, per target
 gear on its rows, and the line of ``(g, e)`` is the outermost of the lines it may take.
 """
