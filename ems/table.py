@@ -58,7 +58,9 @@ class ControlTable:
     #: where the gear is a control of a manual gearbox: ``fuel_g``, ``bus_power_W``,
     #: ``infeasible`` and ``engine_on`` of every (step, control) pair in an interval that
     #: starts with a shift into the control's gear (:mod:`models.shift`; the pairs at rest as
-    #: without one), and ``moving`` per step (the wheels turn: a gear engages); None otherwise
+    #: without one), ``moving`` per step (the wheels turn: a gear engages) and ``forced`` per
+    #: step and gear engaged before (0..n: a shift out of it cannot be put off,
+    #: :func:`models.shift.forced`); None otherwise
     shift: dict | None = None
 
     @property
@@ -110,24 +112,34 @@ class ControlTable:
                 np.array(self.skip_flags, dtype=np.int64), np.array(self.engine_on, dtype=np.bool_))
 
     @functools.cached_property
+    def quick(self) -> np.ndarray:
+        """``(steps, controls)``: where a forced shift into a control's gear keeps the traction
+        (:func:`models.shift.keeps_traction` of its shift and its own row); read-only."""
+        out = shift.keeps_traction(self.shift["infeasible"], self.infeasible)
+        out.flags.writeable = False
+        return out
+
+    @functools.cached_property
     def shift_inputs(self) -> tuple:
-        """``(fuel_g, bus_power_W, skip_flags, engine_on, gear, moving)``: :attr:`kernel_inputs`
-        of the :attr:`shift` rows, each control's gear and per step whether the wheels turn (a
-        gear engages); without shift rows the :attr:`kernel_inputs` themselves, gear 0 and no
-        step moving (no control ever shifts)."""
+        """``(fuel_g, bus_power_W, skip_flags, engine_on, gear, moving, forced, quick)``:
+        :attr:`kernel_inputs` of the :attr:`shift` rows, each control's gear, per step whether
+        the wheels turn, :attr:`shift` ``forced`` and :attr:`quick`; without shift rows the
+        :attr:`kernel_inputs` themselves, gear 0 and no step moving (no control ever shifts)."""
         n, n_u = self.fuel_g.shape
         if self.shift is None:
-            return (*self.kernel_inputs, np.zeros(n_u, np.int64), np.zeros(n, np.bool_))
+            return (*self.kernel_inputs, np.zeros(n_u, np.int64), np.zeros(n, np.bool_), np.zeros((n, 1), np.bool_),
+                    np.zeros((n, n_u), np.bool_))
         sh = self.shift
         flags = np.where(self.distinct, sh["infeasible"], sh["infeasible"] | REPEATED)
         gear = np.rint(np.asarray(self.controls["gear"], dtype=float)).astype(np.int64)
         return (np.array(sh["fuel_g"], dtype=float), np.array(sh["bus_power_W"], dtype=float),
                 np.array(flags, dtype=np.int64), np.array(sh["engine_on"], dtype=np.bool_), gear,
-                np.array(sh["moving"], dtype=np.bool_))
+                np.array(sh["moving"], dtype=np.bool_), np.array(sh["forced"], dtype=np.bool_),
+                np.array(self.quick, dtype=np.bool_))
 
     def __getstate__(self):  # the derived arrays are rebuilt on demand, not pickled
         return {k: v for k, v in self.__dict__.items() if k not in ("distinct", "parents", "skip_flags",
-                                                                     "kernel_inputs", "shift_inputs")}
+                                                                     "kernel_inputs", "shift_inputs", "quick")}
 
     def control(self, j) -> dict:
         """Control values of column(s) ``j``."""
@@ -167,7 +179,9 @@ class ControlTable:
             for k, v in moved.items():
                 shift_rows[k][moving] = v
             shift_rows = _electric_request(problem, shift_rows)
-            shift_rows["moving"] = np.asarray(demand.steps.wheel_speed_rad_s, dtype=float) > 0
+            w = np.asarray(demand.steps.wheel_speed_rad_s, dtype=float)
+            shift_rows["moving"] = w > 0
+            shift_rows["forced"] = shift.forced(pt, w[:, None], np.arange(pt.gear_ratios.size + 1)[None, :])
             for v in shift_rows.values():
                 v.flags.writeable = False
         return cls._frozen(full, dt, _electric_request(problem, out), shift_rows)
@@ -188,7 +202,7 @@ class ControlTable:
         if shifted is None or self.shift is None or not np.any(shifted):
             return (*base, none)
         names = ("fuel_g", "bus_power_W", "infeasible", "engine_on")
-        use = shifted & ((self.shift["infeasible"][k] != 0) & (base[2] == 0) if forced else none)
+        use = shifted & (self.quick[k] if forced else none)
         return (*(np.where(shifted & ~use, self.shift[n][k], b) for n, b in zip(names, base)), use)
 
 

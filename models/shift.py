@@ -97,8 +97,7 @@ def decision_rows(pt, w_wheel: float, t_wheel: float, grid: dict, dw_wheel: floa
     rows = mix_rows(engaged, coast, f)
     if plain is None:
         return rows
-    use = (rows[:, _FLAGS] != 0) & (plain[:, _FLAGS] == 0)
-    return np.where(use[:, None], plain, rows)
+    return np.where(keeps_traction(rows[:, _FLAGS], plain[:, _FLAGS])[:, None], plain, rows)
 
 
 def engaged_controls(controls: dict, phi) -> dict:
@@ -167,12 +166,21 @@ def quick(shifted, plain, where=True):
     would fall behind the trace for a moment, which a backward model, on the trace at every
     sample, cannot represent; without this a long full-load acceleration that runs the engine
     to its top speed would have no way through.) ``quick`` marks those points."""
-    use = np.asarray(where, dtype=bool) & (np.asarray(shifted.infeasible) != 0) & (np.asarray(plain.infeasible) == 0)
-    if not np.any(use):
-        return shifted, use
-    values = {fl.name: (None if getattr(shifted, fl.name) is None else
-                        np.where(use, getattr(plain, fl.name), getattr(shifted, fl.name))) for fl in fields(shifted)}
-    return type(shifted)(**values), use
+    use = np.asarray(where, dtype=bool) & keeps_traction(shifted.infeasible, plain.infeasible)
+    return (choose(use, plain, shifted) if np.any(use) else shifted), use
+
+
+def keeps_traction(shift_flags, plain_flags) -> np.ndarray:
+    """Where a forced shift keeps the traction (:func:`quick`): its shift point infeasible
+    (``shift_flags``, the :class:`models.Infeasible` mask), its own point feasible."""
+    return (np.asarray(shift_flags) != 0) & (np.asarray(plain_flags) == 0)
+
+
+def choose(mask, a, b):
+    """The :class:`models.Operation` that is ``a``'s where ``mask`` is set, ``b``'s elsewhere
+    (every field; those ``b`` lacks stay None)."""
+    return type(b)(**{fl.name: (None if getattr(b, fl.name) is None else
+                                np.where(mask, getattr(a, fl.name), getattr(b, fl.name))) for fl in fields(b)})
 
 
 def mix(engaged, opened, f):

@@ -29,8 +29,6 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from models import shift
-
 from . import core
 
 
@@ -54,24 +52,6 @@ def n_gears(table) -> int:
     return int(gear_columns(table).max()) if table.shift is not None else 0
 
 
-def moving(table) -> np.ndarray:
-    """Per step of ``table`` (with shift rows), whether the wheels turn (a gear engages)."""
-    return np.asarray(table.shift["moving"], dtype=bool)
-
-
-def quick_shifts(table) -> np.ndarray:
-    """``(steps, controls)``: where a forced shift into a control's gear keeps the traction
-    (:func:`models.shift.quick`: its shift row infeasible, its own row feasible)."""
-    return (np.asarray(table.shift["infeasible"]) != 0) & (np.asarray(table.infeasible) == 0)
-
-
-def forced_gears(problem, n_g: int) -> np.ndarray:
-    """``(steps, n_g + 1)``: per step and gear engaged before, whether a shift out of it cannot
-    be put off (:func:`models.shift.forced`; gear 0 never)."""
-    w = np.asarray(problem.demand.steps.wheel_speed_rad_s, dtype=float)
-    return shift.forced(problem.vehicle.powertrain, w[:, None], np.arange(n_g + 1)[None, :])
-
-
 def backward(problem, table, grid, J, ext, bnd, battery_tables, n_on, n_off, free, pen, start, allowed, banned,
              reserve) -> int:
     """The backward recursion with the gear state (module docstring), in place: ``J`` and
@@ -86,14 +66,13 @@ def backward(problem, table, grid, J, ext, bnd, battery_tables, n_on, n_off, fre
     gear_of = gear_columns(table)
     n_g = n_gears(table)
     n_m = (n_g + 1) * n_e
-    move = moving(table)
+    move = table.shift["moving"]
     s_allowed, s_banned, _ = shift_allowed(problem, table)
     plain = (table.bus_power_W, table.fuel_g, table.engine_on, np.asarray(allowed & table.distinct),
              np.asarray(banned))
     shifted = (table.shift["bus_power_W"], table.shift["fuel_g"], table.shift["engine_on"],
                np.asarray(s_allowed & table.distinct), np.asarray(s_banned))
-    quick = quick_shifts(table)
-    force = forced_gears(problem, n_g)
+    quick, force = table.quick, table.shift["forced"]
     ocv, rd, rc = battery_tables
     lines = bnd is not None
     L = [bnd.lo, bnd.hi, bnd.cost_lo, bnd.cost_hi] if lines else None

@@ -87,12 +87,26 @@ class DPTables:
     start_power_W: np.ndarray | None = None  # bus power of a start per step [W] (None: no engine state)
     n_off: int = 1  # steps the engine stays off before a start from rest (ems.restart.off_steps)
     free: np.ndarray | None = None  # per step: a start is unrestricted there (not from rest)
-    #: the gear as a state (:mod:`ems.dp.gears`): gears 1..n_gears and 0 (at rest), the
-    #: modes ``gear * n_engine_modes + engine mode``; 0: no gear state
-    n_gears: int = 0
-    gear_of: np.ndarray | None = None  # per control, its gear (the gear state)
-    moving: np.ndarray | None = None  # per step, the wheels turn (a gear engages)
-    forced: np.ndarray | None = None  # per step and gear before, a shift out of it is forced
+    @property
+    def n_gears(self) -> int:
+        """The gear as a state (:mod:`ems.dp.gears`): gears 1..n_gears and 0 (at rest), the
+        modes ``gear * n_engine_modes + engine mode``; 0: no gear state."""
+        return gears.n_gears(self.table)
+
+    @functools.cached_property
+    def gear_of(self) -> np.ndarray:
+        """Per control, its gear (the gear state)."""
+        return gears.gear_columns(self.table)
+
+    @property
+    def moving(self) -> np.ndarray:
+        """Per step, whether the wheels turn (a gear engages)."""
+        return self.table.shift["moving"]
+
+    @property
+    def forced(self) -> np.ndarray:
+        """Per step and gear before, whether a shift out of it is forced (:func:`models.shift.forced`)."""
+        return self.table.shift["forced"]
 
     @property
     def n_engine_modes(self) -> int:
@@ -495,9 +509,7 @@ class DPPolicy:
         if not (self.compiled and scalar):
             op = self.pt.evaluate(demand, self.grid)
             if shifted is not None and np.any(shifted):  # the controls that shift: their rows as shifts
-                s_op = shift.evaluate(self.pt, demand, self.grid, forced)
-                op = type(op)(**{f: (v if v is None or f.startswith("battery") or f in ("soc", "soc_next")
-                                     else np.where(shifted, getattr(s_op, f), v)) for f, v in vars(op).items()})
+                op = shift.choose(shifted, shift.evaluate(self.pt, demand, self.grid, forced), op)
             op = self.pt.step_battery(replace(op, bus_power_W=self._start_bus(demand, op.bus_power_W, op.engine_on)),
                                       state["soc"], demand.dt_s)
             return (np.asarray(op.fuel_rate_g_s * demand.dt_s, float), np.asarray(op.soc_next, float),
@@ -623,8 +635,7 @@ def _backward_numba(problem, table, grid, n_on, n_off, free, pen, boundary, star
         cells = gears.backward(problem, table, grid, J, ext, bnd, (ocv, rd, rc), n_on, n_off, free, pen, start,
                                allowed, banned, reserve)
         return DPTables(table=table, soc_grid=grid, cost_to_go=J, boundary=bnd, n_on=n_on, start_penalty_g=pen,
-                        cells=int(cells), extended=ext, n_gears=n_g, gear_of=gears.gear_columns(table),
-                        moving=gears.moving(table), forced=gears.forced_gears(problem, n_g))
+                        cells=int(cells), extended=ext)
     n_blocks = 4 * max(1, numba.get_num_threads())  # a few blocks per thread: the work per SOC point varies
     threads = numba.get_num_threads() > 1 and n_x * table.n_controls * n_m >= PARALLEL_STAGE_CELLS
     no_lines = np.zeros((1, n_m))

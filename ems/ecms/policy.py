@@ -1,7 +1,7 @@
 """The causal ECMS policy and its backward runs over a problem's control table."""
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -167,9 +167,7 @@ class EcmsPolicy:
             return rows[:, O_FUEL] * dt, rows[:, O_BUS], rows[:, O_FLAGS].astype(np.int64), rows[:, O_ON] > 0
         op = self.powertrain.evaluate(demand, self.grid)
         if shifts:
-            s_op = shift.evaluate(self.powertrain, demand, self.grid, forced)
-            op = replace(op, **{f: np.where(shifted, getattr(s_op, f), getattr(op, f))
-                                for f in ("fuel_rate_g_s", "bus_power_W", "infeasible", "engine_on")})
+            op = shift.choose(shifted, shift.evaluate(self.powertrain, demand, self.grid, forced), op)
         n_u = next(iter(self.grid.values())).size
         fuel = np.broadcast_to(op.fuel_rate_g_s, (n_u,)) * dt
         bus = np.broadcast_to(op.bus_power_W, (n_u,))
@@ -233,13 +231,13 @@ class BackwardRun:
 
 
 @njit  # (it returns arrays: not noalloc, which has no reference counting)
-def shift_row(k, g_prev, rows, shifts, gear, moving, forced, buf):
+def shift_row(k, g_prev, rows, shifts, gear, moving, forced, quick, buf):
     """The row of step ``k`` from the gear ``g_prev`` engaged before (0: none): each control's
     entries of ``rows`` (fuel, bus, flags, relaxed flags, engine on), or of ``shifts`` where it
     shifts into another gear (:attr:`ems.table.ControlTable.shift_inputs`), into ``buf``
     (returned; ``rows`` at step ``k`` where no control shifts); where the shift is ``forced``
     (``(steps, gears + 1)``, :func:`models.shift.forced`), its own row where only that is
-    feasible (:func:`models.shift.quick`)."""
+    feasible (``quick``, :attr:`ems.table.ControlTable.quick`)."""
     fuel, bus, inf, rel, on = rows
     if g_prev <= 0 or not moving[k]:
         return fuel[k], bus[k], inf[k], rel[k], on[k]
@@ -247,7 +245,7 @@ def shift_row(k, g_prev, rows, shifts, gear, moving, forced, buf):
     b_fuel, b_bus, b_inf, b_rel, b_on = buf
     must = forced[k, g_prev]
     for j in range(gear.size):
-        sh = gear[j] != g_prev and not (must and s_inf[k, j] != 0 and inf[k, j] == 0)
+        sh = gear[j] != g_prev and not (must and quick[k, j])
         b_fuel[j] = s_fuel[k, j] if sh else fuel[k, j]
         b_bus[j] = s_bus[k, j] if sh else bus[k, j]
         b_inf[j] = s_inf[k, j] if sh else inf[k, j]
@@ -258,7 +256,7 @@ def shift_row(k, g_prev, rows, shifts, gear, moving, forced, buf):
 
 @njit
 def _run_constant(fuel, bus, infeasible, relaxed, reserve, engine_on, dt, start_W, soc0, s, lhv, target, half_window,
-                  k_p, start_g, battery, stored, rpar, from_rest, dist, shifts, gear, moving, forced):
+                  k_p, start_g, battery, stored, rpar, from_rest, dist, shifts, gear, moving, forced, quick):
     """:func:`run_table` at constant factors ``s`` (one lane each), compiled: per lane and
     step, :func:`~ems.ecms.decision.decide_lane` with ``w = s p(SOC) dt / LHV`` on the row of
     ``infeasible``, or of ``relaxed`` (the electric-mode button's bans lifted) where the SOC
@@ -283,7 +281,7 @@ def _run_constant(fuel, bus, infeasible, relaxed, reserve, engine_on, dt, start_
         for k in range(n):
             p = penalty(x, target, half_window, k_p)
             w = s[lane] * p * (dt[k] / lhv)
-            f_k, b_k, i_k, r_k, o_k = shift_row(k, g_prev, rows, shifts, gear, moving, forced, buf)
+            f_k, b_k, i_k, r_k, o_k = shift_row(k, g_prev, rows, shifts, gear, moving, forced, quick, buf)
             row = i_k if x >= reserve else r_k
             hold = from_rest[k] and held(rpar, rst[0], rst[1], dist[k], x)
             j, feasible, c, _, x = decide_lane(f_k, b_k, row, o_k, x, was_on, start_g[k],
@@ -299,7 +297,7 @@ def _run_constant(fuel, bus, infeasible, relaxed, reserve, engine_on, dt, start_
 @njit
 def _run_pi(fuel, bus, infeasible, relaxed, reserve, engine_on, dt, start_W, t, v, soc0, s0, kp, ki, s_min, s_max, kind,
             soc_ref, xs, ys, lhv, target, half_window, k_p, start_g, battery, stored, rpar, from_rest, dist, shifts,
-            gear, moving, forced):
+            gear, moving, forced, quick):
     """:func:`run_table` with the PI law (one lane), compiled: per step the reference
     (:func:`soc_reference`), the factor (:func:`pi_factor`) and the decision (on the rows
     of ``infeasible`` or ``relaxed`` and the restart hold as :func:`_run_constant`)."""
@@ -324,7 +322,7 @@ def _run_pi(fuel, bus, infeasible, relaxed, reserve, engine_on, dt, start_W, t, 
         has_prev, t_prev, e_prev = True, t[k], e
         p = penalty(x, target, half_window, k_p)
         w = s * p * (dt[k] / lhv)
-        f_k, b_k, i_k, r_k, o_k = shift_row(k, g_prev, rows, shifts, gear, moving, forced, buf)
+        f_k, b_k, i_k, r_k, o_k = shift_row(k, g_prev, rows, shifts, gear, moving, forced, quick, buf)
         row = i_k if x >= reserve else r_k
         hold = from_rest[k] and held(rpar, rst[0], rst[1], dist[k], x)
         j, feasible, c, _, x = decide_lane(f_k, b_k, row, o_k, x, was_on, start_g[k],
@@ -352,17 +350,14 @@ def run_table(problem, table, policy: EcmsPolicy) -> BackwardRun:
     dt = np.array(table.dt_s, dtype=float)
     fuel, bus, inf, engine_on = table.kernel_inputs  # repeated columns skipped like infeasible ones
     relaxed, _, reserve = bans(problem, inf)
-    s_fuel, s_bus, s_inf, s_on, gear, moving = table.shift_inputs  # a chosen gear's shifts
+    s_fuel, s_bus, s_inf, s_on, gear, moving, forced, quick = table.shift_inputs  # a chosen gear's shifts
     shifts = (s_fuel, s_bus, s_inf, bans(problem, s_inf)[0], s_on)
-    w = np.asarray(problem.demand.steps.wheel_speed_rad_s, dtype=float)
-    forced = (shift.forced(problem.vehicle.powertrain, w[:, None], np.arange(int(gear.max()) + 1)[None, :])
-              if table.shift is not None else np.zeros((n, 1), np.bool_))
     start_W = np.array(problem.start_power_W, dtype=float)
     m = policy.model
     start_g = np.where(problem.starts_from_rest, m.start_fuel_g, 0.0)  # per step: only a start from rest
     common = (m.lhv_J_per_g, m.soc_target, m.soc_half_window, m.soc_penalty, start_g, m.battery.record, m.stored,
               restart.parameters(problem), np.ascontiguousarray(problem.starts_from_rest, dtype=np.bool_),
-              restart.distance_km(problem), shifts, gear, moving, np.ascontiguousarray(forced, dtype=np.bool_))
+              restart.distance_km(problem), shifts, gear, moving, forced, quick)
     if policy.constant:
         s_lanes = np.array(np.atleast_1d(policy.last_s), dtype=float)
         out = _run_constant(fuel, bus, inf, relaxed, reserve, engine_on, dt, start_W, float(problem.soc_init), s_lanes,
