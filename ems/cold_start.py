@@ -75,7 +75,8 @@ class WarmUp:
         shifted = None
         if table.shift is not None:  # a shift's rows: the engine runs in their engaged part
             shifted = {**table.shift, "fuel_g": cold(table.shift, 1.0 - shift.open_fraction(dt))}
-        return replace(table, fuel_g=cold(vars(table)), shift=shifted)
+        engaged = 1.0 if table.open_share is None else 1.0 - table.open_share  # the shift rule's shifts
+        return replace(table, fuel_g=cold(vars(table), engaged), shift=shifted)
 
 
 def _trajectory_point(result):

@@ -17,7 +17,9 @@ import functools
 
 import numpy as np
 
+from models import shift
 from models.physics.evaluate import table_width
+from models.topologies.base import BRAKE_SHARE
 
 from . import restart
 from . import rule_kernels as K
@@ -127,6 +129,7 @@ class RulePolicy(abc.ABC):
         args = self._args()
         n_c = args[3].size
         self._step_args = (*args, np.empty((n_c, K.N_OUT)), np.zeros(n_c, np.bool_), np.empty(K.N_OUT))
+        self._no_shift = (np.zeros(5), np.empty((2, K.N_OUT)))  # (the forward model shifts through its clutch)
         self._st = np.zeros(K.N_STATE)
         self._res = np.zeros(K.N_RES)
         self._hold = restart.Hold(self.problem)
@@ -144,7 +147,7 @@ class RulePolicy(abc.ABC):
         rest = bool(np.ravel(self.pt.starts_from_rest(demand))[0]) if self._hold.active else True
         K.step(self.rule, self._par, self._st, *self._step_args, w, tq, dw, gear, dt,
                float(np.asarray(demand.speed_mps)), w * tq, start, soc, was_on, self.problem.electric_requested_at(t),
-               self.problem.electric_reserve_soc, self._hold(t, soc, rest), self._res)
+               self.problem.electric_reserve_soc, self._hold(t, soc, rest), *self._no_shift, self._res)
         self.engine_on = bool(self._res[5] > 0)
         self._hold.record(t, self.engine_on, rest)
         self.last_mode = K.MODE_NAMES[int(self._res[3])]
@@ -163,6 +166,7 @@ class RulePolicy(abc.ABC):
               f(self.problem.start_power_W), np.zeros(n, np.bool_) if ev is None else f(ev, np.bool_),
               self.problem.electric_reserve_soc, restart.parameters(self.problem),
               f(self.problem.starts_from_rest, np.bool_), restart.distance_km(self.problem),
+              shift.step_columns(steps, self.problem.demand.rule_shifts, BRAKE_SHARE in self.pt.accepted_controls),
               float(self.problem.soc_init), res, state)
         names = np.array(K.MODE_NAMES, dtype=object)
         modes, requested = names[res[:, 3].astype(np.int64)], names[res[:, 4].astype(np.int64)]

@@ -41,6 +41,7 @@ from models.jit import njit, noalloc
 from models.physics.battery import at_soc, max_charge_power, max_discharge_power, step_at
 from models.physics.evaluate import operating_point, prepare_point, prepared_point
 from models.physics.point import N_OUT, O_BUS, O_FLAGS, O_ON
+from models.shift import NO_SHIFT, shift_point
 
 from .restart import advance, held
 
@@ -130,10 +131,15 @@ def follower_request(par, st, soc, speed, wheel_power, p_dem):
 
 
 @noalloc
-def _eval(rec, mode, ca, cb, j, w, t, dw, gear, tabs, rows, have):
+def _eval(rec, mode, ca, cb, j, w, t, dw, gear, tabs, rows, have, sh, buf):
     """Candidate ``j``'s operating point into ``rows[j]`` (once per step: ``have``), with its
-    candidate tables ``tabs`` (:func:`prepare`)."""
-    if not have[j]:
+    candidate tables ``tabs`` (:func:`prepare`); in an interval that starts with a shift of the
+    shift rule's gear (``sh``, a row of :func:`models.shift.step_columns`), the shift's
+    (:func:`models.shift.shift_point`, ``buf`` its buffers)."""
+    if not have[j] and sh[0] != NO_SHIFT:
+        shift_point(rec, mode, w, t, dw, ca[j], cb[j], gear, sh, buf, rows[j])
+        have[j] = True
+    elif not have[j]:
         fuel, order, ok, ready = tabs
         if not ready[j]:
             prepare_point(rec, ca[j], fuel[j], order[j], ok[j])
@@ -207,12 +213,12 @@ def engine_alone(rec, cp, n_grid, rows, w, t, dw, gear, tmp, p_max):
 
 
 @njit  # the power split's operating point allocates its candidate tables
-def _mode_candidates(par, st, rec, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w, t, dw, gear):
+def _mode_candidates(par, st, rec, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w, t, dw, gear, sh, buf):
     """The mode rules' own candidates at this step: the engine-alone power (:func:`engine_alone`,
     into ``st[1]``), the charge power, the assist power (columns ``n_grid..n_grid + 2``)."""
     n = n_grid  # the grid up to its first feasible column at or below zero bus power: all the crossing reads
     for j in range(n_grid):
-        _eval(rec, mode, ca, cb, j, w, t, dw, gear, tabs, rows, have)
+        _eval(rec, mode, ca, cb, j, w, t, dw, gear, tabs, rows, have, sh, buf)
         if rows[j, O_FLAGS] == 0 and rows[j, O_BUS] <= 0:
             n = j + 1
             break
@@ -227,14 +233,16 @@ def _mode_candidates(par, st, rec, mode, ca, cb, cp, n_grid, tabs, rows, have, t
 
 @njit  # the power split's operating point allocates its candidate tables
 def step(kind, par, st, rec, battery, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w, t, dw, gear, dt, speed,
-         wheel_power, start_w, soc, was_on, electric, reserve, hold, res):
+         wheel_power, start_w, soc, was_on, electric, reserve, hold, sh, buf, res):
     """One step of rule ``kind`` (module docstring): the chosen control ``(a, b)``, the next
     SOC, the mode and the requested mode, and whether it runs the engine, into ``res``. Where
     the driver's electric-mode button is pressed (``electric``, :mod:`ems.electric`) and the
     SOC is at or above its ``reserve``, the request is the engine off (column 0) whatever the
     rule asks, within the same fallback when it is infeasible (the rule's state still follows
     the SOC); where the engine restart restriction holds a start back (``hold``,
-    :mod:`ems.restart`), the same with mode ``restart_hold``. The rule's own candidates
+    :mod:`ems.restart`), the same with mode ``restart_hold``. Where the interval starts with a
+    shift of the shift rule's gear (``sh``, :func:`models.shift.step_columns`), every candidate
+    is evaluated as the shift (``buf``: its buffers). The rule's own candidates
     (columns ``n_grid..``) of ``ca``, ``cb``, ``cp`` are set here for the mode rules (their
     candidate tables too, ``tabs``: :func:`prepare`); ``rows``, ``have``, ``tmp`` are buffers."""
     n_c = ca.size
@@ -247,20 +255,20 @@ def step(kind, par, st, rec, battery, mode, ca, cb, cp, n_grid, tabs, rows, have
         charge_state(par, st, soc)
         st[1] = np.nan
         if needs_alone(par, st, speed, wheel_power):
-            _mode_candidates(par, st, rec, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w, t, dw, gear)
+            _mode_candidates(par, st, rec, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w, t, dw, gear, sh, buf)
             ready = True
         p_des, col, req = modes_request(par, st, n_grid, soc, speed, wheel_power, st[1], ca[n_grid + 1])
     elif kind == THERMOSTAT:
         p_des, col, req = thermostat_request(par, st, n_grid, soc, speed, wheel_power)
     else:
-        _eval(rec, mode, ca, cb, 0, w, t, dw, gear, tabs, rows, have)
+        _eval(rec, mode, ca, cb, 0, w, t, dw, gear, tabs, rows, have, sh, buf)
         p_des, col, req = follower_request(par, st, soc, speed, wheel_power, rows[0, O_BUS])
     if electric and soc >= reserve:
         p_des, col, req = 0.0, 0, ELECTRIC_REQUEST
     elif hold and p_des > 0:
         p_des, col, req = 0.0, 0, RESTART_HOLD
     if col >= 0:
-        _eval(rec, mode, ca, cb, col, w, t, dw, gear, tabs, rows, have)
+        _eval(rec, mode, ca, cb, col, w, t, dw, gear, tabs, rows, have, sh, buf)
         on = rows[col, O_ON] > 0
         ok, nxt = _battery_ok(battery, soc, v, r_dis, r_chg, rows[col, O_BUS] + (start if on else 0.0), dt)
         if ok and rows[col, O_FLAGS] == 0:
@@ -274,8 +282,8 @@ def step(kind, par, st, rec, battery, mode, ca, cb, cp, n_grid, tabs, rows, have
                 j = k
                 break
         j = min(max(j, 1), n_grid - 1)
-        _eval(rec, mode, ca, cb, j - 1, w, t, dw, gear, tabs, rows, have)
-        _eval(rec, mode, ca, cb, j, w, t, dw, gear, tabs, rows, have)
+        _eval(rec, mode, ca, cb, j - 1, w, t, dw, gear, tabs, rows, have, sh, buf)
+        _eval(rec, mode, ca, cb, j, w, t, dw, gear, tabs, rows, have, sh, buf)
         x0, x1, y0, y1 = cp[j - 1], cp[j], rows[j - 1, O_BUS], rows[j, O_BUS]
         if p_des >= x1:  # (as numpy.interp computes it)
             bus = y1
@@ -293,7 +301,7 @@ def step(kind, par, st, rec, battery, mode, ca, cb, cp, n_grid, tabs, rows, have
         target = p_des
     # the request is infeasible: every candidate
     if not ready:
-        _mode_candidates(par, st, rec, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w, t, dw, gear)
+        _mode_candidates(par, st, rec, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w, t, dw, gear, sh, buf)
     # the feasible one nearest to the request (then the lower power, then the first column):
     # visited in that order, so that the first feasible one is it
     order, dist = np.empty(n_c, np.int64), np.empty(n_c)
@@ -306,7 +314,7 @@ def step(kind, par, st, rec, battery, mode, ca, cb, cp, n_grid, tabs, rows, have
         order[a] = j
     for a in range(n_c):
         j = order[a]
-        _eval(rec, mode, ca, cb, j, w, t, dw, gear, tabs, rows, have)
+        _eval(rec, mode, ca, cb, j, w, t, dw, gear, tabs, rows, have, sh, buf)
         if rows[j, O_FLAGS] != 0:
             continue
         ok, nxt = _battery_ok(battery, soc, v, r_dis, r_chg, rows[j, O_BUS] + (start if rows[j, O_ON] > 0 else 0.0),
@@ -344,17 +352,19 @@ def step(kind, par, st, rec, battery, mode, ca, cb, cp, n_grid, tabs, rows, have
 
 @njit
 def run(kind, par, rec, battery, mode, ca, cb, cp, n_grid, tabs, w, t, dw, gear, dt, speed, wheel_power, start_w,
-        electric, reserve, rpar, from_rest, dist, soc0, out_res, out_state):
+        electric, reserve, rpar, from_rest, dist, shifting, soc0, out_res, out_state):
     """:func:`step` over a whole cycle from ``soc0`` (the engine off before it, the rule's
     state at zero; ``tabs``: the candidates' tables, :func:`prepare`; ``electric``: where the
     electric-mode button is pressed, ``reserve`` the SOC it needs; ``rpar``, ``from_rest``,
     ``dist``: the restart restriction's hold, :func:`ems.restart.held`, where a start is one
-    from rest, the distance [km] at each step): row ``k`` of ``out_res`` is step ``k``'s
+    from rest, the distance [km] at each step; ``shifting``: the shift rule's shifts,
+    :func:`models.shift.step_columns`): row ``k`` of ``out_res`` is step ``k``'s
     ``res``, of ``out_state`` the rule's state after it."""
     n_c = ca.size
     rows = np.empty((n_c, N_OUT))
     have = np.zeros(n_c, np.bool_)
     tmp = np.empty(N_OUT)
+    buf = np.empty((2, N_OUT))
     st = np.zeros(N_STATE)
     res = np.zeros(N_RES)
     rst = np.array([np.inf, 0.0])
@@ -362,7 +372,7 @@ def run(kind, par, rec, battery, mode, ca, cb, cp, n_grid, tabs, w, t, dw, gear,
     for k in range(w.size):
         hold = (not on) and from_rest[k] and held(rpar, rst[0], rst[1], dist[k], soc)
         step(kind, par, st, rec, battery, mode, ca, cb, cp, n_grid, tabs, rows, have, tmp, w[k], t[k], dw[k], gear[k],
-             dt[k], speed[k], wheel_power[k], start_w[k], soc, on, electric[k], reserve, hold, res)
+             dt[k], speed[k], wheel_power[k], start_w[k], soc, on, electric[k], reserve, hold, shifting[k], buf, res)
         for i in range(N_RES):
             out_res[k, i] = res[i]
         for i in range(N_STATE):

@@ -23,6 +23,10 @@ friction brakes taking a share of the braking (``friction_brake_share``,
 its limit); ``decisions=False`` takes the default grid of the engine
 (genset) power alone (``Powertrain.control_grid(n)``, what the rule-based strategies use). A
 vehicle with nothing to control (the conventional car) has a single column.
+
+A manual gearbox in the shift rule's gears (the gear no control) shifts them through its
+clutch: the rows of an interval that starts with a change of them are the shift's
+(:mod:`models.shift`, :attr:`ControlTable.open_share`), as the trajectory books them.
 """
 from __future__ import annotations
 
@@ -62,6 +66,11 @@ class ControlTable:
     #: step and gear engaged before (0..n: a shift out of it cannot be put off,
     #: :func:`models.shift.forced`); None otherwise
     shift: dict | None = None
+    #: in the shift rule's gears (:attr:`models.topologies.Demand.rule_shifts`): per (step,
+    #: control), the share of the interval with the clutch open (the rows of an interval that
+    #: starts with a shift of the rule's gear are the shift's, :func:`_rule_shifts`); None
+    #: where no interval does
+    open_share: np.ndarray | None = None
 
     @property
     def n_controls(self) -> int:
@@ -166,9 +175,11 @@ class ControlTable:
         point = getattr(problem, "warm_up", None) is not None
         base = _evaluate_rows(pt.evaluate, demand, np.arange(n), grid, n_b, point)
         if not (decisions and problem.vehicle.battery is not None and grid):
-            return cls._frozen(grid, dt, _electric_request(problem, base))
+            share = _rule_shifts(pt, demand, base, grid, point)
+            return cls._frozen(grid, dt, _electric_request(problem, base), open_share=share)
         full = with_brake_shares(grid)
         out = _with_brake_shares(pt.evaluate, demand, np.arange(n), base, grid, full, point)
+        share = None if "gear" in grid else _rule_shifts(pt, demand, out, full, point)
         shift_rows = None
         if "gear" in grid and pt.gear_ratios.size:  # the chosen gear of a manual gearbox: its shifts
             moving = np.flatnonzero(np.asarray(demand.steps.wheel_speed_rad_s, dtype=float) > 0)
@@ -184,13 +195,13 @@ class ControlTable:
             shift_rows["forced"] = shift.forced(pt, w[:, None], np.arange(pt.gear_ratios.size + 1)[None, :])
             for v in shift_rows.values():
                 v.flags.writeable = False
-        return cls._frozen(full, dt, _electric_request(problem, out), shift_rows)
+        return cls._frozen(full, dt, _electric_request(problem, out), shift_rows, share)
 
     @classmethod
-    def _frozen(cls, grid, dt, out, shift_rows=None) -> ControlTable:
-        for v in out.values():
+    def _frozen(cls, grid, dt, out, shift_rows=None, open_share=None) -> ControlTable:
+        for v in (*out.values(), *(() if open_share is None else (open_share,))):
             v.flags.writeable = False
-        return cls(controls=grid, dt_s=dt, shift=shift_rows, **out)
+        return cls(controls=grid, dt_s=dt, shift=shift_rows, open_share=open_share, **out)
 
     def rows(self, k: int, shifted=None, forced: bool = False) -> tuple:
         """``(fuel_g, bus_power_W, infeasible, engine_on, quick)`` of step ``k``, each control's
@@ -220,6 +231,26 @@ def _electric_request(problem, out: dict) -> dict:
                     *table_limits(problem.vehicle.battery))
     out["infeasible"][k] = np.where(ban, out["infeasible"][k] | ELECTRIC_REQUEST, out["infeasible"][k])
     return out
+
+
+def _rule_shifts(pt, demand, out, grid, point):
+    """The open share per (step, control) (:attr:`ControlTable.open_share`; None where no
+    interval starts with a shift of the shift rule's gear), with the rows ``out`` of
+    ``grid`` at those intervals replaced, in place, by the shift's (:func:`models.shift.evaluate`
+    into the interval's gear; where the shift cannot be put off, its own row where only that is
+    feasible, :func:`models.shift.quick`): what the trajectory books there."""
+    rule = demand.rule_shifts
+    if rule is None or not np.any(rule):
+        return None
+    k = np.flatnonzero(rule)
+    n_u = next(iter(grid.values())).size if grid else 1
+    rows = _evaluate_rows(lambda s, c: shift.evaluate(pt, s, {**c, "gear": s.gear}), demand, k, grid, n_u, point)
+    use = (rule[k] == shift.FORCED)[:, None] & shift.keeps_traction(rows["infeasible"], out["infeasible"][k])
+    for name, v in rows.items():
+        out[name][k] = np.where(use, out[name][k], v)
+    share = np.zeros(out["fuel_g"].shape)
+    share[k] = np.where(use, 0.0, shift.open_fraction(np.asarray(demand.steps.dt_s, dtype=float)[k])[:, None])
+    return share
 
 
 def _with_brake_shares(evaluate, demand, steps, base, grid, full, point) -> dict:

@@ -4,9 +4,11 @@ The powertrain part is evaluated for all intervals at once (it does not depend o
 the battery is then stepped interval by interval from ``soc_init``. An interval in which the
 engine goes from off to on (the engine is off before the first interval) draws the engine's
 start energy from the bus (:meth:`models.topologies.Powertrain.start_power_W`): it is added
-to ``bus_power_W`` and booked as ``engine_start_loss_W``. Where the gear of a manual gearbox
-is a control (the strategy's choice), an interval that starts with a change of the engaged
-gear is a shift (:mod:`models.shift`: the clutch open for part of it).
+to ``bus_power_W`` and booked as ``engine_start_loss_W``. An interval of a manual gearbox that
+starts with a change of the engaged gear is a shift (:mod:`models.shift`: the clutch open for
+part of it): a change of the gear the strategy chooses (a ``gear`` control), or of the shift
+rule's gear (:attr:`models.topologies.Demand.rule_shifts`); a cycle's prescribed gears are
+driven as the schedule gives them.
 """
 from __future__ import annotations
 
@@ -53,7 +55,8 @@ class Trajectory:
     soc : numpy.ndarray
         SOC at every sample (length ``n_steps + 1``).
     shifts : int
-        Intervals booked as a shift of the gear the strategy chose (:mod:`models.shift`).
+        Intervals booked as a shift of a manual gearbox's gear, the strategy's or the shift
+        rule's (:mod:`models.shift`; not a cycle's prescribed gears).
     open_share : numpy.ndarray or None
         Per interval, the share of it with the clutch open for such a shift (0 elsewhere, and
         where a forced shift keeps the traction, :func:`models.shift.quick`; None: all 0).
@@ -114,17 +117,17 @@ class Trajectory:
         return pd.DataFrame(data)
 
 
-def _book_shifts(pt, demand, ctrl, op, k):
+def _book_shifts(pt, demand, ctrl, op, k, forced):
     """``(op, open share)``: ``op`` with the intervals ``k`` (those that start with a change of
-    the engaged gear) evaluated as shifts (:func:`models.shift.evaluate`, forced where the gear
-    before cannot turn the engine at the interval's speed), and per interval the share of it
-    with the clutch open."""
+    the engaged gear) evaluated as shifts into the gear of ``op`` (:func:`models.shift.evaluate`;
+    ``forced`` per interval of ``k``: the shift cannot be put off), and per interval the share
+    of it with the clutch open."""
     share = np.zeros(np.size(op.fuel_rate_g_s))
     if not k.size:
         return op, share
-    steps = demand[k]
-    forced = shift.forced(pt, steps.wheel_speed_rad_s, np.asarray(op.gear)[k - 1])
-    part, share[k] = shift.evaluate(pt, steps, {n: v[k] for n, v in ctrl.items()}, forced, with_share=True)
+    controls = {n: v[k] for n, v in ctrl.items()}
+    controls["gear"] = np.asarray(op.gear)[k]
+    part, share[k] = shift.evaluate(pt, demand[k], controls, forced, with_share=True)
     values = {}
     for f in fields(Operation):
         a = getattr(op, f.name)
@@ -156,10 +159,14 @@ def evaluate_trajectory(vehicle, cycle_or_demand, controls: dict | None = None, 
     n = demand.n_steps
     ctrl = {k: np.broadcast_to(np.asarray(v), (n,)) for k, v in (controls or {}).items()}
     op = pt.evaluate(demand.steps, ctrl)
-    shifted, open_share = np.zeros(n, dtype=bool), np.zeros(n)
+    shifted, forced = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
     if "gear" in ctrl and pt.gear_ratios.size:  # a chosen gear: its changes through the clutch
         shifted = shift.shifts(op.gear)
-        op, open_share = _book_shifts(pt, demand, ctrl, op, np.flatnonzero(shifted))
+        forced[1:] = shift.forced(pt, demand.steps.wheel_speed_rad_s[1:], np.asarray(op.gear)[:-1])
+    elif demand.rule_shifts is not None:  # the shift rule's
+        shifted, forced = demand.rule_shifts != shift.NO_SHIFT, demand.rule_shifts == shift.FORCED
+    k = np.flatnonzero(shifted)
+    op, open_share = _book_shifts(pt, demand, ctrl, op, k, forced[k])
     dt = np.asarray(demand.steps.dt_s, dtype=float)
     on = np.asarray(op.engine_on, bool)
     start_W = np.where(on & ~np.concatenate([[False], on[:-1]]), pt.start_power_W(demand.steps), 0.0)

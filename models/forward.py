@@ -650,7 +650,7 @@ class ForwardModel:
             g_new = self._no_lugging(int(L.gear_k[k]), L.v)
         if g_new == L.gear:
             return False
-        if g_new > 0 and (L.gear > 0 or L.v > 0.5):
+        if g_new > 0 and L.gear > 0:  # (from neutral, a schedule's clutch-open sample, the clutch was open already)
             L.count["gears"] += 1
             L.shift_left = self.s.shift_time_s
         L.gear = g_new

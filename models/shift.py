@@ -39,6 +39,8 @@ from dataclasses import fields, replace
 
 import numpy as np
 
+from .jit import noalloc
+from .physics.evaluate import operating_point
 from .physics.point import POINT_FIELDS
 from .topologies.base import BRAKE_SHARE
 
@@ -53,6 +55,9 @@ RATES = ("fuel_rate_g_s", "motor_electric_power_W", "generator_electric_power_W"
 #: the kernel row's columns of :data:`RATES` (:mod:`models.physics.point`)
 RATE_COLUMNS = np.array([POINT_FIELDS.index(f) for f in RATES])
 _FLAGS = POINT_FIELDS.index("infeasible")
+#: :attr:`models.topologies.Demand.rule_shifts`, per interval: no shift of the shift rule's
+#: gear, a shift (booked in full), a shift that cannot be put off (booked as :func:`quick`)
+NO_SHIFT, SHIFT, FORCED = 0, 1, 2
 #: the power controls the engine's lag scales (the first a topology has)
 POWER_CONTROLS = ("engine_load", "engine_power_W")
 
@@ -109,27 +114,32 @@ def engaged_controls(controls: dict, phi) -> dict:
     return out
 
 
-def open_controls(controls: dict) -> dict:
+def open_controls(controls: dict, brakes: bool = True) -> dict:
     """The open part's controls: the throttle lifted (the power control 0), every braking on
-    the friction brakes (share 1), the gear the one being engaged (the engine turns with it:
-    the machine on its shaft holds its speed against its drag, where it is not declutched)."""
-    out = {**controls, BRAKE_SHARE: np.ones(np.shape(controls["gear"]))}
+    the friction brakes (share 1; ``brakes=False``: a powertrain without the brake-share
+    control, whose brakes take every braking anyway), the gear the one being engaged (the
+    engine turns with it: the machine on its shaft holds its speed against its drag, where it
+    is not declutched)."""
+    out = dict(controls)
+    if brakes:
+        out[BRAKE_SHARE] = np.ones(np.shape(controls["gear"]))
     power = next((c for c in POWER_CONTROLS if c in controls), None)
     if power is not None:
         out[power] = np.zeros(np.shape(controls[power]))
     return out
 
 
-def parts(steps, controls: dict, shift_time_s: float = SHIFT_TIME_S, tau_s: float = ENGINE_TIME_CONSTANT_S):
+def parts(steps, controls: dict, shift_time_s: float = SHIFT_TIME_S, tau_s: float = ENGINE_TIME_CONSTANT_S,
+          brakes: bool = True):
     """``(engaged demand, engaged controls, open demand, open controls, f)`` of intervals
     ``steps`` (:class:`models.topologies.StepDemand`) with a gear change at their start, at
     ``controls`` (broadcast against ``steps``; the gear given as a control), ``f`` the open
-    share (:func:`open_fraction`); module docstring."""
+    share (:func:`open_fraction`; ``brakes`` as :func:`open_controls`); module docstring."""
     f, squeeze, phi = factors(steps.dt_s, steps.wheel_torque_Nm, shift_time_s, tau_s)
     drive = np.asarray(steps.wheel_torque_Nm, dtype=float) > 0
     coast = replace(steps, wheel_torque_Nm=np.minimum(np.asarray(steps.wheel_torque_Nm, dtype=float), 0.0),
                     wheel_acceleration_rad_s2=np.where(drive, 0.0, steps.wheel_acceleration_rad_s2))
-    return steps.scaled(squeeze), engaged_controls(controls, phi), coast, open_controls(controls), f
+    return steps.scaled(squeeze), engaged_controls(controls, phi), coast, open_controls(controls, brakes), f
 
 
 def evaluate(pt, steps, controls: dict, forced=None, with_share: bool = False, shift_time_s: float = SHIFT_TIME_S,
@@ -139,7 +149,7 @@ def evaluate(pt, steps, controls: dict, forced=None, with_share: bool = False, s
     of each part, time-weighted (:func:`mix`); where the shift is ``forced`` (per interval,
     :func:`forced`), the interval without the open clutch where only that is feasible
     (:func:`quick`). ``with_share``: also each point's open share (``f``, 0 where quick)."""
-    engaged, closed, coast, opened, f = parts(steps, controls, shift_time_s, tau_s)
+    engaged, closed, coast, opened, f = parts(steps, controls, shift_time_s, tau_s, BRAKE_SHARE in pt.accepted_controls)
     op = mix(pt.evaluate(engaged, closed), pt.evaluate(coast, opened), f)
     use = np.zeros(np.shape(op.infeasible), dtype=bool)
     if forced is not None and np.any(forced):
@@ -204,11 +214,72 @@ def mix(engaged, opened, f):
 
 
 def mix_rows(engaged: np.ndarray, opened: np.ndarray, f: float) -> np.ndarray:
-    """:func:`mix` on kernel rows (``(..., N_OUT)``, :mod:`models.physics.point`)."""
+    """:func:`mix` on kernel rows (``(..., N_OUT)``, :mod:`models.physics.point`; :func:`mix_into`
+    on each)."""
     out = np.array(np.broadcast_to(engaged, np.broadcast_shapes(engaged.shape, opened.shape)), dtype=float)
-    out[..., RATE_COLUMNS] = (1.0 - f) * out[..., RATE_COLUMNS] + f * opened[..., RATE_COLUMNS]
-    out[..., _FLAGS] = (engaged[..., _FLAGS].astype(np.int64) | opened[..., _FLAGS].astype(np.int64)).astype(float)
+    flat_out = out.reshape(-1, out.shape[-1])
+    flat_open = np.ascontiguousarray(np.broadcast_to(opened, out.shape), dtype=float).reshape(flat_out.shape)
+    _mix_loop(flat_out, flat_open, float(f))
     return out
+
+
+@noalloc
+def mix_into(out, opened, f):
+    """:func:`mix` on one kernel row: ``out`` (the engaged part's row) becomes the shift's,
+    ``opened`` the open part's row, ``f`` the open share."""
+    for c in RATE_COLUMNS:
+        out[c] = (1.0 - f) * out[c] + f * opened[c]
+    out[_FLAGS] = float(int(out[_FLAGS]) | int(opened[_FLAGS]))
+
+
+@noalloc
+def _mix_loop(out, opened, f):
+    for i in range(out.shape[0]):
+        mix_into(out[i], opened[i], f)
+
+
+def step_columns(steps, kind, brakes: bool) -> np.ndarray:
+    """Per interval of ``steps``, what :func:`shift_point` needs, ``(n, 5)``: the kind of its
+    shift (``kind``, :func:`put_off`; None: none), the open share, the engaged part's factors on
+    the wheel torque and on the engine's power (:func:`factors`), and whether a braking is on the
+    friction brakes while the clutch is open (``brakes``, :func:`open_controls`: 1)."""
+    n = np.size(steps.dt_s)
+    out = np.zeros((n, 5))
+    if kind is not None:
+        out[:, 0] = kind
+        out[:, 1:4] = np.column_stack(factors(np.asarray(steps.dt_s, dtype=float),
+                                              np.asarray(steps.wheel_torque_Nm, dtype=float)))
+        out[:, 4] = float(brakes)
+    return out
+
+
+@noalloc
+def shift_point(rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, sh, buf, out):
+    """The kernel row of one interval into ``out`` (:func:`models.physics.evaluate.operating_point`
+    of control ``(a, b)`` in control mode ``mode``), where its row ``sh`` of
+    :func:`step_columns` says it starts with a shift into ``gear``: the engaged part at the
+    factored torque and engine power (mode 0: ``a`` the engine's power; the topologies with a
+    manual gearbox have no other), the open part unfuelled at the coasting (braked) wheel
+    torque, mixed (:func:`mix_into`); for a shift that cannot be put off, the interval's own
+    row where only that is feasible (:func:`quick`). ``buf``: two row buffers. The compiled
+    :func:`evaluate`, for one point of the rule-based strategies' step (:mod:`ems.rule_kernels`)."""
+    if sh[0] == NO_SHIFT:
+        operating_point(rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, out)
+        return
+    f, squeeze, phi = sh[1], sh[2], sh[3]
+    operating_point(rec, mode, w_wheel, t_wheel * squeeze, dw_wheel * squeeze, a * phi if mode == 0 else a, b, gear,
+                    out)
+    if sh[4] > 0:
+        operating_point(rec, mode, w_wheel, 0.0, 0.0, 0.0, b, gear, buf[0])
+    else:
+        operating_point(rec, mode, w_wheel, min(t_wheel, 0.0), dw_wheel if t_wheel <= 0 else 0.0, 0.0, b, gear,
+                        buf[0])
+    mix_into(out, buf[0], f)
+    if sh[0] == FORCED and out[_FLAGS] != 0:
+        operating_point(rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, buf[1])
+        if buf[1][_FLAGS] == 0:
+            for c in range(out.size):
+                out[c] = buf[1][c]
 
 
 def shifts(gear) -> np.ndarray:
@@ -218,3 +289,68 @@ def shifts(gear) -> np.ndarray:
     out = np.zeros(g.shape, dtype=bool)
     out[1:] = (g[1:] > 0) & (g[:-1] > 0) & (g[1:] != g[:-1])
     return out
+
+#: engine loads (or powers) per gear on which :func:`put_off` tries an interval: the decision
+#: grid without the gear, every tenth of full load
+PROBE_POINTS = 11
+
+
+def put_off(pt, steps) -> tuple:
+    """``(gear, kind)``: the shift rule's gears ``steps.gear`` (:class:`models.topologies.StepDemand`
+    of a whole cycle) as a driver who shifts through the clutch drives them, and per interval
+    the kind of its shift (:data:`NO_SHIFT`, :data:`SHIFT`, :data:`FORCED`).
+
+    A change between two engaged gears at an interval's start is a shift (module docstring).
+    Where the gear being engaged cannot make it (no control of the decision grid of
+    :data:`PROBE_POINTS` values feasible as a shift with the battery at the bottom of its SOC
+    window, as the shift rule's motor torque counts it) and the gear engaged before can still
+    drive the interval (at its engine speed from the interval's start to its end, :func:`forced`,
+    and feasible there), the shift is put off: the gear before is kept for the interval, and the next one tries again. (A
+    driver accelerating hard does not shift up into a gear that cannot pull; the forward model
+    follows these gears.) A shift the gear before cannot put off is :data:`FORCED`."""
+    g = np.array(steps.gear, dtype=np.int64)
+    kind = np.zeros(g.size, dtype=np.int64)
+    change = np.flatnonzero(shifts(g))
+    if not change.size:
+        return g, kind
+    k0 = int(change[0])
+    moving = k0 + np.flatnonzero(np.asarray(steps.wheel_speed_rad_s, dtype=float)[k0:] > 0)
+    make, hold = _probe(pt, steps, moving)
+    row = np.full(g.size, -1)
+    row[moving] = np.arange(moving.size)
+    w = np.asarray(steps.wheel_speed_rad_s, dtype=float)
+    half = 0.5 * np.asarray(steps.wheel_acceleration_rad_s2, dtype=float) * np.asarray(steps.dt_s, dtype=float)
+    for k in range(k0, g.size):
+        a, b = g[k - 1], g[k]
+        if a <= 0 or b <= 0 or a == b:
+            continue
+        if make[row[k], b - 1]:
+            kind[k] = SHIFT
+        elif hold[row[k], a - 1] and not np.any(forced(pt, [w[k] - half[k], w[k] + half[k]], a)):
+            g[k] = a
+        else:
+            kind[k] = FORCED
+    return g, kind
+
+
+def _probe(pt, steps, k) -> tuple:
+    """``(make, hold)`` at the intervals ``k`` of ``steps``, per gear (``(len(k), n_gears)``):
+    whether some control of the probe grid (:func:`put_off`) is feasible in an interval that
+    starts with a shift into the gear (``make``), or without a shift in it (``hold``)."""
+    from .topologies.base import StepDemand
+
+    grid = {n: np.ravel(np.asarray(v, dtype=float)) for n, v in pt.decision_grid(PROBE_POINTS, False).items()}
+    gears = np.arange(1, pt.gear_ratios.size + 1, dtype=float)
+    s = StepDemand(**{f.name: np.asarray(getattr(steps, f.name))[k][:, None, None] for f in fields(StepDemand)})
+    controls = {n: v[None, None, :] for n, v in grid.items()}
+    controls["gear"] = gears[None, :, None]
+    p_max = np.inf
+    if pt.battery is not None:
+        p_max = float(pt.battery.max_discharge_power(pt.battery.soc_min))
+    shape = (k.size, gears.size, max(1, next(iter(grid.values())).size if grid else 1))
+
+    def ok(op):
+        good = (np.asarray(op.infeasible) == 0) & (np.asarray(op.bus_power_W) <= p_max)
+        return np.any(np.broadcast_to(good, shape), axis=2)
+
+    return ok(evaluate(pt, s, controls)), ok(pt.evaluate(s, controls))

@@ -85,6 +85,9 @@ class Demand:
     road_load: object
     #: the cycle prescribes the gears (R83 for the NEDC): a manual gearbox follows them
     gear_schedule: bool = False
+    #: a manual gearbox in the shift rule's gears: per interval, whether it starts with a
+    #: shift of them and of what kind (:func:`models.shift.put_off`); None otherwise
+    rule_shifts: np.ndarray | None = None
 
     @property
     def n_steps(self) -> int:
@@ -445,7 +448,14 @@ class Powertrain(abc.ABC):
                            wheel_torque_Nm=rl.wheel_torque_Nm, gear=np.full(rl.time_s.size, -1),
                            wheel_acceleration_rad_s2=rl.acceleration_mps2 / self.chassis.wheel_radius_m)
         steps = replace(steps, gear=self.gears(cycle, steps))
-        demand = Demand(cycle_name=cycle.name, steps=steps, road_load=rl, gear_schedule=cycle.gear is not None)
+        rule = None
+        if self.gear_ratios.size and cycle.gear is None:  # the shift rule's gears, shifted through the clutch
+            from .. import shift
+
+            gear, rule = shift.put_off(self, steps)
+            steps = replace(steps, gear=gear)
+        demand = Demand(cycle_name=cycle.name, steps=steps, road_load=rl, gear_schedule=cycle.gear is not None,
+                        rule_shifts=rule)
         if check:
             self.check_cycle(demand)
         return demand
@@ -459,6 +469,17 @@ class Powertrain(abc.ABC):
     def gear_ratios(self) -> np.ndarray:
         """The ratios of gears 1..n of a manual gearbox (empty without one)."""
         return np.zeros(0)
+
+    @property
+    def min_drive_speeds(self) -> np.ndarray:
+        """Manual gearbox: per gear, the lowest engine speed [rad/s] in motion where the gear is
+        a control (dynamic programming, ECMS): none in 1st gear (the clutch slips at launch),
+        the idle speed in the others (a gear that would put the engine below idle would need
+        a slipping clutch: a driver shifts down). The R83 schedule of the NEDC runs 3rd gear
+        at 35 km/h, about 1190 rpm in the Insight, below the WLTP's 1537.5 rpm upshift speed,
+        so the shift speed is no bound for a driver's choice."""
+        n = self.gear_ratios.size
+        return np.array([0.0] + [self.engine.idle_speed_rad_s] * (n - 1)) if n else np.zeros(0)
 
     # -- evaluation --------------------------------------------------------------------
     def evaluate(self, step: StepDemand, controls=None, soc=None) -> Operation:

@@ -164,17 +164,6 @@ class Parallel(Powertrain):
             min_drive=f([np.nan] if cvt else self.min_drive_speeds), j_engine=float(self.engine.inertia_kgm2),
             j_motor=float(self.motor.inertia_kgm2), j_final=self.final_drive_inertia_kgm2)
 
-    @property
-    def min_drive_speeds(self) -> np.ndarray:
-        """Manual gearbox: per gear, the lowest engine speed [rad/s] in motion where the gear is
-        a control (dynamic programming, ECMS): none in 1st gear (the clutch slips at launch),
-        the idle speed in the others (a gear that would put the engine below idle would need
-        a slipping clutch: a driver shifts down). The R83 schedule of the NEDC runs 3rd gear
-        at 35 km/h, about 1190 rpm in the Insight, below the WLTP's 1537.5 rpm upshift speed,
-        so the shift speed is no bound for a driver's choice."""
-        n = self.transmission.n_gears
-        return np.array([0.0] + [self.engine.idle_speed_rad_s] * (n - 1))
-
     def power_controls(self, controls, w_wheel, t_wheel, gear) -> dict:
         """``engine_load`` as ``engine_power_W``: the brake power of that load at the engine
         speed of this point (0 unfuelled); the gear kept as given (or the step's)."""

@@ -639,16 +639,10 @@ def test_insight_upshift_on_the_hwfet_under_dp_stays_physical():
     dp = ems.DynamicProgramming(decide_gear=False)  # the engine power in the shift rule's gears
     run = simulate(veh, cyc, lambda: dp.controller(p))
     assert_physical(run, veh)
-    # (the shift rule's gears changed with the battery-aware rule: the steps where the engine
-    # gives its full load and the motor assists, not a fixed time after a given upshift)
-    w_e, t_e = run.data["engine_speed [rad/s]"], run.data["engine_torque [N m]"]
-    k = (t_e >= 0.999 * np.asarray(veh.engine.max_torque(w_e))) & (run.data["battery_current [A]"] > 0)
-    assert np.count_nonzero(k) >= 3
-    b, soc = veh.battery, run.data["soc [-]"][k]
-    limit = np.minimum(b.max_discharge_current_A,
-                       (b.ocv(soc) - b.min_voltage_V) / b.resistance(soc, np.ones(soc.size, bool)))
-    assert np.all(limit < b.max_discharge_current_A)   # the voltage window limits, not the 80 A
-    assert np.allclose(run.data["battery_current [A]"][k], limit, rtol=2e-3)
+    # (the shift rule now puts off a shift the gear being engaged cannot make, models.shift.put_off:
+    # 3rd is engaged where it can pull; the full load with the motor assisting at the battery's
+    # voltage-window current is held in test_a_held_engine_power_above_full_load_gives_the_full_load)
+    assert run.gear_changes == int(np.count_nonzero(p.demand.rule_shifts))
 
 
 @pytest.mark.parametrize("power_W", [30e3, 50e3])

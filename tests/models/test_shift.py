@@ -124,18 +124,20 @@ def test_the_backward_model_books_a_chosen_gears_changes_only():
     plain = veh.powertrain.evaluate(d.steps, ctrl)
     others = np.arange(7) != k
     assert np.array_equal(np.asarray(tr.operation.fuel_rate_g_s)[others], np.asarray(plain.fuel_rate_g_s)[others])
-    assert evaluate_trajectory(veh, d, {"engine_load": ctrl["engine_load"]}, 0.6).shifts == 0
+    rule = evaluate_trajectory(veh, d, {"engine_load": ctrl["engine_load"]}, 0.6)  # the shift rule's gears:
+    assert rule.shifts == int(np.count_nonzero(d.rule_shifts))  # their own shifts
     assert abs(tr.energy()["relative_residual"]) < 1e-12
 
 
 def test_ecms_drives_the_shift_rules_gears_unless_asked_to_choose():
-    """ECMS on the Insight takes the shift rule's gears by default (no gear control, no shift
-    booked); with decide_gear it chooses the gear, each change booked as a shift."""
+    """ECMS on the Insight takes the shift rule's gears by default (no gear control: the shift
+    rule's shifts booked, models.shift.put_off); with decide_gear it chooses the gear, each
+    change booked as a shift."""
     p = ems.Problem(vehicle="insight", cycle="NEDC", soc_init=0.6)
     assert "gear" not in p.table(21, gears=False).controls
     p = ems.Problem(vehicle="insight", cycle="HWFET", soc_init=0.6)
     r = ems.ECMS(control_points=21).solve(p)
-    assert r.trajectory.shifts == 0
+    assert r.trajectory.shifts == int(np.count_nonzero(p.demand.rule_shifts)) > 0
     chosen = ems.ECMS(control_points=21, decide_gear=True, equivalence_factor=2.5).solve(p)
     assert chosen.trajectory.shifts > 0
     with pytest.raises(ems.SettingsError, match="decide_gear"):
