@@ -67,8 +67,9 @@ def operating_point(pr, w_wheel, t_wheel, dw_wheel, p_e, x, out, load):
     the wheels accelerating at ``dw_wheel`` [rad/s^2]; with ``load``, ``p_e`` is the engine
     load instead: the fraction (0..1) of the full-load torque at the engine's speed (manual
     gearbox only). The motor turns with the wheels where the transmission is engaged and the
-    clutch does not slip, the engine where it also turns (fuelled or dragged): both are
-    accelerated with them (:func:`.driveline.geared_torque`)."""
+    clutch does not slip, the engine where it also turns (fuelled or dragged): behind a manual
+    gearbox both are accelerated with them (:func:`.driveline.geared_torque`); behind a CVT the
+    ratio, not the wheels, sets their speed, and only the final drive is geared to the wheels."""
     e, m = pr.engine, pr.motor
     idle = e.idle
     flags = 0
@@ -99,7 +100,9 @@ def operating_point(pr, w_wheel, t_wheel, dw_wheel, p_e, x, out, load):
     motor_geared = engaged and not (w_tx_in < launch and fuelled)
     engine_geared = engaged and not w_tx_in < launch and (fuelled or not pr.engine_clutch)
     j_shaft = (pr.j_motor * pr.motor_ratio ** 2 if motor_geared else 0.0) + (pr.j_engine if engine_geared else 0.0)
-    j_geared = pr.j_final + j_shaft * (r_eff * pr.fd_ratio) ** 2
+    # a CVT's shaft turns at the speed its ratio gives it, not at a fixed ratio to the wheels: the
+    # wheels' acceleration does not accelerate it (its own kinetic energy is in neither model)
+    j_geared = pr.j_final + (0.0 if pr.is_cvt else j_shaft * (r_eff * pr.fd_ratio) ** 2)
     t_kin = geared_torque(j_geared, w_wheel, dw_wheel)
     t_total = t_wheel + t_kin
     t_out = stage_in(t_total, pr.fd_ratio, pr.fd_eta)

@@ -30,13 +30,16 @@ def test_the_geared_inertia_is_the_data_referred_to_the_wheels():
         prius.motor.inertia_kgm2 * ps.final_drive.ratio ** 2 + _j_final(prius), rel=1e-12)  # MG2 on the ring gear
     par = models.load_vehicle("parallel_hev")
     pp = par.powertrain
-    op = pp.point(40.0, 200.0, -1, {"engine_power_W": 20e3, "cvt_ratio": 1.5})
-    r = 1.5 * pp.final_drive.ratio
-    j = (par.engine.inertia_kgm2 + par.motor.inertia_kgm2 * pp.motor_ratio ** 2) * r ** 2 + _j_final(par)
-    assert op.geared_inertia_kgm2 == pytest.approx(j, rel=1e-12)  # engine and motor on the CVT's input
-    op = pp.point(40.0, 200.0, -1, {"engine_power_W": 0.0, "cvt_ratio": 1.5})  # unfuelled: its clutch opens
-    j = par.motor.inertia_kgm2 * pp.motor_ratio ** 2 * r ** 2 + _j_final(par)
-    assert op.geared_inertia_kgm2 == pytest.approx(j, rel=1e-12)
+    # the CVT's input shaft turns at the speed its ratio gives (the engine's operating line), not at
+    # a fixed ratio to the wheels: fuelled or not, only the final drive is accelerated with them
+    for p_e in (20e3, 0.0):
+        op = pp.point(40.0, 200.0, -1, {"engine_power_W": p_e, "cvt_ratio": 1.5})
+        assert op.geared_inertia_kgm2 == pytest.approx(_j_final(par), rel=1e-12)
+    ins = models.load_vehicle("insight")  # behind a manual gearbox the engine and the IMA motor are
+    pi = ins.powertrain
+    r3 = float(pi.gear_ratios[2]) * pi.final_drive.ratio
+    j3 = (ins.engine.inertia_kgm2 + ins.motor.inertia_kgm2 * pi.motor_ratio ** 2) * r3 ** 2 + _j_final(ins)
+    assert pi.point(200.0 / r3, 100.0, 3, {"engine_power_W": 8e3}).geared_inertia_kgm2 == pytest.approx(j3, rel=1e-12)
 
 
 @pytest.mark.parametrize("name, gear, controls", [
