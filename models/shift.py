@@ -3,8 +3,9 @@
 The forward model shifts a manual gearbox through its clutch (:class:`models.ForwardSettings`:
 ``shift_time_s``, ``engine_time_constant_s``, whose defaults are the constants here). The
 backward model books the same shift in an interval that starts with a change between two
-engaged gears, where the strategy chooses the gear (dynamic programming on the Insight,
-ECMS with ``decide_gear``; the shift rule's and a cycle's prescribed gears are not booked):
+engaged gears: of the gear the strategy chooses (dynamic programming on the Insight, ECMS with
+``decide_gear``) or of the shift rule's (:func:`put_off`; a cycle's prescribed gears, R83's
+for the NEDC, change with the schedule's own clutch-open samples and are not booked):
 
 * for ``t_s = min(SHIFT_TIME_S, dt)`` the clutch is open: the throttle is lifted (the engine
   unfuelled), neither the engine nor the machine on its shaft reaches the wheels, a braking is
@@ -42,7 +43,7 @@ import numpy as np
 from .jit import noalloc
 from .physics.evaluate import operating_point
 from .physics.point import POINT_FIELDS
-from .topologies.base import BRAKE_SHARE
+from .topologies.base import BRAKE_SHARE, StepDemand
 
 #: clutch-open time of a manual gear change [s] (judged, see the module docstring)
 SHIFT_TIME_S = 0.4
@@ -290,6 +291,7 @@ def shifts(gear) -> np.ndarray:
     out[1:] = (g[1:] > 0) & (g[:-1] > 0) & (g[1:] != g[:-1])
     return out
 
+
 #: engine loads (or powers) per gear on which :func:`put_off` tries an interval: the decision
 #: grid without the gear, every tenth of full load
 PROBE_POINTS = 11
@@ -305,9 +307,10 @@ def put_off(pt, steps) -> tuple:
     :data:`PROBE_POINTS` values feasible as a shift with the battery at the bottom of its SOC
     window, as the shift rule's motor torque counts it) and the gear engaged before can still
     drive the interval (at its engine speed from the interval's start to its end, :func:`forced`,
-    and feasible there), the shift is put off: the gear before is kept for the interval, and the next one tries again. (A
-    driver accelerating hard does not shift up into a gear that cannot pull; the forward model
-    follows these gears.) A shift the gear before cannot put off is :data:`FORCED`."""
+    and feasible there), the shift is put off: the gear before is kept for the interval, and
+    the next one tries again. (A driver accelerating hard does not shift up into a gear that
+    cannot pull; the forward model follows these gears.) A shift the gear before cannot put off
+    is :data:`FORCED`: booked as :func:`quick` where only the interval's own point is feasible."""
     g = np.array(steps.gear, dtype=np.int64)
     kind = np.zeros(g.size, dtype=np.int64)
     change = np.flatnonzero(shifts(g))
@@ -337,8 +340,6 @@ def _probe(pt, steps, k) -> tuple:
     """``(make, hold)`` at the intervals ``k`` of ``steps``, per gear (``(len(k), n_gears)``):
     whether some control of the probe grid (:func:`put_off`) is feasible in an interval that
     starts with a shift into the gear (``make``), or without a shift in it (``hold``)."""
-    from .topologies.base import StepDemand
-
     grid = {n: np.ravel(np.asarray(v, dtype=float)) for n, v in pt.decision_grid(PROBE_POINTS, False).items()}
     gears = np.arange(1, pt.gear_ratios.size + 1, dtype=float)
     s = StepDemand(**{f.name: np.asarray(getattr(steps, f.name))[k][:, None, None] for f in fields(StepDemand)})

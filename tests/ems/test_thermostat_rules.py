@@ -12,6 +12,7 @@ import ems
 import models
 from ems.rules import RuleBased, engine_alone_power
 from ems.thermostat import Thermostat, best_efficiency_power
+from models import shift
 from models.components.engine import RPM
 
 HYBRIDS = ["series_hev", "parallel_hev", "prius", "insight"]
@@ -409,7 +410,9 @@ def test_infeasible_request_takes_the_nearest_feasible_candidate(vehicle):
     """Where the thermostat's request fails (modes ``forced`` / ``limited``), the compiled step
     takes the feasible candidate (the grid and the working point, evaluated here by
     ``Powertrain.evaluate`` and the battery step at the run's SOC, an engine start's energy
-    on the bus) whose power is nearest to the request, the lower one on equal distance."""
+    on the bus; in an interval that starts with a shift of the shift rule's gear, by
+    ``models.shift.evaluate`` into it) whose power is nearest to the request, the lower one on
+    equal distance."""
     p = problem(vehicle, "UDDS", 0.6)
     st = Thermostat()
     res = st.solve(p)
@@ -424,7 +427,9 @@ def test_infeasible_request_takes_the_nearest_feasible_candidate(vehicle):
     checked = 0
     for k in np.flatnonzero(np.isin(modes, ["forced", "limited"])):
         step = p.demand[k]
-        op = pt.evaluate(step, {name: cand})
+        rule = 0 if p.demand.rule_shifts is None else int(p.demand.rule_shifts[k])
+        op = (shift.evaluate(pt, step, {name: cand, "gear": np.full(cand.size, float(step.gear))},
+                             rule == shift.FORCED) if rule else pt.evaluate(step, {name: cand}))
         bus = np.asarray(op.bus_power_W) + (0.0 if k and on[k - 1] else start[k]) * np.asarray(op.engine_on)
         _, flags = b.step_row(float(res.soc[k]), bus, float(step.dt_s))
         ok = (np.asarray(op.infeasible) == 0) & (flags == 0)
