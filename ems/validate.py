@@ -197,10 +197,10 @@ def validate(strategy, problem=None, settings: ForwardSettings | None = None, **
     run = model.simulate(backward.controller(), soc_init=problem.soc_init)
     reasons = []
     # a manual gearbox's shifts: the forward model's clutch opens at each; the backward model books
-    # those of a gear the strategy chooses (models.shift), not the shift rule's
+    # those of the strategy's chosen gear and of the shift rule's (models.shift), not a schedule's
     booked = backward.trajectory.shifts if backward.trajectory is not None else 0
-    shifts = (f"; {run.gear_changes} gear changes through the clutch in the closed loop, of which the backward "
-              f"model books {booked} (the strategy's chosen gear; none of the shift rule's)"
+    shifts = (f"; {run.gear_changes} gear changes through the clutch in the closed loop, the backward "
+              f"model books {booked} shifts"
               if problem.vehicle.powertrain.manual_gearbox and run.gear_changes else "")
     res = ForwardResult(strategy=backward.strategy, backward=backward, run=run, passed=True, reasons=(),
                         computation_time_s=0.0, targets_final_soc=targeted)

@@ -43,7 +43,7 @@ import numpy as np
 from .jit import noalloc
 from .physics.evaluate import operating_point
 from .physics.point import POINT_FIELDS
-from .topologies.base import BRAKE_SHARE, StepDemand
+from .topologies.base import BRAKE_SHARE
 
 #: clutch-open time of a manual gear change [s] (judged, see the module docstring)
 SHIFT_TIME_S = 0.4
@@ -56,6 +56,7 @@ RATES = ("fuel_rate_g_s", "motor_electric_power_W", "generator_electric_power_W"
 #: the kernel row's columns of :data:`RATES` (:mod:`models.physics.point`)
 RATE_COLUMNS = np.array([POINT_FIELDS.index(f) for f in RATES])
 _FLAGS = POINT_FIELDS.index("infeasible")
+_BUS = POINT_FIELDS.index("bus_power_W")
 #: :attr:`models.topologies.Demand.rule_shifts`, per interval: no shift of the shift rule's
 #: gear, a shift (booked in full), a shift that cannot be put off (booked as :func:`quick`)
 NO_SHIFT, SHIFT, FORCED = 0, 1, 2
@@ -259,8 +260,8 @@ def shift_point(rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, sh, buf, out)
     """The kernel row of one interval into ``out`` (:func:`models.physics.evaluate.operating_point`
     of control ``(a, b)`` in control mode ``mode``), where its row ``sh`` of
     :func:`step_columns` says it starts with a shift into ``gear``: the engaged part at the
-    factored torque and engine power (mode 0: ``a`` the engine's power; the topologies with a
-    manual gearbox have no other), the open part unfuelled at the coasting (braked) wheel
+    factored torque and engine power (``a``, the engine's power or load in the manual
+    gearbox's control modes 0, 2, 3), the open part unfuelled at the coasting (braked) wheel
     torque, mixed (:func:`mix_into`); for a shift that cannot be put off, the interval's own
     row where only that is feasible (:func:`quick`). ``buf``: two row buffers. The compiled
     :func:`evaluate`, for one point of the rule-based strategies' step (:mod:`ems.rule_kernels`)."""
@@ -268,8 +269,8 @@ def shift_point(rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, sh, buf, out)
         operating_point(rec, mode, w_wheel, t_wheel, dw_wheel, a, b, gear, out)
         return
     f, squeeze, phi = sh[1], sh[2], sh[3]
-    operating_point(rec, mode, w_wheel, t_wheel * squeeze, dw_wheel * squeeze, a * phi if mode == 0 else a, b, gear,
-                    out)
+    lagged = a * phi if mode == 0 or mode == 2 or mode == 3 else a  # (an engine power or load)
+    operating_point(rec, mode, w_wheel, t_wheel * squeeze, dw_wheel * squeeze, lagged, b, gear, out)
     if sh[4] > 0:
         operating_point(rec, mode, w_wheel, 0.0, 0.0, 0.0, b, gear, buf[0])
     else:
@@ -310,48 +311,65 @@ def put_off(pt, steps) -> tuple:
     and feasible there), the shift is put off: the gear before is kept for the interval, and
     the next one tries again. (A driver accelerating hard does not shift up into a gear that
     cannot pull; the forward model follows these gears.) A shift the gear before cannot put off
-    is :data:`FORCED`: booked as :func:`quick` where only the interval's own point is feasible."""
+    is :data:`FORCED`: booked as :func:`quick` where only the interval's own point is feasible.
+    One compiled pass (:func:`_put_off_loop`, :func:`shift_point` on each probe)."""
     g = np.array(steps.gear, dtype=np.int64)
     kind = np.zeros(g.size, dtype=np.int64)
-    change = np.flatnonzero(shifts(g))
-    if not change.size:
+    if not np.any(shifts(g)):
         return g, kind
-    k0 = int(change[0])
-    moving = k0 + np.flatnonzero(np.asarray(steps.wheel_speed_rad_s, dtype=float)[k0:] > 0)
-    make, hold = _probe(pt, steps, moving)
-    row = np.full(g.size, -1)
-    row[moving] = np.arange(moving.size)
-    w = np.asarray(steps.wheel_speed_rad_s, dtype=float)
-    half = 0.5 * np.asarray(steps.wheel_acceleration_rad_s2, dtype=float) * np.asarray(steps.dt_s, dtype=float)
-    for k in range(k0, g.size):
-        a, b = g[k - 1], g[k]
-        if a <= 0 or b <= 0 or a == b:
-            continue
-        if make[row[k], b - 1]:
-            kind[k] = SHIFT
-        elif hold[row[k], a - 1] and not np.any(forced(pt, [w[k] - half[k], w[k] + half[k]], a)):
-            g[k] = a
-        else:
-            kind[k] = FORCED
+    grid = {n: np.ravel(np.asarray(v, dtype=float)) for n, v in pt.decision_grid(PROBE_POINTS, False).items()}
+    n_p = next(iter(grid.values())).size if grid else 1
+    ratios = pt.gear_ratios
+    probes = [pt._control_args({**{n: v for n, v in grid.items()}, "gear": np.full(n_p, float(i + 1))}, i + 1)
+              for i in range(ratios.size)]
+    modes = np.array([int(np.ravel(m)[0]) for m, *_ in probes], dtype=np.int64)
+    a, b, gear = (np.array([np.broadcast_to(np.asarray(x[i], dtype=float), (n_p,)) for x in probes])
+                  for i in (1, 2, 3))
+    p_max = np.inf if pt.battery is None else float(pt.battery.max_discharge_power(pt.battery.soc_min))
+    f = lambda x: np.ascontiguousarray(np.asarray(x, dtype=float))  # noqa: E731
+    cols = step_columns(steps, np.full(g.size, SHIFT), BRAKE_SHARE in pt.accepted_controls)
+    _put_off_loop(pt.record, f(steps.wheel_speed_rad_s), f(steps.wheel_torque_Nm), f(steps.wheel_acceleration_rad_s2),
+                  f(steps.dt_s), cols, g, kind, modes, a, b, np.rint(gear).astype(np.int64), p_max,
+                  f(pt.min_drive_speeds), float(pt.engine.max_speed_rad_s), f(pt.final_drive.ratio * ratios),
+                  np.empty((2, len(POINT_FIELDS))), np.empty(len(POINT_FIELDS)))
     return g, kind
 
 
-def _probe(pt, steps, k) -> tuple:
-    """``(make, hold)`` at the intervals ``k`` of ``steps``, per gear (``(len(k), n_gears)``):
-    whether some control of the probe grid (:func:`put_off`) is feasible in an interval that
-    starts with a shift into the gear (``make``), or without a shift in it (``hold``)."""
-    grid = {n: np.ravel(np.asarray(v, dtype=float)) for n, v in pt.decision_grid(PROBE_POINTS, False).items()}
-    gears = np.arange(1, pt.gear_ratios.size + 1, dtype=float)
-    s = StepDemand(**{f.name: np.asarray(getattr(steps, f.name))[k][:, None, None] for f in fields(StepDemand)})
-    controls = {n: v[None, None, :] for n, v in grid.items()}
-    controls["gear"] = gears[None, :, None]
-    p_max = np.inf
-    if pt.battery is not None:
-        p_max = float(pt.battery.max_discharge_power(pt.battery.soc_min))
-    shape = (k.size, gears.size, max(1, next(iter(grid.values())).size if grid else 1))
-
-    def ok(op):
-        good = (np.asarray(op.infeasible) == 0) & (np.asarray(op.bus_power_W) <= p_max)
-        return np.any(np.broadcast_to(good, shape), axis=2)
-
-    return ok(evaluate(pt, s, controls)), ok(pt.evaluate(s, controls))
+@noalloc
+def _put_off_loop(rec, w, t, dw, dt, cols, gear, kind, modes, a, b, g_arg, p_max, w_min, w_max, ratio, buf, out):
+    """:func:`put_off`'s pass over the intervals, ``gear`` changed and ``kind`` set in place: per
+    gear ``i`` the probe controls ``(modes[i], a[i, j], b[i, j], g_arg[i, j])`` of the compiled
+    point, ``cols`` the intervals' :func:`step_columns` (every one a shift), ``w_min`` per gear and
+    ``w_max`` the engine's speed range (:func:`forced`), ``ratio`` per gear to the wheels."""
+    for k in range(1, w.size):
+        g0, g1 = gear[k - 1], gear[k]
+        if g0 <= 0 or g1 <= 0 or g0 == g1:
+            continue
+        i = g1 - 1
+        make = False
+        for j in range(a.shape[1]):
+            shift_point(rec, modes[i], w[k], t[k], dw[k], a[i, j], b[i, j], g_arg[i, j], cols[k], buf, out)
+            if out[_FLAGS] == 0 and out[_BUS] <= p_max:
+                make = True
+                break
+        if make:
+            kind[k] = SHIFT
+            continue
+        i = g0 - 1
+        half = 0.5 * dw[k] * dt[k]
+        in_range = True
+        for ww in (w[k] - half, w[k] + half):
+            w_e = ww * ratio[i]
+            if ww > 0 and (w_e < w_min[i] or w_e > w_max):
+                in_range = False
+        hold = False
+        if in_range:
+            for j in range(a.shape[1]):
+                operating_point(rec, modes[i], w[k], t[k], dw[k], a[i, j], b[i, j], g_arg[i, j], out)
+                if out[_FLAGS] == 0 and out[_BUS] <= p_max:
+                    hold = True
+                    break
+        if hold:
+            gear[k] = g0
+        else:
+            kind[k] = FORCED
