@@ -55,7 +55,8 @@ def gap_table(df: pd.DataFrame, dp_label: str = "dp") -> pd.DataFrame:
 
 def headline(df: pd.DataFrame, dp_label: str = "dp") -> str:
     """One sentence per strategy: its gap above DP over the vehicles and cycles (range, mean),
-    and the vehicles and cycles where it has no result."""
+    and the vehicles and cycles where it has no result (naming the strategies where others have
+    one)."""
     g = with_gap(df, dp_label)
     fuel = g[g["status"].isin(FEASIBLE)].groupby(["vehicle", "cycle"])[FUEL]
     # nothing to manage (no battery): every strategy alike (where there are several to compare)
@@ -70,14 +71,18 @@ def headline(df: pd.DataFrame, dp_label: str = "dp") -> str:
         if not len(gaps):
             continue
         parts.append(f"{s} {gaps.min():+.1f} to {gaps.max():+.1f} % (mean {gaps.mean():+.1f} %)")
-    missing = g[~g["status"].isin(FEASIBLE)][["vehicle", "cycle"]].drop_duplicates()
+    bad = ~g["status"].isin(FEASIBLE)
     text = ("SOC-corrected fuel above DP's, over the hybrids and cycles: " + "; ".join(parts) + "."
             if parts else "No strategy besides DP has a result to compare.")
     if alike:
         text += f" Every strategy burns the same in {', '.join(alike)} (no battery to manage)."
-    if len(missing):
-        text += " No result (cycle not drivable or infeasible): " + ", ".join(
-            f"{v} on {c}" for v, c in missing.itertuples(index=False)) + "."
+    if bad.any():  # per vehicle and cycle, the strategies without a result where some have one
+        names = []
+        for (v, c), rows in g.groupby(["vehicle", "cycle"], sort=False):
+            failed = list(rows.loc[bad[rows.index], "strategy"])
+            if failed:
+                names.append(f"{v} on {c}" + ("" if len(failed) == len(rows) else f" ({', '.join(failed)})"))
+        text += " No result (cycle not drivable or infeasible): " + ", ".join(names) + "."
     return text
 
 

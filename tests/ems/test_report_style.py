@@ -41,6 +41,8 @@ def frame():
                          "fuel_soc_corrected [L/100km]": f})
     rows.append({"vehicle": "d", "cycle": "C", "strategy": "dp", "status": "cycle_infeasible",
                  "fuel_soc_corrected [L/100km]": np.nan})
+    for s, status, f in (("dp", "ok", 2.0), ("rules", "infeasible", np.nan)):  # one strategy fails
+        rows.append({"vehicle": "e", "cycle": "C", "strategy": s, "status": status, "fuel_soc_corrected [L/100km]": f})
     return pd.DataFrame(rows)
 
 
@@ -51,7 +53,7 @@ def test_the_gap_to_dp_and_the_headline():
     text = compare.headline(frame())
     assert "ecms +1.0 to +1.0 % (mean +1.0 %); rules +10.0 to +20.0 % (mean +15.0 %)" in text
     assert "Every strategy burns the same in car (no battery to manage)" in text
-    assert "No result (cycle not drivable or infeasible): d on C" in text
+    assert "No result (cycle not drivable or infeasible): d on C, e on C (rules)." in text
 
 
 def test_the_gap_chart_labels_its_bars_and_names_a_missing_vehicle():
