@@ -64,11 +64,12 @@ def test_threaded_and_serial_stages_agree_to_the_bit(prius_ece, monkeypatch, eng
 def test_dp_equals_brute_force_on_a_few_steps():
     """Every control sequence of a 6-step problem (8 controls: 262144 sequences) through
     the exact battery model; DP at a fine SOC grid finds the same optimum (the optimum ends
-    5e-6 above the final window's lower edge: the grid's spacing, 1.1e-5 at 64001 points, must
-    resolve that slack; at 16001 points DP finds the next-best sequence, 0.6 % dearer)."""
+    1.2e-5 above the final window's lower edge, which the grid must resolve: at 64001 points,
+    6.3e-6 apart, DP finds a sequence 2.9 % dearer, at 100001 points the optimum; 64001 sufficed
+    before the CVT's input shaft left the parts geared to the wheels)."""
     p = ems.Problem(vehicle="parallel_hev", cycle=short_cycle(6), soc_init=0.6, soc_window=(0.5995, 0.6))
     coarse = ems.DynamicProgramming(soc_points=1001, control_points=8, engine_state=False).solve(p)
-    res = ems.DynamicProgramming(soc_points=64001, control_points=8, engine_state=False).solve(p)
+    res = ems.DynamicProgramming(soc_points=100_001, control_points=8, engine_state=False).solve(p)
     table = p.table(8)
     model = _boundary_model_numpy(p, table)
     best, _, _ = core.brute_force(lambda x, u, k: _pick(model, x, u, k), {"j": np.arange(8)}, 6, 0.6,

@@ -89,10 +89,11 @@ def test_costate_is_the_derivative_of_the_optimal_fuel(ece):
     derivative of the local optimum's fuel, so delta must keep the solution on its branch:
     the fits' convex corners give J* kinks, and nearby local optima of nearly the same fuel
     lie close by (on this ECE case the warm-started solve above jumps to another at
-    delta = 3e-5: one-sided differences 22 and 499 g/SOC about a co-state of 501; at 1e-5
-    they are 502.1 and 500.3, measured with the in-window coulombic efficiency)."""
+    delta = 1e-5: one-sided differences 594 and 502 g/SOC about a co-state of 502.4; at 5e-6
+    they are 502.2 and 502.0; measured after the CVT's input shaft left the parts geared to the
+    wheels, before which 1e-5 gave 502.1 and 500.3)."""
     tr = OptimalControl().transcription(ece["parallel_hev"])
-    mid, d = 0.6, 1e-5
+    mid, d = 0.6, 5e-6
     base = tr.solve((mid, mid))
     up = tr.solve((mid + d, mid + d), start=base)
     down = tr.solve((mid - d, mid - d), start=base)

@@ -751,8 +751,9 @@ def test_a_cvt_input_torque_rating_is_a_limit():
     """The parallel HEV with its CVT's 95 N m rating applied (ADVISOR TX_CVT50_SUBARU; not
     applied by default, see its provenance): a point that puts more than 95 N m on the CVT's
     input is flagged, one below is not, and the WLTC 3b fails where 95 N m at the lowest
-    ratio cannot carry the power asked with the geared engine and motor accelerated too
-    (t = 1540 s, 76.7 km/h at 0.97 m/s^2)."""
+    ratio cannot carry the power asked (t = 1566 s, 112.8 km/h at 0.50 m/s^2: 37.0 kW asked,
+    36.7 kW delivered; at t = 1540 s, 76.7 km/h at 0.97 m/s^2, while the engine and motor behind
+    the CVT were counted as geared to the wheels)."""
     import cycles as cyc
 
     v = models.load_vehicle("parallel_hev", overrides={"drivetrain.cvt_max_input_torque_Nm": 95.0})
@@ -765,6 +766,6 @@ def test_a_cvt_input_torque_rating_is_a_limit():
         assert (input_torque > 95.0) == bad
         assert bool(int(op.infeasible) & int(models.Infeasible.TRANSMISSION_TORQUE)) == bad
     assert "transmission_torque" in models.reasons(int(models.Infeasible.TRANSMISSION_TORQUE))
-    with pytest.raises(models.errors.CycleInfeasibleError, match="t = 1540 s"):
+    with pytest.raises(models.errors.CycleInfeasibleError, match="t = 1566 s"):
         pt.demand(cyc.load("WLTC3b"), check=True)
     assert models.load_vehicle("parallel_hev").drivetrain["cvt"].max_input_torque_Nm == float("inf")
