@@ -129,7 +129,8 @@ class RulePolicy(abc.ABC):
         args = self._args()
         n_c = args[3].size
         self._step_args = (*args, np.empty((n_c, K.N_OUT)), np.zeros(n_c, np.bool_), np.empty(K.N_OUT))
-        self._no_shift = (np.zeros(5), np.empty((2, K.N_OUT)))  # (the forward model shifts through its clutch)
+        self._no_shift = (np.zeros(shift.N_STEP_COLUMNS), np.empty((2, K.N_OUT)))  # (the forward model shifts
+        # through its clutch)
         self._st = np.zeros(K.N_STATE)
         self._res = np.zeros(K.N_RES)
         self._hold = restart.Hold(self.problem)

@@ -162,13 +162,38 @@ def evaluate(pt, steps, controls: dict, forced=None, with_share: bool = False, s
 def forced(pt, w_wheel, gear) -> np.ndarray:
     """Whether a shift out of ``gear`` cannot be put off at the wheel speed ``w_wheel``
     [rad/s]: the engine would turn below its lowest speed in that gear
-    (:attr:`Powertrain.min_drive_speeds`) or above its top speed (never for gear 0 or at rest)."""
-    g = np.asarray(gear, dtype=int)
-    w = np.asarray(w_wheel, dtype=float)
-    ratios = pt.gear_ratios
-    i = np.clip(g - 1, 0, ratios.size - 1)
-    w_e = w * pt.final_drive.ratio * ratios[i]
-    return (g > 0) & (w > 0) & ((w_e < np.asarray(pt.min_drive_speeds)[i]) | (w_e > pt.engine.max_speed_rad_s))
+    (:attr:`Powertrain.min_drive_speeds`) or above its top speed (never for gear 0 or at rest);
+    :func:`out_of_range` at each point (broadcast)."""
+    w, g = np.broadcast_arrays(np.asarray(w_wheel, dtype=float), np.asarray(gear, dtype=np.int64))
+    out = np.empty(w.shape, dtype=np.bool_)
+    _forced_loop(np.ascontiguousarray(w).reshape(-1), np.ascontiguousarray(g).reshape(-1),
+                 *_speed_range(pt), out.reshape(-1))
+    return out
+
+
+def _speed_range(pt) -> tuple:
+    """``(ratio, w_min, w_max)`` of :func:`out_of_range` for powertrain ``pt``: per gear the
+    ratio from the wheels to the engine and the lowest engine speed [rad/s] in motion, and the
+    engine's top speed [rad/s]."""
+    return (np.ascontiguousarray(pt.final_drive.ratio * pt.gear_ratios, dtype=float),
+            np.ascontiguousarray(pt.min_drive_speeds, dtype=float), float(pt.engine.max_speed_rad_s))
+
+
+@noalloc
+def out_of_range(w_wheel, gear, ratio, w_min, w_max):
+    """Whether ``gear`` (1..n; 0 none) cannot turn the engine at the wheel speed ``w_wheel``
+    [rad/s] in motion: below its lowest speed in that gear ``w_min[gear - 1]`` or above the top
+    speed ``w_max`` [rad/s], ``ratio[gear - 1]`` the ratio from the wheels to the engine."""
+    if gear <= 0 or w_wheel <= 0:
+        return False
+    w_e = w_wheel * ratio[gear - 1]
+    return w_e < w_min[gear - 1] or w_e > w_max
+
+
+@noalloc
+def _forced_loop(w, g, ratio, w_min, w_max, out):
+    for i in range(w.size):
+        out[i] = out_of_range(w[i], min(g[i], ratio.size), ratio, w_min, w_max)
 
 
 def quick(shifted, plain, where=True):
@@ -240,13 +265,17 @@ def _mix_loop(out, opened, f):
         mix_into(out[i], opened[i], f)
 
 
+#: the width of :func:`step_columns`'s rows
+N_STEP_COLUMNS = 5
+
+
 def step_columns(steps, kind, brakes: bool) -> np.ndarray:
     """Per interval of ``steps``, what :func:`shift_point` needs, ``(n, 5)``: the kind of its
     shift (``kind``, :func:`put_off`; None: none), the open share, the engaged part's factors on
     the wheel torque and on the engine's power (:func:`factors`), and whether a braking is on the
     friction brakes while the clutch is open (``brakes``, :func:`open_controls`: 1)."""
     n = np.size(steps.dt_s)
-    out = np.zeros((n, 5))
+    out = np.zeros((n, N_STEP_COLUMNS))
     if kind is not None:
         out[:, 0] = kind
         out[:, 1:4] = np.column_stack(factors(np.asarray(steps.dt_s, dtype=float),
@@ -320,8 +349,7 @@ def put_off(pt, steps) -> tuple:
     grid = {n: np.ravel(np.asarray(v, dtype=float)) for n, v in pt.decision_grid(PROBE_POINTS, False).items()}
     n_p = next(iter(grid.values())).size if grid else 1
     ratios = pt.gear_ratios
-    probes = [pt._control_args({**{n: v for n, v in grid.items()}, "gear": np.full(n_p, float(i + 1))}, i + 1)
-              for i in range(ratios.size)]
+    probes = [pt._control_args({**grid, "gear": np.full(n_p, float(i + 1))}, i + 1) for i in range(ratios.size)]
     modes = np.array([int(np.ravel(m)[0]) for m, *_ in probes], dtype=np.int64)
     a, b, gear = (np.array([np.broadcast_to(np.asarray(x[i], dtype=float), (n_p,)) for x in probes])
                   for i in (1, 2, 3))
@@ -330,17 +358,16 @@ def put_off(pt, steps) -> tuple:
     cols = step_columns(steps, np.full(g.size, SHIFT), BRAKE_SHARE in pt.accepted_controls)
     _put_off_loop(pt.record, f(steps.wheel_speed_rad_s), f(steps.wheel_torque_Nm), f(steps.wheel_acceleration_rad_s2),
                   f(steps.dt_s), cols, g, kind, modes, a, b, np.rint(gear).astype(np.int64), p_max,
-                  f(pt.min_drive_speeds), float(pt.engine.max_speed_rad_s), f(pt.final_drive.ratio * ratios),
-                  np.empty((2, len(POINT_FIELDS))), np.empty(len(POINT_FIELDS)))
+                  *_speed_range(pt), np.empty((2, len(POINT_FIELDS))), np.empty(len(POINT_FIELDS)))
     return g, kind
 
 
 @noalloc
-def _put_off_loop(rec, w, t, dw, dt, cols, gear, kind, modes, a, b, g_arg, p_max, w_min, w_max, ratio, buf, out):
+def _put_off_loop(rec, w, t, dw, dt, cols, gear, kind, modes, a, b, g_arg, p_max, ratio, w_min, w_max, buf, out):
     """:func:`put_off`'s pass over the intervals, ``gear`` changed and ``kind`` set in place: per
     gear ``i`` the probe controls ``(modes[i], a[i, j], b[i, j], g_arg[i, j])`` of the compiled
-    point, ``cols`` the intervals' :func:`step_columns` (every one a shift), ``w_min`` per gear and
-    ``w_max`` the engine's speed range (:func:`forced`), ``ratio`` per gear to the wheels."""
+    point, ``cols`` the intervals' :func:`step_columns` (every one a shift), ``ratio``, ``w_min``,
+    ``w_max`` the gears' speed range (:func:`out_of_range`)."""
     for k in range(1, w.size):
         g0, g1 = gear[k - 1], gear[k]
         if g0 <= 0 or g1 <= 0 or g0 == g1:
@@ -357,13 +384,9 @@ def _put_off_loop(rec, w, t, dw, dt, cols, gear, kind, modes, a, b, g_arg, p_max
             continue
         i = g0 - 1
         half = 0.5 * dw[k] * dt[k]
-        in_range = True
-        for ww in (w[k] - half, w[k] + half):
-            w_e = ww * ratio[i]
-            if ww > 0 and (w_e < w_min[i] or w_e > w_max):
-                in_range = False
         hold = False
-        if in_range:
+        if not (out_of_range(w[k] - half, g0, ratio, w_min, w_max) or out_of_range(w[k] + half, g0, ratio, w_min,
+                                                                                    w_max)):
             for j in range(a.shape[1]):
                 operating_point(rec, modes[i], w[k], t[k], dw[k], a[i, j], b[i, j], g_arg[i, j], out)
                 if out[_FLAGS] == 0 and out[_BUS] <= p_max:
