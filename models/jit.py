@@ -293,7 +293,14 @@ def _unliteral_calls(get_call_template):
 
 
 def njit(*args, noalloc=False, **kwargs):
-    """:func:`numba.njit` with ``cache=True`` (cache location and rules: module docstring).
+    """:func:`numba.njit` with ``cache=True`` (cache location and rules: module docstring) and
+    ``error_model="numpy"``: a float division by zero gives IEEE's inf or NaN, as numpy's
+    does, instead of numba's default check that raises ``ZeroDivisionError``. The check is a
+    branch in every division, and a loop with a branch is not vectorised: with it, the
+    battery's Rint current (a square root and a division) in dynamic programming's stage
+    ran one control at a time (2.4x the stage's time with one thread on this machine,
+    ``benchmarks/dp_throughput.py``). No kernel of the toolbox divides by zero on purpose;
+    where a value can be zero, it tests it before it divides.
 
     ``noalloc=True`` (or the decorator :func:`noalloc`): the function allocates no array
     (it reads records and writes into arrays it is given), and is compiled without numba's
@@ -304,6 +311,7 @@ def njit(*args, noalloc=False, **kwargs):
     otherwise inherit the caller's setting).
     """
     kwargs.setdefault("cache", True)
+    kwargs.setdefault("error_model", "numpy")
     kwargs["_nrt"] = not noalloc
 
     def wrap(func):
