@@ -299,8 +299,8 @@ def njit(*args, noalloc=False, **kwargs):
     branch in every division, and a loop with a branch is not vectorised: with it, the
     battery's Rint current (a square root and a division) in dynamic programming's stage
     ran one control at a time (2.4x the stage's time with one thread on this machine,
-    ``benchmarks/dp_throughput.py``). No kernel of the toolbox divides by zero on purpose;
-    where a value can be zero, it tests it before it divides.
+    ``benchmarks/dp_throughput.py``). The test suite's results are the same either way (no
+    kernel divided by zero there: it would have raised).
 
     ``noalloc=True`` (or the decorator :func:`noalloc`): the function allocates no array
     (it reads records and writes into arrays it is given), and is compiled without numba's
