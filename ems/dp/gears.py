@@ -77,7 +77,8 @@ def backward(problem, table, grid, J, ext, bnd, battery_tables, n_on, n_off, fre
     lines = bnd is not None
     L = [bnd.lo, bnd.hi, bnd.cost_lo, bnd.cost_hi] if lines else None
     n_blocks = 4 * max(1, numba.get_num_threads())
-    threads = numba.get_num_threads() > 1 and n_x * table.n_controls * n_e >= PARALLEL_STAGE_CELLS
+    # (a stage has the controls of one gear)
+    threads = numba.get_num_threads() > 1 and n_x * (table.n_controls // max(n_g, 1)) * n_e >= PARALLEL_STAGE_CELLS
     run = stage if threads else stage_serial
     x0, inv_dx = float(grid[0]), float((n_x - 1) / (grid[-1] - grid[0]))
     dt = np.asarray(table.dt_s, dtype=float)
