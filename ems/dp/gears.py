@@ -29,6 +29,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from models.jit import noalloc
+
 from . import core
 
 
@@ -150,20 +152,30 @@ def backward(problem, table, grid, J, ext, bnd, battery_tables, n_on, n_off, fre
 def _outermost(L, k, blk, parts):
     """The lines of the modes ``blk`` at sample ``k``: per engine mode, the lowest lower line
     (the highest upper line) of ``parts`` (each ``[lo, hi, cost_lo, cost_hi]`` per engine
-    mode), with its cost; NaN (unreachable) where every part's is."""
-    lo = np.array([p[0] for p in parts])
-    hi = np.array([p[1] for p in parts])
-    c_lo = np.array([p[2] for p in parts])
-    c_hi = np.array([p[3] for p in parts])
-    for e in range(lo.shape[1]):
-        for line, cost, side, pick in ((lo, c_lo, 0, np.argmin), (hi, c_hi, 1, np.argmax)):
-            x = line[:, e]
-            ok = ~np.isnan(x)
-            if not ok.any():
-                L[side][k, blk.start + e] = np.nan
+    mode), with its cost; NaN (unreachable) where every part's is (:func:`_outermost_into`)."""
+    _outermost_into(L[0], L[1], L[2], L[3], k, blk.start, np.asarray(parts, dtype=float))
+
+
+@noalloc
+def _outermost_into(lo, hi, cost_lo, cost_hi, k, first, parts):
+    """:func:`_outermost` into the lines ``lo``, ``hi`` and their costs at sample ``k``, modes
+    ``first ..``, from ``parts`` ``(n_parts, 4, n_e)``; the cost of the outermost line is the
+    least of the parts' that have it (NaN where none of them has a cost)."""
+    n_p, n_e = parts.shape[0], parts.shape[2]
+    for e in range(n_e):
+        for side in range(2):
+            best = np.nan
+            for p in range(n_p):
+                x = parts[p, side, e]
+                if x == x and (best != best or (x < best if side == 0 else x > best)):
+                    best = x
+            line, cost = (lo, cost_lo) if side == 0 else (hi, cost_hi)
+            line[k, first + e] = best
+            if best != best:  # (every part's unreachable: its cost as it was)
                 continue
-            best = x[ok][pick(x[ok])]
-            at = ok & (x == best)
-            L[side][k, blk.start + e] = best
-            c = cost[at, e]
-            L[side + 2][k, blk.start + e] = np.nanmin(c) if np.any(~np.isnan(c)) else np.nan
+            c = np.nan
+            for p in range(n_p):
+                cp = parts[p, side + 2, e]
+                if parts[p, side, e] == best and cp == cp and (c != c or cp < c):
+                    c = cp
+            cost[k, first + e] = c
