@@ -272,6 +272,7 @@ def _run_constant(fuel, bus, infeasible, relaxed, reserve, engine_on, dt, start_
     rows = (fuel, bus, infeasible, relaxed, engine_on)
     n_u = fuel.shape[1]
     buf = (np.empty(n_u), np.empty(n_u), np.empty(n_u, np.int64), np.empty(n_u, np.int64), np.empty(n_u, np.bool_))
+    work = np.empty((3, n_u))  # (decide_lane's scratch)
     for lane in range(n_l):
         x = soc0
         soc[0, lane] = x
@@ -284,7 +285,7 @@ def _run_constant(fuel, bus, infeasible, relaxed, reserve, engine_on, dt, start_
             f_k, b_k, i_k, r_k, o_k = shift_row(k, g_prev, rows, shifts, gear, moving, forced, quick, buf)
             row = i_k if x >= reserve else r_k
             hold = from_rest[k] and held(rpar, rst[0], rst[1], dist[k], x)
-            j, feasible, c, _, x = decide_lane(f_k, b_k, row, o_k, x, was_on, start_g[k],
+            j, feasible, c, _, x = decide_lane(f_k, b_k, row, o_k, work, x, was_on, start_g[k],
                                                start_W[k], w, dt[k], battery, half_window, stored, hold)
             idx[k, lane], ok[k, lane], eq[k, lane], pen[k, lane] = j, feasible, c, p
             soc[k + 1, lane] = x
@@ -314,6 +315,7 @@ def _run_pi(fuel, bus, infeasible, relaxed, reserve, engine_on, dt, start_W, t, 
     rows = (fuel, bus, infeasible, relaxed, engine_on)
     n_u = fuel.shape[1]
     buf = (np.empty(n_u), np.empty(n_u), np.empty(n_u, np.int64), np.empty(n_u, np.int64), np.empty(n_u, np.bool_))
+    work = np.empty((3, n_u))  # (decide_lane's scratch)
     g_prev = 0
     for k in range(n):
         r = soc_reference(kind, soc_ref, v[k], t[k], xs, ys)
@@ -325,7 +327,7 @@ def _run_pi(fuel, bus, infeasible, relaxed, reserve, engine_on, dt, start_W, t, 
         f_k, b_k, i_k, r_k, o_k = shift_row(k, g_prev, rows, shifts, gear, moving, forced, quick, buf)
         row = i_k if x >= reserve else r_k
         hold = from_rest[k] and held(rpar, rst[0], rst[1], dist[k], x)
-        j, feasible, c, _, x = decide_lane(f_k, b_k, row, o_k, x, was_on, start_g[k],
+        j, feasible, c, _, x = decide_lane(f_k, b_k, row, o_k, work, x, was_on, start_g[k],
                                            start_W[k], w, dt[k], battery, half_window, stored, hold)
         idx[k], ok[k], eq[k], pen[k], s_out[k], ref[k] = j, feasible, c, p, s, r
         soc[k + 1] = x

@@ -156,19 +156,24 @@ def step_at(b, soc, v, r_dis, r_chg, p, dt):
     eff = b.coulombic_efficiency if i < 0 else 1.0
     leak = b.leakage_current
     soc_next = soc + soc_change(i, b.coulombic_efficiency, leak, dt_per_capacity(b, dt))
-    i_lo, i_hi = current_limits(b)
-    s_lo, s_hi = soc_limits(b)
     u = ve - r_e * i
     vm = u + r * i  # the open-circuit voltage's mean over the step
-    flags = 0
-    if i > i_hi or i < i_lo:
-        flags |= BATTERY_CURRENT
-    if u < b.v_min * (1 - RTOL) or u > b.v_max * (1 + RTOL):
-        flags |= BATTERY_VOLTAGE
-    if (soc_next < s_lo and i > 0.0) or (soc_next > s_hi and i < 0.0):
-        flags |= SOC_WINDOW
     return BatteryPoint(i, u, v, soc_next, r * i * i, vm * i, eff * vm * i + leak * vm,
-                        (eff - 1.0) * vm * i + leak * vm, flags)
+                        (eff - 1.0) * vm * i + leak * vm, limit_flags(b, i, u, soc_next))
+
+
+@njit(noalloc=True, inline="always")
+def limit_flags(b, i, u, soc_next):
+    """The limits a step of current ``i`` [A] to terminal voltage ``u`` [V] and SOC
+    ``soc_next`` violates (module docstring): ``BATTERY_CURRENT``, ``BATTERY_VOLTAGE``,
+    ``SOC_WINDOW`` bits, 0 within them (without branches, so that a loop over powers that
+    calls it vectorises)."""
+    i_lo, i_hi = current_limits(b)
+    s_lo, s_hi = soc_limits(b)
+    current = (i > i_hi) | (i < i_lo)
+    voltage = (u < b.v_min * (1 - RTOL)) | (u > b.v_max * (1 + RTOL))
+    window = ((soc_next < s_lo) & (i > 0.0)) | ((soc_next > s_hi) & (i < 0.0))
+    return BATTERY_CURRENT * current | BATTERY_VOLTAGE * voltage | SOC_WINDOW * window
 
 
 @noalloc
