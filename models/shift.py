@@ -349,7 +349,7 @@ def put_off(pt, steps) -> tuple:
     grid = {n: np.ravel(np.asarray(v, dtype=float)) for n, v in pt.decision_grid(PROBE_POINTS, False).items()}
     n_p = next(iter(grid.values())).size if grid else 1
     ratios = pt.gear_ratios
-    probes = [pt._control_args({**grid, "gear": np.full(n_p, float(i + 1))}, i + 1) for i in range(ratios.size)]
+    probes = [pt.control_args({**grid, "gear": np.full(n_p, float(i + 1))}, i + 1) for i in range(ratios.size)]
     modes = np.array([int(np.ravel(m)[0]) for m, *_ in probes], dtype=np.int64)
     a, b, gear = (np.array([np.broadcast_to(np.asarray(x[i], dtype=float), (n_p,)) for x in probes])
                   for i in (1, 2, 3))

@@ -297,7 +297,7 @@ class Powertrain(abc.ABC):
     Subclasses set ``kind`` and ``control_names``, build :attr:`record` (their parameters
     for the compiled operating point, a record type registered with
     :func:`models.physics.evaluate.register_topology`), map a control mapping onto the
-    kernel's arguments (:meth:`_control_args`), implement :meth:`control_grid`, and may
+    kernel's arguments (:meth:`control_args`), implement :meth:`control_grid`, and may
     override :meth:`_gears` (the gear prescribed per step).
     """
 
@@ -516,13 +516,13 @@ class Powertrain(abc.ABC):
         """The parameters of the compiled operating point (class docstring)."""
 
     @abc.abstractmethod
-    def _control_args(self, controls, gear) -> tuple:
+    def control_args(self, controls, gear) -> tuple:
         """``(mode, a, b, gear)`` of the compiled operating point (:mod:`models.physics.evaluate`)
         for a control mapping and the step's gear (floats or broadcastable arrays)."""
 
     def _point_args(self, step, controls) -> tuple:
         """``(mode, w_wheel, t_wheel, dw_wheel, a, b, gear)`` for a step and a control mapping."""
-        mode, a, b, gear = self._control_args(controls, step.gear)
+        mode, a, b, gear = self.control_args(controls, step.gear)
         return mode, step.wheel_speed_rad_s, step.wheel_torque_Nm, step.wheel_acceleration_rad_s2, a, b, gear
 
     def _evaluate_braked(self, step, controls) -> Operation:
@@ -575,7 +575,7 @@ class Powertrain(abc.ABC):
                 _bad_share(share)
             t_pt, extra = driveline.brake_split(float(t_wheel), float(w_wheel), share)  # (the compiled scalar)
             dw_pt = dw_wheel * driveline.brake_kept(float(t_wheel), share)
-        mode, a, b, g = self._control_args(controls, gear)
+        mode, a, b, g = self.control_args(controls, gear)
         kernel, out = self._point_kernel
         kernel(self.record, int(mode), float(w_wheel), float(t_pt), float(dw_pt), float(a), float(b), int(g), out)
         if extra:
@@ -616,7 +616,7 @@ class Powertrain(abc.ABC):
         controls = dict(grid)
         share = controls.pop(BRAKE_SHARE, None)
         n = next(iter(controls.values())).size if controls else 1
-        mode, a, b, g = self._control_args(controls, gear)
+        mode, a, b, g = self.control_args(controls, gear)
         share = np.zeros(n) if share is None else share
         a, b, g, share = (np.ascontiguousarray(np.broadcast_to(x, (n,)), dtype=d)
                           for x, d in ((a, float), (b, float), (g, np.int64), (share, float)))

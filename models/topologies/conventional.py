@@ -168,5 +168,5 @@ class Conventional(Powertrain):
                                   aux=float(self.aux_mech_W), j_engine=float(self.engine.inertia_kgm2),
                                   j_final=self.final_drive_inertia_kgm2)
 
-    def _control_args(self, controls, gear):
+    def control_args(self, controls, gear):
         return 0, 0.0, 0.0, controls.get("gear", gear)

@@ -175,7 +175,7 @@ class Parallel(Powertrain):
         del out["engine_load"]
         return out
 
-    def _control_args(self, controls, gear):
+    def control_args(self, controls, gear):
         relative = "engine_load" in controls
         if relative and "engine_power_W" in controls:
             raise KeyError(f"{self.kind} powertrain: give engine_power_W or engine_load, not both")

@@ -115,7 +115,7 @@ class PowerSplit(Powertrain):
                                 speed_candidates=record_array(self.speed_candidates),
                                 j_motor=float(self.motor.inertia_kgm2), j_final=self.final_drive_inertia_kgm2)
 
-    def _control_args(self, controls, gear):
+    def control_args(self, controls, gear):
         p = controls.get("engine_power_W", 0.0)
         if "engine_speed_rad_s" in controls:
             if "speed_equivalence" in controls:
@@ -129,7 +129,7 @@ class PowerSplit(Powertrain):
     def _point_args(self, step, controls):
         """The step's wheel speed and torque with a trailing axis where the controls have more
         axes than the step (:func:`_wheel_arrays`): the candidate-speed convention."""
-        mode, p, b, _ = self._control_args(controls, 0)
+        mode, p, b, _ = self.control_args(controls, 0)
         p = np.asarray(p, dtype=float)
         if mode == 1:
             w_wheel, t_wheel, dw_wheel = _wheel_arrays(step, np.ndim(p))

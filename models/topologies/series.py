@@ -117,7 +117,7 @@ class Series(Powertrain):
                             line_speed=f(wl[ok]), line_torque=f(tl[ok]), line_max_power=float(pl[ok][-1]),
                             j_motor=float(self.motor.inertia_kgm2), j_final=self.final_drive_inertia_kgm2)
 
-    def _control_args(self, controls, gear):
+    def control_args(self, controls, gear):
         if "engine_speed_rad_s" in controls or "engine_torque_Nm" in controls:
             if not ("engine_speed_rad_s" in controls and "engine_torque_Nm" in controls):
                 raise KeyError("series powertrain: give engine_speed_rad_s and engine_torque_Nm together")
