@@ -39,10 +39,11 @@ from models.physics.battery import (
     at_soc,
     current_window,
     dt_per_capacity,
+    limit_flags,
     rint_current,
     soc_change,
     soc_limits,
-    step_at,
+    step_core,
     step_tables,
 )
 
@@ -250,13 +251,13 @@ PARALLEL_STAGE_CELLS = 200_000
 def battery_row(battery, x, power, feasible, dt):
     """Next SOC for every control at one exact SOC ``x`` (NaN where infeasible): the battery
     step (:func:`models.physics.battery.step`) with its limits, for the boundary lines."""
-    out = np.full(power.size, np.nan)
+    out = np.empty(power.size)
     v, r_dis, r_chg = at_soc(battery, x)
-    for j in range(power.size):
-        if feasible[j]:
-            s = step_at(battery, x, v, r_dis, r_chg, power[j], dt)
-            if s.flags == 0:
-                out[j] = s.soc_next
+    ve, rde, rce = step_tables(battery, x, v, r_dis, r_chg, dt)
+    for j in range(power.size):  # (no branches: vectorised)
+        i, deliverable, xn, u, _, _, _ = step_core(battery, x, ve, rde, rce, r_dis, r_chg, power[j], dt)
+        ok = feasible[j] & deliverable & (limit_flags(battery, i, u, xn) == 0)
+        out[j] = xn if ok else np.nan
     return out
 
 

@@ -27,6 +27,7 @@ from models.physics.battery import (
     limit_flags,
     rint_current,
     soc_change,
+    step_core,
     step_tables,
 )
 
@@ -106,23 +107,19 @@ def _feasible_min(fuel, bus, infeasible, engine_on, work, hold, x, vl, r_dis, r_
     """The least equivalent fuel over the feasible controls (those that run the engine left
     out where ``hold``): ``(j or -1, cost, P_b, next SOC)``; the first of equal costs.
 
-    The battery step of :func:`models.physics.battery.step_at` with its limits, written as
+    The battery step of :func:`models.physics.battery.step_at` with its limits
+    (:func:`~models.physics.battery.step_core`, :func:`~models.physics.battery.limit_flags`) in
     a loop without branches over every control (so that the compiler vectorises it: 4x
     faster than a loop that steps and compares one control at a time), the costs into
     ``work[0]`` (inf where infeasible), ``P_b`` and the next SOC into ``work[1]``, ``work[2]``;
     then the least cost."""
     ve, rde, rce = step_tables(battery, x, vl, r_dis, r_chg, dt)  # (as step_at: the OCV's mean over the step)
-    eta, leak, kk = battery.coulombic_efficiency, battery.leakage_current, dt_per_capacity(battery, dt)
+    leak = battery.leakage_current
     cost, p_b, x_next = work[0], work[1], work[2]
     for j in range(fuel.size):
         on = engine_on[j]
         p = bus[j] + start_bus if on else bus[j]
-        i, deliverable = rint_current(ve, rde if p > 0 else rce, p)
-        r, r_e = (r_dis, rde) if i > 0 else (r_chg, rce)
-        eff = eta if i < 0 else 1.0
-        xn = x + soc_change(i, eta, leak, kk)
-        u = ve - r_e * i
-        vm = u + r * i
+        i, deliverable, xn, u, vm, _, eff = step_core(battery, x, ve, rde, rce, r_dis, r_chg, p, dt)
         pb = eff * vm * i + leak * vm if stored else vm * i
         bad = (not deliverable) | (limit_flags(battery, i, u, xn) != 0) | (infeasible[j] != 0) | (hold & on)
         c = fuel[j] + w * pb + (start if on else 0.0)

@@ -148,18 +148,31 @@ def step_at(b, soc, v, r_dis, r_chg, p, dt):
     """The battery step (module docstring) from ``soc`` with its tables ``v``, ``r_dis``,
     ``r_chg`` (:func:`at_soc`) as a :class:`BatteryPoint` (``ocv``: at the step's start)."""
     ve, rde, rce = step_tables(b, soc, v, r_dis, r_chg, dt)
-    i, deliverable = rint_current(ve, rde if p > 0 else rce, p)
+    i, deliverable, soc_next, u, vm, r, eff = step_core(b, soc, ve, rde, rce, r_dis, r_chg, p, dt)
     if not deliverable:
         nan = np.nan
         return BatteryPoint(nan, nan, v, nan, nan, nan, nan, nan, BATTERY_POWER | SOC_WINDOW)
-    r, r_e = (r_dis, rde) if i > 0 else (r_chg, rce)
-    eff = b.coulombic_efficiency if i < 0 else 1.0
     leak = b.leakage_current
-    soc_next = soc + soc_change(i, b.coulombic_efficiency, leak, dt_per_capacity(b, dt))
-    u = ve - r_e * i
-    vm = u + r * i  # the open-circuit voltage's mean over the step
     return BatteryPoint(i, u, v, soc_next, r * i * i, vm * i, eff * vm * i + leak * vm,
                         (eff - 1.0) * vm * i + leak * vm, limit_flags(b, i, u, soc_next))
+
+
+@njit(noalloc=True, inline="always")
+def step_core(b, soc, ve, rde, rce, r_dis, r_chg, p, dt):
+    """The step's arithmetic (module docstring) at terminal power ``p`` [W] from ``soc``, with
+    the step's tables ``ve``, ``rde``, ``rce`` (:func:`step_tables`) and the resistances
+    ``r_dis``, ``r_chg`` at ``soc``: ``(I, deliverable, SOC', U, V_m, R, eta)``, ``V_m`` the
+    open-circuit voltage's mean over the step, ``R`` the resistance and ``eta`` the coulombic
+    factor of the current's direction; where ``p`` cannot be delivered, the values of
+    ``sqrt(0)`` (:func:`rint_current`). No branches, so that a loop over powers that calls it
+    vectorises (:func:`step_at` for one point; the decisions of ECMS and DP's boundary lines
+    over a row)."""
+    i, deliverable = rint_current(ve, rde if p > 0 else rce, p)
+    r, r_e = (r_dis, rde) if i > 0 else (r_chg, rce)
+    eff = b.coulombic_efficiency if i < 0 else 1.0
+    soc_next = soc + soc_change(i, b.coulombic_efficiency, b.leakage_current, dt_per_capacity(b, dt))
+    u = ve - r_e * i
+    return i, deliverable, soc_next, u, u + r * i, r, eff
 
 
 @njit(noalloc=True, inline="always")
