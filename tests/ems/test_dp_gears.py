@@ -88,3 +88,29 @@ def test_numpy_backend_has_no_gear_state():
     p = short_problem()
     with pytest.raises(SettingsError, match="gear state"):
         ems.DynamicProgramming(soc_points=201, control_points=3, backend="numpy").solve(p)
+
+
+def test_the_outermost_boundary_line_of_the_candidates():
+    """The lines of a gear state are the outermost of its candidates' (the lowest lower line,
+    the highest upper line; NaN: unreachable, +-inf: inactive), each with the least cost of
+    the candidates that have it; where every candidate's is NaN the line is NaN and its cost
+    stays. Against a plain statement of that rule on random candidates."""
+    from ems.dp.gears import _outermost
+
+    rng = np.random.default_rng(3)
+    for _ in range(500):
+        n_p, n_e = int(rng.integers(1, 5)), int(rng.integers(1, 3))
+        parts = [[rng.choice([0.4, 0.5, np.nan, -np.inf, np.inf], n_e) for _ in range(2)]
+                 + [rng.choice([1.0, 2.0, np.nan], n_e) for _ in range(2)] for _ in range(n_p)]
+        L = [np.full((2, n_e + 1), 7.0) for _ in range(4)]
+        _outermost(L, 1, slice(1, 1 + n_e), parts)
+        for e in range(n_e):
+            for side, pick in ((0, min), (1, max)):
+                xs = [p[side][e] for p in parts if not np.isnan(p[side][e])]
+                if not xs:
+                    assert np.isnan(L[side][1, 1 + e]) and L[side + 2][1, 1 + e] == 7.0
+                    continue
+                best = pick(xs)
+                costs = [p[side + 2][e] for p in parts if p[side][e] == best and not np.isnan(p[side + 2][e])]
+                assert L[side][1, 1 + e] == best
+                assert (np.isnan(L[side + 2][1, 1 + e]) if not costs else L[side + 2][1, 1 + e] == min(costs))
