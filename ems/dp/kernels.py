@@ -240,8 +240,9 @@ def _serial_twin(dispatcher, name: str):
 #: stages too small to pay for waking the other threads (:data:`PARALLEL_STAGE_CELLS`)
 stage_serial = _serial_twin(stage, "stage_serial")
 #: (SOC points x controls x engine modes) of a stage from which it runs on every thread
-#: (waking the threads that :mod:`models.jit` lets sleep costs 0.1-0.3 ms per stage on this
-#: 2-core virtual machine; measured, ``parallel_hev`` on the NEDC, threaded / serial: 1001 x 201
+#: (waking the threads that :mod:`models.jit` lets sleep costs about 60 us per stage on this
+#: 2-core virtual machine, an empty parallel loop's time, and the boundary lines between the
+#: stages run on one thread; measured, ``parallel_hev`` on the NEDC, threaded / serial: 1001 x 201
 #: 0.51 / 0.73 s, with the engine state 1.26 / 1.53 s; 401 x 101 with the engine state, 81,002
 #: cells, 0.38 / 0.35 s; the Insight's gear state, 162,000 cells per gear, 4.9 / 3.6 s)
 PARALLEL_STAGE_CELLS = 200_000
