@@ -21,12 +21,9 @@ import numpy as np
 from models.jit import njit, noalloc
 from models.physics.battery import (
     at_soc,
+    chemical_and_stored,
     current_limits_at,
-    drift_resistance,
-    dt_per_capacity,
     limit_flags,
-    rint_current,
-    soc_change,
     step_core,
     step_tables,
 )
@@ -120,7 +117,8 @@ def _feasible_min(fuel, bus, infeasible, engine_on, work, hold, x, vl, r_dis, r_
         on = engine_on[j]
         p = bus[j] + start_bus if on else bus[j]
         i, deliverable, xn, u, vm, _, eff = step_core(battery, x, ve, rde, rce, r_dis, r_chg, p, dt)
-        pb = eff * vm * i + leak * vm if stored else vm * i
+        chemical, stored_p = chemical_and_stored(i, vm, eff, leak)
+        pb = stored_p if stored else chemical
         bad = (not deliverable) | (limit_flags(battery, i, u, xn) != 0) | (infeasible[j] != 0) | (hold & on)
         c = fuel[j] + w * pb + (start if on else 0.0)
         cost[j] = np.inf if bad else c
@@ -147,9 +145,7 @@ def decide_lane(fuel, bus, infeasible, engine_on, work, x, was_on, start_g, star
     (:mod:`ems.restart`): the engine-off controls only, if one of them is feasible.
     ``work``: scratch, ``(3, n_u)`` floats (:func:`_feasible_min`)."""
     n_u = fuel.size
-    eta_c = battery.coulombic_efficiency
     leak = battery.leakage_current
-    kk = dt_per_capacity(battery, dt)
     vl, r_dis, r_chg = at_soc(battery, x)
     start = 0.0 if was_on else start_g
     start_bus = 0.0 if was_on else start_W
@@ -162,24 +158,21 @@ def decide_lane(fuel, bus, infeasible, engine_on, work, x, was_on, start_g, star
     # nothing feasible: the least-infeasible control (current and voltage limits as one
     # current window at this SOC, the SOC window)
     ve, rde, rce = step_tables(battery, x, vl, r_dis, r_chg, dt)  # the OCV's mean over the step (as step_at)
-    r_d = drift_resistance(battery, x, dt)
     i_lo, i_hi = current_limits_at(battery, ve, rde, rce)
     i_dis, i_chg = max(i_hi, 1e-9), max(-i_lo, 1e-9)
     soc_min, soc_max = battery.soc_min, battery.soc_max
     best_v = np.inf
     for j in range(n_u):
         p = bus[j] + start_bus if engine_on[j] else bus[j]
-        cur, deliverable = rint_current(ve, rde if p > 0 else rce, p)
+        cur, deliverable, xn, _, vm, _, eff = step_core(battery, x, ve, rde, rce, r_dis, r_chg, p, dt)
         viol = 1000.0 if infeasible[j] != 0 else 0.0
         if not deliverable:  # at the edge of the deliverable power (reported only)
             viol += 100.0
-        eff = eta_c if cur < 0 else 1.0
-        xn = x + soc_change(cur, eta_c, leak, kk)
         if deliverable:
             viol += (max(cur - i_dis, 0.0) / i_dis + max(-i_chg - cur, 0.0) / i_chg
                      + (max(soc_min - xn, 0.0) + max(xn - soc_max, 0.0)) / half_window)
-        vm = vl - r_d * (eff * cur + leak)
-        pb = eff * vm * cur + leak * vm if stored else vm * cur
+        chemical, stored_p = chemical_and_stored(cur, vm, eff, leak)
+        pb = stored_p if stored else chemical
         c = fuel[j] + w * pb
         if engine_on[j]:
             c += start

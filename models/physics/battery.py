@@ -153,17 +153,28 @@ def step_at(b, soc, v, r_dis, r_chg, p, dt):
         nan = np.nan
         return BatteryPoint(nan, nan, v, nan, nan, nan, nan, nan, BATTERY_POWER | SOC_WINDOW)
     leak = b.leakage_current
-    return BatteryPoint(i, u, v, soc_next, r * i * i, vm * i, eff * vm * i + leak * vm,
-                        (eff - 1.0) * vm * i + leak * vm, limit_flags(b, i, u, soc_next))
+    chemical, stored = chemical_and_stored(i, vm, eff, leak)
+    return BatteryPoint(i, u, v, soc_next, r * i * i, chemical, stored, (eff - 1.0) * vm * i + leak * vm,
+                        limit_flags(b, i, u, soc_next))
+
+
+@njit(noalloc=True, inline="always")
+def chemical_and_stored(i, vm, eff, leak):
+    """``(V_m I, (eta I + I_leak) V_m)`` [W]: the chemical and the stored power of a step of
+    current ``I`` [A] (> 0 discharging) at the open-circuit voltage's mean ``V_m`` [V], ``eta``
+    the coulombic factor of its direction, ``I_leak`` the self-discharge current [A] (module
+    docstring)."""
+    return vm * i, eff * vm * i + leak * vm
 
 
 @njit(noalloc=True, inline="always")
 def step_core(b, soc, ve, rde, rce, r_dis, r_chg, p, dt):
     """The step's arithmetic (module docstring) at terminal power ``p`` [W] from ``soc``, with
     the step's tables ``ve``, ``rde``, ``rce`` (:func:`step_tables`) and the resistances
-    ``r_dis``, ``r_chg`` at ``soc``: ``(I, deliverable, SOC', U, V_m, R, eta)``, ``V_m`` the
-    open-circuit voltage's mean over the step, ``R`` the resistance and ``eta`` the coulombic
-    factor of the current's direction; where ``p`` cannot be delivered, the values of
+    ``r_dis``, ``r_chg`` at ``soc``: ``(I [A], deliverable, SOC' [-], U [V], V_m [V], R [ohm],
+    eta [-])``, ``I > 0`` discharging, ``U`` the terminal voltage, ``V_m`` the open-circuit
+    voltage's mean over the step, ``R`` the resistance and ``eta`` the coulombic factor of the
+    current's direction; where ``p`` cannot be delivered, the values of
     ``sqrt(0)`` (:func:`rint_current`). No branches, so that a loop over powers that calls it
     vectorises (:func:`step_at` for one point; the decisions of ECMS and DP's boundary lines
     over a row)."""
