@@ -139,7 +139,7 @@ from .physics import axle as axle_kernel
 from .physics import mvem as mvem_kernel
 from .physics.battery import BatteryPoint
 from .settings import SettingsError, check_value, checked_keywords
-from .shift import ENGINE_TIME_CONSTANT_S, SHIFT_TIME_S
+from .shift import ENGINE_TIME_CONSTANT_S, SHIFT_TIME_S, open_controls
 from .topologies.base import BRAKE_SHARE, Infeasible, StepDemand, reasons
 
 #: the battery limits a charging step can hit (current and terminal voltage)
@@ -376,6 +376,12 @@ class ForwardModel:
         # the engine's lowest speed in every gear, for the shift rule's gears
         self._w_lug = [float(vehicle.engine.min_speed_rad_s)] * len(self.pt.gear_ratios) if self.manual else []
         self.no_clutch = not self.pt.engine_clutch
+        # a hybrid's engine keeps turning through a shift, at the speed of the gear being engaged,
+        # unfuelled, the machine on its shaft carrying its drag (the backward model's open part,
+        # :func:`models.shift.open_controls`); the conventional car's idles declutched
+        self.synchronised = self.manual and self.pt.power_control is not None
+        if self.synchronised:  # (held by the machine, not by the wheels: the clutch-open inertia at the wheels)
+            self._j_open = float(self.pt.point(1.0, 0.0, 0, {self.pt.power_control: 0.0}).geared_inertia_kgm2)
         self._fmax_v, self._fmax = self._max_force_table()
         self.max_force_speed_mps = float(self._fmax_v[-1])  # the force table's top speed
         self._w_idle = float(vehicle.engine.idle_speed_rad_s)
@@ -590,6 +596,9 @@ class ForwardModel:
             if L.shift_left > 1e-12 and "engine_power_W" in held:  # the throttle lifted while the clutch is
                 held = {**held, "engine_power_W": 0.0}  # open: the engine's fuel cut, its power to rise again
             start_W = eng.advance(held, h, L.v, count, L.books)
+            if step.clutch_open and not self._attempt(step, L.controls, eng, L.soc_i, h, start_W).ok:
+                # the machine cannot hold the engine at the gear's speed: it is let go, declutched
+                step = self._conditions(L, t, t_req, hold=False)
             out = self._operate(L, step, policy, state, start_W)
             self._book(L, out, start_W)
             t_wheel = self._move(L, i, step, out, moving)
@@ -597,7 +606,8 @@ class ForwardModel:
             row = (t, L.v, L.vref[i], u, t_req, t_wheel, float(op.engine_on), eng.state, eng.command,
                    float(op.engine_speed_rad_s), float(op.engine_torque_Nm), float(op.motor_speed_rad_s),
                    float(op.motor_torque_Nm), float(op.generator_speed_rad_s), float(op.generator_torque_Nm), out.bus_W,
-                   b.current, L.soc_i, float(op.fuel_rate_g_s), float(op.gear), float(op.friction_brake_power_W))
+                   b.current, L.soc_i, float(op.fuel_rate_g_s), 0.0 if step.clutch_open else float(op.gear),
+                   float(op.friction_brake_power_W))
             for c, x in zip(L.col, row):
                 c[i] = x
             L.soc_i = float(L.soc[i + 1])
@@ -656,13 +666,15 @@ class ForwardModel:
         L.gear = g_new
         return True
 
-    def _conditions(self, L, t, t_req) -> _Step:
+    def _conditions(self, L, t, t_req, hold: bool = True) -> _Step:
         """The step at the asked wheel torque: none while the clutch is open, the engine's
         torque lag (conventional car), the mean speed over the step (the backward model's
         convention) from the asked force (the mean-value engine: :meth:`_mvem_conventional`)."""
         s, h = self.s, self.s.dt_s
         in_shift = L.shift_left > 1e-12
         t_deliver = 0.0 if in_shift and t_req > 0 else t_req
+        if in_shift and self.synchronised and hold:  # the engine turns with the gear being engaged (:meth:`_attempt`)
+            return self._make_step(L, t, t_deliver, L.gear, clutch_open=True)
         gear = 0 if in_shift else L.gear
         if self.pt.power_control is None:
             if self._mv is not None:  # the mean-value engine gives the torque
@@ -672,9 +684,10 @@ class ForwardModel:
             t_deliver = L.t_lag if t_deliver > 0 else t_deliver
         return self._make_step(L, t, t_deliver, gear)
 
-    def _make_step(self, L, t, t_deliver, gear) -> _Step:
-        """The step delivering ``t_deliver`` [N m] at the wheels in ``gear``: the mean speed
-        over the step from the force (the backward model's convention)."""
+    def _make_step(self, L, t, t_deliver, gear, clutch_open: bool = False) -> _Step:
+        """The step delivering ``t_deliver`` [N m] at the wheels in ``gear`` (``clutch_open``:
+        the gear being engaged in a shift): the mean speed over the step from the force (the
+        backward model's convention)."""
         h, r_w, v = self.s.dt_s, self.r, L.v
         a_est = (t_deliver / r_w - (self.road_force(v) if v > 0 else 0.0)) / self._mass(L)
         if self._axle_mode:  # the powertrain turns with its own speed, the shafts' input
@@ -682,7 +695,7 @@ class ForwardModel:
             v_eval = max(v_p + 0.5 * h * a_est, 0.0) if (t_deliver > 0 or v_p > 0) else 0.0
         else:
             v_eval = max(v + 0.5 * h * a_est, 0.0) if (t_deliver > 0 or v > 0) else 0.0
-        return _Step(t, h, v_eval, a_est, v_eval / r_w, t_deliver, gear)
+        return _Step(t, h, v_eval, a_est, v_eval / r_w, t_deliver, gear, clutch_open)
 
     def _mvem_conventional(self, L, t, t_req, gear) -> _Step:
         """The conventional car's step with the mean-value engine (``engine_model = "mvem"``):
@@ -900,7 +913,7 @@ class ForwardModel:
         t_wheel = p_wheel / w_eval if w_eval > 1e-9 else out.torque
         L.pos_wheel += max(p_wheel, 0.0) * h
         if self._inertia:
-            j_p = float(out.op.geared_inertia_kgm2)
+            j_p = self._j_open if step.clutch_open else float(out.op.geared_inertia_kgm2)
             w0 = L.w_p if self._axle_mode else v / r_w
             # parts coupled (+) or let go (-) at their speed: their own energy, not the wheels' work
             L.books["driveline_coupling_J"] += 0.5 * (j_p - L.j_p) * w0 ** 2
@@ -994,6 +1007,8 @@ class ForwardModel:
         for name in ("engine_power_W", "genset_power_W"):
             if name in names:
                 ctrl[name] = eng.power
+        if step.clutch_open:  # a shift: the open part of :func:`models.shift.open_controls` (the engine
+            ctrl = open_controls(ctrl, BRAKE_SHARE in names)  # unfuelled, a braking on the friction brakes)
         # the strategy's friction-brake share of a braking, also where the engine's point is set here
         share = {BRAKE_SHARE: ctrl[BRAKE_SHARE]} if ctrl.get(BRAKE_SHARE, 0.0) else {}
         w_new, inertia_W, drag_W = 0.0, 0.0, 0.0
@@ -1258,11 +1273,11 @@ class _Step:
     acceleration, wheel speed and torque, gear; :meth:`demand` gives the
     :class:`~models.topologies.base.StepDemand` the reference evaluation and the strategy see."""
 
-    __slots__ = ("t", "h", "v_eval", "a_est", "w_wheel", "t_wheel", "gear")
+    __slots__ = ("t", "h", "v_eval", "a_est", "w_wheel", "t_wheel", "gear", "clutch_open")
 
-    def __init__(self, t, h, v_eval, a_est, w_wheel, t_wheel, gear):
+    def __init__(self, t, h, v_eval, a_est, w_wheel, t_wheel, gear, clutch_open=False):
         self.t, self.h, self.v_eval, self.a_est = t, h, v_eval, a_est
-        self.w_wheel, self.t_wheel, self.gear = w_wheel, t_wheel, gear
+        self.w_wheel, self.t_wheel, self.gear, self.clutch_open = w_wheel, t_wheel, gear, clutch_open
 
     def demand(self, dt_s=None) -> StepDemand:
         """The step as a backward step: its wheel torque already holds the geared parts'
@@ -1274,7 +1289,7 @@ class _Step:
                           gear=np.asarray(self.gear), wheel_acceleration_rad_s2=np.zeros(()))
 
     def with_torque(self, t_wheel) -> _Step:
-        return _Step(self.t, self.h, self.v_eval, self.a_est, self.w_wheel, t_wheel, self.gear)
+        return _Step(self.t, self.h, self.v_eval, self.a_est, self.w_wheel, t_wheel, self.gear, self.clutch_open)
 
 
 class _NoSchedule:

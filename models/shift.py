@@ -121,14 +121,20 @@ def open_controls(controls: dict, brakes: bool = True) -> dict:
     the friction brakes (share 1; ``brakes=False``: a powertrain without the brake-share
     control, whose brakes take every braking anyway), the gear the one being engaged (the
     engine turns with it: the machine on its shaft holds its speed against its drag, where it
-    is not declutched)."""
+    is not declutched). The share shaped as the gear, the power as itself (floats for one
+    point's controls: the forward model's step in a shift)."""
     out = dict(controls)
     if brakes:
-        out[BRAKE_SHARE] = np.ones(np.shape(controls["gear"]))
+        out[BRAKE_SHARE] = _filled(controls.get("gear", 0.0), 1.0)
     power = next((c for c in POWER_CONTROLS if c in controls), None)
     if power is not None:
-        out[power] = np.zeros(np.shape(controls[power]))
+        out[power] = _filled(controls[power], 0.0)
     return out
+
+
+def _filled(like, x: float):
+    """``x`` shaped as ``like``: an array, or a float where ``like`` is a scalar."""
+    return np.full(np.shape(like), x) if np.ndim(like) else float(x)
 
 
 def parts(steps, controls: dict, shift_time_s: float = SHIFT_TIME_S, tau_s: float = ENGINE_TIME_CONSTANT_S,
