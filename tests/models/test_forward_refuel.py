@@ -10,7 +10,7 @@ pytestmark = pytest.mark.slow
 
 
 def test_a_dragged_engine_the_battery_cannot_carry_is_refuelled_and_the_books_close():
-    """UDDS under the mode rules: at t = 515.5 s the engine is unfuelled in 1st gear at 1550
+    """UDDS under the mode rules: at t = 515.4 s the engine is unfuelled in 1st gear at 1550
     rpm, dragged by the wheels; its 14 N m of drag on top of the motor's 30 N m of traction
     need more than the 20-module pack gives. The step used to stay infeasible with its battery
     energy unbooked; now the engine is fuelled there, every step is feasible and the books
@@ -22,7 +22,13 @@ def test_a_dragged_engine_the_battery_cannot_carry_is_refuelled_and_the_books_cl
     assert run.infeasible_steps == 0
     assert abs(run.books["relative_residual"]) < 1e-12
     t = np.asarray(run.data["time [s]"])
-    k = int(np.argmin(np.abs(t - 515.5)))
+    w = np.asarray(run.data["engine_speed [rad/s]"])
+    cmd = np.asarray(run.data["engine_power_command [W]"])
+    engine = r.backward.problem.vehicle.engine
+    full = np.where(w > 0, engine.max_torque(np.maximum(w, 1.0)) * w, 0.0)
+    refuelled = np.flatnonzero((w > 0) & np.isclose(cmd, full, rtol=1e-9) & (np.abs(t - 515.5) < 1.0))
+    assert refuelled.size, "no refuelling near t = 515.5 s"  # (the command at its full load: _refuel's)
+    k = int(refuelled[0])
     assert run.data["fuel_rate [g/s]"][k - 1] == 0 and run.data["engine_speed [rad/s]"][k - 1] > 150
     assert run.data["fuel_rate [g/s]"][k] > 0 and run.data["engine_speed [rad/s]"][k] > 150
     # refuelling an engine that turns is no start: starts from rest are at standstill only
