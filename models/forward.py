@@ -54,8 +54,12 @@ causally. At every time step ``h`` (default 0.1 s):
    (its cranking is a start loss in full). Battery current and power limits are enforced by
    reducing the delivered wheel torque (bisection) where the requested torque cannot be
    given; a manual gearbox opens the clutch for ``shift_time_s`` at every gear change (no
-   traction; a hybrid's engine has its fuel cut, the driver's foot off the throttle, and its
-   power rises again through its lag) and idles the engine at standstill. The gears are the
+   traction, a braking on the friction brakes; a hybrid's engine has its throttle closed, the
+   driver's foot off it, and keeps turning at the speed of the gear being engaged, held there
+   against its drag by the machine on its shaft, as the backward model books the open clutch,
+   :func:`models.shift.open_controls`; where that machine or the battery cannot carry the drag
+   the engine is let go, declutched; its power rises again through its lag once the clutch
+   closes) and idles the engine at standstill. The gears are the
    shift rule's, or the strategy's where it decides the gear (DP and ECMS on the Insight):
    changed only at a decision, one shift at a time, lower where the gear would lug the
    engine below its lowest speed in that gear by the shift's end, higher where it would pass

@@ -13,7 +13,7 @@ for the NEDC, change with the schedule's own clutch-open samples and are not boo
   coasts; the engine keeps turning (synchronised to the gear being engaged), its drag
   carried by the machine on its shaft where the engine is not declutched (the Insight's
   IMA motor; without it the engine's kinetic energy would pay the drag and the clutch
-  would restore it);
+  would restore it; the forward model holds it the same way, :func:`open_controls`);
 * for the rest, ``t_c = dt - t_s``, the gear is engaged: a driving interval's wheel work is
   delivered in ``t_c`` (wheel torque and the geared parts' acceleration ``dt / t_c`` times
   the interval's), a braking as asked; the engine's power rises again from zero with the time
