@@ -12,6 +12,12 @@ from .policy import BackwardRun, EcmsPolicy, run_table
 TUNE_LANES = 16
 #: The first round of :func:`tune` spans ``s_init exp(+-TUNE_SPREAD)``.
 TUNE_SPREAD = 0.5
+#: The relative width ``(s_b - s_a) / s_b`` of a bracket at which :func:`tune` takes the final
+#: SOC for a jump across the accepted interval and stops. On a discrete control grid the final
+#: SOC is a step function of ``s``; a narrower bracket only finds steps narrower than this, a
+#: factor to the seventh digit. (1e-9 took 8 rounds of 16 runs on the series HEV's UDDS and
+#: HWFET, this takes 5, to the same kept runs: the same fuel and final SOC to the bit.)
+JUMP_WIDTH = 1e-6
 
 
 def nominal_equivalence_factor(vehicle) -> float:
@@ -72,7 +78,7 @@ def tune(problem, table, model: EcmsModel, grid: dict, s_init: float, s_min: flo
     It stops at the first round with an accepted run (the one closest to the aim is kept).
     On a discrete control grid ``SOC_end(s)`` is a step function: each decision flips at a
     threshold of ``s`` and its effect propagates through the SOC. Where it jumps across the
-    accepted interval the bracket shrinks onto the jump (width below ``1e-9 s``) and the
+    accepted interval the bracket shrinks onto the jump (width below ``JUMP_WIDTH s``) and the
     run closest to the aim is returned with a message saying so, as it is without a bracket
     or after ``max_runs`` runs.
     """
@@ -129,7 +135,7 @@ def tune(problem, table, model: EcmsModel, grid: dict, s_init: float, s_min: flo
             best = int(np.argmin(np.abs(f_sorted)))
             c = int(change[np.argmin(np.abs(change + 0.5 - best))])
             a, b = s_sorted[c], s_sorted[c + 1]
-            if b - a < 1e-9 * b:
+            if b - a < JUMP_WIDTH * b:
                 return result(f"the final SOC jumps across the accepted interval [{lo:.4f}, {hi:.4f}] at "
                               f"s = {a:.9g} on this control grid (from {f_sorted[c] + aim:.4f} to "
                               f"{f_sorted[c + 1] + aim:.4f}); the run closest to the target is kept")
