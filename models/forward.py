@@ -671,9 +671,11 @@ class ForwardModel:
         return True
 
     def _conditions(self, L, t, t_req, hold: bool = True) -> _Step:
-        """The step at the asked wheel torque: none while the clutch is open, the engine's
-        torque lag (conventional car), the mean speed over the step (the backward model's
-        convention) from the asked force (the mean-value engine: :meth:`_mvem_conventional`)."""
+        """The step at the asked wheel torque: none while the clutch is open (a hybrid's engine
+        then held at the speed of the gear being engaged, ``clutch_open``, :meth:`_attempt`;
+        ``hold=False``: let go, declutched), the engine's torque lag (conventional car), the
+        mean speed over the step (the backward model's convention) from the asked force (the
+        mean-value engine: :meth:`_mvem_conventional`)."""
         s, h = self.s, self.s.dt_s
         in_shift = L.shift_left > 1e-12
         t_deliver = 0.0 if in_shift and t_req > 0 else t_req
