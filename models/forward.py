@@ -1416,7 +1416,7 @@ class _Engine:
         start_W = 0.0
         if self.state == "off":
             spun = self.w >= m.vehicle.engine.idle_speed_rad_s  # (the power split's, held by MG1 at speed)
-            turning = (m.no_clutch and v > 0.5) or spun
+            turning = (m.no_clutch and v / m.r >= m.pt.turning_wheel_speed_rad_s and v > 0) or spun
             if turning or m.start_time_s <= 0:
                 self._ignite(count, books, h, from_rest=not turning)  # already turning: only fuel it
                 return 0.0

@@ -212,6 +212,10 @@ def operation_from_rows(rows, shape) -> Operation:
     return Operation(**cols)
 
 
+#: the speed [rad/s] at which a starter cranks an engine, 200 rpm (SI engines crank at about
+#: 100-300 rpm and fire from there; judged): an engine the wheels turn slower than this, through a
+#: gearbox without an engine clutch (the Insight's), is started, not refuelled
+CRANKING_SPEED_RAD_S = 200.0 * np.pi / 30.0
 #: the friction-brake shares [-] dynamic programming and ECMS may choose beside 0 (the
 #: powertrain takes all braking: regeneration down to its limits): all or nothing per step
 #: (adding 0.5 moves DP's fuel by 0.08 % at most on NEDC and UDDS, every hybrid, measured,
@@ -386,6 +390,17 @@ class Powertrain(abc.ABC):
         return float(min(max_regen_power_W, accept))
 
     # -- engine starts ---------------------------------------------------------------
+    @property
+    def turning_wheel_speed_rad_s(self) -> float:
+        """Without an engine clutch: the lowest wheel speed [rad/s] at which the wheels turn the
+        engine at its cranking speed (:data:`CRANKING_SPEED_RAD_S`) in the gear of the highest
+        ratio; slower, a start is cranked from rest (:meth:`starts_from_rest`, the forward
+        model's start). 0 without a gearbox's ratios."""
+        ratios = self.gear_ratios
+        if ratios.size == 0:
+            return 0.0
+        return float(CRANKING_SPEED_RAD_S / (self.final_drive.ratio * float(np.max(ratios))))
+
     def starts_from_rest(self, steps) -> np.ndarray:
         """Where an engine that was off before the interval is at rest (bool per interval of
         ``steps``): fuelling it there is a **start**, cranked from rest to idle speed (the
@@ -394,8 +409,10 @@ class Powertrain(abc.ABC):
         and turning it on only refuels it (no start energy, no start fuel):
 
         * without an engine clutch (the Insight: the engine turns with the wheels, dragged
-          with its fuel cut while the vehicle moves) the engine is at rest only where the
-          vehicle stands at the interval's start, ``v_k = v_mean - a dt / 2 = 0``;
+          with its fuel cut while the vehicle moves) the engine is at rest where the wheels
+          at the interval's start, ``w_k = w_mean - (dw/dt) dt / 2``, turn it slower than its
+          cranking speed even in the gear of the highest ratio (:attr:`turning_wheel_speed_rad_s`):
+          a start there needs the crank, as the forward model's;
         * in the power split, where MG1 holds the unfuelled engine at idle speed or faster
           (at high vehicle speed);
         * else (an engine clutch that opens and lets the off engine stop: the series HEV,
@@ -403,8 +420,9 @@ class Powertrain(abc.ABC):
         """
         dt = np.asarray(steps.dt_s, dtype=float)
         if not self.engine_clutch:
-            v0 = np.asarray(steps.speed_mps, float) - 0.5 * np.asarray(steps.acceleration_mps2, float) * dt
-            return np.reshape(v0 <= 1e-6, dt.shape)
+            w0 = np.asarray(steps.wheel_speed_rad_s, float) - 0.5 * np.asarray(steps.wheel_acceleration_rad_s2,
+                                                                              float) * dt
+            return np.reshape((w0 <= 1e-6) | (w0 < self.turning_wheel_speed_rad_s), dt.shape)
         if self.holds_unfuelled_engine and self.power_control is not None:
             if dt.size == 1:  # one step (a causal policy's): the scalar operating point
                 w = np.reshape(self.point(float(np.ravel(steps.wheel_speed_rad_s)[0]),

@@ -86,8 +86,8 @@ def test_the_backward_model_books_the_shifts_the_closed_loop_makes(udds_dp):
     books each change as a shift (models.shift: the clutch open for 0.4 s of the interval),
     as DP plans with it (the gear a state), so that the closed loop, which shifts through its
     clutch, burns what the backward model predicts: within the verdict's 3 % at equal battery
-    energy (+9.7 % when the backward model booked no shift). Measured +2.7 %: the closed loop's
-    shift intervals burn 5.8 g more than the plan's, 4.8 g of it in the 69 s it runs in another
+    energy (+9.7 % when the backward model booked no shift). Measured +2.3 %: the closed loop's
+    shift intervals burn 5.9 g more than the plan's, 4.9 g of it in the 73 s it runs in another
     gear than DP's (it takes some of DP's shifts one decision late). It was -0.45 % while the
     closed loop left the engine at rest with the clutch open: the IMA's saved drag (225 kJ less
     from the battery in the shift intervals) paid for 5.7 g less fuel elsewhere."""

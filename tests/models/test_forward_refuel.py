@@ -31,9 +31,11 @@ def test_a_dragged_engine_the_battery_cannot_carry_is_refuelled_and_the_books_cl
     k = int(refuelled[0])
     assert run.data["fuel_rate [g/s]"][k - 1] == 0 and run.data["engine_speed [rad/s]"][k - 1] > 150
     assert run.data["fuel_rate [g/s]"][k] > 0 and run.data["engine_speed [rad/s]"][k] > 150
-    # refuelling an engine that turns is no start: starts from rest are at standstill only
+    # refuelling an engine that turns is no start: starts from rest are where the wheels turn it
+    # slower than its cranking speed in 1st gear (at 0.52 m/s, as the backward model counts them)
     state = list(run.data["engine_state"])
     v = np.asarray(run.data["speed [m/s]"])
     from_rest = sum(1 for i in range(1, len(state)) if state[i] == "cranking" and state[i - 1] != "cranking")
-    assert run.engine_starts == from_rest
-    assert all(v[i] < 0.5 for i in range(1, len(state)) if state[i] == "cranking" and state[i - 1] != "cranking")
+    assert run.engine_starts == from_rest == r.backward.engine_starts
+    v_crank = r.backward.problem.vehicle.powertrain.turning_wheel_speed_rad_s * 0.275
+    assert all(v[i] < v_crank for i in range(1, len(state)) if state[i] == "cranking" and state[i - 1] != "cranking")

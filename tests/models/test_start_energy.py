@@ -72,16 +72,21 @@ def test_which_starts_crank():
 def test_which_engines_are_at_rest_before_a_start():
     """Where turning an off engine on is a start from rest (start energy and start fuel):
     series and parallel HEV (the engine clutch opens, the off engine stops) everywhere; the
-    Insight (no engine clutch: the engine turns with the wheels) only where the vehicle
-    stands at the interval's start (the cycle's sample there is 0); the Prius where MG1
-    holds the unfuelled engine below idle speed."""
-    v = np.array([0, 0, 4, 10, 30, 30, 10, 0, 0.0])
+    Insight (no engine clutch: the engine turns with the wheels) only where the wheels at the
+    interval's start (the cycle's sample there) turn the engine slower than its cranking
+    speed, 200 rpm, in 1st gear: below 0.519 m/s (200 rpm / (3.461 x 3.208) at the 0.275 m
+    wheel, the Insight's file); the Prius where MG1 holds the unfuelled engine below idle
+    speed."""
+    v = np.array([0, 0.3, 4, 10, 30, 30, 10, 0.6, 0.3, 0.0])
     cyc = cycles.Cycle(name="stop and go", time_s=np.arange(v.size, dtype=float), speed_mps=v)
     for name in ("series_hev", "parallel_hev"):
         pt = models.load_vehicle(name).powertrain
         assert np.all(pt.starts_from_rest(pt.demand(cyc).steps))
     pt = models.load_vehicle("insight").powertrain
-    assert list(pt.starts_from_rest(pt.demand(cyc).steps)) == list(v[:-1] == 0)
+    v_crank = 200 * np.pi / 30 / (3.461 * 3.208) * 0.275
+    assert v_crank == pytest.approx(0.5187, abs=1e-4)
+    assert pt.turning_wheel_speed_rad_s * 0.275 == pytest.approx(v_crank, rel=1e-12)
+    assert list(pt.starts_from_rest(pt.demand(cyc).steps)) == list(v[:-1] < v_crank)
     veh = models.load_vehicle("prius")
     steps = veh.powertrain.demand(cyc).steps
     off = veh.powertrain.evaluate(steps, {"engine_power_W": np.zeros(v.size - 1)})
