@@ -380,6 +380,9 @@ class ForwardModel:
         # the engine's lowest speed in every gear, for the shift rule's gears
         self._w_lug = [float(vehicle.engine.min_speed_rad_s)] * len(self.pt.gear_ratios) if self.manual else []
         self.no_clutch = not self.pt.engine_clutch
+        # without an engine clutch, the wheel speed from which they turn the engine fast enough to
+        # fire (the backward model's starts from rest below it, Powertrain.starts_from_rest)
+        self._w_turn = float(self.pt.turning_wheel_speed_rad_s) if self.no_clutch else np.inf
         # a hybrid's engine keeps turning through a shift, at the speed of the gear being engaged,
         # unfuelled, the machine on its shaft carrying its drag (the backward model's open part,
         # :func:`models.shift.open_controls`); the conventional car's idles declutched
@@ -525,6 +528,12 @@ class ForwardModel:
             gear += 1
         return gear
 
+
+    def turned(self, v: float) -> bool:
+        """Whether the wheels at vehicle speed ``v`` [m/s] turn an engine without a clutch fast
+        enough to fire it (refuelled, not started): at least its cranking speed in the gear of
+        the highest ratio (:attr:`~models.topologies.Powertrain.turning_wheel_speed_rad_s`)."""
+        return v > 0 and v / self.r >= self._w_turn
 
     def max_force(self, v) -> float:
         return float(np.interp(v, self._fmax_v, self._fmax))
@@ -796,7 +805,7 @@ class ForwardModel:
         if not out.ok and eng.power > 0 and out.battery.current < 0 and out.battery.flags & _CHARGE_LIMITS:
             # the battery cannot take the engine's power on top of the regeneration: less of it
             out = self._limit_engine(step, controls, eng, soc_i, h, start_W)
-        if not out.ok and self.no_clutch and not self.decoupled and eng.state == "off" and L.v > 0.5:
+        if not out.ok and self.no_clutch and not self.decoupled and eng.state == "off" and self.turned(L.v):
             # an unfuelled engine the wheels turn, whose drag the battery cannot carry: fuel it
             out = self._refuel(step, controls, eng, soc_i, h, start_W, out, L)
         if not out.ok:  # still not: deliver less wheel torque
@@ -1416,7 +1425,7 @@ class _Engine:
         start_W = 0.0
         if self.state == "off":
             spun = self.w >= m.vehicle.engine.idle_speed_rad_s  # (the power split's, held by MG1 at speed)
-            turning = (m.no_clutch and v / m.r >= m.pt.turning_wheel_speed_rad_s and v > 0) or spun
+            turning = m.turned(v) or spun
             if turning or m.start_time_s <= 0:
                 self._ignite(count, books, h, from_rest=not turning)  # already turning: only fuel it
                 return 0.0
